@@ -1,0 +1,151 @@
+"""The ``prefdata`` command: generate, info, validate, relabel, and the commands other modules add.
+
+Each subcommand lives beside the code it drives; modules in ``COMMAND_MODULES`` expose
+``register(subparsers)`` and are imported only when the command line is built.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from prefdata import __version__
+from prefdata.cli_support import (add_teacher_args, annotators_from_args, nonneg_int, positive_int,
+                                  print_json, run_cli)
+from prefdata.errors import PrefDataError
+
+COMMAND_MODULES: list[str] = []
+
+
+def default_output(env: str, teacher: str, n: int, seed: int) -> Path:
+    safe = "".join(c if c.isalnum() or c in "-_.=" else "_" for c in teacher)
+    return Path("datasets") / f"{env.replace(':', '_').replace('/', '_')}-{safe}-n{n}-seed{seed}.h5"
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from prefdata.generate import GenerateConfig, command_line, generate
+    from prefdata.sources import resolve
+
+    annotators = annotators_from_args(args)
+    config = GenerateConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
+                            segment_length=args.segment_length, n_pool_episodes=args.episodes,
+                            n_heldout=args.heldout, seed=args.seed, query=args.query, command=command_line())
+    source = resolve(args.env)
+    teacher = args.teacher if not args.annotator else "crowd"
+    out = Path(args.out) if args.out else default_output(args.env, teacher, args.n, args.seed)
+    path = generate(source, config, out, force=args.force, progress=not args.json)
+    return _report(path, args.json)
+
+
+def _report(path: Path, as_json: bool) -> int:
+    from prefdata.format import load
+    from prefdata.info import format_summary, summarize
+
+    with load(path) as ds:
+        info = summarize(ds)
+    if as_json:
+        print_json(info)
+    else:
+        print(f"wrote {path}")
+        print(format_summary(info))
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from prefdata.format import load
+    from prefdata.info import format_summary, summarize
+
+    with load(args.path) as ds:
+        info = summarize(ds)
+        if args.attrs:
+            info["attrs"] = ds.attrs
+    print_json(info) if args.json else print(format_summary(info))
+    return 0
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from prefdata.validate import validate
+
+    problems = validate(args.path)
+    if args.json:
+        print_json({"path": args.path, "valid": not problems, "problems": problems})
+    elif problems:
+        print(f"{args.path}: {len(problems)} problem(s)", file=sys.stderr)
+        for p in problems:
+            print(f"  - {p}", file=sys.stderr)
+    else:
+        print(f"{args.path}: valid")
+    return 1 if problems else 0
+
+
+def cmd_relabel(args: argparse.Namespace) -> int:
+    from prefdata.generate import command_line
+    from prefdata.relabel import relabel
+
+    path = relabel(args.input, args.out, annotators_from_args(args), seed=args.seed, crowd_mode=args.crowd,
+                   command=command_line(), force=args.force)
+    return _report(path, args.json)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="prefdata", description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"prefdata {__version__}")
+    sub = parser.add_subparsers(metavar="COMMAND")
+
+    g = sub.add_parser("generate", help="collect episodes, cut segment pairs, label them, write a dataset",
+                       description="Collect a segment pool and held-out episodes from an env, sample pairs "
+                                   "uniformly, label them with a simulated teacher and write an HDF5 dataset.")
+    g.add_argument("--env", required=True, help="environment: synthetic, walker, cheetah, quadruped, window-open, "
+                                               "door-unlock, button-press, door-open, drawer-open, sweep-into "
+                                               "(full ids accepted), or KIND:SOURCE for offline data")
+    g.add_argument("--n", type=positive_int, default=1000, help="number of queries to label (default: %(default)s)")
+    add_teacher_args(g)
+    g.add_argument("--segment-length", type=positive_int, default=None,
+                   help="steps per segment (default: 50 DMControl, 25 Meta-world, 25 synthetic)")
+    g.add_argument("--episodes", type=positive_int, default=20, help="pool episodes (default: %(default)s)")
+    g.add_argument("--heldout", type=nonneg_int, default=100, help="held-out episodes (default: %(default)s)")
+    g.add_argument("--query", default="uniform", help="query selection (default: %(default)s)")
+    g.add_argument("--seed", type=nonneg_int, default=0, help="master seed (default: %(default)s)")
+    g.add_argument("--out", default=None, help="output file (default: datasets/ENV-TEACHER-nN-seedS.h5)")
+    g.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    g.add_argument("--json", action="store_true", help="print the summary as JSON")
+    g.set_defaults(func=cmd_generate)
+
+    i = sub.add_parser("info", help="summary of a dataset", description="Print a dataset's summary.")
+    i.add_argument("path")
+    i.add_argument("--json", action="store_true", help="print as JSON")
+    i.add_argument("--attrs", action="store_true", help="include every file attribute")
+    i.set_defaults(func=cmd_info)
+
+    v = sub.add_parser("validate", help="check a dataset and name every problem",
+                       description="Check a dataset file; exit 1 and list every problem if it is invalid.")
+    v.add_argument("path")
+    v.add_argument("--json", action="store_true", help="print as JSON")
+    v.set_defaults(func=cmd_validate)
+
+    r = sub.add_parser("relabel", help="label the same queries with another teacher",
+                       description="Write a new dataset with the same pool and queries, labelled by another "
+                                   "teacher, so that corruptions can be compared on identical segments.")
+    r.add_argument("input")
+    add_teacher_args(r, default=None)
+    r.add_argument("--out", required=True, help="output file")
+    r.add_argument("--seed", type=nonneg_int, default=0, help="seed of the teacher's draws (default: %(default)s)")
+    r.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    r.add_argument("--json", action="store_true", help="print the summary as JSON")
+    r.set_defaults(func=cmd_relabel)
+
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_cli(build_parser(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

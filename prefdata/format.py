@@ -1,0 +1,353 @@
+"""The HDF5 preference-dataset format, version 1 (documented in docs/format.md).
+
+Layout::
+
+    /                 attrs: schema_version, package_version, env, env_id, domain, obs_keys, obs_dim,
+                      act_dim, segment_length, episode_length, teacher, annotators, crowd_mode,
+                      n_skipped, seed, seeds, query_selection, source, command, ...
+    /pool/            the segment pool, episodes stored once (an episode store, below)
+    /heldout/         full held-out episodes that no pair touches (an episode store)
+    /segments/episode (M,) int64   episode index into /pool
+    /segments/start   (M,) int64   first step of the segment inside its episode
+    /pairs/seg        (N, 2) int64 segment indices (first, second)
+    /pairs/label      (N, 2) float32 label distribution, [:, 1] = P(second preferred)
+    /pairs/oracle_label (N, 2) float32
+    /pairs/corrupted  (N,) bool
+    /pairs/annotator  (N,) int32   index into the ``annotators`` attribute
+
+An episode store holds ``obs`` (S, obs_dim) float32, ``act`` (S, act_dim) float32, ``reward`` (S,)
+float32, ``offsets`` (E + 1,) int64, ``source_policy`` (E,) str, ``source_seed`` (E,) int64, and
+optionally ``success`` (S,) bool and ``physics`` (S, P) float64 (attrs: physics layout).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import h5py
+import numpy as np
+
+from prefdata.atomic import atomic_path
+from prefdata.episodes import Episode, EpisodeSet
+from prefdata.errors import PrefDataError
+
+SCHEMA_VERSION = 1
+FORMAT_NAME = "prefdata"
+_CHUNK_ROWS = 4096
+_STR = h5py.string_dtype("utf-8")
+
+
+def package_version() -> str:
+    from prefdata import __version__
+
+    return __version__
+
+
+@dataclass
+class PairTable:
+    """The labelled pairs. seg: (N, 2) int64; label, oracle_label: (N, 2) float32;
+    corrupted: (N,) bool; annotator: (N,) int32."""
+
+    seg: np.ndarray
+    label: np.ndarray
+    oracle_label: np.ndarray
+    corrupted: np.ndarray
+    annotator: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.seg = np.asarray(self.seg, dtype=np.int64).reshape(-1, 2)
+        n = len(self.seg)
+        self.label = np.asarray(self.label, dtype=np.float32).reshape(n, 2)
+        self.oracle_label = np.asarray(self.oracle_label, dtype=np.float32).reshape(n, 2)
+        self.corrupted = np.asarray(self.corrupted, dtype=bool).reshape(n)
+        self.annotator = np.asarray(self.annotator, dtype=np.int32).reshape(n)
+        check_labels(self.label, "label")
+
+    def __len__(self) -> int:
+        return len(self.seg)
+
+
+def check_labels(label: np.ndarray, what: str = "label") -> None:
+    """Labels must be finite distributions over two outcomes."""
+    label = np.asarray(label)
+    if label.ndim != 2 or label.shape[1] != 2:
+        raise PrefDataError(f"{what} must have shape (N, 2), got {label.shape}")
+    if not np.all(np.isfinite(label)):
+        raise PrefDataError(f"{what} contains NaN or infinite values")
+    if np.any(label < 0) or np.any(label > 1):
+        raise PrefDataError(f"{what} values must lie in [0, 1]")
+    if np.any(np.abs(label.sum(axis=1) - 1) > 1e-5):
+        raise PrefDataError(f"{what} rows must sum to 1 (a distribution over the two segments)")
+
+
+# ----------------------------------------------------------------------------------------- writing
+
+def _dataset(group: h5py.Group, name: str, data: np.ndarray, compress: bool = True) -> None:
+    data = np.asarray(data)
+    kwargs: dict = {"track_times": False}
+    if compress and data.size:
+        rows = max(1, min(len(data), _CHUNK_ROWS))
+        kwargs.update(chunks=(rows,) + data.shape[1:], compression="gzip", compression_opts=4, shuffle=True)
+    group.create_dataset(name, data=data, **kwargs)
+
+
+def _encode_attr(value):
+    if isinstance(value, (dict, list, tuple)):
+        return json.dumps(value, sort_keys=True)
+    if value is None:
+        return "null"
+    return value
+
+
+def decode_attr(value):
+    if isinstance(value, bytes):
+        value = value.decode()
+    if isinstance(value, str) and value[:1] in ("{", "[") or value == "null":
+        try:
+            return json.loads(value)
+        except json.JSONDecodeError:
+            return value
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def write_episode_store(group: h5py.Group, episodes: EpisodeSet) -> None:
+    _dataset(group, "obs", episodes.obs)
+    _dataset(group, "act", episodes.act)
+    _dataset(group, "reward", episodes.reward)
+    _dataset(group, "offsets", episodes.offsets, compress=False)
+    group.create_dataset("source_policy", data=np.asarray(episodes.source_policy, dtype=object),
+                         dtype=_STR, track_times=False)
+    _dataset(group, "source_seed", episodes.source_seed, compress=False)
+    if episodes.success is not None:
+        _dataset(group, "success", episodes.success)
+    if episodes.physics is not None:
+        _dataset(group, "physics", episodes.physics)
+        group.attrs["physics_layout"] = json.dumps(episodes.physics_layout, sort_keys=True)
+
+
+def write_dataset(path: str | os.PathLike, pool: EpisodeSet, heldout: EpisodeSet | None,
+                  seg_episode: np.ndarray, seg_start: np.ndarray, pairs: PairTable, attrs: dict,
+                  force: bool = False) -> Path:
+    """Write a whole dataset atomically. ``attrs`` must hold at least segment_length, env,
+    episode_length, teacher and annotators; schema and package versions are added here."""
+    H = int(attrs["segment_length"])
+    seg_episode = np.asarray(seg_episode, dtype=np.int64)
+    seg_start = np.asarray(seg_start, dtype=np.int64)
+    _check_segments(pool, seg_episode, seg_start, H)
+    if len(pairs) and (pairs.seg.min() < 0 or pairs.seg.max() >= len(seg_episode)):
+        raise PrefDataError("pairs reference segments that do not exist")
+    if heldout is not None and heldout.obs_dim != pool.obs_dim:
+        raise PrefDataError(f"held-out episodes have obs dim {heldout.obs_dim}, pool has {pool.obs_dim}")
+    full = {
+        "format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "package_version": package_version(),
+        "obs_dim": pool.obs_dim, "act_dim": pool.act_dim, "n_pairs": len(pairs),
+        "n_segments": len(seg_episode), "n_pool_episodes": pool.n_episodes,
+        "n_heldout_episodes": 0 if heldout is None else heldout.n_episodes,
+        **attrs,
+    }
+    with atomic_path(path, force=force) as tmp:
+        with h5py.File(tmp, "w", track_order=True) as f:
+            for key in sorted(full):
+                f.attrs[key] = _encode_attr(full[key])
+            write_episode_store(f.create_group("pool"), pool)
+            if heldout is not None:
+                write_episode_store(f.create_group("heldout"), heldout)
+            g = f.create_group("segments")
+            _dataset(g, "episode", seg_episode)
+            _dataset(g, "start", seg_start)
+            p = f.create_group("pairs")
+            _dataset(p, "seg", pairs.seg)
+            _dataset(p, "label", pairs.label)
+            _dataset(p, "oracle_label", pairs.oracle_label)
+            _dataset(p, "corrupted", pairs.corrupted)
+            _dataset(p, "annotator", pairs.annotator)
+    return Path(path)
+
+
+def _check_segments(pool: EpisodeSet, episode: np.ndarray, start: np.ndarray, H: int) -> None:
+    if episode.shape != start.shape or episode.ndim != 1:
+        raise PrefDataError("segments: episode and start must be (M,) arrays of the same length")
+    if len(episode) == 0:
+        return
+    if episode.min() < 0 or episode.max() >= pool.n_episodes:
+        raise PrefDataError("segments reference episodes outside the pool")
+    if start.min() < 0 or np.any(start + H > pool.lengths[episode]):
+        raise PrefDataError(f"segments of length {H} run past the end of their episodes")
+
+
+# ----------------------------------------------------------------------------------------- reading
+
+def read_episode_store(group: h5py.Group) -> EpisodeSet:
+    return EpisodeSet(
+        obs=group["obs"][()], act=group["act"][()], reward=group["reward"][()],
+        offsets=group["offsets"][()],
+        source_policy=[s.decode() if isinstance(s, bytes) else s for s in group["source_policy"][()]],
+        source_seed=group["source_seed"][()],
+        success=group["success"][()] if "success" in group else None,
+        physics=group["physics"][()] if "physics" in group else None,
+        physics_layout=json.loads(group.attrs.get("physics_layout", "{}")),
+    )
+
+
+class PreferenceDataset:
+    """A preference dataset on disk, read lazily.
+
+    Opening reads only attributes. The pool's episodes are loaded on first use (their size is the
+    pool's, not the number of pairs), the pair table (about 45 bytes a pair) likewise; segments are
+    gathered per request, so a 1M-pair dataset never materialises its pairs' observations.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise PrefDataError(f"{self.path}: no such file")
+        if self.path.is_dir():
+            raise PrefDataError(f"{self.path} is a directory, not a dataset file")
+        try:
+            self._file = h5py.File(self.path, "r")
+        except OSError as e:
+            raise PrefDataError(f"{self.path}: not a readable HDF5 file (corrupt or truncated?): {e}") from None
+        try:
+            self.attrs = {k: decode_attr(v) for k, v in self._file.attrs.items()}
+            version = self.attrs.get("schema_version")
+            if self.attrs.get("format") != FORMAT_NAME or version is None:
+                raise PrefDataError(f"{self.path}: not a prefdata dataset (no format/schema_version attribute); "
+                                    "files of other projects are read with `prefdata import`")
+            if int(version) != SCHEMA_VERSION:
+                raise PrefDataError(f"{self.path}: schema version {version} is not supported "
+                                    f"(this prefdata reads version {SCHEMA_VERSION})")
+            for key in ("pool", "segments", "pairs"):
+                if key not in self._file:
+                    raise PrefDataError(f"{self.path}: missing group /{key}")
+            self.segment_length = int(self.attrs["segment_length"])
+            self.obs_dim = int(self.attrs["obs_dim"])
+            self.act_dim = int(self.attrs["act_dim"])
+        except PrefDataError:
+            self._file.close()
+            raise
+        except (KeyError, OSError, ValueError) as e:
+            self._file.close()
+            raise PrefDataError(f"{self.path}: damaged dataset ({e})") from None
+        self._pool: EpisodeSet | None = None
+        self._heldout: EpisodeSet | None = None
+        self._table: PairTable | None = None
+        self._segments: tuple[np.ndarray, np.ndarray] | None = None
+
+    # -- context and size
+    def __enter__(self) -> "PreferenceDataset":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._file.id.valid:
+            self._file.close()
+
+    def __len__(self) -> int:
+        return int(self._file["pairs/seg"].shape[0])
+
+    def __repr__(self) -> str:
+        return (f"PreferenceDataset({str(self.path)!r}, env={self.attrs.get('env')!r}, pairs={len(self)}, "
+                f"H={self.segment_length}, obs_dim={self.obs_dim}, act_dim={self.act_dim})")
+
+    # -- parts, loaded on first use
+    def _read(self, fn):
+        try:
+            return fn()
+        except (KeyError, OSError, ValueError) as e:
+            raise PrefDataError(f"{self.path}: damaged dataset ({e})") from None
+
+    @property
+    def pool(self) -> EpisodeSet:
+        if self._pool is None:
+            self._pool = self._read(lambda: read_episode_store(self._file["pool"]))
+        return self._pool
+
+    @property
+    def has_heldout(self) -> bool:
+        return "heldout" in self._file
+
+    @property
+    def heldout(self) -> EpisodeSet:
+        if not self.has_heldout:
+            raise PrefDataError(f"{self.path}: this dataset has no held-out episodes")
+        if self._heldout is None:
+            self._heldout = self._read(lambda: read_episode_store(self._file["heldout"]))
+        return self._heldout
+
+    def heldout_episodes(self) -> Iterator[Episode]:
+        """Each held-out episode with ``obs``, ``act``, ``reward`` (and success where stored)."""
+        return iter(self.heldout)
+
+    @property
+    def table(self) -> PairTable:
+        if self._table is None:
+            p = self._file["pairs"]
+            self._table = self._read(lambda: PairTable(
+                seg=p["seg"][()], label=p["label"][()], oracle_label=p["oracle_label"][()],
+                corrupted=p["corrupted"][()], annotator=p["annotator"][()]))
+        return self._table
+
+    @property
+    def segment_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """(episode, start): (M,) int64 each."""
+        if self._segments is None:
+            g = self._file["segments"]
+            self._segments = self._read(lambda: (g["episode"][()], g["start"][()]))
+        return self._segments
+
+    # -- gathering
+    def segment_steps(self, seg: np.ndarray) -> np.ndarray:
+        """Flat pool step indices of segments. seg: (...) int -> (..., H) int64."""
+        seg = np.asarray(seg, dtype=np.int64)
+        episode, start = self.segment_index
+        steps = self.pool.segment_steps(episode[seg.reshape(-1)], start[seg.reshape(-1)], self.segment_length)
+        return steps.reshape(seg.shape + (self.segment_length,))
+
+    def pair_arrays(self, idx=None) -> dict[str, np.ndarray]:
+        """Gather pairs. idx: None (all), a slice or (N,) int.
+
+        Returns obs (N, 2, H, obs_dim) float32, act (N, 2, H, act_dim) float32, reward (N, 2, H)
+        float32, label (N, 2), oracle_label (N, 2), corrupted (N,) bool, annotator (N,) int32,
+        seg (N, 2) int64.
+        """
+        t = self.table
+        if idx is None:
+            idx = slice(None)
+        elif not isinstance(idx, slice):
+            idx = np.asarray(idx, dtype=np.int64)
+            if idx.size and (idx.min() < -len(t) or idx.max() >= len(t)):
+                raise PrefDataError(f"pair index out of range for a dataset of {len(t)} pairs")
+        seg = t.seg[idx]
+        steps = self.segment_steps(seg)
+        pool = self.pool
+        return {
+            "obs": pool.obs[steps], "act": pool.act[steps], "reward": pool.reward[steps],
+            "label": t.label[idx], "oracle_label": t.oracle_label[idx], "corrupted": t.corrupted[idx],
+            "annotator": t.annotator[idx], "seg": seg,
+        }
+
+    def content_hash(self) -> str:
+        return file_hash(self.path)
+
+
+def file_hash(path: str | os.PathLike) -> str:
+    """sha256 of a file's bytes, read in blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def load(path: str | os.PathLike) -> PreferenceDataset:
+    """Open a dataset of this project's format."""
+    return PreferenceDataset(path)

@@ -1,0 +1,136 @@
+"""From episodes to a labelled dataset: cut segment pairs from a pool, label them, write the file.
+
+Random streams (one SeedSequence per seed, spawned in this fixed order): pool episodes, held-out
+episodes, segment sampling, teacher draws. Each stage is therefore reproducible on its own.
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from prefdata.atomic import check_writable
+from prefdata.episodes import EpisodeSet
+from prefdata.errors import PrefDataError
+from prefdata.format import PairTable, write_dataset
+from prefdata.sources import EpisodeSource
+from prefdata.teachers import Annotator, CrowdLabels, label_crowd
+
+
+@dataclass
+class GenerateConfig:
+    """Everything that defines a generated dataset."""
+
+    n_pairs: int = 1000
+    """Number of queries (pairs) to label; skipped ones are counted, not stored."""
+    annotators: Sequence[Annotator] = field(default_factory=list)
+    """The teacher(s). One annotator is the ordinary case; several form a crowd."""
+    crowd_mode: str = "split"
+    """With several annotators: 'split' (each pair to one annotator) or 'all' (every annotator labels every pair)."""
+    segment_length: int | None = None
+    """Steps per segment; default from the env (50 DMControl, 25 Meta-world)."""
+    n_pool_episodes: int = 20
+    """Episodes the segment pool is cut from."""
+    n_heldout: int = 100
+    """Full held-out episodes for evaluation; no pair touches them."""
+    seed: int = 0
+    query: str = "uniform"
+    """Query selection: 'uniform', or 'disagreement' / 'entropy' given a reward model."""
+    command: str = ""
+    """The command line recorded in the file."""
+
+    def __post_init__(self) -> None:
+        if self.n_pairs < 1:
+            raise PrefDataError(f"n must be >= 1, got {self.n_pairs}")
+        if self.n_pool_episodes < 1:
+            raise PrefDataError(f"pool episodes must be >= 1, got {self.n_pool_episodes}")
+        if self.n_heldout < 0:
+            raise PrefDataError(f"held-out episodes must be >= 0, got {self.n_heldout}")
+        if self.segment_length is not None and self.segment_length < 1:
+            raise PrefDataError(f"segment length must be >= 1, got {self.segment_length}")
+        if not self.annotators:
+            raise PrefDataError("need a teacher")
+
+
+def stream_seeds(seed: int, n: int = 4) -> list[int]:
+    """Independent integer seeds for the stages, derived from one master seed."""
+    if seed < 0:
+        raise PrefDataError(f"seed must be >= 0, got {seed}")
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
+
+
+def sample_segments(pool: EpisodeSet, n: int, H: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform segments, as B-Pref: an episode uniformly among those at least H long, then a start
+    uniformly in [0, T_e - H]. Returns (episode, start): (n,) int64 each."""
+    long_enough = np.flatnonzero(pool.lengths >= H)
+    if len(long_enough) == 0:
+        raise PrefDataError(f"no episode in the pool is at least {H} steps long (the segment length)")
+    episode = long_enough[rng.integers(len(long_enough), size=n)]
+    start = rng.integers(0, pool.lengths[episode] - H + 1)
+    return episode.astype(np.int64), start.astype(np.int64)
+
+
+def label_segments(pool: EpisodeSet, seg_episode: np.ndarray, seg_start: np.ndarray, H: int,
+                   annotators: Sequence[Annotator], episode_length: int, rng: np.random.Generator,
+                   crowd_mode: str = "split", mean_return: float | None = None) -> tuple[PairTable, CrowdLabels, float]:
+    """Label pairs of segments (2i, 2i + 1). Thresholds use ``mean_return`` (default: the pool's
+    mean episode return). Returns the pair table, the raw crowd labels and the mean return used."""
+    steps = pool.segment_steps(seg_episode, seg_start, H)
+    rewards = pool.reward[steps].reshape(-1, 2, H)
+    if mean_return is None:
+        mean_return = float(pool.returns().mean())
+    crowd = label_crowd(rewards[:, 0], rewards[:, 1], annotators, mean_return, episode_length, rng, crowd_mode)
+    seg = np.stack([2 * crowd.pair, 2 * crowd.pair + 1], axis=1)
+    table = PairTable(seg=seg, label=crowd.label, oracle_label=crowd.oracle_label,
+                      corrupted=crowd.corrupted, annotator=crowd.annotator)
+    return table, crowd, mean_return
+
+
+def annotator_attrs(annotators: Sequence[Annotator], crowd: CrowdLabels) -> list[dict]:
+    return [{"id": k, "name": a.name, "params": a.params.to_dict(), "thresholds": th.to_dict()}
+            for k, (a, th) in enumerate(zip(annotators, crowd.thresholds))]
+
+
+def teacher_name(annotators: Sequence[Annotator]) -> str:
+    return annotators[0].name if len(annotators) == 1 else "crowd(" + ";".join(a.name for a in annotators) + ")"
+
+
+def generate(source: EpisodeSource, config: GenerateConfig, out: str | os.PathLike, force: bool = False,
+             progress: bool = False) -> Path:
+    """Collect episodes from ``source``, cut and label ``config.n_pairs`` pairs, write ``out``."""
+    out = check_writable(out, force)
+    H = config.segment_length or source.default_segment_length
+    if config.query != "uniform":
+        raise PrefDataError(f"query selection {config.query!r} needs a reward model; only 'uniform' is available here")
+    s_pool, s_heldout, s_pairs, s_teacher = stream_seeds(config.seed)
+    pool = source.episodes(config.n_pool_episodes, s_pool, "pool", progress=progress)
+    heldout = source.episodes(config.n_heldout, s_heldout, "heldout", progress=progress) if config.n_heldout else None
+    if H > source.episode_length:
+        raise PrefDataError(f"segment length {H} is longer than the episodes ({source.episode_length} steps)")
+    seg_episode, seg_start = sample_segments(pool, 2 * config.n_pairs, H, np.random.default_rng(s_pairs))
+    table, crowd, mean_return = label_segments(pool, seg_episode, seg_start, H, config.annotators,
+                                               source.episode_length, np.random.default_rng(s_teacher),
+                                               config.crowd_mode)
+    attrs = {
+        "env": source.name, "env_id": source.env_id, "domain": source.domain,
+        "obs_keys": list(source.obs_keys), "segment_length": H, "episode_length": source.episode_length,
+        "teacher": teacher_name(config.annotators), "annotators": annotator_attrs(config.annotators, crowd),
+        "crowd_mode": config.crowd_mode, "n_queries": config.n_pairs, "n_skipped": crowd.n_skipped,
+        "mean_return": mean_return, "mean_return_source": "mean true return of the pool's episodes",
+        "seed": config.seed,
+        "seeds": {"pool": s_pool, "heldout": s_heldout, "pairs": s_pairs, "teacher": s_teacher},
+        "query_selection": config.query, "source": source.describe(),
+        "command": config.command or "prefdata.generate.generate (Python API)",
+    }
+    return write_dataset(out, pool, heldout, seg_episode, seg_start, table, attrs, force=force)
+
+
+def command_line() -> str:
+    """The running command line, for the ``command`` attribute."""
+    return shlex.join([Path(sys.argv[0]).name] + sys.argv[1:])

@@ -1,0 +1,48 @@
+"""``prefdata info``: a dataset's summary, for people and (with --json) for scripts."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from prefdata.format import PreferenceDataset
+
+
+def summarize(ds: PreferenceDataset) -> dict:
+    t = ds.table
+    equal = np.isclose(t.label[:, 1], 0.5)
+    pool = ds.pool
+    seg_steps = ds.segment_steps(np.arange(len(ds.segment_index[0])))
+    seg_returns = pool.reward[seg_steps].sum(axis=1) if seg_steps.size else np.zeros(0)
+    out = {
+        "path": str(ds.path),
+        "schema_version": ds.attrs.get("schema_version"),
+        "env": ds.attrs.get("env"),
+        "env_id": ds.attrs.get("env_id"),
+        "teacher": ds.attrs.get("teacher"),
+        "n_pairs": len(ds),
+        "n_skipped": int(ds.attrs.get("n_skipped", 0)),
+        "n_equal": int(equal.sum()),
+        "n_corrupted": int(t.corrupted.sum()),
+        "n_disagree_oracle": int(np.sum(~equal & (np.argmax(t.label, 1) != np.argmax(t.oracle_label, 1)))),
+        "n_annotators": len(ds.attrs.get("annotators") or []),
+        "segment_length": ds.segment_length,
+        "episode_length": ds.attrs.get("episode_length"),
+        "obs_dim": ds.obs_dim,
+        "act_dim": ds.act_dim,
+        "n_pool_episodes": pool.n_episodes,
+        "n_heldout_episodes": ds.heldout.n_episodes if ds.has_heldout else 0,
+        "pool_return_mean": float(pool.returns().mean()),
+        "segment_return_quantiles": (np.quantile(seg_returns, [0, 0.25, 0.5, 0.75, 1]).round(4).tolist()
+                                     if seg_returns.size else []),
+        "has_success": pool.success is not None,
+        "has_physics": pool.physics is not None,
+        "seed": ds.attrs.get("seed"),
+        "command": ds.attrs.get("command"),
+        "package_version": ds.attrs.get("package_version"),
+    }
+    return out
+
+
+def format_summary(info: dict) -> str:
+    width = max(len(k) for k in info)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in info.items())

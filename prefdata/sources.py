@@ -1,0 +1,46 @@
+"""Where episodes come from: ``resolve(spec)`` turns an --env / --source string into a source.
+
+A source has ``name``, ``env_id``, ``domain``, ``obs_dim``, ``act_dim``, ``episode_length``,
+``obs_keys``, ``default_segment_length``, ``describe() -> dict`` and
+``episodes(n, seed, split, progress) -> EpisodeSet``.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from prefdata.episodes import EpisodeSet
+from prefdata.errors import PrefDataError
+
+
+class EpisodeSource(Protocol):
+    name: str
+    domain: str
+    obs_dim: int
+    act_dim: int
+    episode_length: int
+    default_segment_length: int
+
+    @property
+    def env_id(self) -> str: ...
+
+    @property
+    def obs_keys(self) -> list[str]: ...
+
+    def describe(self) -> dict: ...
+
+    def episodes(self, n: int, seed: int, split: str = "pool", progress: bool = False) -> EpisodeSet: ...
+
+
+def known_envs() -> list[str]:
+    """Names accepted by ``--env``."""
+    return ["synthetic"]
+
+
+def resolve(spec: str, **options) -> EpisodeSource:
+    """An episode source for an env name (``synthetic``, ``walker``, ...) or ``KIND:ARG``."""
+    if spec == "synthetic":
+        from prefdata.synthetic import SyntheticSource
+
+        return SyntheticSource(**options)
+    raise PrefDataError(f"unknown env {spec!r}; known envs: {', '.join(known_envs())}")
