@@ -1,0 +1,151 @@
+"""Training pairs as indices into the stored episodes, and the per-member batch order.
+
+A pair is two start steps into the pool's flat (obs, act) store; a batch gathers its segments'
+steps on the training device when it is used. Neither the pool's pairs nor their segments are
+ever materialised: memory is the pool's episodes plus about 40 bytes a pair, whatever the number
+of pairs (the reference code keeps 2 x H x (obs_dim + act_dim) floats per pair).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from prefdata.errors import PrefDataError
+from prefdata.format import PreferenceDataset
+
+
+@dataclass
+class LabelledPairs:
+    """The labels chosen for training, one row per training example.
+
+    start: (N, 2) int64 flat pool step of each segment's first step; label, oracle: (N, 2) float32
+    label distributions ([:, 1] = P(second preferred)); group: (N,) int64 id of the (ordered)
+    segment pair, so that every label of one pair falls on the same side of the validation split.
+    """
+
+    start: np.ndarray
+    label: np.ndarray
+    oracle: np.ndarray
+    group: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.start)
+
+    def subset(self, idx: np.ndarray) -> "LabelledPairs":
+        return LabelledPairs(self.start[idx], self.label[idx], self.oracle[idx], self.group[idx])
+
+
+def annotator_names(attrs: dict) -> list[str]:
+    """Annotator names by id, from the dataset's ``annotators`` attribute."""
+    entries = attrs.get("annotators") or []
+    if not isinstance(entries, list):
+        return []
+    return [str(a.get("name", f"annotator{k}")) if isinstance(a, dict) else str(a) for k, a in enumerate(entries)]
+
+
+def read_pairs(ds: PreferenceDataset, annotators: str = "all") -> LabelledPairs:
+    """The dataset's labelled pairs under an annotator selection.
+
+    ``annotators``: 'all' (every label row is an example), an annotator's name or numeric id
+    (its rows only), or 'majority' (one example per distinct segment pair: the majority vote of
+    its labels' preferred sides, ties and equal votes giving (0.5, 0.5)).
+    """
+    if len(ds) == 0:
+        raise PrefDataError(f"{ds.path}: the dataset has no labelled pairs to train on")
+    table = ds.table
+    episode, start = ds.segment_index
+    seg_start = ds.pool.segment_steps(episode, start, 1)[:, 0]  # (M,) first flat step of each segment
+    key = table.seg[:, 0] * np.int64(len(episode)) + table.seg[:, 1]
+    _, group = np.unique(key, return_inverse=True)
+    pairs = LabelledPairs(seg_start[table.seg], table.label, table.oracle_label, group.astype(np.int64))
+    if annotators == "all":
+        return pairs
+    if annotators == "majority":
+        return majority_vote(pairs)
+    names = annotator_names(ds.attrs)
+    if annotators in names:
+        who = names.index(annotators)
+    elif annotators.isdigit():
+        who = int(annotators)
+    else:
+        raise PrefDataError(f"annotators: {annotators!r} is not 'all', 'majority', or an annotator of "
+                            f"this dataset (names: {', '.join(names) or 'none recorded'}; or a numeric id)")
+    rows = np.flatnonzero(table.annotator == who)
+    if len(rows) == 0:
+        raise PrefDataError(f"annotators: annotator {annotators!r} gave no labels in {ds.path}")
+    return pairs.subset(rows)
+
+
+def majority_vote(pairs: LabelledPairs) -> LabelledPairs:
+    """One example per segment pair: label (0, 1) if more labels prefer the second segment than the
+    first, (1, 0) for the reverse, (0.5, 0.5) on a tie. Equal labels vote for neither side."""
+    n_groups = int(pairs.group.max()) + 1
+    vote = np.sign(pairs.label[:, 1] - pairs.label[:, 0]).astype(np.int64)
+    total = np.bincount(pairs.group, weights=vote, minlength=n_groups)
+    first = np.full(n_groups, len(pairs), dtype=np.int64)
+    np.minimum.at(first, pairs.group, np.arange(len(pairs), dtype=np.int64))
+    second = (np.sign(total) + 1) / 2
+    label = np.stack([1 - second, second], axis=1).astype(np.float32)
+    return LabelledPairs(pairs.start[first], label, pairs.oracle[first], np.arange(n_groups, dtype=np.int64))
+
+
+def split_validation(pairs: LabelledPairs, fraction: float, max_pairs: int,
+                     rng: np.random.Generator) -> tuple[LabelledPairs, LabelledPairs]:
+    """Hold out a random ``fraction`` of the segment pairs (at most about ``max_pairs`` rows) for
+    validation; every label of a held-out segment pair is held out. Returns (train, val)."""
+    groups = np.unique(pairs.group)
+    n_val = min(int(round(fraction * len(groups))), int(max_pairs * len(groups) / len(pairs)))
+    held = np.zeros(int(pairs.group.max()) + 1, dtype=bool)
+    held[rng.choice(groups, size=n_val, replace=False)] = True
+    is_val = held[pairs.group]
+    train, val = pairs.subset(np.flatnonzero(~is_val)), pairs.subset(np.flatnonzero(is_val))
+    if len(train) == 0:
+        raise PrefDataError(f"validation fraction {fraction} leaves no pair to train on")
+    return train, val
+
+
+class SegmentGather:
+    """Gathers segments from the pool's flat (obs, act) store on the training device.
+
+    features: (S, obs_dim + act_dim) float32, the pool's steps.
+    """
+
+    def __init__(self, obs: np.ndarray, act: np.ndarray, segment_length: int, device: torch.device):
+        self.features = torch.from_numpy(np.concatenate([obs, act], axis=1)).to(device)
+        self.offsets = torch.arange(segment_length, device=device)
+
+    def __call__(self, start: torch.Tensor) -> torch.Tensor:
+        """start: (..., 2) int64 first steps -> (..., 2, H, D) float32."""
+        steps = start.unsqueeze(-1) + self.offsets
+        return self.features[steps]
+
+
+class BatchOrder:
+    """Each member's own order over the training pairs, one epoch at a time.
+
+    Schedule 'pebble': every epoch a fresh permutation per member, cut into consecutive batches
+    (the last one smaller). Schedule 'mcp': each member reads a stream of concatenated permutations
+    in full batches, so a fixed number of iterations spans epochs without short batches.
+    """
+
+    def __init__(self, n: int, members: int, batch: int, full_batches: bool):
+        self.n, self.members, self.batch, self.full_batches = n, members, batch, full_batches
+        self.current = np.zeros((members, 0), dtype=np.int64)
+        """(members, k) the unread rest of the current permutations (mcp only)."""
+
+    def epoch(self, steps: int, rng: np.random.Generator) -> np.ndarray:
+        """The next epoch's pair indices, (members, L): batch k is ``[:, k * batch:(k + 1) * batch]``.
+        L = n for 'pebble' (``steps`` must be ceil(n / batch)); L = steps * batch for 'mcp'."""
+        if not self.full_batches:
+            return np.stack([rng.permutation(self.n) for _ in range(self.members)])
+        need = steps * self.batch
+        parts, have = [self.current], self.current.shape[1]
+        while have < need:
+            parts.append(np.stack([rng.permutation(self.n) for _ in range(self.members)]))
+            have += self.n
+        stream = np.concatenate(parts, axis=1)
+        self.current = stream[:, need:]
+        return stream[:, :need]

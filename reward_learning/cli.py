@@ -1,0 +1,100 @@
+"""``reward-train DATASET --mixup beta=8 --seed 0 --out runs/NAME``: train a reward ensemble."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import fields
+from pathlib import Path
+from typing import Sequence
+
+from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
+from prefdata.generate import command_line
+from reward_learning.trainer import TrainConfig, train
+
+
+def _field_help(name: str) -> str:
+    """The docstring under a TrainConfig field, for --help (one source of truth)."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(TrainConfig))
+    body = tree.body[0].body
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and node.target.id == name and isinstance(nxt, ast.Expr):
+            return " ".join(str(nxt.value.value).split())
+    return ""
+
+
+def _unit_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 1), got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
+    return value
+
+
+_TYPES = {"hidden": positive_int, "layers": positive_int, "members": positive_int, "batch": positive_int,
+          "epochs": positive_int, "threads": positive_int, "val_max_pairs": positive_int, "seed": nonneg_int,
+          "max_steps": positive_int, "lr": _positive_float, "early_stop_acc": _unit_float,
+          "val_fraction": _unit_float}
+_CHOICES = {"schedule": ("pebble", "mcp")}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="reward-train", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Train a reward-model ensemble on a prefdata preference dataset: PEBBLE's update "
+                    "(--mixup none) or MCP (--mixup beta=8). Writes a run folder (config.json, "
+                    "metrics.jsonl, checkpoint, weights.safetensors, summary.json).")
+    p.add_argument("dataset", help="a prefdata HDF5 dataset")
+    p.add_argument("--out", required=True, help="run folder to write (e.g. runs/NAME)")
+    p.add_argument("--resume", action="store_true", help="continue a killed run from its last epoch checkpoint")
+    p.add_argument("--force", action="store_true", help="replace an existing run folder")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    defaults = TrainConfig()
+    for f in fields(TrainConfig):
+        if f.name == "command":
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        p.add_argument(flag, dest=f.name, default=getattr(defaults, f.name), type=_TYPES.get(f.name, str),
+                       choices=_CHOICES.get(f.name), help=_field_help(f.name))
+    p.set_defaults(func=cmd_train)
+    return p
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if f.name != "command"}
+    config = TrainConfig(**values, command=command_line())
+    out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
+    summary = json.loads((Path(out) / "summary.json").read_text())
+    if args.json:
+        print_json({"run": str(out), **summary})
+    else:
+        final = summary["final"]
+        print(f"wrote {out}: {summary['steps']} steps, {summary['epochs']} epochs ({summary['stopped']})")
+        for key in ("train_loss", "train_acc", "val_loss", "val_acc", "val_oracle_acc"):
+            value = final.get(key)
+            print(f"  {key:<16} {'-' if value is None else f'{value:.4f}'}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_cli(build_parser(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""MCP: mixing labelled preferences (paper Section 3, Eq. 5-7, Algorithm 1).
+
+A mixed preference blends two labelled pairs p_i and p_j with one ratio lambda ~ Beta(beta, beta):
+both segments step by step (SegMix, Eq. 5-6) and the label distributions (Eq. 7). Algorithm 1 draws
+ONE lambda and ONE shuffle of the batch per gradient step; each ensemble member here gets its own
+lambda and shuffle, since each member also gets its own batch. ``lambda=per-pair`` draws one lambda
+per pair instead (a variant beyond the paper).
+
+Spec grammar (``--mixup``): ``none``; or comma-separated ``key=value`` with keys
+``beta`` (a float > 0, or ``auto``: 8 for DMControl, 0.5 for Meta-world, paper appendix D.3),
+``mode`` (``both``: loss on original plus mixed pairs, Eq. 8; ``mixed-only``: the appendix D.5
+ablation) and ``lambda`` (``per-batch``, Algorithm 1; ``per-pair``). ``mcp`` is ``beta=auto``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+
+from prefdata.errors import PrefDataError
+
+DOMAIN_BETA = {"dmc": 8.0, "metaworld": 0.5, "synthetic": 8.0}
+"""Default beta per dataset domain (attrs['domain']): the paper's values; synthetic follows DMControl."""
+MODES = ("both", "mixed-only")
+LAMBDAS = ("per-batch", "per-pair")
+
+
+@dataclass(frozen=True)
+class MixupSpec:
+    """A parsed ``--mixup`` spec."""
+
+    enabled: bool = False
+    """False is PEBBLE's plain training; True is MCP."""
+    beta: float | None = None
+    """Parameter of Beta(beta, beta); None means the dataset domain's default (see DOMAIN_BETA)."""
+    mode: str = "both"
+    """'both': mean loss over the original and the mixed batch (Eq. 8, as the official code:
+    the two batches concatenated and averaged); 'mixed-only': the mixed batch alone."""
+    lam: str = "per-batch"
+    """'per-batch': one lambda per step and member (Algorithm 1); 'per-pair': one per pair."""
+
+    def __post_init__(self) -> None:
+        if self.beta is not None and not (np.isfinite(self.beta) and self.beta > 0):
+            raise PrefDataError(f"mixup: beta must be a finite number > 0, got {self.beta}")
+        if self.mode not in MODES:
+            raise PrefDataError(f"mixup: mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.lam not in LAMBDAS:
+            raise PrefDataError(f"mixup: lambda must be one of {', '.join(LAMBDAS)}, got {self.lam!r}")
+
+    def resolve(self, domain: str) -> "MixupSpec":
+        """Fix ``beta`` from the dataset's domain when it was left to ``auto``."""
+        if not self.enabled or self.beta is not None:
+            return self
+        if domain not in DOMAIN_BETA:
+            raise PrefDataError(f"mixup: no default beta for domain {domain!r}; give beta=VALUE")
+        return replace(self, beta=DOMAIN_BETA[domain])
+
+    def to_spec(self) -> str:
+        """The canonical spec string (parse_mixup(s.to_spec()) == s)."""
+        if not self.enabled:
+            return "none"
+        beta = "auto" if self.beta is None else repr(float(self.beta))
+        return f"beta={beta},mode={self.mode},lambda={self.lam}"
+
+
+def parse_mixup(spec: str) -> MixupSpec:
+    """Parse ``"none"``, ``"mcp"``, ``"beta=8"`` or ``"beta=8,mode=mixed-only,lambda=per-pair"``.
+    Unknown keys or values raise PrefDataError."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise PrefDataError("mixup: empty spec; use 'none' or e.g. 'beta=8'")
+    text = spec.strip().lower()
+    if text == "none":
+        return MixupSpec()
+    if text == "mcp":
+        return MixupSpec(enabled=True)
+    fields: dict = {}
+    for item in text.split(","):
+        key, sep, value = (s.strip() for s in item.partition("="))
+        if not sep or not value:
+            raise PrefDataError(f"mixup: expected key=value in {spec!r}, got {item!r}")
+        if key in fields:
+            raise PrefDataError(f"mixup: {key!r} given twice in {spec!r}")
+        if key == "beta":
+            if value == "auto":
+                fields["beta"] = None
+                continue
+            try:
+                fields["beta"] = float(value)
+            except ValueError:
+                raise PrefDataError(f"mixup: beta must be a number or 'auto', got {value!r}") from None
+        elif key == "mode":
+            fields["mode"] = value
+        elif key == "lambda":
+            fields["lam"] = value
+        else:
+            raise PrefDataError(f"mixup: unknown option {key!r} in {spec!r} (known: beta, mode, lambda)")
+    if "beta" not in fields:
+        raise PrefDataError(f"mixup: {spec!r} names no beta; use e.g. 'beta=8' or 'beta=auto'")
+    return MixupSpec(enabled=True, **fields)
+
+
+def draw_mixing(spec: MixupSpec, rng: np.random.Generator, steps: int, members: int,
+                batch: int) -> tuple[np.ndarray, np.ndarray]:
+    """The random parts of ``steps`` gradient steps at once, drawn in one fixed order.
+
+    Returns lam: (steps, members, 1) float32 for 'per-batch' or (steps, members, batch) for
+    'per-pair'; perm: (steps, members, batch) int64, a random shuffle of the batch positions.
+    """
+    n_lam = 1 if spec.lam == "per-batch" else batch
+    lam = rng.beta(spec.beta, spec.beta, size=(steps, members, n_lam)).astype(np.float32)
+    perm = rng.permuted(np.broadcast_to(np.arange(batch, dtype=np.int64), (steps, members, batch)), axis=-1)
+    return lam, perm
+
+
+def mix_pairs(x: torch.Tensor, y: torch.Tensor, lam: torch.Tensor,
+              perm: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 5-7 over a batch: x~_i = lam_i x_i + (1 - lam_i) x_perm(i), y~ likewise.
+
+    x: (..., B, 2, H, D) both segments' features; y: (..., B, 2) label distributions;
+    lam: (..., 1) or (..., B); perm: (..., B) int64 (leading dims shared, e.g. members).
+    Returns (x~, y~) of the shapes of x and y.
+    """
+    lead = perm.shape[:-1]
+    idx_x = perm.reshape(lead + (perm.shape[-1], 1, 1, 1)).expand(x.shape)
+    idx_y = perm.reshape(lead + (perm.shape[-1], 1)).expand(y.shape)
+    lx = lam.reshape(lam.shape + (1, 1, 1))
+    ly = lam.reshape(lam.shape + (1,))
+    x_mix = lx * x + (1 - lx) * torch.gather(x, len(lead), idx_x)
+    y_mix = ly * y + (1 - ly) * torch.gather(y, len(lead), idx_y)
+    return x_mix, y_mix

@@ -1,0 +1,292 @@
+"""The run folder: what a training run writes, how it resumes, and how a finished run is loaded.
+
+Layout of ``runs/NAME/``::
+
+    config.json              resolved config, mixup, schedule, dataset identity (path, sha256), versions, command
+    metrics.jsonl            one JSON line per epoch: train loss/acc, val loss/acc, val accuracy vs oracle labels
+    checkpoint.safetensors   weights, Adam state, batch-order state; generator states in its metadata
+    weights.safetensors      final weights (written when the run finishes)
+    summary.json             written last: the run is complete once it exists
+    INCOMPLETE               present while the run is unfinished (killed runs keep it)
+
+Every file is replaced atomically (temp file and rename), so a kill leaves the last good version.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import asdict
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, safe_open, save_file
+
+from prefdata.atomic import atomic_path
+from prefdata.errors import PrefDataError
+from reward_learning.losses import preference_prob, segment_logits
+from reward_learning.model import RewardEnsemble
+
+if TYPE_CHECKING:
+    from reward_learning.mixup import MixupSpec
+    from reward_learning.trainer import Plan, State, TrainConfig, Trainer
+
+CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.safetensors"
+WEIGHTS, SUMMARY, INCOMPLETE = "weights.safetensors", "summary.json", "INCOMPLETE"
+PREDICT_CHUNK = 65536
+"""Rows per forward pass in ``predict``: bounds memory whatever the input size."""
+
+
+def package_version() -> str:
+    from prefdata import __version__
+
+    return __version__
+
+
+def write_json(path: Path, obj) -> None:
+    with atomic_path(path, force=True) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def run_info(config: "TrainConfig", mixup: "MixupSpec", dataset: dict, plan: "Plan", n_train: int,
+             n_val: int) -> dict:
+    """The content of config.json."""
+    return {
+        "config": asdict(config),
+        "mixup": {"spec": mixup.to_spec(), **asdict(mixup)},
+        "schedule": {"kind": config.schedule, "epochs": config.epochs, "steps_per_epoch": plan.steps_per_epoch,
+                     "total_steps": plan.total_steps, "planned_epochs": plan.epochs,
+                     "early_stop_acc": config.early_stop_acc if config.schedule == "pebble" else None,
+                     "rule": ("epochs of per-member permutations, early stop on training accuracy"
+                              if config.schedule == "pebble" else "ceil(epochs * n_train / batch) iterations")},
+        "split": {"n_train": n_train, "n_val": n_val, "val_fraction": config.val_fraction},
+        "model": {"in_dim": dataset["obs_dim"] + dataset["act_dim"], "hidden": config.hidden,
+                  "layers": config.layers, "members": config.members, "activation": "leaky_relu(0.01)",
+                  "output": "tanh", "loss": "soft cross-entropy of Bradley-Terry segment sums"},
+        "dataset": dataset,
+        "package_version": package_version(),
+        "torch_version": torch.__version__,
+        "command": config.command,
+    }
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise PrefDataError(f"{path}: unreadable ({e})") from None
+
+
+def _check_same_run(out: Path, old: dict, new: dict) -> None:
+    d_old, d_new = old.get("dataset", {}), new["dataset"]
+    if (d_old.get("obs_dim"), d_old.get("act_dim")) != (d_new["obs_dim"], d_new["act_dim"]):
+        raise PrefDataError(
+            f"{out} was trained with obs_dim={d_old.get('obs_dim')}, act_dim={d_old.get('act_dim')}; "
+            f"the dataset {d_new['path']} has obs_dim={d_new['obs_dim']}, act_dim={d_new['act_dim']}")
+    if d_old.get("sha256") != d_new["sha256"]:
+        raise PrefDataError(f"{out} was trained on another dataset ({d_old.get('path')}, sha256 "
+                            f"{str(d_old.get('sha256'))[:12]}...); refusing to resume it on {d_new['path']}")
+    c_old, c_new = dict(old.get("config", {})), dict(new["config"])
+    c_old.pop("command", None)
+    c_new.pop("command", None)
+    diff = sorted(k for k in set(c_old) | set(c_new) if c_old.get(k) != c_new.get(k))
+    if diff:
+        raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); "
+                            "resume with the same options or use another --out")
+
+
+def prepare_folder(out: Path, info: dict, resume: bool, force: bool) -> str:
+    """Create or reopen the run folder. Returns 'fresh', 'resume' (a checkpoint or the folder of a
+    run killed before its first epoch ended) or 'done' (a finished run, left untouched)."""
+    if out.exists() and not out.is_dir():
+        raise PrefDataError(f"{out} exists and is not a folder")
+    if out.exists() and any(out.iterdir()):
+        if resume:
+            if not (out / CONFIG).exists():
+                raise PrefDataError(f"{out} is not a run folder (no {CONFIG}); nothing to resume")
+            _check_same_run(out, _read_json(out / CONFIG), info)
+            if (out / SUMMARY).exists():
+                return "done"
+            if not (out / CHECKPOINT).exists():
+                (out / METRICS).write_text("")
+            return "resume"
+        if not force:
+            raise PrefDataError(f"{out} already exists; pass --resume to continue it or --force to replace it")
+        if not (out / CONFIG).exists():
+            raise PrefDataError(f"{out} is not a run folder (no {CONFIG}); refusing to delete it with --force")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / INCOMPLETE).write_text("training has not finished; `reward-train ... --resume` continues it\n")
+    write_json(out / CONFIG, info)
+    (out / METRICS).write_text("")
+    return "fresh"
+
+
+def append_metrics(out: Path, metrics: dict) -> None:
+    with open(out / METRICS, "a") as f:
+        f.write(json.dumps(metrics) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def has_checkpoint(out: Path) -> bool:
+    return (out / CHECKPOINT).exists()
+
+
+def _cpu(t: torch.Tensor) -> torch.Tensor:
+    return t.detach().to("cpu").contiguous()
+
+
+def save_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[str, np.random.Generator]) -> None:
+    """Everything needed to continue at the next epoch boundary, in one atomically replaced file."""
+    tensors = {f"model.{k}": _cpu(v) for k, v in trainer.model.state_dict().items()}
+    opt = trainer.optimizer.state_dict()
+    steps = {}
+    for i, s in opt["state"].items():
+        tensors[f"adam.{i}.exp_avg"] = _cpu(s["exp_avg"])
+        tensors[f"adam.{i}.exp_avg_sq"] = _cpu(s["exp_avg_sq"])
+        steps[str(i)] = float(s["step"])
+    tensors["order.current"] = torch.from_numpy(np.ascontiguousarray(trainer.order.current))
+    meta = {
+        "state": json.dumps(asdict(state) | {"rng": {}}),
+        "rng": json.dumps({k: g.bit_generator.state for k, g in rngs.items()}),
+        "adam_groups": json.dumps(opt["param_groups"]),
+        "adam_steps": json.dumps(steps),
+        "in_dim": str(trainer.model.in_dim),
+    }
+    with atomic_path(out / CHECKPOINT, force=True) as tmp:
+        save_file(tensors, str(tmp), metadata=meta)
+
+
+def restore_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[str, np.random.Generator]) -> None:
+    """Load a checkpoint into a freshly built trainer; cut metrics.jsonl back to its epochs."""
+    path = out / CHECKPOINT
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata()
+        tensors = load_file(str(path))
+    except Exception as e:  # safetensors raises its own error types on damaged files
+        raise PrefDataError(f"{path}: unreadable checkpoint ({e}); start again without --resume") from None
+    model = trainer.model
+    if int(meta.get("in_dim", -1)) != model.in_dim:
+        raise PrefDataError(f"{path}: checkpoint input size {meta.get('in_dim')} does not match the dataset's "
+                            f"obs_dim + act_dim = {model.in_dim}")
+    weights = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    own = model.state_dict()
+    if set(weights) != set(own) or any(weights[k].shape != own[k].shape for k in own):
+        raise PrefDataError(f"{path}: checkpoint weight shapes do not match this run's model")
+    device = next(model.parameters()).device
+    model.load_state_dict({k: v.to(device) for k, v in weights.items()})
+    steps = json.loads(meta["adam_steps"])
+    opt_state = {int(i): {"step": torch.tensor(steps[i], dtype=torch.float32),
+                          "exp_avg": tensors[f"adam.{i}.exp_avg"].to(device),
+                          "exp_avg_sq": tensors[f"adam.{i}.exp_avg_sq"].to(device)} for i in steps}
+    trainer.optimizer.load_state_dict({"state": opt_state, "param_groups": json.loads(meta["adam_groups"])})
+    trainer.order.current = tensors["order.current"].numpy().copy()
+    saved = json.loads(meta["state"])
+    state.epoch, state.step = int(saved["epoch"]), int(saved["step"])
+    state.stopped, state.last_metrics = saved["stopped"], saved["last_metrics"]
+    for name, s in json.loads(meta["rng"]).items():
+        rngs[name].bit_generator.state = s
+    lines = (out / METRICS).read_text().splitlines()[:state.epoch]
+    (out / METRICS).write_text("".join(line + "\n" for line in lines))
+
+
+def finish(out: Path, model: RewardEnsemble, state: "State", seconds: float) -> None:
+    """Final weights, then summary.json (the completion mark), then drop the INCOMPLETE marker."""
+    meta = {"format": "reward_learning.RewardEnsemble", "in_dim": str(model.in_dim), "hidden": str(model.hidden),
+            "layers": str(model.layers), "members": str(model.members)}
+    with atomic_path(out / WEIGHTS, force=True) as tmp:
+        save_file({k: _cpu(v) for k, v in model.state_dict().items()}, str(tmp), metadata=meta)
+    write_json(out / SUMMARY, {"done": True, "epochs": state.epoch, "steps": state.step, "stopped": state.stopped,
+                               "final": state.last_metrics, "train_seconds": round(seconds, 3)})
+    (out / INCOMPLETE).unlink(missing_ok=True)
+
+
+class RewardModel:
+    """A trained ensemble, for inference (numpy in, numpy out).
+
+    Attributes: ``obs_dim``, ``act_dim``, ``members``, ``config`` (the resolved training config),
+    ``dataset`` (path and sha256 of the training data, dims, domain), ``info`` (all of config.json),
+    ``summary`` (summary.json).
+    """
+
+    def __init__(self, run_dir: Path, info: dict, summary: dict, model: RewardEnsemble):
+        self.run_dir, self.info, self.summary, self.model = run_dir, info, summary, model
+        self.config: dict = info["config"]
+        self.dataset: dict = info["dataset"]
+        self.obs_dim: int = int(self.dataset["obs_dim"])
+        self.act_dim: int = int(self.dataset["act_dim"])
+        self.members: int = model.members
+
+    def __repr__(self) -> str:
+        return (f"RewardModel({str(self.run_dir)!r}, members={self.members}, obs_dim={self.obs_dim}, "
+                f"act_dim={self.act_dim}, mixup={self.info['mixup']['spec']!r})")
+
+    def _inputs(self, obs, act) -> tuple[np.ndarray, tuple[int, ...]]:
+        obs = np.asarray(obs, dtype=np.float32)
+        act = np.asarray(act, dtype=np.float32)
+        if obs.ndim < 1 or obs.shape[-1] != self.obs_dim or act.ndim < 1 or act.shape[-1] != self.act_dim:
+            raise PrefDataError(f"predict: expected obs (..., {self.obs_dim}) and act (..., {self.act_dim}), "
+                                f"got {obs.shape} and {act.shape}")
+        if obs.shape[:-1] != act.shape[:-1]:
+            raise PrefDataError(f"predict: obs {obs.shape} and act {act.shape} differ in their leading dims")
+        if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(act))):
+            raise PrefDataError("predict: obs or act contains NaN or infinite values")
+        lead = obs.shape[:-1]
+        return np.concatenate([obs.reshape(-1, self.obs_dim), act.reshape(-1, self.act_dim)], axis=1), lead
+
+    @torch.no_grad()
+    def predict_members(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """Every member's per-step reward. obs: (..., obs_dim), act: (..., act_dim) -> (M, ...) float32."""
+        x, lead = self._inputs(obs, act)
+        out = np.empty((self.members, len(x)), dtype=np.float32)
+        for a in range(0, len(x), PREDICT_CHUNK):
+            out[:, a:a + PREDICT_CHUNK] = self.model.all_members(torch.from_numpy(x[a:a + PREDICT_CHUNK])).numpy()
+        return out.reshape((self.members,) + lead)
+
+    def predict(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """Ensemble-mean per-step reward. obs: (..., obs_dim), act: (..., act_dim) -> (...) float32."""
+        return self.predict_members(obs, act).mean(axis=0)
+
+    def preference_prob_members(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray,
+                                act1: np.ndarray) -> np.ndarray:
+        """Each member's P(second segment preferred). obs0, obs1: (N, H, obs_dim); act0, act1:
+        (N, H, act_dim) -> (M, N) float32."""
+        shapes = [np.shape(a) for a in (obs0, act0, obs1, act1)]
+        if any(len(s) != 3 for s in shapes) or shapes[0][:2] != shapes[2][:2] or shapes[1][:2] != shapes[3][:2]:
+            raise PrefDataError(f"preference_prob: expected four (N, H, dim) arrays of equal N and H, got {shapes}")
+        r0 = torch.from_numpy(self.predict_members(obs0, act0))  # (M, N, H)
+        r1 = torch.from_numpy(self.predict_members(obs1, act1))
+        logits = torch.stack([segment_logits(r0), segment_logits(r1)], dim=-1)
+        return preference_prob(logits).numpy()
+
+    def preference_prob(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray, act1: np.ndarray) -> np.ndarray:
+        """Ensemble-mean P(second segment preferred) (mean of the members' probabilities). Each
+        input (N, H, dim) -> (N,) float32."""
+        return self.preference_prob_members(obs0, act0, obs1, act1).mean(axis=0)
+
+
+def load(run_dir: str | os.PathLike) -> RewardModel:
+    """Open a finished run folder for inference (CPU)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise PrefDataError(f"{run_dir}: no such run folder")
+    if not (run_dir / CONFIG).exists():
+        raise PrefDataError(f"{run_dir}: not a run folder (no {CONFIG})")
+    if not (run_dir / SUMMARY).exists() or not (run_dir / WEIGHTS).exists():
+        raise PrefDataError(f"{run_dir}: the run has not finished (no {SUMMARY}); resume it with --resume")
+    info = _read_json(run_dir / CONFIG)
+    summary = _read_json(run_dir / SUMMARY)
+    m = info["model"]
+    model = RewardEnsemble(int(m["in_dim"]), int(m["hidden"]), int(m["layers"]), int(m["members"]))
+    try:
+        weights = load_file(str(run_dir / WEIGHTS))
+        model.load_state_dict(weights)
+    except Exception as e:  # a damaged or foreign weights file: safetensors / torch error types vary
+        raise PrefDataError(f"{run_dir / WEIGHTS}: cannot load the weights ({e})") from None
+    model.eval()
+    return RewardModel(run_dir, info, summary, model)

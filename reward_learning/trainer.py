@@ -1,0 +1,369 @@
+"""Training a reward ensemble on a preference dataset: PEBBLE's update, optionally with MCP mixup.
+
+One gradient step (paper Eq. 2 and 8): each member m takes its own batch of pairs, gathers both
+segments' steps, sums its per-step rewards into Bradley-Terry logits and takes the soft
+cross-entropy against the label distributions; with mixup, the member's batch is mixed with a
+shuffle of itself (mixup.py) and the loss is the mean over the original and mixed pairs (the
+official code's concatenation), or over the mixed pairs alone. The members' losses are summed and
+one Adam step updates every member.
+
+Random streams (spawned from the seed in this fixed order): validation split, initial weights,
+batch order, mixup draws. PEBBLE and MCP runs of one seed thus share split, init and batch order.
+Everything random in an epoch is drawn at its start, so a checkpoint at an epoch boundary (weights,
+Adam state, generator states) resumes to exactly the uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import torch
+
+from prefdata.errors import PrefDataError
+from prefdata.format import file_hash
+from prefdata.format import load as load_dataset
+from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, read_pairs, split_validation
+from reward_learning.losses import correct_and_counted, preference_prob, segment_logits, soft_cross_entropy
+from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
+from reward_learning.model import RewardEnsemble
+from reward_learning import run as runs
+
+SCHEDULES = ("pebble", "mcp")
+VAL_CHUNK = 512
+"""Validation pairs per forward pass: bounds memory on large validation sets."""
+
+
+@dataclass
+class TrainConfig:
+    """Everything that defines a reward-model training run (``reward-train --help``)."""
+
+    hidden: int = 256
+    """Units per hidden layer (paper: 256)."""
+    layers: int = 3
+    """Hidden layers per member (paper: 3)."""
+    members: int = 3
+    """Ensemble members (paper: 3); each sees its own permutation of the pairs."""
+    lr: float = 3e-4
+    """Adam learning rate, one optimiser over all members (paper: 3e-4)."""
+    batch: int = 128
+    """Pairs per member per gradient step (paper: 128)."""
+    epochs: int = 50
+    """'pebble': the most epochs (PEBBLE's reward_update); 'mcp': iterations = ceil(epochs * n_train / batch)."""
+    schedule: str = "pebble"
+    """'pebble' (epochs, early stop once the epoch's training accuracy exceeds early_stop_acc) or
+    'mcp' (a fixed number of iterations in full batches, no early stop)."""
+    early_stop_acc: float = 0.97
+    """Training accuracy above which the 'pebble' schedule stops (PEBBLE: 0.97)."""
+    mixup: str = "none"
+    """'none' (PEBBLE) or an MCP spec such as 'beta=8' or 'beta=0.5,mode=mixed-only,lambda=per-pair'
+    (see reward_learning.mixup); beta=auto takes 8 for DMControl, 0.5 for Meta-world."""
+    seed: int = 0
+    """Master seed: same seed, data, threads and machine give identical weights."""
+    threads: int = 1
+    """PyTorch intra-op threads (1 measured best on shared 2-core machines: docs/reward_learning.md)."""
+    device: str = "cpu"
+    """'cpu' or 'cuda' (pool, pairs and all random draws of an epoch live on the device)."""
+    val_fraction: float = 0.1
+    """Fraction of the distinct segment pairs held out for validation (0: none)."""
+    val_max_pairs: int = 10000
+    """Cap on held-out pairs, so that validating a huge dataset each epoch stays cheap."""
+    annotators: str = "all"
+    """Which labels train: 'all' rows, one annotator (name or id), or 'majority' per segment pair."""
+    max_steps: int | None = None
+    """Stop after this many gradient steps in all (benchmarks, smoke runs); None: the schedule decides."""
+    command: str = ""
+    """The command line, recorded in config.json."""
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "layers", "members", "batch", "epochs", "threads", "val_max_pairs"):
+            if int(getattr(self, name)) < 1:
+                raise PrefDataError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise PrefDataError(f"lr must be > 0, got {self.lr}")
+        if self.schedule not in SCHEDULES:
+            raise PrefDataError(f"schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
+        if not (0.0 <= self.val_fraction < 1.0):
+            raise PrefDataError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
+        if self.seed < 0:
+            raise PrefDataError(f"seed must be >= 0, got {self.seed}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise PrefDataError(f"max_steps must be >= 1, got {self.max_steps}")
+        if self.device != "cpu" and not self.device.startswith("cuda"):
+            raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+        parse_mixup(self.mixup)
+
+    def identity(self) -> dict:
+        """The fields that define the result (all but the command line)."""
+        d = asdict(self)
+        d.pop("command")
+        return d
+
+
+@dataclass
+class Plan:
+    """How many steps each epoch takes."""
+
+    n_train: int
+    steps_per_epoch: int
+    total_steps: int
+    """'mcp': the fixed iteration count; 'pebble': epochs * steps_per_epoch, the most it may take."""
+    epochs: int
+
+    def steps_in(self, epoch: int) -> int:
+        return min(self.steps_per_epoch, self.total_steps - epoch * self.steps_per_epoch)
+
+
+def make_plan(config: TrainConfig, n_train: int) -> Plan:
+    spe = math.ceil(n_train / config.batch)
+    if config.schedule == "pebble":
+        total = config.epochs * spe
+    else:
+        total = math.ceil(config.epochs * n_train / config.batch)
+    if config.max_steps is not None:
+        total = min(total, config.max_steps)
+    return Plan(n_train=n_train, steps_per_epoch=spe, total_steps=total, epochs=math.ceil(total / spe))
+
+
+@dataclass
+class State:
+    """Where a run stands; saved in the checkpoint beside tensors and generator states."""
+
+    epoch: int = 0
+    step: int = 0
+    stopped: str = ""
+    last_metrics: dict = field(default_factory=dict)
+
+
+@contextlib.contextmanager
+def torch_settings(threads: int, device: torch.device) -> Iterator[None]:
+    """Thread count and deterministic algorithms for the run, restored afterwards."""
+    old_threads, old_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    if device.type == "cuda":
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old_threads)
+        torch.use_deterministic_algorithms(old_det)
+
+
+def resolve_device(name: str) -> torch.device:
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise PrefDataError("device 'cuda' requested but no CUDA GPU is available to PyTorch here")
+    return device
+
+
+class Trainer:
+    """One run's training loop over prepared pairs (the part ``train`` drives)."""
+
+    def __init__(self, config: TrainConfig, mixup: MixupSpec, gather: SegmentGather, train: LabelledPairs,
+                 val: LabelledPairs, model: RewardEnsemble, device: torch.device):
+        self.config, self.mixup, self.gather, self.model, self.device = config, mixup, gather, model, device
+        self.batched = device.type == "cuda"
+        self.train_start = torch.from_numpy(train.start).to(device)
+        self.train_label = torch.from_numpy(train.label).to(device)
+        self.val = val
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+        self.order = BatchOrder(len(train), config.members, config.batch, config.schedule == "mcp")
+        self.plan = make_plan(config, len(train))
+
+    # -- one step
+    def _member_loss(self, x: torch.Tensor, y: torch.Tensor, lam: torch.Tensor | None, perm: torch.Tensor | None,
+                     forward) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """x: (..., b, 2, H, D), y: (..., b, 2) -> loss (...), correct (...), counted (...)."""
+        b = y.shape[-2]
+        if lam is not None:
+            x_mix, y_mix = mix_pairs(x, y, lam, perm)
+            if self.mixup.mode == "both":
+                x_in, y_in = torch.cat([x, x_mix], dim=-4), torch.cat([y, y_mix], dim=-2)
+            else:
+                x_in, y_in = x_mix, y_mix
+        else:
+            x_in, y_in = x, y
+        lead = x_in.shape[:-4]
+        r = forward(x_in.reshape(lead + (-1, x_in.shape[-1]))).reshape(x_in.shape[:-1])
+        logits = segment_logits(r)
+        loss = soft_cross_entropy(logits, y_in)
+        if lam is not None and self.mixup.mode == "mixed-only":
+            with torch.no_grad():
+                r0 = forward(x.reshape(lead + (-1, x.shape[-1]))).reshape(x.shape[:-1])
+                own = segment_logits(r0)
+        else:
+            own = logits[..., :b, :].detach()
+        correct, counted = correct_and_counted(own, y)
+        return loss, correct, counted
+
+    def step(self, idx: torch.Tensor, lam: torch.Tensor | None, perm: torch.Tensor | None) -> torch.Tensor:
+        """One Adam step. idx: (M, b) pair indices; lam: (M, 1 or b), perm: (M, b) or None.
+        Returns (3,) tensor: summed member loss, correct, counted (no host sync)."""
+        start = self.train_start[idx]  # (M, b, 2)
+        y = self.train_label[idx]  # (M, b, 2)
+        if self.batched:
+            loss, correct, counted = self._member_loss(self.gather(start), y, lam, perm, self.model)
+            loss = loss.sum()
+            loss.backward()
+            stats = torch.stack([loss.detach(), correct.sum(), counted.sum()])
+        else:
+            stats = torch.zeros(3)
+            for m in range(self.config.members):
+                loss_m, correct, counted = self._member_loss(
+                    self.gather(start[m]), y[m], None if lam is None else lam[m],
+                    None if perm is None else perm[m], lambda x, m=m: self.model.member(m, x))
+                loss_m.backward()
+                stats += torch.stack([loss_m.detach(), correct, counted])
+        self.optimizer.step()
+        self.optimizer.zero_grad(set_to_none=True)
+        return stats
+
+    # -- one epoch
+    def epoch(self, epoch: int, rngs: dict[str, np.random.Generator], first_step: int,
+              bar) -> tuple[dict, int]:
+        """Train one epoch (or what is left of the step budget). Returns (metrics, steps taken)."""
+        cfg, plan = self.config, self.plan
+        steps = plan.steps_in(epoch)
+        order = torch.from_numpy(self.order.epoch(plan.steps_per_epoch, rngs["order"])).to(self.device)
+        sizes = [min(cfg.batch, order.shape[1] - k * cfg.batch) for k in range(plan.steps_per_epoch)]
+        mixing = self._draw_mixing(sizes, rngs["mixup"]) if self.mixup.enabled else None
+        stats = torch.zeros(3, device=self.device)
+        steps = min(steps, plan.total_steps - first_step)
+        for k in range(steps):
+            idx = order[:, k * cfg.batch:k * cfg.batch + sizes[k]]
+            lam, perm = (None, None) if mixing is None else mixing[k]
+            stats += self.step(idx, lam, perm).to(self.device)
+            if bar is not None:
+                bar.update(1)
+        loss, correct, counted = stats.tolist()
+        metrics = {"epoch": epoch + 1, "step": first_step + steps,
+                   "train_loss": loss / max(steps, 1) / cfg.members,
+                   "train_acc": correct / counted if counted else None}
+        metrics.update(self.validate())
+        return metrics, steps
+
+    def _draw_mixing(self, sizes: list[int], rng: np.random.Generator) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """All of an epoch's lambdas and shuffles, moved to the device at once: full batches in one
+        draw, a short last batch (pebble schedule) in a second."""
+        full = sum(1 for s in sizes if s == self.config.batch)
+        out = []
+        for count, size in ((full, self.config.batch), (len(sizes) - full, sizes[-1])):
+            if count:
+                lam, perm = draw_mixing(self.mixup, rng, count, self.config.members, size)
+                lam_t, perm_t = torch.from_numpy(lam).to(self.device), torch.from_numpy(perm).to(self.device)
+                out.extend((lam_t[k], perm_t[k]) for k in range(count))
+        return out
+
+    # -- validation
+    @torch.no_grad()
+    def member_logits(self, start: np.ndarray) -> torch.Tensor:
+        """Every member's logits on pairs. start: (N, 2) -> (M, N, 2)."""
+        chunks = []
+        for a in range(0, len(start), VAL_CHUNK):
+            x = self.gather(torch.from_numpy(start[a:a + VAL_CHUNK]).to(self.device))  # (c, 2, H, D)
+            rows = x.reshape(-1, x.shape[-1])
+            if self.batched:
+                r = self.model(rows.expand(self.config.members, *rows.shape))
+            else:
+                r = self.model.all_members(rows)
+            chunks.append(segment_logits(r.reshape((self.config.members,) + x.shape[:-1])))
+        return torch.cat(chunks, dim=1)
+
+    def validate(self) -> dict:
+        if len(self.val) == 0:
+            return {"val_loss": None, "val_acc": None, "val_oracle_acc": None}
+        logits = self.member_logits(self.val.start)
+        label = torch.from_numpy(self.val.label).to(self.device)
+        oracle = torch.from_numpy(self.val.oracle).to(self.device)
+        loss = soft_cross_entropy(logits, label).mean()
+        p = preference_prob(logits).mean(0)  # ensemble-mean P(second preferred), (N,)
+        mean_logits = torch.stack([torch.zeros_like(p), torch.logit(p.clamp(1e-7, 1 - 1e-7))], dim=-1)
+        out = {"val_loss": float(loss)}
+        for name, target in (("val_acc", label), ("val_oracle_acc", oracle)):
+            correct, counted = correct_and_counted(mean_logits, target)
+            out[name] = float(correct / counted) if counted > 0 else None
+        return out
+
+
+def _streams(seed: int) -> dict[str, np.random.Generator]:
+    names = ("split", "init", "order", "mixup")
+    return {n: np.random.default_rng(s) for n, s in zip(names, np.random.SeedSequence(seed).spawn(len(names)))}
+
+
+def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | os.PathLike, resume: bool = False,
+          progress: bool = False, force: bool = False) -> Path:
+    """Train a reward ensemble on a dataset and write the run folder ``out_dir``; return its path.
+
+    ``resume``: continue a killed run from its last epoch checkpoint (the result equals the
+    uninterrupted run's); a finished run is returned as is. ``force``: replace an existing folder.
+    Until ``summary.json`` exists the folder is incomplete, and ``load`` refuses it.
+    """
+    out = Path(out_dir)
+    mixup_spec = parse_mixup(config.mixup)
+    device = resolve_device(config.device)
+    with load_dataset(dataset_path) as ds:
+        sha = file_hash(ds.path)
+        mixup = mixup_spec.resolve(str(ds.attrs.get("domain", "")))
+        pairs = read_pairs(ds, config.annotators)
+        rngs = _streams(config.seed)
+        train_pairs, val_pairs = split_validation(pairs, config.val_fraction, config.val_max_pairs, rngs["split"])
+        pool = ds.pool
+        dataset_info = {"path": str(ds.path.resolve()), "sha256": sha, "n_pairs": len(ds),
+                        "obs_dim": ds.obs_dim, "act_dim": ds.act_dim, "segment_length": ds.segment_length,
+                        "domain": ds.attrs.get("domain"), "env_id": ds.attrs.get("env_id"),
+                        "teacher": ds.attrs.get("teacher")}
+        H = ds.segment_length
+    plan = make_plan(config, len(train_pairs))
+    info = runs.run_info(config, mixup, dataset_info, plan, len(train_pairs), len(val_pairs))
+    if runs.prepare_folder(out, info, resume=resume, force=force) == "done":
+        return out
+    with torch_settings(config.threads, device):
+        gen = torch.Generator().manual_seed(int(rngs["init"].integers(2**63)))
+        model = RewardEnsemble(ds.obs_dim + ds.act_dim, config.hidden, config.layers, config.members)
+        model.reset_parameters(gen)
+        model.to(device)
+        gather = SegmentGather(pool.obs, pool.act, H, device)
+        del pool
+        trainer = Trainer(config, mixup, gather, train_pairs, val_pairs, model, device)
+        state = State()
+        if runs.has_checkpoint(out):
+            runs.restore_checkpoint(out, trainer, state, rngs)
+        seconds = _run_epochs(trainer, state, rngs, out, progress)
+        runs.finish(out, model, state, seconds)
+    return out
+
+
+def _run_epochs(trainer: Trainer, state: State, rngs: dict, out: Path, progress: bool) -> float:
+    """Epochs until the schedule ends; metrics and a checkpoint after each. Returns seconds spent."""
+    from tqdm import tqdm
+
+    plan, cfg = trainer.plan, trainer.config
+    bar = tqdm(total=plan.total_steps, initial=state.step, desc="reward-train", unit="step",
+               disable=not progress, leave=False)
+    started = time.perf_counter()
+    try:
+        while not state.stopped and state.step < plan.total_steps:
+            metrics, taken = trainer.epoch(state.epoch, rngs, state.step, bar)
+            state.epoch += 1
+            state.step += taken
+            metrics["seconds"] = round(time.perf_counter() - started, 3)
+            state.last_metrics = metrics
+            if cfg.schedule == "pebble" and metrics["train_acc"] is not None \
+                    and metrics["train_acc"] > cfg.early_stop_acc:
+                state.stopped = f"early stop: training accuracy {metrics['train_acc']:.4f} > {cfg.early_stop_acc}"
+            elif state.step >= plan.total_steps:
+                state.stopped = f"step budget reached ({plan.total_steps} steps)"
+            runs.append_metrics(out, metrics)
+            runs.save_checkpoint(out, trainer, state, rngs)
+            if state.stopped:
+                break
+    finally:
+        bar.close()
+    return time.perf_counter() - started
