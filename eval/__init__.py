@@ -1,0 +1,1 @@
+"""eval: evaluation of learned rewards, and online PEBBLE fine-tuning (``eval.pebble``)."""

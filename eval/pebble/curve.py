@@ -1,0 +1,102 @@
+"""Learning curves of online runs: one CSV row per evaluation, and a PNG of true return (DMControl)
+or success rate (Meta-world) against environment steps."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Sequence
+
+from prefdata.atomic import atomic_path
+from prefdata.errors import PrefDataError
+
+
+@dataclass
+class CurvePoint:
+    """One evaluation of the agent."""
+
+    step: int
+    """Environment steps taken so far."""
+    episodes: int
+    """Training episodes started so far."""
+    queries: int
+    """Teacher queries asked so far (the feedback budget spent)."""
+    labels: int
+    """Answered queries (queries minus skipped)."""
+    eval_return: float
+    """Mean true return of the evaluation episodes (deterministic policy)."""
+    eval_return_std: float
+    """Their standard deviation."""
+    eval_success: float
+    """Fraction of evaluation episodes that succeeded at any step (Meta-world); NaN elsewhere."""
+    eval_learned_return: float
+    """Mean return of the same episodes under the learned reward the agent trains on (NaN for the
+    true-reward baseline)."""
+    train_return: float
+    """Mean true return of the last 10 finished training episodes (NaN before the first)."""
+    wall_s: float
+    """Seconds of wall time the run has taken so far (summed over resumed parts)."""
+
+
+COLUMNS = [f.name for f in fields(CurvePoint)]
+
+
+def write_curve(path: str | os.PathLike, points: Sequence[CurvePoint]) -> Path:
+    """The whole curve, atomically (replacing the previous file: the curve only grows)."""
+    with atomic_path(path, force=True) as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=COLUMNS)
+            w.writeheader()
+            for p in points:
+                w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in asdict(p).items()})
+    return Path(path)
+
+
+def read_curve(path: str | os.PathLike) -> list[CurvePoint]:
+    path = Path(path)
+    if not path.is_file():
+        raise PrefDataError(f"{path}: no learning curve there")
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames != COLUMNS:
+            raise PrefDataError(f"{path}: not a learning curve of pebble-finetune (columns {reader.fieldnames})")
+        out = []
+        for row in reader:
+            out.append(CurvePoint(**{f.name: (int(row[f.name]) if f.type in (int, "int") else float(row[f.name]))
+                                     for f in fields(CurvePoint)}))
+    return out
+
+
+def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.PathLike,
+                title: str = "", force: bool = True) -> Path:
+    """One line per (name, curve). The y-axis is the success rate when every curve has one (Meta-world),
+    else the true return; a shaded band shows +- one std of the evaluation episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    success = all(p and all(not math.isnan(q.eval_success) for q in p) for _, p in runs)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, points in runs:
+        x = [p.step for p in points]
+        if success:
+            ax.plot(x, [p.eval_success for p in points], marker="o", ms=3, label=name)
+        else:
+            y = [p.eval_return for p in points]
+            s = [p.eval_return_std for p in points]
+            ax.plot(x, y, marker="o", ms=3, label=name)
+            ax.fill_between(x, [a - b for a, b in zip(y, s)], [a + b for a, b in zip(y, s)], alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("success rate" if success else "true return (evaluation)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    with atomic_path(out, force=force) as tmp:
+        fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
+    return Path(out)

@@ -1,0 +1,613 @@
+"""``pebble-finetune``: online preference-based RL (PEBBLE, optionally with MCP), from an offline
+reward run or from scratch.
+
+The agent (``prefdata.sac``) learns ONLY from the learned reward, the ensemble mean of
+``eval.pebble.reward_update.LearnedReward``; the simulator's true reward and Meta-world's success
+are stored beside each transition, shown to the simulated teacher and measured at evaluations.
+
+Schedule (B-Pref's ``train_PEBBLE.py``), steps counted from 0:
+1. ``seed_steps`` uniform-random actions, no updates;
+2. from scratch only: unsupervised pre-training until ``seed_steps + unsup_steps``, SAC on the k-NN
+   state-entropy reward (``eval.pebble.entropy``);
+3. feedback sessions, the first at ``seed_steps + unsup_steps`` from scratch or at ``seed_steps +
+   interval`` from a reward run, then every ``interval`` steps while the ``feedback`` budget of
+   queries lasts: ``queries`` pairs from the recent episodes (``eval.pebble.feedback``), a reward
+   update on all labels so far, a relabelling of the whole replay buffer; after the first session
+   the critics are reset and ``reset_updates`` extra SAC updates follow, as PEBBLE does;
+4. one SAC update per step on the learned reward. ``baseline='sac'`` instead trains on the true
+   reward with the same settings, without sessions.
+
+Every ``eval_every`` steps (and at the end) the deterministic policy is evaluated on
+``eval_episodes`` episodes (the same simulator seeds every time). Random streams are spawned from
+the seed: actions, replay sampling, queries, teacher, reward training, reward init, random-policy
+evaluation. Checkpoints are written at episode boundaries only and every episode's simulator seed
+is a function of (seed, episode), so a killed and resumed run continues as the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from prefdata.atomic import atomic_path
+from prefdata.episodes import Episode, EpisodeSet
+from prefdata.errors import PrefDataError
+from prefdata.teachers import Annotator, parse_teacher
+from reward_learning.mixup import parse_mixup
+from reward_learning.trainer import TrainConfig
+
+from eval.pebble.curve import CurvePoint, plot_curves, write_curve
+from eval.pebble.entropy import StateEntropyReward
+from eval.pebble.feedback import QUERY_METHODS, run_session
+from eval.pebble.online_labels import LabelStore
+from eval.pebble.replay import OnlineBuffer
+from eval.pebble.reward_update import LearnedReward
+
+CHECKPOINT_VERSION = 1
+CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, SUMMARY, LOG = (
+    "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.pt", "summary.json", "log.txt")
+MEAN_RETURN_SOURCE = "mean true return of the agent's last 10 finished training episodes"
+_MAY_CHANGE = {"steps", "pause_after", "checkpoint_every", "command"}
+"""Settings a resumed run may change: when to stop or save, not what is learned."""
+
+
+@dataclass
+class FinetuneConfig:
+    """One online run (``pebble-finetune --help``). Defaults are the CPU-sized preset 'cpu';
+    ``preset('paper', env)`` gives the paper's settings (appendix C, Tables 1 and 2)."""
+
+    env: str = "walker"
+    """Task: a short name or full id of prefdata.envs (walker, cheetah, quadruped, door-open, ...)."""
+    reward: str | None = None
+    """A finished reward-train run folder to start from; None: from scratch, with PEBBLE's
+    unsupervised pre-training and a fresh ensemble."""
+    baseline: str = "none"
+    """'none' (train on the learned reward) or 'sac' (train on the TRUE reward, same settings, no feedback)."""
+    teacher: str = "mistake"
+    """B-Pref teacher spec (prefdata.teachers): oracle, mistake, equal, skip, myopic, stochastic, key=value."""
+    feedback: int = 100
+    """Total queries the teacher may be asked (skipped ones count: the teacher was asked)."""
+    queries: int = 20
+    """Queries per feedback session (the last session takes what is left of the budget)."""
+    interval: int = 5000
+    """Environment steps between feedback sessions."""
+    steps: int = 30000
+    """Environment steps in total."""
+    seed_steps: int = 1000
+    """Uniform-random actions before any update (PEBBLE: 1000)."""
+    unsup_steps: int = 4000
+    """Unsupervised pre-training steps after the random ones, from scratch only (PEBBLE: 9000)."""
+    mixup: str = "none"
+    """Reward update: 'none' (PEBBLE) or an MCP spec, e.g. 'beta=8' (DMControl) or 'beta=0.5' (Meta-world)."""
+    reward_schedule: str | None = None
+    """'pebble' (up to reward_epochs epochs, early stop at 0.97 training accuracy) or 'mcp'
+    (ceil(reward_epochs * n / batch) steps); None: 'pebble' without mixup, 'mcp' with it (as MCP's code)."""
+    reward_epochs: int = 50
+    """PEBBLE's reward_update: epochs per session (see reward_schedule)."""
+    reward_hidden: int = 256
+    """Hidden units of a fresh ensemble (from scratch); a reward run keeps its own architecture."""
+    reward_layers: int = 3
+    """Hidden layers of a fresh ensemble."""
+    reward_members: int = 3
+    """Members of a fresh ensemble."""
+    offline_labels: str = "drop"
+    """With a reward run: 'drop' fine-tunes it on the online labels only; 'keep' retrains on the run's
+    own dataset plus the online labels at every session (slower per session)."""
+    sac: str = "small"
+    """SAC preset of prefdata.sac (small, cpu, paper-dmc, paper-quadruped, paper-metaworld)."""
+    sac_hidden: tuple[int, ...] | None = None
+    """Override the preset's hidden layer widths."""
+    sac_batch: int | None = None
+    """Override the preset's batch size."""
+    segment_length: int | None = None
+    """Steps per queried segment; None: the env's (50 DMControl, 25 Meta-world)."""
+    query: str = "disagreement"
+    """'disagreement' (ensemble std of P(second preferred), PEBBLE/MCP) or 'uniform'. The first session
+    from scratch is uniform either way (an untrained ensemble's disagreement means nothing; PEBBLE)."""
+    init_factor: int = 10
+    """N_init = init_factor x queries uniform candidates are scored for disagreement (paper: 10)."""
+    query_window: int = 100
+    """Queries are cut from the agent's last this many episodes (B-Pref's reward-model storage)."""
+    reset_critic: bool = True
+    """Reset the critics after the first session (PEBBLE)."""
+    reset_updates: int = 100
+    """Extra SAC updates right after that reset (PEBBLE's reset_update)."""
+    knn_k: int = 5
+    """k of the k-NN state entropy (PEBBLE: 5)."""
+    eval_every: int = 5000
+    """Evaluate the deterministic policy every this many steps (and at the end)."""
+    eval_episodes: int = 10
+    """Episodes per evaluation (paper: 10)."""
+    checkpoint_every: int = 5000
+    """Write the resumable checkpoint at the first episode end after every this many steps."""
+    seed: int = 0
+    """Master seed of everything random in the run."""
+    threads: int = 1
+    """PyTorch intra-op threads (1 is fastest on a shared 2-core machine)."""
+    pause_after: int | None = None
+    """Stop with a checkpoint (as a clean kill) after this many steps in this invocation; resume to go on."""
+    command: str = ""
+    """The command line, recorded in config.json."""
+
+    def __post_init__(self) -> None:
+        if self.sac_hidden is not None:
+            self.sac_hidden = tuple(int(h) for h in self.sac_hidden)
+        for name in ("feedback", "queries", "interval", "steps", "reward_epochs", "reward_hidden", "reward_layers",
+                     "reward_members", "init_factor", "query_window", "knn_k", "eval_every", "eval_episodes",
+                     "checkpoint_every", "threads"):
+            if int(getattr(self, name)) < 1:
+                raise PrefDataError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("seed_steps", "unsup_steps", "reset_updates", "seed"):
+            if int(getattr(self, name)) < 0:
+                raise PrefDataError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.baseline not in ("none", "sac"):
+            raise PrefDataError(f"baseline must be 'none' or 'sac', got {self.baseline!r}")
+        if self.baseline == "sac" and self.reward is not None:
+            raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward")
+        if self.query not in QUERY_METHODS:
+            raise PrefDataError(f"query must be one of {', '.join(QUERY_METHODS)}, got {self.query!r}")
+        if self.offline_labels not in ("drop", "keep"):
+            raise PrefDataError(f"offline_labels must be 'drop' or 'keep', got {self.offline_labels!r}")
+        if self.reward_schedule not in (None, "pebble", "mcp"):
+            raise PrefDataError(f"reward_schedule must be 'pebble' or 'mcp', got {self.reward_schedule!r}")
+        if self.pause_after is not None and self.pause_after < 1:
+            raise PrefDataError(f"pause_after must be >= 1, got {self.pause_after}")
+        parse_teacher(self.teacher)
+        parse_mixup(self.mixup)
+
+    @property
+    def from_scratch(self) -> bool:
+        return self.reward is None and self.baseline == "none"
+
+    def first_session(self) -> int:
+        """The step of the first feedback session."""
+        return self.seed_steps + (self.unsup_steps if self.from_scratch else self.interval)
+
+    def identity(self) -> dict:
+        """The fields that define what is learned."""
+        d = asdict(self)
+        d["sac_hidden"] = None if self.sac_hidden is None else list(self.sac_hidden)
+        return {k: v for k, v in d.items() if k not in _MAY_CHANGE}
+
+
+# Table 2 of the paper: (total feedback, queries per session, steps between sessions).
+PAPER_FEEDBACK = {
+    "walker": (100, 10, 20000), "cheetah": (100, 10, 20000), "quadruped": (1000, 100, 30000),
+    "window-open": (400, 10, 5000), "door-unlock": (1000, 10, 5000), "button-press": (4000, 20, 5000),
+    "door-open": (4000, 20, 5000), "drawer-open": (4000, 20, 5000), "sweep-into": (10000, 50, 5000),
+}
+PRESETS = ("cpu", "paper")
+
+
+def preset(name: str, env: str) -> dict:
+    """The fields a preset sets for an env: 'cpu' is the dataclass defaults; 'paper' the paper's full
+    settings (1M steps, 9000 pre-training steps, Table 1 SAC, Table 2 feedback schedule)."""
+    from prefdata.envs import env_spec
+
+    if name not in PRESETS:
+        raise PrefDataError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+    if name == "cpu":
+        return {}
+    spec = env_spec(env)
+    total, per_session, interval = PAPER_FEEDBACK[spec.name]
+    sac = "paper-metaworld" if spec.domain == "metaworld" else (
+        "paper-quadruped" if spec.name == "quadruped" else "paper-dmc")
+    return {"steps": 1_000_000, "seed_steps": 1000, "unsup_steps": 9000, "feedback": total, "queries": per_session,
+            "interval": interval, "sac": sac, "reward_epochs": 50, "reward_hidden": 256, "reward_layers": 3,
+            "reward_members": 3, "eval_every": 10000, "eval_episodes": 10, "checkpoint_every": 50000,
+            "query_window": 100, "init_factor": 10, "reset_updates": 100, "knn_k": 5}
+
+
+# ------------------------------------------------------------------------------------------ pieces
+
+def _seed_of(ss: np.random.SeedSequence) -> int:
+    return int(ss.generate_state(1)[0])
+
+
+def episode_seed(seed: int, kind: int, i: int) -> int:
+    """Simulator seed of training (kind 1) or evaluation (kind 2) episode ``i``."""
+    return int(np.random.SeedSequence([seed, kind, i]).generate_state(1)[0])
+
+
+def evaluate(env, act, n: int, seed: int, reward: LearnedReward | None) -> tuple[dict, Episode]:
+    """Run ``act(obs) -> action`` for ``n`` episodes with the evaluation seeds. Returns the mean and
+    std of the true return, the success rate (any successful step), the mean learned return (NaN
+    without a reward model) and the first episode (for the held-out set)."""
+    T = env.spec.episode_length
+    returns, learned, successes, first = [], [], [], None
+    for i in range(n):
+        s = episode_seed(seed, 2, i)
+        obs = env.reset(s)
+        O, A, R, S = [], [], [], []
+        for _ in range(T):
+            a = act(obs)
+            O.append(obs)
+            A.append(a)
+            obs, r, ok = env.step(a)
+            R.append(r)
+            S.append(ok)
+        O, A = np.asarray(O, np.float32), np.asarray(A, np.float32)
+        returns.append(float(np.sum(R)))
+        successes.append(bool(np.any(S)))
+        learned.append(float(reward.predict(O, A).sum()) if reward is not None else math.nan)
+        if first is None:
+            first = Episode(O, A, np.asarray(R, np.float32), np.asarray(S, bool), None, "", s)
+    stats = {"return": float(np.mean(returns)), "return_std": float(np.std(returns)),
+             "success": float(np.mean(successes)), "learned_return": float(np.mean(learned))}
+    return stats, first
+
+
+class OfflineLabels:
+    """A reward run's own dataset, to retrain on beside the online labels ('keep').
+    obs: (S, obs_dim), act: (S, act_dim) its pool; start: (N, 2) flat pool steps; label: (N, 2)."""
+
+    def __init__(self, path: str, H: int):
+        from prefdata.format import load as load_dataset
+        from reward_learning.batches import read_pairs
+
+        if not Path(path).is_file():
+            raise PrefDataError(f"offline_labels=keep needs the reward run's dataset, but {path} is not there")
+        with load_dataset(path) as ds:
+            if ds.segment_length != H:
+                raise PrefDataError(f"{path}: segments of {ds.segment_length} steps, the online run uses {H}; "
+                                    "give --segment-length to match")
+            pairs = read_pairs(ds)
+            self.obs, self.act = ds.pool.obs, ds.pool.act
+        self.start, self.label = pairs.start, pairs.label
+
+
+# ---------------------------------------------------------------------------------------- the run
+
+class Finetune:
+    """One run's live state; ``run()`` steps it to ``config.steps``."""
+
+    def __init__(self, config: FinetuneConfig, out: Path, progress: bool):
+        from prefdata.envs import make_env
+        from prefdata.sac import SACAgent, sac_preset
+
+        self.config, self.out, self.progress = config, out, progress
+        c = config
+        self.env, self.eval_env = make_env(c.env), make_env(c.env)
+        spec = self.env.spec
+        self.spec, self.T = spec, spec.episode_length
+        self.H = c.segment_length or spec.default_segment_length
+        if self.H > self.T:
+            raise PrefDataError(f"segment length {self.H} is longer than {spec.name}'s episodes ({self.T} steps)")
+        if not c.baseline == "sac" and c.first_session() < self.H:
+            raise PrefDataError(f"the first feedback session (step {c.first_session()}) comes before one segment "
+                                f"({self.H} steps) has been collected")
+        obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
+        sac = sac_preset(c.sac)
+        sac = replace(sac, **{k: v for k, v in (("hidden", c.sac_hidden), ("batch_size", c.sac_batch)) if v})
+        self.sac_config = sac
+        names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "random_eval", "critic")
+        streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
+        self.rng = {k: np.random.default_rng(streams[k]) for k in ("act", "sample", "query", "teacher")}
+        self.critic_seed = _seed_of(streams["critic"])
+        self.random_eval_seed = _seed_of(streams["random_eval"])
+        self.agent = SACAgent(obs_dim, act_dim, sac, seed=c.seed)
+        self.buffer = OnlineBuffer(c.steps + self.T, obs_dim, act_dim)
+        params = parse_teacher(c.teacher)
+        self.annotator = Annotator(name=params.name, params=params)
+        self.store = LabelStore(self.H)
+        self.entropy = StateEntropyReward(k=c.knn_k)
+        self.reward: LearnedReward | None = None
+        self.offline: OfflineLabels | None = None
+        if c.baseline == "none":
+            self.reward = self._make_reward(obs_dim, act_dim, streams)
+        self.step = self.episode = self.queries_used = self.n_sessions = 0
+        self.next_session = c.first_session()
+        self.curve: list[CurvePoint] = []
+        self.train_returns: list[float] = []
+        self.heldout: list[Episode] = []
+        self.random_policy: dict = {}
+        self.wall_before = 0.0
+        self.last_checkpoint = 0
+
+    def _make_reward(self, obs_dim: int, act_dim: int, streams: dict) -> LearnedReward:
+        c = self.config
+        mixup = parse_mixup(c.mixup).resolve(self.spec.domain)
+        schedule = c.reward_schedule or ("mcp" if mixup.enabled else "pebble")
+        tc = TrainConfig(hidden=c.reward_hidden, layers=c.reward_layers, members=c.reward_members,
+                         epochs=c.reward_epochs, schedule=schedule, mixup=c.mixup, seed=c.seed, threads=c.threads,
+                         val_fraction=0.0)
+        if c.reward is None:
+            return LearnedReward.fresh(obs_dim, act_dim, tc, mixup, streams["reward_init"])
+        reward = LearnedReward.from_run(c.reward, obs_dim, act_dim, c.env, tc, mixup, streams["reward_train"])
+        if c.offline_labels == "keep":
+            self.offline = OfflineLabels(reward.base["dataset"]["path"], self.H)
+        return reward
+
+    # -- logging and files
+    def log(self, message: str) -> None:
+        with open(self.out / LOG, "a") as f:
+            f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} step {self.step}: {message}\n")
+
+    def write_json(self, name: str, obj) -> None:
+        with atomic_path(self.out / name, force=True) as tmp:
+            tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n")
+
+    def write_curve(self) -> None:
+        write_curve(self.out / CURVE, self.curve)
+        name = "SAC (true reward)" if self.config.baseline == "sac" else (
+            "PEBBLE" + (f" + MCP ({self.config.mixup})" if parse_mixup(self.config.mixup).enabled else ""))
+        runs = [(name, self.curve)]
+        if self.random_policy:
+            flat = replace(self.curve[0], eval_return=self.random_policy["return"],
+                           eval_return_std=self.random_policy["return_std"], eval_success=self.random_policy["success"])
+            runs.append(("random policy", [flat, replace(flat, step=self.curve[-1].step)]))
+        plot_curves(runs, self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}")
+
+    # -- checkpoints
+    def checkpoint(self) -> None:
+        state = {
+            "version": CHECKPOINT_VERSION, "identity": self.config.identity(),
+            "step": self.step, "episode": self.episode, "queries_used": self.queries_used,
+            "n_sessions": self.n_sessions, "next_session": self.next_session,
+            "curve": [asdict(p) for p in self.curve], "train_returns": self.train_returns,
+            "heldout": [e._asdict() for e in self.heldout], "random_policy": self.random_policy,
+            "wall_s": self.wall_s(), "agent": self.agent.state_dict(), "buffer": self.buffer.arrays(),
+            "labels": self.store.state(), "sessions": self.store.sessions, "entropy": self.entropy.stats.state_dict(),
+            "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
+            "reward": None if self.reward is None else self.reward.state_dict(),
+        }
+        with atomic_path(self.out / CHECKPOINT, force=True) as tmp:
+            torch.save(state, tmp)
+        self.log("checkpoint")
+
+    def restore(self) -> None:
+        path = self.out / CHECKPOINT
+        try:
+            state = torch.load(path, weights_only=False)
+        except Exception as e:  # torch raises many error types for truncated or foreign files
+            raise PrefDataError(f"{path} is broken ({type(e).__name__}: {e}); start over with --force") from None
+        if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+            raise PrefDataError(f"{path} is not a pebble-finetune checkpoint")
+        if state["identity"] != self.config.identity():
+            raise PrefDataError(f"{path} belongs to a run with other settings")
+        for k in ("step", "episode", "queries_used", "n_sessions", "next_session", "train_returns", "random_policy"):
+            setattr(self, k, state[k])
+        self.curve = [CurvePoint(**p) for p in state["curve"]]
+        self.heldout = [Episode(**e) for e in state["heldout"]]
+        self.wall_before = state["wall_s"]
+        self.agent.load_state_dict(state["agent"])
+        self.buffer.load_arrays(state["buffer"])
+        self.store.load_state(state["labels"], state["sessions"])
+        self.entropy.stats.load_state_dict(state["entropy"])
+        for k, s in state["rng"].items():
+            self.rng[k].bit_generator.state = s
+        if self.reward is not None:
+            self.reward.load_state_dict(state["reward"])
+        self.log(f"resumed (episode {self.episode})")
+
+    def wall_s(self) -> float:
+        return self.wall_before + time.perf_counter() - self._started
+
+    # -- the three things that happen between steps
+    def evaluate(self) -> None:
+        c = self.config
+        stats, first = evaluate(self.eval_env, lambda o: self.agent.act(o, deterministic=True), c.eval_episodes,
+                                c.seed, self.reward)
+        self.heldout.append(first._replace(source_policy=f"pebble-agent-step{self.step}"))
+        recent = self.train_returns[-10:]
+        self.curve.append(CurvePoint(
+            step=self.step, episodes=self.episode, queries=self.queries_used, labels=len(self.store),
+            eval_return=stats["return"], eval_return_std=stats["return_std"],
+            eval_success=stats["success"] if self.spec.domain == "metaworld" else math.nan,
+            eval_learned_return=stats["learned_return"], train_return=float(np.mean(recent)) if recent else math.nan,
+            wall_s=round(self.wall_s(), 1)))
+        self.write_curve()
+        self.log(f"eval return {stats['return']:.1f} +- {stats['return_std']:.1f}, success {stats['success']:.2f}, "
+                 f"learned return {stats['learned_return']:.1f}")
+
+    def session(self, running_return: float, running_steps: int) -> None:
+        c = self.config
+        n = min(c.queries, c.feedback - self.queries_used)
+        starts, lengths = self.buffer.episode_bounds()
+        usable = np.flatnonzero(lengths >= self.H)[-c.query_window:]
+        window = self.buffer.episodes(usable, "pebble-agent")
+        recent = self.train_returns[-10:]
+        # Before the first episode ends, the running one's return scaled to a full episode stands in.
+        mean_return = float(np.mean(recent)) if recent else running_return * self.T / max(running_steps, 1)
+        uniform = c.query == "uniform" or (c.from_scratch and self.n_sessions == 0)
+        labels = run_session(window, usable, n, self.H, self.T, self.annotator, mean_return, self.rng["query"],
+                             self.rng["teacher"], None if uniform else self.reward, self.step, c.init_factor,
+                             MEAN_RETURN_SOURCE)
+        self.store.add(labels)
+        self.queries_used += n
+        update = {"n_pairs": 0, "stopped": "no answered query"}
+        if len(self.store):
+            update = self.reward.update(*self._training_pairs(), self.H)
+            self.buffer.relabel(self.reward.predict)
+        self.store.sessions[-1]["reward_update"] = update
+        if self.n_sessions == 0 and c.reset_critic:
+            # reset_critic draws fresh weights from torch's global generator: seed it so runs repeat.
+            torch.manual_seed(self.critic_seed)
+            self.agent.reset_critic()
+            for _ in range(c.reset_updates):
+                self.agent.update(self.buffer.sample(self.sac_config.batch_size, self.rng["sample"]))
+        self.n_sessions += 1
+        self.next_session += c.interval
+        self.log(f"session {self.n_sessions}: {n} queries, {len(labels.pairs)} answered "
+                 f"(threshold mean return {mean_return:.1f}); reward update {update}")
+
+    def _training_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(obs (S, obs_dim), act (S, act_dim), start (N, 2), label (N, 2)) over every label: the online
+        ones in the buffer, then (offline_labels='keep') the reward run's own after them."""
+        starts, _ = self.buffer.episode_bounds()
+        first = starts[self.store.seg_episode] + self.store.seg_start
+        start, label = first[self.store.pairs.seg], self.store.pairs.label
+        obs, act = self.buffer.obs, self.buffer.transitions.act[:self.buffer.size]
+        if self.offline is not None:
+            o = self.offline
+            start = np.concatenate([start, o.start + len(obs)])
+            label = np.concatenate([label, o.label])
+            obs, act = np.concatenate([obs, o.obs]), np.concatenate([act, o.act])
+        return obs, act, start, label
+
+    def sac_update(self) -> None:
+        batch = self.buffer.sample(self.sac_config.batch_size, self.rng["sample"])
+        if self.config.from_scratch and self.n_sessions == 0:
+            intrinsic = self.entropy(batch.obs, torch.from_numpy(self.buffer.obs))
+            batch = batch._replace(reward=intrinsic[:, None])
+        self.agent.update(batch)
+
+    # -- the loop
+    def run(self) -> str:
+        """Step to ``config.steps``. Returns 'done' or 'paused'."""
+        from tqdm import tqdm
+
+        c = self.config
+        self._started = time.perf_counter()
+        if not self.random_policy:
+            act_rng = np.random.default_rng(self.random_eval_seed)
+            self.random_policy, _ = evaluate(self.eval_env, lambda o: act_rng.uniform(-1, 1, self.env.act_dim)
+                                             .astype(np.float32), c.eval_episodes, c.seed, None)
+            self.log(f"random policy: return {self.random_policy['return']:.1f}")
+        begin = self.step
+        bar = tqdm(total=c.steps, initial=self.step, disable=not self.progress, unit="step",
+                   desc=f"pebble {self.spec.name}")
+        try:
+            while self.step < c.steps:
+                self._episode(bar)
+                if c.pause_after is not None and self.step - begin >= c.pause_after and self.step < c.steps:
+                    self.checkpoint()
+                    self.log("paused")
+                    return "paused"
+        finally:
+            bar.close()
+        if not self.curve or self.curve[-1].step != self.step:
+            self.evaluate()
+        return "done"
+
+    def _episode(self, bar) -> None:
+        c = self.config
+        s = episode_seed(c.seed, 1, self.episode)
+        obs = self.env.reset(s)
+        self.buffer.start_episode(s)
+        self.episode += 1
+        total, steps = 0.0, 0
+        for _ in range(self.T):
+            if self.step >= c.steps:
+                break
+            if self.step % c.eval_every == 0 and not (self.curve and self.curve[-1].step == self.step):
+                self.evaluate()
+            if c.baseline == "none" and self.step == self.next_session and self.queries_used < c.feedback:
+                self.session(total, steps)
+            if self.step < c.seed_steps:
+                act = self.rng["act"].uniform(-1, 1, self.env.act_dim).astype(np.float32)
+            else:
+                act = self.agent.act(obs)
+            next_obs, r, success = self.env.step(act)
+            learned = r if self.reward is None else self.reward.step_reward(obs, act)
+            self.buffer.add(obs, act, learned, r, success, next_obs)
+            obs = next_obs
+            total += r
+            steps += 1
+            self.step += 1
+            if self.step > c.seed_steps:
+                self.sac_update()
+            bar.update(1)
+        if steps == self.T:
+            self.train_returns.append(total)
+            bar.set_postfix(ret=f"{total:.0f}", queries=self.queries_used)
+        # Checkpoints only at episode ends, so a resumed run starts a fresh episode as this one would;
+        # the last full episode before the end always gets one, so a finished run can be extended.
+        due = self.step - self.last_checkpoint >= c.checkpoint_every or self.step + self.T > c.steps
+        if steps == self.T and due:
+            self.checkpoint()
+            self.last_checkpoint = self.step
+
+    # -- the results
+    def finish(self) -> dict:
+        c = self.config
+        outputs = {"curve": CURVE, "curve_png": CURVE_PNG, "checkpoint": CHECKPOINT}
+        heldout = EpisodeSet.from_episodes(self.heldout) if self.heldout else None
+        if self.reward is not None and self.store.n_queries:
+            attrs = {"env": self.spec.name, "env_id": self.spec.env_id, "domain": self.spec.domain,
+                     "obs_keys": list(self.env.obs_keys), "episode_length": self.T, "seed": c.seed,
+                     "seeds": {"master": c.seed}, "source": {"kind": "pebble-finetune", "config": c.identity()},
+                     "query_selection": c.query, "command": c.command or "eval.pebble.finetune (Python API)"}
+            path = self.store.write(self.out / LABELS, self.buffer, heldout, self.annotator, attrs, force=True)
+            outputs["labels"] = LABELS
+            from prefdata.format import load as load_dataset
+
+            with load_dataset(path) as ds:
+                ds_attrs = dict(ds.attrs)
+            self.reward.save_run(self.out / REWARD, path, ds_attrs, c.command)
+            outputs["reward_run"] = REWARD
+        last = self.curve[-1]
+        summary = {
+            "done": True, "env": self.spec.name, "env_id": self.spec.env_id, "steps": self.step,
+            "episodes": self.episode, "queries": self.queries_used, "labels": len(self.store),
+            "sessions": self.store.sessions, "final_eval_return": last.eval_return,
+            "final_eval_success": last.eval_success, "best_eval_return": max(p.eval_return for p in self.curve),
+            "random_policy": self.random_policy, "wall_s": round(self.wall_s(), 1),
+            "started_from": self.reward.base if self.reward is not None else None, "outputs": outputs,
+        }
+        self.write_json(SUMMARY, summary)
+        return summary
+
+
+def _prepare(out: Path, config: FinetuneConfig, resume: bool, force: bool) -> bool:
+    """Create or reopen the run folder; True when a checkpoint should be restored."""
+    if out.exists() and not out.is_dir():
+        raise PrefDataError(f"{out} exists and is not a folder")
+    if out.exists() and any(out.iterdir()):
+        if not (out / CONFIG).exists():
+            raise PrefDataError(f"{out} is not a pebble-finetune run folder (no {CONFIG}); choose another --out")
+        if resume:
+            old = json.loads((out / CONFIG).read_text())
+            diff = sorted(k for k, v in config.identity().items() if old.get("identity", {}).get(k) != v)
+            if diff:
+                raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); resume "
+                                    "with the same options or use another --out")
+            (out / SUMMARY).unlink(missing_ok=True)
+            return (out / CHECKPOINT).exists()
+        if not force:
+            raise PrefDataError(f"{out} already exists; pass --resume to continue it or --force to replace it")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return False
+
+
+def finetune(config: FinetuneConfig, out: str | os.PathLike, resume: bool = False, force: bool = False,
+             progress: bool = False) -> dict:
+    """Run (or resume, or extend to more steps) an online run in folder ``out``; returns the summary
+    (``{"done": False, ...}`` when ``pause_after`` stopped it)."""
+    from prefdata.envs import env_spec
+
+    out = Path(out)
+    env_spec(config.env)
+    if config.reward is not None:
+        from reward_learning.run import load
+
+        load(config.reward)  # fail before any folder is touched: missing, unfinished or damaged runs
+    restore = _prepare(out, config, resume, force)
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        run = Finetune(config, out, progress)
+        info = {"identity": config.identity(), "config": {**asdict(config), "sac_hidden": config.sac_hidden},
+                "sac": run.sac_config.to_dict(), "env_id": run.spec.env_id, "segment_length": run.H,
+                "first_session": config.first_session(), "command": config.command}
+        run.write_json(CONFIG, info)
+        if restore:
+            run.restore()
+            run.last_checkpoint = run.step
+            if run.curve:
+                run.write_curve()
+        status = run.run()
+        if status == "paused":
+            return {"done": False, "step": run.step, "out": str(out)}
+        return run.finish()
+    finally:
+        torch.set_num_threads(old_threads)

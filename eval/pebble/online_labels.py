@@ -1,0 +1,99 @@
+"""Every label the online run gathered, kept so the reward can be retrained on all of them and
+written as a dataset of the project's format, so an online run can be replayed offline.
+
+In the written file the pool holds the whole episodes the queries were cut from (true rewards,
+Meta-world success), the held-out group holds evaluation episodes of the agent (no pair touches
+them), and the attribute ``sessions`` records the step, thresholds and counts of each session.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from prefdata.episodes import EpisodeSet
+from prefdata.errors import PrefDataError
+from prefdata.format import PairTable, write_dataset
+from prefdata.teachers import Annotator
+
+from eval.pebble.feedback import SessionLabels
+from eval.pebble.replay import OnlineBuffer
+
+
+class LabelStore:
+    """The sessions so far, concatenated. seg_episode, seg_start: (2Q,) int64 over all queries
+    (episodes of the replay buffer); pairs: answered pairs with ``seg`` into those segments."""
+
+    def __init__(self, H: int):
+        self.H = H
+        self.seg_episode = np.zeros(0, np.int64)
+        self.seg_start = np.zeros(0, np.int64)
+        self.pairs = PairTable(seg=np.zeros((0, 2)), label=np.zeros((0, 2)), oracle_label=np.zeros((0, 2)),
+                               corrupted=np.zeros(0), annotator=np.zeros(0))
+        self.sessions: list[dict] = []
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    @property
+    def n_queries(self) -> int:
+        return len(self.seg_episode) // 2
+
+    def add(self, session: SessionLabels) -> None:
+        offset = len(self.seg_episode)
+        p, s = self.pairs, session.pairs
+        self.pairs = PairTable(seg=np.concatenate([p.seg, s.seg + offset]),
+                               label=np.concatenate([p.label, s.label]),
+                               oracle_label=np.concatenate([p.oracle_label, s.oracle_label]),
+                               corrupted=np.concatenate([p.corrupted, s.corrupted]),
+                               annotator=np.concatenate([p.annotator, s.annotator]))
+        self.seg_episode = np.concatenate([self.seg_episode, session.seg_episode])
+        self.seg_start = np.concatenate([self.seg_start, session.seg_start])
+        self.sessions.append({"step": session.step, "n_queries": session.n_queries,
+                              "n_labels": len(s), "n_skipped": session.n_skipped,
+                              "n_corrupted": int(s.corrupted.sum()), "thresholds": session.thresholds.to_dict()})
+
+    def pair_arrays(self, buffer: OnlineBuffer) -> dict[str, np.ndarray]:
+        """obs (N, 2, H, obs_dim), act (N, 2, H, act_dim) float32, label (N, 2) float32 of every
+        answered pair, gathered from the buffer."""
+        starts, _ = buffer.episode_bounds()
+        first = starts[self.seg_episode] + self.seg_start  # (2Q,) flat buffer step of each segment's start
+        steps = first[self.pairs.seg][..., None] + np.arange(self.H)  # (N, 2, H)
+        t = buffer.transitions
+        return {"obs": t.obs[steps], "act": t.act[steps], "label": self.pairs.label}
+
+    def state(self) -> dict[str, np.ndarray]:
+        p = self.pairs
+        return {"seg_episode": self.seg_episode, "seg_start": self.seg_start, "seg": p.seg, "label": p.label,
+                "oracle_label": p.oracle_label, "corrupted": p.corrupted, "annotator": p.annotator}
+
+    def load_state(self, arrays: dict[str, np.ndarray], sessions: list[dict]) -> None:
+        self.seg_episode = np.asarray(arrays["seg_episode"], np.int64)
+        self.seg_start = np.asarray(arrays["seg_start"], np.int64)
+        self.pairs = PairTable(seg=arrays["seg"], label=arrays["label"], oracle_label=arrays["oracle_label"],
+                               corrupted=arrays["corrupted"], annotator=arrays["annotator"])
+        self.sessions = list(sessions)
+
+    def write(self, path: str | os.PathLike, buffer: OnlineBuffer, heldout: EpisodeSet | None,
+              annotator: Annotator, attrs: dict, force: bool = False) -> Path:
+        """Write the labels as a dataset. ``attrs`` must hold env, env_id, domain, obs_keys,
+        episode_length, seed and command; the teacher and per-session facts are added here."""
+        if self.n_queries == 0:
+            raise PrefDataError("no feedback session has run yet: there are no labels to write")
+        touched, pool_episode = np.unique(self.seg_episode, return_inverse=True)
+        pool = buffer.episodes(touched, "pebble-agent")
+        last = self.sessions[-1]["thresholds"]
+        full = {
+            **attrs,
+            "segment_length": self.H, "teacher": annotator.name,
+            "annotators": [{"id": 0, "name": annotator.name, "params": annotator.params.to_dict(),
+                            "thresholds": last}],
+            "crowd_mode": "split", "n_queries": self.n_queries,
+            "n_skipped": int(sum(s["n_skipped"] for s in self.sessions)),
+            "mean_return": last["mean_return"], "mean_return_source": last["mean_return_source"],
+            "sessions": self.sessions,
+        }
+        return write_dataset(path, pool, heldout, pool_episode.astype(np.int64), self.seg_start, self.pairs, full,
+                             force=force)

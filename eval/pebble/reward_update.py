@@ -1,0 +1,163 @@
+"""The learned reward of an online run: a ``reward_learning`` ensemble retrained in process at every
+feedback session, on every label gathered so far, with or without MCP mixup.
+
+Each session reuses ``reward_learning.trainer.Trainer`` (the same gradient step, loss and mixup as
+``reward-train``) and keeps one Adam optimiser across sessions, as PEBBLE keeps its reward
+optimiser for the whole run. The schedule is the trainer's: 'pebble' trains up to ``epochs``
+epochs and stops once training accuracy passes 0.97; 'mcp' runs ceil(epochs * n / batch) steps.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from prefdata.errors import PrefDataError
+from prefdata.format import file_hash
+from reward_learning import run as runs
+from reward_learning.batches import LabelledPairs, SegmentGather
+from reward_learning.mixup import MixupSpec
+from reward_learning.model import RewardEnsemble
+from reward_learning.run import RewardModel
+from reward_learning.trainer import State, TrainConfig, Trainer, make_plan
+
+
+def _empty_pairs() -> LabelledPairs:
+    return LabelledPairs(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32),
+                         np.zeros(0, np.int64))
+
+
+class LearnedReward:
+    """The ensemble the agent is trained on, with its optimiser state and random streams.
+
+    ``model`` is a ``reward_learning.RewardModel`` around the live ensemble, so ``predict``,
+    ``predict_members`` and ``preference_prob_members`` are the ones every other tool uses.
+    """
+
+    def __init__(self, ensemble: RewardEnsemble, config: TrainConfig, mixup: MixupSpec, obs_dim: int,
+                 act_dim: int, seed_sequence: np.random.SeedSequence, base: dict | None = None):
+        if ensemble.in_dim != obs_dim + act_dim:
+            raise PrefDataError(f"reward model: input size {ensemble.in_dim} != obs_dim + act_dim = {obs_dim + act_dim}")
+        self.config, self.mixup, self.base = config, mixup, base
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        order, mix = seed_sequence.spawn(2)
+        self.rngs = {"order": np.random.default_rng(order), "mixup": np.random.default_rng(mix)}
+        info = {"config": asdict(config), "dataset": {"obs_dim": obs_dim, "act_dim": act_dim}}
+        self.model = RewardModel(Path("."), info, {}, ensemble)
+        self.optimizer_state: dict | None = None
+        self.updates: list[dict] = []
+
+    @property
+    def ensemble(self) -> RewardEnsemble:
+        return self.model.model
+
+    @classmethod
+    def fresh(cls, obs_dim: int, act_dim: int, config: TrainConfig, mixup: MixupSpec,
+              seed_sequence: np.random.SeedSequence) -> "LearnedReward":
+        """A new ensemble with ``reward_learning``'s initialisation (PEBBLE from scratch)."""
+        init, rest = seed_sequence.spawn(2)
+        ensemble = RewardEnsemble(obs_dim + act_dim, config.hidden, config.layers, config.members)
+        ensemble.reset_parameters(torch.Generator().manual_seed(int(init.generate_state(1, np.uint64)[0] >> 1)))
+        return cls(ensemble, config, mixup, obs_dim, act_dim, rest)
+
+    @classmethod
+    def from_run(cls, run_dir: str | os.PathLike, obs_dim: int, act_dim: int, env_name: str, config: TrainConfig,
+                 mixup: MixupSpec, seed_sequence: np.random.SeedSequence) -> "LearnedReward":
+        """The ensemble of a finished ``reward-train`` run. Its architecture (hidden, layers, members,
+        lr, batch) replaces those of ``config``; its dims must be the env's."""
+        loaded = runs.load(run_dir)
+        if (loaded.obs_dim, loaded.act_dim) != (obs_dim, act_dim):
+            raise PrefDataError(
+                f"{run_dir}: the reward model takes obs_dim={loaded.obs_dim}, act_dim={loaded.act_dim} "
+                f"(trained on {loaded.dataset.get('env_id') or loaded.dataset.get('path')}), but env "
+                f"{env_name!r} has obs_dim={obs_dim}, act_dim={act_dim}; train a reward on a dataset of this env")
+        trained = loaded.config
+        config = replace(config, **{k: trained[k] for k in ("hidden", "layers", "members", "lr", "batch")})
+        base = {"run": str(Path(run_dir).resolve()), "dataset": loaded.dataset, "mixup": loaded.info["mixup"]["spec"]}
+        return cls(loaded.model, config, mixup, obs_dim, act_dim, seed_sequence, base=base)
+
+    @torch.no_grad()
+    def predict(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """Ensemble-mean per-step reward. obs: (n, obs_dim), act: (n, act_dim) -> (n,) float32."""
+        return self.model.predict(obs, act)
+
+    def step_reward(self, obs: np.ndarray, act: np.ndarray) -> float:
+        """The reward of one transition, obs (obs_dim,), act (act_dim,), without predict's checks
+        and chunking: this runs once per environment step."""
+        with torch.no_grad():
+            x = torch.from_numpy(np.concatenate([obs, act]).astype(np.float32)[None])
+            return float(self.ensemble.all_members(x).mean())
+
+    def preference_prob_members(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray,
+                                act1: np.ndarray) -> np.ndarray:
+        """Per member P(second preferred). Each input (N, H, dim) -> (M, N)."""
+        return self.model.preference_prob_members(obs0, act0, obs1, act1)
+
+    def update(self, obs: np.ndarray, act: np.ndarray, start: np.ndarray, label: np.ndarray,
+               H: int) -> dict:
+        """Train on the labelled pairs. obs: (S, obs_dim), act: (S, act_dim) the flat step store;
+        start: (N, 2) int64 first step of both segments in it; label: (N, 2) float32. Returns the
+        last epoch's metrics with the epochs taken and why training stopped."""
+        cfg = self.config
+        pairs = LabelledPairs(np.asarray(start, np.int64), np.asarray(label, np.float32),
+                              np.asarray(label, np.float32), np.arange(len(start), dtype=np.int64))
+        device = torch.device("cpu")
+        trainer = Trainer(cfg, self.mixup, SegmentGather(obs, act, H, device), pairs, _empty_pairs(), self.ensemble,
+                          device)
+        if self.optimizer_state is not None:
+            trainer.optimizer.load_state_dict(self.optimizer_state)
+        plan = make_plan(cfg, len(pairs))
+        started = time.perf_counter()
+        step, metrics, stopped = 0, {}, f"step budget reached ({plan.total_steps} steps)"
+        self.ensemble.train()
+        for epoch in range(plan.epochs):
+            metrics, taken = trainer.epoch(epoch, self.rngs, step, None)
+            step += taken
+            acc = metrics["train_acc"]
+            if cfg.schedule == "pebble" and acc is not None and acc > cfg.early_stop_acc:
+                stopped = f"early stop: training accuracy {acc:.4f} > {cfg.early_stop_acc}"
+                break
+        self.ensemble.eval()
+        self.optimizer_state = trainer.optimizer.state_dict()
+        result = {"n_pairs": len(pairs), "epochs": metrics.get("epoch", 0), "steps": step,
+                  "train_loss": metrics.get("train_loss"), "train_acc": metrics.get("train_acc"),
+                  "stopped": stopped, "seconds": round(time.perf_counter() - started, 3)}
+        self.updates.append(result)
+        return result
+
+    def state_dict(self) -> dict:
+        return {"ensemble": {k: v.clone() for k, v in self.ensemble.state_dict().items()},
+                "optimizer": self.optimizer_state, "rngs": {k: g.bit_generator.state for k, g in self.rngs.items()},
+                "updates": list(self.updates)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.ensemble.load_state_dict(state["ensemble"])
+        self.optimizer_state = state["optimizer"]
+        for k, s in state["rngs"].items():
+            self.rngs[k].bit_generator.state = s
+        self.updates = list(state["updates"])
+
+    def save_run(self, out: str | os.PathLike, dataset_path: str | os.PathLike, dataset_attrs: dict,
+                 command: str) -> Path:
+        """Write the ensemble as a finished ``reward_learning`` run folder (``reward_learning.load``
+        opens it), its dataset being the online labels file."""
+        out = Path(out)
+        n_pairs = int(dataset_attrs["n_pairs"])
+        dataset = {"path": str(Path(dataset_path).resolve()), "sha256": file_hash(dataset_path), "n_pairs": n_pairs,
+                   "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+                   "segment_length": int(dataset_attrs["segment_length"]), "domain": dataset_attrs.get("domain"),
+                   "env_id": dataset_attrs.get("env_id"), "teacher": dataset_attrs.get("teacher")}
+        config = replace(self.config, command=command)
+        info = runs.run_info(config, self.mixup, dataset, make_plan(config, max(n_pairs, 1)), n_pairs, 0)
+        info["online"] = {"trained_by": "pebble-finetune", "sessions": self.updates, "base": self.base}
+        runs.prepare_folder(out, info, resume=False, force=True)
+        last = self.updates[-1] if self.updates else {}
+        state = State(epoch=sum(u["epochs"] for u in self.updates), step=sum(u["steps"] for u in self.updates),
+                      stopped=last.get("stopped", "no feedback session"), last_metrics=last)
+        runs.finish(out, self.ensemble, state, sum(u["seconds"] for u in self.updates))
+        return out
