@@ -49,7 +49,7 @@ from eval.pebble.entropy import StateEntropyReward
 from eval.pebble.feedback import QUERY_METHODS, run_session
 from eval.pebble.online_labels import LabelStore
 from eval.pebble.replay import OnlineBuffer
-from eval.pebble.reward_update import LearnedReward
+from eval.pebble.reward_update import LearnedReward, check_dims
 
 CHECKPOINT_VERSION = 1
 CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, SUMMARY, LOG = (
@@ -583,14 +583,15 @@ def finetune(config: FinetuneConfig, out: str | os.PathLike, resume: bool = Fals
              progress: bool = False) -> dict:
     """Run (or resume, or extend to more steps) an online run in folder ``out``; returns the summary
     (``{"done": False, ...}`` when ``pause_after`` stopped it)."""
-    from prefdata.envs import env_spec
+    from prefdata.envs import make_env
 
     out = Path(out)
-    env_spec(config.env)
     if config.reward is not None:
         from reward_learning.run import load
 
-        load(config.reward)  # fail before any folder is touched: missing, unfinished or damaged runs
+        # Fail before any folder is touched: a missing, unfinished or damaged run, or the wrong dims.
+        env = make_env(config.env)
+        check_dims(load(config.reward), env.obs_dim, env.act_dim, config.env)
     restore = _prepare(out, config, resume, force)
     old_threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)

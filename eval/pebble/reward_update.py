@@ -32,6 +32,15 @@ def _empty_pairs() -> LabelledPairs:
                          np.zeros(0, np.int64))
 
 
+def check_dims(loaded: RewardModel, obs_dim: int, act_dim: int, env_name: str) -> None:
+    """A reward run must take the env's observations and actions."""
+    if (loaded.obs_dim, loaded.act_dim) != (obs_dim, act_dim):
+        raise PrefDataError(
+            f"{loaded.run_dir}: the reward model takes obs_dim={loaded.obs_dim}, act_dim={loaded.act_dim} "
+            f"(trained on {loaded.dataset.get('env_id') or loaded.dataset.get('path')}), but env "
+            f"{env_name!r} has obs_dim={obs_dim}, act_dim={act_dim}; train a reward on a dataset of this env")
+
+
 class LearnedReward:
     """The ensemble the agent is trained on, with its optimiser state and random streams.
 
@@ -71,11 +80,7 @@ class LearnedReward:
         """The ensemble of a finished ``reward-train`` run. Its architecture (hidden, layers, members,
         lr, batch) replaces those of ``config``; its dims must be the env's."""
         loaded = runs.load(run_dir)
-        if (loaded.obs_dim, loaded.act_dim) != (obs_dim, act_dim):
-            raise PrefDataError(
-                f"{run_dir}: the reward model takes obs_dim={loaded.obs_dim}, act_dim={loaded.act_dim} "
-                f"(trained on {loaded.dataset.get('env_id') or loaded.dataset.get('path')}), but env "
-                f"{env_name!r} has obs_dim={obs_dim}, act_dim={act_dim}; train a reward on a dataset of this env")
+        check_dims(loaded, obs_dim, act_dim, env_name)
         trained = loaded.config
         config = replace(config, **{k: trained[k] for k in ("hidden", "layers", "members", "lr", "batch")})
         base = {"run": str(Path(run_dir).resolve()), "dataset": loaded.dataset, "mixup": loaded.info["mixup"]["spec"]}

@@ -1,0 +1,140 @@
+"""Short online runs on walker (tiny networks, a few thousand steps, a few dozen labels)."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("dm_control")
+
+import reward_learning
+from prefdata.errors import PrefDataError
+from prefdata.format import load as load_dataset
+from prefdata.validate import validate
+from reward_learning import TrainConfig
+
+from eval.pebble import FinetuneConfig, finetune
+from eval.pebble.cli import main
+from eval.pebble.curve import read_curve
+
+pytestmark = pytest.mark.slow
+
+TINY = ["--env", "walker", "--teacher", "mistake", "--steps", "2000", "--seed-steps", "500", "--unsup-steps", "500",
+        "--interval", "250", "--queries", "10", "--feedback", "40", "--segment-length", "20", "--sac-hidden", "32,32",
+        "--sac-batch", "64", "--reward-hidden", "32", "--reward-layers", "2", "--reward-epochs", "5",
+        "--reset-updates", "20", "--eval-every", "1000", "--eval-episodes", "1", "--checkpoint-every", "1000",
+        "--no-progress"]
+
+
+def tiny_config(**overrides) -> FinetuneConfig:
+    base = dict(env="walker", teacher="mistake", steps=2000, seed_steps=500, unsup_steps=500, interval=250,
+                queries=10, feedback=40, segment_length=20, sac_hidden=(32, 32), sac_batch=64, reward_hidden=32,
+                reward_layers=2, reward_epochs=5, reset_updates=20, eval_every=1000, eval_episodes=1,
+                checkpoint_every=1000)
+    return FinetuneConfig(**{**base, **overrides})
+
+
+@pytest.fixture(scope="module")
+def scratch_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pebble") / "scratch"
+    assert main(TINY + ["--out", str(out)]) == 0
+    return out
+
+
+def _curve_rows(path):
+    with open(path, newline="") as f:
+        return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(f)]
+
+
+def test_short_run_writes_a_valid_curve_dataset_and_reward_run(scratch_run):
+    summary = json.loads((scratch_run / "summary.json").read_text())
+    assert summary["done"] and summary["steps"] == 2000 and summary["queries"] == 40
+    assert [s["step"] for s in summary["sessions"]] == [1000, 1250, 1500, 1750]
+    curve = read_curve(scratch_run / "curve.csv")
+    assert [p.step for p in curve] == [0, 1000, 2000]
+    assert [p.queries for p in curve] == [0, 0, 40]
+    assert all(math.isfinite(p.eval_return) and math.isnan(p.eval_success) for p in curve)
+    assert (scratch_run / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert validate(scratch_run / "labels.h5") == []
+    with load_dataset(scratch_run / "labels.h5") as ds:
+        assert len(ds) + ds.attrs["n_skipped"] == 40 and ds.attrs["env_id"] == "walker-walk"
+        assert ds.segment_length == 20 and ds.heldout.n_episodes == 3
+        arrays = ds.pair_arrays()
+        # The stored oracle labels are the true-reward comparison of the stored segments.
+        sums = arrays["reward"].sum(-1)
+        np.testing.assert_array_equal(arrays["oracle_label"][:, 1] == 1, sums[:, 1] > sums[:, 0])
+    model = reward_learning.load(scratch_run / "reward")
+    assert (model.obs_dim, model.act_dim) == (24, 6)
+
+
+def test_the_agent_trains_on_the_learned_reward_not_the_true_one(scratch_run):
+    state = torch.load(scratch_run / "checkpoint.pt", weights_only=False)
+    buf = state["buffer"]
+    model = reward_learning.load(scratch_run / "reward")
+    learned = model.predict(buf["transitions/obs"], buf["transitions/act"])
+    # After the last session every stored reward was relabelled with the final model, and later
+    # steps were labelled by it too; the true reward is stored apart and differs.
+    np.testing.assert_allclose(buf["transitions/reward"], learned, atol=1e-5)
+    assert not np.allclose(buf["transitions/reward"], buf["true_reward"], atol=1e-2)
+
+
+def test_resume_after_a_pause_equals_the_uninterrupted_run(scratch_run, tmp_path):
+    out = tmp_path / "paused"
+    first = finetune(tiny_config(pause_after=1000), out)
+    assert first["done"] is False and first["step"] == 1000
+    assert not (out / "summary.json").exists()
+    finetune(tiny_config(), out, resume=True)
+    assert _curve_rows(out / "curve.csv") == _curve_rows(scratch_run / "curve.csv")
+    a = reward_learning.load(out / "reward").model.state_dict()
+    b = reward_learning.load(scratch_run / "reward").model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with load_dataset(out / "labels.h5") as x, load_dataset(scratch_run / "labels.h5") as y:
+        np.testing.assert_array_equal(x.table.label, y.table.label)
+        np.testing.assert_array_equal(x.pair_arrays()["obs"], y.pair_arrays()["obs"])
+
+
+def test_resume_refuses_other_settings_and_existing_folders(scratch_run):
+    with pytest.raises(PrefDataError, match="teacher"):
+        finetune(tiny_config(teacher="oracle"), scratch_run, resume=True)
+    with pytest.raises(PrefDataError, match="already exists"):
+        finetune(tiny_config(), scratch_run)
+
+
+def test_from_a_reward_run_and_the_true_reward_baseline(scratch_run, tmp_path, capsys):
+    run = reward_learning.train(scratch_run / "labels.h5", TrainConfig(hidden=32, layers=2, epochs=3, val_fraction=0.0),
+                                tmp_path / "offline")
+    out = tmp_path / "from-reward"
+    summary = finetune(tiny_config(reward=str(run), steps=1500, interval=500, feedback=10, mixup="beta=8"), out)
+    assert summary["started_from"]["run"] == str(run.resolve())
+    assert [s["step"] for s in summary["sessions"]] == [1000]  # seed_steps + interval
+    assert summary["sessions"][0]["reward_update"]["n_pairs"] == summary["labels"]
+    assert validate(out / "labels.h5") == []
+    assert reward_learning.load(out / "reward").info["mixup"]["spec"].startswith("beta=8.0")
+
+    base = tmp_path / "sac"
+    assert main(TINY + ["--baseline", "sac", "--steps", "1000", "--out", str(base), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["queries"] == 0 and "labels" not in printed["outputs"] and not (base / "labels.h5").exists()
+    curve = read_curve(base / "curve.csv")
+    assert all(math.isnan(p.eval_learned_return) for p in curve)
+    state = torch.load(base / "checkpoint.pt", weights_only=False)
+    np.testing.assert_array_equal(state["buffer"]["transitions/reward"], state["buffer"]["true_reward"])
+
+
+def test_a_reward_run_of_other_dims_is_refused(tmp_path, capsys):
+    from prefdata.cli import main as prefdata_main
+
+    data = tmp_path / "synthetic.h5"
+    assert prefdata_main(["generate", "--env", "synthetic", "--n", "50", "--heldout", "2", "--out", str(data)]) == 0
+    run = reward_learning.train(data, TrainConfig(hidden=8, layers=1, epochs=1, val_fraction=0.0), tmp_path / "syn")
+    out = tmp_path / "never"
+    with pytest.raises(PrefDataError, match="obs_dim=8, act_dim=2.*walker.*obs_dim=24, act_dim=6"):
+        finetune(tiny_config(reward=str(run)), out)
+    assert not out.exists()
+    capsys.readouterr()
+    assert main(TINY + ["--reward", str(run), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "Traceback" not in err and not out.exists()
