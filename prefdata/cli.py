@@ -17,7 +17,7 @@ from prefdata.cli_support import (add_teacher_args, annotators_from_args, nonneg
                                   print_json, run_cli)
 from prefdata.errors import PrefDataError
 
-COMMAND_MODULES: list[str] = []
+COMMAND_MODULES: list[str] = ["prefdata.train_policy"]
 
 
 def default_output(env: str, teacher: str, n: int, seed: int) -> Path:
@@ -32,7 +32,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
     annotators = annotators_from_args(args)
     config = GenerateConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
                             segment_length=args.segment_length, n_pool_episodes=args.episodes,
-                            n_heldout=args.heldout, seed=args.seed, query=args.query, command=command_line())
+                            n_heldout=args.heldout, seed=args.seed, query=args.query, reward_run=args.reward_run,
+                            command=command_line())
     source = resolve(args.env)
     teacher = args.teacher if not args.annotator else "crowd"
     out = Path(args.out) if args.out else default_output(args.env, teacher, args.n, args.seed)
@@ -106,9 +107,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_teacher_args(g)
     g.add_argument("--segment-length", type=positive_int, default=None,
                    help="steps per segment (default: 50 DMControl, 25 Meta-world, 25 synthetic)")
-    g.add_argument("--episodes", type=positive_int, default=20, help="pool episodes (default: %(default)s)")
+    g.add_argument("--episodes", type=positive_int, default=None,
+                   help="pool episodes (default: about 100k steps: 100 DMControl, 200 Meta-world; 20 synthetic)")
     g.add_argument("--heldout", type=nonneg_int, default=100, help="held-out episodes (default: %(default)s)")
-    g.add_argument("--query", default="uniform", help="query selection (default: %(default)s)")
+    g.add_argument("--query", default="uniform", choices=("uniform", "disagreement", "entropy"),
+                   help="query selection: uniform, or disagreement / entropy over 10 x N candidates scored "
+                        "by --reward-run (default: %(default)s)")
+    g.add_argument("--reward-run", default=None, metavar="RUN",
+                   help="reward-model run folder for --query disagreement/entropy")
     g.add_argument("--seed", type=nonneg_int, default=0, help="master seed (default: %(default)s)")
     g.add_argument("--out", default=None, help="output file (default: datasets/ENV-TEACHER-nN-seedS.h5)")
     g.add_argument("--force", action="store_true", help="overwrite an existing output file")

@@ -35,20 +35,24 @@ class GenerateConfig:
     """With several annotators: 'split' (each pair to one annotator) or 'all' (every annotator labels every pair)."""
     segment_length: int | None = None
     """Steps per segment; default from the env (50 DMControl, 25 Meta-world)."""
-    n_pool_episodes: int = 20
-    """Episodes the segment pool is cut from."""
+    n_pool_episodes: int | None = None
+    """Episodes the segment pool is cut from; default: the source's ``default_pool_episodes`` (else 20)."""
     n_heldout: int = 100
     """Full held-out episodes for evaluation; no pair touches them."""
     seed: int = 0
     query: str = "uniform"
     """Query selection: 'uniform', or 'disagreement' / 'entropy' given a reward model."""
+    reward_run: str | None = None
+    """Reward-model run folder (``reward_learning.load``) that scores candidates for non-uniform queries."""
+    candidates_factor: int = 10
+    """Non-uniform queries pick N among ``candidates_factor * N`` uniform candidates (PEBBLE: 10)."""
     command: str = ""
     """The command line recorded in the file."""
 
     def __post_init__(self) -> None:
         if self.n_pairs < 1:
             raise PrefDataError(f"n must be >= 1, got {self.n_pairs}")
-        if self.n_pool_episodes < 1:
+        if self.n_pool_episodes is not None and self.n_pool_episodes < 1:
             raise PrefDataError(f"pool episodes must be >= 1, got {self.n_pool_episodes}")
         if self.n_heldout < 0:
             raise PrefDataError(f"held-out episodes must be >= 0, got {self.n_heldout}")
@@ -56,6 +60,8 @@ class GenerateConfig:
             raise PrefDataError(f"segment length must be >= 1, got {self.segment_length}")
         if not self.annotators:
             raise PrefDataError("need a teacher")
+        if self.query != "uniform" and not self.reward_run:
+            raise PrefDataError(f"query selection {self.query!r} needs a reward model: pass --reward-run RUN")
 
 
 def stream_seeds(seed: int, n: int = 4) -> list[int]:
@@ -106,14 +112,26 @@ def generate(source: EpisodeSource, config: GenerateConfig, out: str | os.PathLi
     """Collect episodes from ``source``, cut and label ``config.n_pairs`` pairs, write ``out``."""
     out = check_writable(out, force)
     H = config.segment_length or source.default_segment_length
+    model = None
     if config.query != "uniform":
-        raise PrefDataError(f"query selection {config.query!r} needs a reward model; only 'uniform' is available here")
+        from prefdata.queries import load_reward_model
+
+        model = load_reward_model(config.reward_run)
     s_pool, s_heldout, s_pairs, s_teacher = stream_seeds(config.seed)
-    pool = source.episodes(config.n_pool_episodes, s_pool, "pool", progress=progress)
+    n_pool = config.n_pool_episodes or getattr(source, "default_pool_episodes", 20)
+    pool = source.episodes(n_pool, s_pool, "pool", progress=progress)
     heldout = source.episodes(config.n_heldout, s_heldout, "heldout", progress=progress) if config.n_heldout else None
     if H > source.episode_length:
         raise PrefDataError(f"segment length {H} is longer than the episodes ({source.episode_length} steps)")
-    seg_episode, seg_start = sample_segments(pool, 2 * config.n_pairs, H, np.random.default_rng(s_pairs))
+    selection = {"method": "uniform"}
+    if model is None:
+        seg_episode, seg_start = sample_segments(pool, 2 * config.n_pairs, H, np.random.default_rng(s_pairs))
+    else:
+        from prefdata.queries import choose_segments
+
+        seg_episode, seg_start, selection = choose_segments(pool, config.n_pairs, H, np.random.default_rng(s_pairs),
+                                                            config.query, model, config.candidates_factor)
+        selection["reward_run"] = str(config.reward_run)
     table, crowd, mean_return = label_segments(pool, seg_episode, seg_start, H, config.annotators,
                                                source.episode_length, np.random.default_rng(s_teacher),
                                                config.crowd_mode)
@@ -125,7 +143,7 @@ def generate(source: EpisodeSource, config: GenerateConfig, out: str | os.PathLi
         "mean_return": mean_return, "mean_return_source": "mean true return of the pool's episodes",
         "seed": config.seed,
         "seeds": {"pool": s_pool, "heldout": s_heldout, "pairs": s_pairs, "teacher": s_teacher},
-        "query_selection": config.query, "source": source.describe(),
+        "query_selection": config.query, "query_selection_details": selection, "source": source.describe(),
         "command": config.command or "prefdata.generate.generate (Python API)",
     }
     return write_dataset(out, pool, heldout, seg_episode, seg_start, table, attrs, force=force)

@@ -33,8 +33,10 @@ class EpisodeSource(Protocol):
 
 
 def known_envs() -> list[str]:
-    """Names accepted by ``--env``."""
-    return ["synthetic"]
+    """Names accepted by ``--env`` (the nine tasks' full ids are accepted too)."""
+    from prefdata.envs import env_names
+
+    return ["synthetic", *env_names()]
 
 
 def resolve(spec: str, **options) -> EpisodeSource:
@@ -43,4 +45,10 @@ def resolve(spec: str, **options) -> EpisodeSource:
         from prefdata.synthetic import SyntheticSource
 
         return SyntheticSource(**options)
+    from prefdata.envs import ENVS
+
+    if any(spec in (e.name, e.env_id) for e in ENVS.values()):
+        from prefdata.rollouts import SimulatorSource
+
+        return SimulatorSource(spec, **options)
     raise PrefDataError(f"unknown env {spec!r}; known envs: {', '.join(known_envs())}")

@@ -1,0 +1,135 @@
+"""Copy chosen snapshots of finished train-policy runs into the embedded zoo and write its card.
+
+    python datasets/build_zoo.py [ENV ...]     (default: every task with a run under runs/zoo/)
+
+Per task it keeps the untrained actor, the best snapshot and three whose evaluated returns lie
+closest to 1/4, 1/2 and 3/4 of the way between them; copies them to prefdata/zoo/, records them in
+prefdata/zoo/index.json and rewrites datasets/zoo-card.md (steps, returns, success, the random
+baseline, the command, the training log's summary and the spread of segment returns of a pool).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from prefdata.envs import env_names, env_spec  # noqa: E402
+from prefdata.generate import sample_segments  # noqa: E402
+from prefdata.rollouts import SimulatorSource, zoo_dir  # noqa: E402
+
+RUNS = ROOT / "runs" / "zoo"
+ZOO = zoo_dir()
+CARD = ROOT / "datasets" / "zoo-card.md"
+KEEP_FRACTIONS = (0.25, 0.5, 0.75)
+
+
+def choose(snapshots: list[dict]) -> list[dict]:
+    first = snapshots[0]
+    best = max(snapshots, key=lambda s: (s["eval_success"], s["eval_return"]))
+    chosen = {first["train_step"]: first, best["train_step"]: best}
+    lo, hi = first["eval_return"], best["eval_return"]
+    for f in KEEP_FRACTIONS:
+        target = lo + f * (hi - lo)
+        rest = [s for s in snapshots if s["train_step"] not in chosen and s["train_step"] < best["train_step"]]
+        if rest:
+            pick = min(rest, key=lambda s: abs(s["eval_return"] - target))
+            chosen[pick["train_step"]] = pick
+    return sorted(chosen.values(), key=lambda s: s["train_step"])
+
+
+def segment_spread(env: str, n_episodes: int, seed: int = 0) -> dict:
+    source = SimulatorSource(env)
+    pool = source.episodes(n_episodes, seed)
+    H = source.default_segment_length
+    e, s = sample_segments(pool, 2000, H, np.random.default_rng(seed))
+    returns = pool.reward[pool.segment_steps(e, s, H)].sum(axis=1)
+    q = np.quantile(returns, [0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0])
+    per_behaviour = {}
+    for b, r in zip(pool.source_policy, pool.returns()):
+        per_behaviour.setdefault(b, []).append(float(r))
+    return {"H": H, "episodes": n_episodes, "quantiles": [round(float(x), 1) for x in q],
+            "episode_return_by_behaviour": {b: round(float(np.mean(r)), 1) for b, r in per_behaviour.items()},
+            "success_rate": None if pool.success is None else float(np.mean(
+                [pool.success[a:b].any() for a, b in zip(pool.offsets[:-1], pool.offsets[1:])]))}
+
+
+def log_summary(run: Path) -> list[str]:
+    lines = (run / "train.log").read_text().splitlines()
+    keep = [ln for ln in lines if " start " in ln or "snapshot" in ln or "resumed" in ln]
+    checkpoints = [ln for ln in lines if "checkpoint" in ln]
+    return keep + checkpoints[-1:]
+
+
+def main(envs: list[str]) -> None:
+    ZOO.mkdir(parents=True, exist_ok=True)
+    index_path = ZOO / "index.json"
+    index = json.loads(index_path.read_text()) if index_path.exists() else {}
+    info_path = ROOT / "datasets" / "zoo-card.json"
+    info = json.loads(info_path.read_text()) if info_path.exists() else {}
+    for env in envs:
+        run = RUNS / env
+        snapshots = json.loads((run / "snapshots.json").read_text())
+        chosen = choose(snapshots)
+        for old in ZOO.glob(f"{env}-step*.safetensors"):
+            old.unlink()
+        for s in chosen:
+            shutil.copy(run / s["file"], ZOO / Path(s["file"]).name)
+        index[env] = [{"file": Path(s["file"]).name, "train_step": s["train_step"],
+                       "eval_return": s["eval_return"], "eval_success": s["eval_success"]} for s in chosen]
+        index_path.write_text(json.dumps({k: index[k] for k in env_names() if k in index}, indent=1) + "\n")
+        config = json.loads((run / "config.json").read_text())
+        info[env] = {"config": config, "random": json.loads((run / "random_baseline.json").read_text()),
+                     "all_snapshots": [{k: s[k] for k in ("train_step", "eval_return", "eval_return_std",
+                                                           "eval_success")} for s in snapshots],
+                     "log": log_summary(run),
+                     "spread": segment_spread(env, 2 * (len(chosen) + 3))}
+        info_path.write_text(json.dumps({k: info[k] for k in env_names() if k in info}, indent=1) + "\n")
+        print(f"{env}: kept steps {[s['train_step'] for s in chosen]}")
+    write_card({k: info[k] for k in env_names() if k in info}, index)
+
+
+def write_card(info: dict, index: dict) -> None:
+    out = ["# Policy zoo card", "",
+           "Actor snapshots shipped in `prefdata/zoo/` (float32 safetensors, actor weights only). Each task was",
+           "trained by `prefdata train-policy` on the task's true reward, on one CPU thread, with the command",
+           "shown (the whole zoo: `bash datasets/zoo-train.sh`, then `python datasets/build_zoo.py`).",
+           "Returns are the mean over 5 deterministic evaluation episodes (fixed evaluation seeds);",
+           "the random baseline is a uniform-random policy on the same 5 episodes.",
+           "`generate` pools mix these snapshots (action noise 0.1), a uniform-random policy and, on",
+           "Meta-world, the scripted expert with noise 0.1 and 0.5.", ""]
+    for env, d in info.items():
+        c = d["config"]
+        spec = env_spec(env)
+        out += [f"## {env} ({spec.env_id})", "",
+                f"Command: `prefdata train-policy --env {env} --steps {c['steps']} --sac small --seed {c['seed']} "
+                f"--snapshots {c['n_snapshots']} --eval-episodes {c['eval_episodes']} "
+                f"--checkpoint-every {c['checkpoint_every']} --out runs/zoo/{env}`",
+                f"(SAC {'x'.join(map(str, c['sac']['hidden']))}, batch {c['sac']['batch_size']}, "
+                f"lr {c['sac']['actor_lr']:g}, {c['random_steps']} random steps first).", "",
+                f"Random policy: return {d['random']['return_mean']:.1f} +- {d['random']['return_std']:.1f}, "
+                f"success {d['random']['success_rate']:.2f}.", "",
+                "| step | eval return | std | success | in zoo |", "|---:|---:|---:|---:|:-:|"]
+        kept = {s["train_step"] for s in index.get(env, [])}
+        for s in d["all_snapshots"]:
+            out.append(f"| {s['train_step']} | {s['eval_return']:.1f} | {s['eval_return_std']:.1f} | "
+                       f"{s['eval_success']:.2f} | {'yes' if s['train_step'] in kept else ''} |")
+        sp = d["spread"]
+        out += ["", f"Segment returns (H = {sp['H']}) of a default-mix pool of {sp['episodes']} episodes, "
+                f"quantiles 0/10/25/50/75/90/100 %: {sp['quantiles']}.",
+                "Mean episode return per behaviour: " + ", ".join(
+                    f"{b} {r}" for b, r in sp["episode_return_by_behaviour"].items()) + "."]
+        if sp["success_rate"] is not None:
+            out.append(f"Episodes of that pool with a success: {sp['success_rate']:.2f}.")
+        out += ["", "Training log (summary):", "", "```", *d["log"], "```", ""]
+    CARD.write_text("\n".join(out))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:] or [e for e in env_names() if (RUNS / e / "snapshots.json").exists()])

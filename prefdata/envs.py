@@ -1,0 +1,177 @@
+"""The paper's nine tasks behind one small interface: ``make_env(name)`` -> a seeded simulator.
+
+DMControl (walker-walk, cheetah-run, quadruped-walk; 1000-step episodes) is loaded with
+``dm_control.suite`` and its OrderedDict observation is flattened in dm_control's own key order (as
+B-Pref and jaxrl do; gymnasium's Dict space would sort the keys). Meta-world v3 (six tasks; 500-step
+episodes) is built with ``gymnasium.make("Meta-World/MT1", ...)`` and stepped unwrapped: the MT1
+wrapper picks the next task from an RNG that ``reset(seed=...)`` does not touch, so the episode seed
+picks the task (goal and object placement) itself and a seed reproduces an episode exactly.
+
+Per step a simulator also reports its physics state (qpos, qvel, and for Meta-world the mocap pose
+that drives the gripper), so that another tool can render any stored step with ``mj_forward``. Meta-world places the task's
+objects by editing the model at reset, so a renderer first resets with the episode's seed.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from prefdata.errors import PrefDataError
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """A task: its short name, full id, simulator family and episode length."""
+
+    name: str
+    env_id: str
+    domain: str
+    episode_length: int
+    default_segment_length: int
+
+
+ENVS: dict[str, EnvSpec] = {
+    spec.name: spec for spec in [
+        EnvSpec("walker", "walker-walk", "dmc", 1000, 50),
+        EnvSpec("cheetah", "cheetah-run", "dmc", 1000, 50),
+        EnvSpec("quadruped", "quadruped-walk", "dmc", 1000, 50),
+        EnvSpec("window-open", "window-open-v3", "metaworld", 500, 25),
+        EnvSpec("door-unlock", "door-unlock-v3", "metaworld", 500, 25),
+        EnvSpec("button-press", "button-press-v3", "metaworld", 500, 25),
+        EnvSpec("door-open", "door-open-v3", "metaworld", 500, 25),
+        EnvSpec("drawer-open", "drawer-open-v3", "metaworld", 500, 25),
+        EnvSpec("sweep-into", "sweep-into-v3", "metaworld", 500, 25),
+    ]
+}
+
+
+def env_names() -> list[str]:
+    """Short names of the nine tasks, DMControl first."""
+    return list(ENVS)
+
+
+def env_spec(name: str) -> EnvSpec:
+    """The spec for a short name (``walker``) or full id (``walker-walk``, ``door-open-v3``)."""
+    for spec in ENVS.values():
+        if name in (spec.name, spec.env_id):
+            return spec
+    known = ", ".join(f"{s.name} ({s.env_id})" for s in ENVS.values())
+    raise PrefDataError(f"unknown env {name!r}; known envs: {known}")
+
+
+class Simulator(Protocol):
+    """One seeded task instance.
+
+    ``reset(seed) -> obs (obs_dim,) float32``; ``step(action (act_dim,)) -> (obs, reward, success)``;
+    ``physics_state() -> (P,) float64`` laid out as ``physics_layout`` describes.
+    """
+
+    spec: EnvSpec
+    obs_dim: int
+    act_dim: int
+    obs_keys: list[str]
+    physics_layout: dict
+
+    def reset(self, seed: int) -> np.ndarray: ...
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool]: ...
+
+    def physics_state(self) -> np.ndarray: ...
+
+
+class DMCSimulator:
+    """A dm_control suite task; observation keys flattened in the task's own order."""
+
+    def __init__(self, spec: EnvSpec):
+        from dm_control import suite
+
+        self.spec = spec
+        domain, task = spec.env_id.split("-")
+        self._env = suite.load(domain, task, task_kwargs={"random": 0})
+        obs_spec = self._env.observation_spec()
+        self._keys = list(obs_spec)
+        sizes = [int(np.prod(obs_spec[k].shape)) for k in self._keys]
+        self.obs_keys = [f"{k}[{n}]" for k, n in zip(self._keys, sizes)]
+        self.obs_dim = int(sum(sizes))
+        self.act_dim = int(self._env.action_spec().shape[0])
+        model = self._env.physics.model
+        self.physics_layout = {"domain": "dmc", "env": spec.name, "env_id": spec.env_id,
+                               "nq": int(model.nq), "nv": int(model.nv),
+                               "columns": "qpos (nq) then qvel (nv)"}
+
+    def _flat(self, observation) -> np.ndarray:
+        return np.concatenate([np.asarray(observation[k], dtype=np.float32).ravel() for k in self._keys])
+
+    def reset(self, seed: int) -> np.ndarray:
+        # The task draws its initial state from task.random; re-seeding it in place is cheaper
+        # than reloading the suite task for every episode.
+        self._env.task.random.seed(seed % 2**32)
+        return self._flat(self._env.reset().observation)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool]:
+        ts = self._env.step(action)
+        return self._flat(ts.observation), float(ts.reward or 0.0), False
+
+    def physics_state(self) -> np.ndarray:
+        data = self._env.physics.data
+        return np.concatenate([data.qpos, data.qvel]).astype(np.float64)
+
+
+class MetaWorldSimulator:
+    """A Meta-world v3 MT1 task; the seed selects one of its 50 task variants and seeds the reset."""
+
+    def __init__(self, spec: EnvSpec):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import gymnasium as gym
+            import metaworld  # noqa: F401  (registers the Meta-World/* ids)
+
+            wrapped = gym.make("Meta-World/MT1", env_name=spec.env_id, seed=0)
+        self.spec = spec
+        env = wrapped
+        while not hasattr(env, "tasks"):
+            env = env.env
+        self._tasks = list(env.tasks)
+        self._env = wrapped.unwrapped
+        self.obs_dim = int(self._env.observation_space.shape[0])
+        self.act_dim = int(self._env.action_space.shape[0])
+        self.obs_keys = [f"metaworld[{self.obs_dim}]"]
+        model = self._env.model
+        self.physics_layout = {"domain": "metaworld", "env": spec.name, "env_id": spec.env_id,
+                               "nq": int(model.nq), "nv": int(model.nv), "nmocap": int(model.nmocap),
+                               "columns": "qpos (nq), qvel (nv), mocap_pos (nmocap x 3), "
+                                          "mocap_quat (nmocap x 4, wxyz)",
+                               "setup": "Meta-world moves the task's objects in the model at reset: call "
+                                        "prefdata.envs.make_env(env).reset(source_seed) of the step's episode "
+                                        "before setting the state, then mj_forward"}
+
+    def reset(self, seed: int) -> np.ndarray:
+        self._env.set_task(self._tasks[seed % len(self._tasks)])
+        obs, _ = self._env.reset(seed=seed % 2**32)
+        return np.asarray(obs, dtype=np.float32)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool]:
+        obs, reward, _, _, info = self._env.step(np.asarray(action, dtype=np.float32))
+        return np.asarray(obs, dtype=np.float32), float(reward), bool(info["success"])
+
+    def physics_state(self) -> np.ndarray:
+        data = self._env.data
+        return np.concatenate([data.qpos, data.qvel, data.mocap_pos.ravel(), data.mocap_quat.ravel()])
+
+    @property
+    def unwrapped(self):
+        """The Meta-world env itself (the scripted expert policies read its observation)."""
+        return self._env
+
+
+def make_env(name: str) -> DMCSimulator | MetaWorldSimulator:
+    """A simulator for a short name or full id; raises PrefDataError for an unknown one."""
+    spec = env_spec(name)
+    # Without a display dm_control warns about GLFW at import; rendering is not needed here.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return DMCSimulator(spec) if spec.domain == "dmc" else MetaWorldSimulator(spec)

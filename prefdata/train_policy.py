@@ -1,0 +1,298 @@
+"""``prefdata train-policy``: train SAC on a task's true reward and keep snapshots from random to best.
+
+Run folder layout::
+
+    DIR/config.json                the resolved TrainPolicyConfig (with the SAC config)
+    DIR/train.log                  one line per evaluation and checkpoint
+    DIR/snapshots.json             every snapshot: file, train step, eval return / success
+    DIR/snapshots/ENV-stepN.safetensors   actor weights (see prefdata.policy)
+    DIR/checkpoint.pt              the full training state, rewritten at episode ends
+
+Resuming: the checkpoint holds actor, critics, targets, temperature, the three optimisers, the whole
+replay buffer, the numpy and torch RNG states and the episode counter. It is written only at episode
+boundaries and every episode's simulator seed is a function of (seed, episode index), so a run that
+is killed and resumed continues exactly as the uninterrupted run would (on the same machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from prefdata.errors import PrefDataError
+from prefdata.sac import SAC_PRESETS, ReplayBuffer, SACAgent, SACConfig, sac_preset
+
+CHECKPOINT_VERSION = 1
+# Settings a resumed run may change: they decide when to stop or save, not what is learned.
+_MAY_CHANGE = {"steps", "pause_after", "checkpoint_every", "out"}
+
+
+@dataclass
+class TrainPolicyConfig:
+    """One SAC training run on a task's true reward."""
+
+    env: str = "walker"
+    """Task: short name or full id (see prefdata.envs)."""
+    steps: int = 50_000
+    """Environment steps in total (one gradient update per step after ``random_steps``)."""
+    out: str = "runs/policy"
+    """Run folder (created; an existing run there is resumed)."""
+    seed: int = 0
+    """Seed of the weights, the exploration noise, the replay sampling and the episodes."""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """The agent's hyperparameters."""
+    random_steps: int = 1000
+    """Uniform-random actions before learning starts (PEBBLE: 1000)."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity in transitions."""
+    n_snapshots: int = 10
+    """Snapshots at evenly spaced steps from 0 (the untrained actor) to ``steps``."""
+    eval_episodes: int = 5
+    """Deterministic evaluation episodes per snapshot (and for the random-policy baseline)."""
+    checkpoint_every: int = 5000
+    """Write the resumable checkpoint at the first episode end after every this many steps."""
+    pause_after: int | None = None
+    """Stop (with a checkpoint, as a clean kill) after this many steps in this invocation; rerun to go on."""
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.n_snapshots < 1 or self.eval_episodes < 1 or self.random_steps < 0:
+            raise PrefDataError("train-policy: steps, snapshots and eval episodes must be >= 1")
+
+
+def eval_seed(seed: int, i: int) -> int:
+    """Simulator seed of evaluation episode ``i``: disjoint from the training episodes' stream."""
+    return int(np.random.SeedSequence([seed, 2, i]).generate_state(1)[0])
+
+
+def train_seed(seed: int, episode: int) -> int:
+    return int(np.random.SeedSequence([seed, 1, episode]).generate_state(1)[0])
+
+
+def evaluate(env, act, n: int, seed: int) -> dict:
+    """Mean true return and success rate of ``act(obs) -> action`` over ``n`` episodes."""
+    returns, successes = [], []
+    for i in range(n):
+        obs = env.reset(eval_seed(seed, i))
+        total, success = 0.0, False
+        for _ in range(env.spec.episode_length):
+            obs, r, s = env.step(act(obs))
+            total += r
+            success |= s
+        returns.append(total)
+        successes.append(success)
+    return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
+            "success_rate": float(np.mean(successes)), "episodes": n}
+
+
+def snapshot_steps(config: TrainPolicyConfig, episode_length: int) -> list[int]:
+    """Steps (episode boundaries) at which snapshots are taken, 0 and the last included."""
+    n_episodes = -(-config.steps // episode_length)
+    marks = np.linspace(0, n_episodes, config.n_snapshots).round().astype(int)
+    return sorted({int(m) * episode_length for m in marks})
+
+
+class Run:
+    """A run folder: its log, its snapshot index and its checkpoint."""
+
+    def __init__(self, config: TrainPolicyConfig):
+        self.config = config
+        self.dir = Path(config.out)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = self.dir / "train.log"
+
+    def log(self, message: str) -> None:
+        with open(self.log_path, "a") as f:
+            f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {message}\n")
+
+    def write_json(self, name: str, obj) -> None:
+        tmp = self.dir / (name + ".tmp")
+        tmp.write_text(json.dumps(obj, indent=2) + "\n")
+        os.replace(tmp, self.dir / name)
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.dir / "checkpoint.pt"
+
+    def save_checkpoint(self, state: dict) -> None:
+        import torch
+
+        tmp = self.dir / "checkpoint.pt.tmp"
+        torch.save(state, tmp)
+        os.replace(tmp, self.checkpoint_path)
+
+    def load_checkpoint(self) -> dict | None:
+        import torch
+
+        if not self.checkpoint_path.exists():
+            return None
+        try:
+            state = torch.load(self.checkpoint_path, weights_only=False)
+        except Exception as e:  # torch raises many types for truncated or foreign files
+            raise PrefDataError(f"checkpoint {self.checkpoint_path} is broken ({type(e).__name__}: {e}); "
+                                "delete it to start the run over") from None
+        if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+            raise PrefDataError(f"checkpoint {self.checkpoint_path} is not a prefdata train-policy checkpoint")
+        return state
+
+
+def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
+    """Train (or resume) the run in ``config.out``; returns the run folder."""
+    import torch
+    from tqdm import tqdm
+
+    from prefdata.envs import make_env
+    from prefdata.policy import NumpyPolicy, save_snapshot
+
+    torch.set_num_threads(1)
+    env = make_env(config.env)
+    spec = env.spec
+    T = spec.episode_length
+    run = Run(config)
+    resolved = {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": config.sac.to_dict()}
+    if (run.dir / "config.json").exists():
+        previous = json.loads((run.dir / "config.json").read_text())
+        if {k: v for k, v in previous.items() if k not in _MAY_CHANGE} != {k: v for k, v in resolved.items() if k not in _MAY_CHANGE}:
+            raise PrefDataError(f"{run.dir} holds a run with another configuration; use another --out")
+    run.write_json("config.json", resolved)
+
+    agent = SACAgent(env.obs_dim, env.act_dim, config.sac, seed=config.seed)
+    buffer = ReplayBuffer(min(config.buffer_size, config.steps + T), env.obs_dim, env.act_dim)
+    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0]))
+    marks = snapshot_steps(config, T)
+    step, episode, snapshots = 0, 0, []
+    state = run.load_checkpoint()
+    if state is not None:
+        if state["obs_dim"] != env.obs_dim or state["act_dim"] != env.act_dim:
+            raise PrefDataError(f"checkpoint {run.checkpoint_path} does not match {spec.name}'s dims")
+        agent.load_state_dict(state["agent"])
+        buffer.load_arrays(state["buffer"])
+        rng.bit_generator.state = state["rng"]
+        step, episode, snapshots = state["step"], state["episode"], state["snapshots"]
+        run.log(f"resumed at step {step} (episode {episode})")
+    else:
+        baseline = evaluate(env, lambda o: rng.uniform(-1, 1, env.act_dim).astype(np.float32),
+                            config.eval_episodes, config.seed)
+        run.write_json("random_baseline.json", baseline)
+        run.log(f"start {spec.env_id}: obs_dim {env.obs_dim} act_dim {env.act_dim}; random policy: "
+                f"return {baseline['return_mean']:.1f} success {baseline['success_rate']:.2f}")
+
+    def numpy_actor() -> NumpyPolicy:
+        a = agent.actor_arrays()
+        layers = [(a[f"w{i}"], a[f"b{i}"]) for i in range(len(a) // 2)]
+        return NumpyPolicy(f"{spec.name}-step{step}", layers, env.obs_dim, env.act_dim,
+                           config.sac.log_std_min, config.sac.log_std_max)
+
+    def take_snapshot() -> None:
+        policy = numpy_actor()
+        result = evaluate(env, policy.act, config.eval_episodes, config.seed)
+        name = f"{spec.name}-step{step}.safetensors"
+        meta = {"env": spec.name, "env_id": spec.env_id, "obs_dim": env.obs_dim, "act_dim": env.act_dim,
+                "hidden": list(config.sac.hidden), "train_step": step, "seed": config.seed,
+                "eval_return": result["return_mean"], "eval_return_std": result["return_std"],
+                "eval_success": result["success_rate"], "eval_episodes": result["episodes"],
+                "log_std_min": config.sac.log_std_min, "log_std_max": config.sac.log_std_max}
+        save_snapshot(run.dir / "snapshots" / name, agent.actor_arrays(), meta)
+        snapshots.append({"file": f"snapshots/{name}", **meta})
+        run.write_json("snapshots.json", snapshots)
+        run.log(f"snapshot step {step}: return {result['return_mean']:.1f} +- {result['return_std']:.1f} "
+                f"success {result['success_rate']:.2f}")
+
+    last_checkpoint = step
+    bar = tqdm(total=marks[-1], initial=step, disable=not progress, unit="step", desc=f"train {spec.name}")
+    started = time.perf_counter()
+    steps_at_start = step
+    while step <= marks[-1]:
+        if step in marks and not any(s["train_step"] == step for s in snapshots):
+            take_snapshot()
+        if step >= marks[-1]:
+            break
+        obs = env.reset(train_seed(config.seed, episode))
+        episode_return = 0.0
+        for _ in range(T):
+            if step < config.random_steps:
+                act = rng.uniform(-1, 1, env.act_dim).astype(np.float32)
+            else:
+                act = agent.act(obs)
+            next_obs, reward, _ = env.step(act)
+            # Episodes end only by the time limit, so every transition bootstraps (as B-Pref does).
+            buffer.add(obs, act, reward, next_obs, False)
+            obs = next_obs
+            episode_return += reward
+            step += 1
+            if step > config.random_steps:
+                agent.update(buffer.sample(config.sac.batch_size, rng))
+            bar.update(1)
+        episode += 1
+        bar.set_postfix(ret=f"{episode_return:.0f}")
+        pause = config.pause_after is not None and step - steps_at_start >= config.pause_after
+        if step - last_checkpoint >= config.checkpoint_every or step >= marks[-1] or pause:
+            run.save_checkpoint({"version": CHECKPOINT_VERSION, "env": spec.name, "obs_dim": env.obs_dim,
+                                 "act_dim": env.act_dim, "agent": agent.state_dict(), "buffer": buffer.arrays(),
+                                 "rng": rng.bit_generator.state, "step": step, "episode": episode,
+                                 "snapshots": list(snapshots)})
+            last_checkpoint = step
+            rate = (step - steps_at_start) / (time.perf_counter() - started)
+            run.log(f"checkpoint step {step} episode {episode}: train return {episode_return:.1f}, {rate:.1f} steps/s")
+        if pause:
+            run.log(f"paused at step {step}")
+            break
+    bar.close()
+    return run.dir
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from prefdata.cli_support import nonneg_int, positive_int
+
+    p = sub.add_parser("train-policy", help="train SAC on a task's true reward and save snapshots",
+                       description="Train SAC on an env's true reward, saving actor snapshots (with their "
+                                   "evaluated return / success) at evenly spaced steps. Re-running the "
+                                   "same command resumes a killed run from its checkpoint.")
+    p.add_argument("--env", required=True, help="task (walker, cheetah, ..., door-open, ...; full ids accepted)")
+    p.add_argument("--steps", type=positive_int, default=50_000, help="environment steps (default: %(default)s)")
+    p.add_argument("--out", required=True, help="run folder; an existing run there is resumed")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed (default: %(default)s)")
+    p.add_argument("--sac", default="cpu", choices=list(SAC_PRESETS),
+                   help="SAC preset: cpu (256x256, batch 256), small (128x128, batch 256; the zoo), or the paper's "
+                        "Table 1 settings (default: %(default)s)")
+    p.add_argument("--hidden", default=None, help="override hidden sizes, e.g. 256,256")
+    p.add_argument("--batch-size", type=positive_int, default=None, help="override the batch size")
+    p.add_argument("--random-steps", type=nonneg_int, default=1000, help="random steps first (default: %(default)s)")
+    p.add_argument("--snapshots", type=positive_int, default=10, help="number of snapshots (default: %(default)s)")
+    p.add_argument("--eval-episodes", type=positive_int, default=5, help="eval episodes per snapshot (default: %(default)s)")
+    p.add_argument("--checkpoint-every", type=positive_int, default=5000, help="steps between checkpoints (default: %(default)s)")
+    p.add_argument("--pause-after", type=positive_int, default=None,
+                   help="stop after this many steps (checkpointed); rerun the command to continue")
+    p.add_argument("--json", action="store_true", help="print the snapshot index as JSON at the end")
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from prefdata.cli_support import print_json
+
+    sac = sac_preset(args.sac)
+    if args.hidden:
+        try:
+            sac.hidden = tuple(int(h) for h in args.hidden.split(","))
+        except ValueError:
+            raise PrefDataError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
+    if args.batch_size:
+        sac.batch_size = args.batch_size
+    sac.__post_init__()
+    config = TrainPolicyConfig(env=args.env, steps=args.steps, out=args.out, seed=args.seed, sac=sac,
+                               random_steps=args.random_steps, n_snapshots=args.snapshots,
+                               eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
+                               pause_after=args.pause_after)
+    run_dir = train(config, progress=not args.json)
+    snapshots = json.loads((run_dir / "snapshots.json").read_text())
+    if args.json:
+        print_json(snapshots)
+    else:
+        for s in snapshots:
+            print(f"{s['file']}: step {s['train_step']} return {s['eval_return']:.1f} success {s['eval_success']:.2f}")
+    return 0

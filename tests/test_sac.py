@@ -1,0 +1,126 @@
+"""SAC: the squashed-Gaussian log-probability, determinism, and train-policy's resume and errors."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from prefdata.cli import main
+from prefdata.errors import PrefDataError
+from prefdata.policy import load_snapshot
+from prefdata.sac import SAC_PRESETS, ReplayBuffer, SACAgent, SACConfig, sac_preset
+from prefdata.train_policy import TrainPolicyConfig, train
+
+TINY = SACConfig(hidden=(16, 16), batch_size=16)
+
+
+def filled_buffer(obs_dim=5, act_dim=2, n=200, seed=0):
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(n, obs_dim, act_dim)
+    for _ in range(n):
+        buf.add(rng.standard_normal(obs_dim), rng.uniform(-1, 1, act_dim), rng.standard_normal(),
+                rng.standard_normal(obs_dim), False)
+    return buf
+
+
+def test_log_prob_matches_torch_distributions():
+    agent = SACAgent(5, 3, TINY, seed=1)
+    obs = torch.randn(64, 5)
+    gen = torch.Generator().manual_seed(0)
+    a, logp = agent.actor.sample(obs, gen)
+    mean, log_std = agent.actor(obs)
+    u = torch.atanh(a.clamp(-1 + 1e-6, 1 - 1e-6)).double()
+    base = torch.distributions.Normal(mean.double(), log_std.exp().double())
+    expected = (base.log_prob(u) - torch.log1p(-torch.tanh(u) ** 2)).sum(-1, keepdim=True)
+    ok = a.abs().max(-1).values < 0.999  # away from the clamp
+    torch.testing.assert_close(logp.double()[ok], expected[ok], rtol=1e-3, atol=1e-3)
+    assert torch.all(log_std >= -5) and torch.all(log_std <= 2)
+
+
+def test_same_seed_same_weights_and_updates_learn():
+    buf = filled_buffer()
+    weights = []
+    for _ in range(2):
+        agent = SACAgent(5, 2, TINY, seed=3)
+        before = [p.clone() for p in agent.critic.parameters()]
+        rng = np.random.default_rng(0)
+        for _ in range(20):
+            metrics = agent.update(buf.sample(16, rng))
+        assert set(metrics) >= {"critic_loss", "actor_loss", "alpha"}
+        assert any(not torch.equal(b, p) for b, p in zip(before, agent.critic.parameters()))
+        weights.append(agent.actor_arrays())
+    for k in weights[0]:
+        np.testing.assert_array_equal(weights[0][k], weights[1][k])
+
+
+def test_numpy_policy_matches_the_torch_actor(tmp_path):
+    from prefdata.policy import NumpyPolicy
+
+    agent = SACAgent(5, 2, TINY, seed=4)
+    a = agent.actor_arrays()
+    policy = NumpyPolicy("p", [(a["w0"], a["b0"]), (a["w1"], a["b1"]), (a["w2"], a["b2"])], 5, 2)
+    obs = np.random.default_rng(0).standard_normal((10, 5)).astype(np.float32)
+    np.testing.assert_allclose(policy.act(obs), agent.act(obs, deterministic=True), rtol=1e-5, atol=1e-6)
+
+
+def test_presets_hold_the_papers_settings():
+    dmc, mw = SAC_PRESETS["paper-dmc"], SAC_PRESETS["paper-metaworld"]
+    assert dmc.hidden == (1024, 1024) and dmc.batch_size == 1024 and dmc.actor_lr == 5e-4
+    assert SAC_PRESETS["paper-quadruped"].actor_lr == 1e-4
+    assert mw.hidden == (256, 256, 256) and mw.batch_size == 512 and mw.actor_lr == 3e-4
+    assert math.isclose(dmc.init_temperature, 0.1) and dmc.target_update_every == 2 and dmc.tau == 0.005
+    with pytest.raises(PrefDataError, match="unknown SAC preset"):
+        sac_preset("huge")
+
+
+def tiny_run(out, **kw):
+    args = dict(env="cheetah", steps=3000, out=str(out), seed=5, sac=TINY, random_steps=1000, n_snapshots=3,
+                eval_episodes=1, checkpoint_every=100_000)
+    args.update(kw)
+    return TrainPolicyConfig(**args)
+
+
+@pytest.mark.slow
+def test_killed_and_resumed_run_equals_the_uninterrupted_one(tmp_path):
+    train(tiny_run(tmp_path / "a"))
+    train(tiny_run(tmp_path / "b", pause_after=1000))
+    assert not (tmp_path / "b" / "snapshots" / "cheetah-step3000.safetensors").exists()
+    train(tiny_run(tmp_path / "b", pause_after=1000))
+    train(tiny_run(tmp_path / "b"))
+    a = json.loads((tmp_path / "a" / "snapshots.json").read_text())
+    b = json.loads((tmp_path / "b" / "snapshots.json").read_text())
+    assert [s["train_step"] for s in a] == [0, 2000, 3000]
+    assert a == b
+    pa = load_snapshot(tmp_path / "a" / "snapshots" / "cheetah-step3000.safetensors")
+    pb = load_snapshot(tmp_path / "b" / "snapshots" / "cheetah-step3000.safetensors")
+    for (wa, ba), (wb, bb) in zip(pa.weights, pb.weights):
+        np.testing.assert_array_equal(wa, wb)
+        np.testing.assert_array_equal(ba, bb)
+    first = load_snapshot(tmp_path / "a" / "snapshots" / "cheetah-step0.safetensors")
+    assert not np.array_equal(first.weights[0][0], pa.weights[0][0])
+    assert "resumed at step 2000" in (tmp_path / "b" / "train.log").read_text()
+
+
+def test_broken_checkpoint_is_a_clear_error(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(PrefDataError, match="checkpoint .* is broken"):
+        train(tiny_run(run))
+    code = main(["train-policy", "--env", "cheetah", "--steps", "10", "--out", str(run)])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "broken" in err and "Traceback" not in err
+
+
+def test_resume_with_another_configuration_is_refused(tmp_path):
+    train(tiny_run(tmp_path / "r", steps=1000, n_snapshots=1, random_steps=1000))
+    with pytest.raises(PrefDataError, match="another configuration"):
+        train(tiny_run(tmp_path / "r", steps=1000, n_snapshots=1, seed=6))
+
+
+def test_unknown_env_from_the_cli(tmp_path, capsys):
+    assert main(["train-policy", "--env", "hopper", "--steps", "10", "--out", str(tmp_path / "x")]) == 2
+    assert "unknown env 'hopper'" in capsys.readouterr().err
