@@ -94,6 +94,8 @@ def test_buffer_refuses_to_overflow_and_keeps_episodes():
 class _FakeEnsemble:
     """Members disagree exactly on pairs whose first segment starts at an odd step."""
 
+    obs_dim, act_dim = 2, 1
+
     def preference_prob_members(self, obs0, act0, obs1, act1):
         spread = (obs0[:, 0, 0] % 2 == 1).astype(np.float64) * 0.4
         return np.stack([0.5 - spread, 0.5 + spread, 0.5 * np.ones_like(spread)])
@@ -108,10 +110,10 @@ def _counting_pool(n=4, T=30) -> EpisodeSet:
 
 def test_disagreement_keeps_the_most_disputed_candidates():
     pool = _counting_pool()
-    ep, start = select_queries(pool, 6, 5, np.random.default_rng(1), _FakeEnsemble(), init_factor=10)
+    ep, start = select_queries(pool, 6, 5, np.random.default_rng(1), "disagreement", _FakeEnsemble(), init_factor=10)
     assert len(ep) == 12
     assert np.all(start[0::2] % 2 == 1)  # every chosen pair's first segment is a disputed one
-    ep_u, start_u = select_queries(pool, 6, 5, np.random.default_rng(1), None)
+    ep_u, start_u = select_queries(pool, 6, 5, np.random.default_rng(1), "uniform", _FakeEnsemble())
     assert len(ep_u) == 12 and not np.all(start_u[0::2] % 2 == 1)
 
 

@@ -18,6 +18,7 @@ from typing import Sequence
 from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
 from prefdata.generate import command_line
 
+from eval.pebble.feedback import QUERY_METHODS
 from eval.pebble.finetune import PRESETS, FinetuneConfig, finetune, preset
 
 
@@ -41,7 +42,7 @@ def _widths(text: str) -> tuple[int, ...]:
 
 _TYPES = {"seed_steps": nonneg_int, "unsup_steps": nonneg_int, "reset_updates": nonneg_int, "seed": nonneg_int,
           "sac_hidden": _widths}
-_CHOICES = {"baseline": ("none", "sac"), "query": ("disagreement", "uniform"), "offline_labels": ("drop", "keep"),
+_CHOICES = {"baseline": ("none", "sac"), "query": QUERY_METHODS, "offline_labels": ("drop", "keep"),
             "reward_schedule": ("pebble", "mcp")}
 _REQUIRED_FIRST = ("env", "reward", "teacher", "feedback", "steps", "mixup", "interval", "baseline")
 

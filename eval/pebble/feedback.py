@@ -2,55 +2,38 @@
 
 Queries (paper appendix C, "Sampling scheme"): draw N_init = ``init_factor`` x N candidate pairs of
 segments uniformly from the recent episodes, score each by the disagreement of the reward ensemble
-(std over members of P(second preferred)) and keep the N most uncertain. The teacher is a B-Pref
-teacher whose adaptive thresholds use the agent's current average true return (paper Eq. 4, eps
-applied once, see ``prefdata.teachers``).
+(std over members of P(second preferred)) and keep the N most uncertain (``prefdata.queries``).
+The teacher is a B-Pref teacher whose adaptive thresholds use the agent's current average true
+return (paper Eq. 4, eps applied once, see ``prefdata.teachers``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Protocol
 
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
 from prefdata.format import PairTable
 from prefdata.generate import label_segments, sample_segments
+from prefdata.queries import QUERY_METHODS, PreferenceEnsemble, choose_segments
 from prefdata.teachers import Annotator, Thresholds
 
-QUERY_METHODS = ("disagreement", "uniform")
+__all__ = ["QUERY_METHODS", "SessionLabels", "run_session", "select_queries"]
 
 
-class PreferenceEnsemble(Protocol):
-    def preference_prob_members(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray,
-                                act1: np.ndarray) -> np.ndarray:
-        """obs: (N, H, obs_dim), act: (N, H, act_dim) per side -> (M, N) P(second preferred) per member."""
-
-
-def select_queries(window: EpisodeSet, n_query: int, H: int, rng: np.random.Generator,
+def select_queries(window: EpisodeSet, n_query: int, H: int, rng: np.random.Generator, method: str,
                    model: PreferenceEnsemble | None, init_factor: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """Segments of ``n_query`` pairs cut from ``window``; pair i is segments (2i, 2i + 1).
 
-    With a model: the ``n_query`` most disputed of ``init_factor * n_query`` uniform candidates;
-    without one: the first ``n_query`` uniform candidates. Returns (episode, start): (2 n_query,)
-    int64, episode indexing ``window``.
+    ``method`` 'disagreement' or 'entropy' with a model: the ``n_query`` best-scored of
+    ``init_factor * n_query`` uniform candidates (``prefdata.queries``); 'uniform' or no model:
+    ``n_query`` uniform pairs. Returns (episode, start): (2 n_query,) int64, episode indexing ``window``.
     """
-    n_init = n_query * (init_factor if model is not None else 1)
-    episode, start = sample_segments(window, 2 * n_init, H, rng)
-    if model is None:
-        return episode, start
-    steps = window.segment_steps(episode, start, H).reshape(n_init, 2, H)
-    probs = np.asarray(model.preference_prob_members(window.obs[steps[:, 0]], window.act[steps[:, 0]],
-                                                     window.obs[steps[:, 1]], window.act[steps[:, 1]]))
-    if probs.ndim != 2 or probs.shape[1] != n_init:
-        raise PrefDataError(f"feedback: the reward model returned probabilities of shape {probs.shape}, "
-                            f"expected (members, {n_init})")
-    # A stable sort keeps ties (e.g. a one-member model) in candidate order, so runs repeat exactly.
-    chosen = np.argsort(-probs.std(axis=0), kind="stable")[:n_query]
-    pick = np.stack([2 * chosen, 2 * chosen + 1], axis=1).reshape(-1)
-    return episode[pick], start[pick]
+    if model is None or method == "uniform":
+        return sample_segments(window, 2 * n_query, H, rng)
+    episode, start, _ = choose_segments(window, n_query, H, rng, method, model, init_factor)
+    return episode, start
 
 
 @dataclass
@@ -77,11 +60,11 @@ class SessionLabels:
 def run_session(window: EpisodeSet, window_index: np.ndarray, n_query: int, H: int, episode_length: int,
                 annotator: Annotator, mean_return: float, query_rng: np.random.Generator,
                 teacher_rng: np.random.Generator, model: PreferenceEnsemble | None, step: int,
-                init_factor: int = 10, mean_return_source: str = "") -> SessionLabels:
+                method: str = "disagreement", init_factor: int = 10, mean_return_source: str = "") -> SessionLabels:
     """Select and label one session's queries. ``window`` holds the recent episodes (true rewards),
     ``window_index`` (E,) their indices among the buffer's episodes; ``mean_return`` (described by
     ``mean_return_source``) sets the teacher's adaptive thresholds."""
-    episode, start = select_queries(window, n_query, H, query_rng, model, init_factor)
+    episode, start = select_queries(window, n_query, H, query_rng, method, model, init_factor)
     table, crowd, _ = label_segments(window, episode, start, H, [annotator], episode_length, teacher_rng,
                                      mean_return=mean_return)
     return SessionLabels(seg_episode=np.asarray(window_index, np.int64)[episode], seg_start=start, pairs=table,

@@ -40,6 +40,7 @@ import torch
 from prefdata.atomic import atomic_path
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.errors import PrefDataError
+from prefdata.rollouts import Behaviour, random_behaviour, rollout
 from prefdata.teachers import Annotator, parse_teacher
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
@@ -110,8 +111,8 @@ class FinetuneConfig:
     segment_length: int | None = None
     """Steps per queried segment; None: the env's (50 DMControl, 25 Meta-world)."""
     query: str = "disagreement"
-    """'disagreement' (ensemble std of P(second preferred), PEBBLE/MCP) or 'uniform'. The first session
-    from scratch is uniform either way (an untrained ensemble's disagreement means nothing; PEBBLE)."""
+    """'disagreement' (ensemble std of P(second preferred), PEBBLE/MCP), 'entropy' or 'uniform'. The first
+    session from scratch is uniform whatever this says (an untrained ensemble's scores mean nothing; PEBBLE)."""
     init_factor: int = 10
     """N_init = init_factor x queries uniform candidates are scored for disagreement (paper: 10)."""
     query_window: int = 100
@@ -217,32 +218,17 @@ def episode_seed(seed: int, kind: int, i: int) -> int:
     return int(np.random.SeedSequence([seed, kind, i]).generate_state(1)[0])
 
 
-def evaluate(env, act, n: int, seed: int, reward: LearnedReward | None) -> tuple[dict, Episode]:
-    """Run ``act(obs) -> action`` for ``n`` episodes with the evaluation seeds. Returns the mean and
-    std of the true return, the success rate (any successful step), the mean learned return (NaN
-    without a reward model) and the first episode (for the held-out set)."""
-    T = env.spec.episode_length
-    returns, learned, successes, first = [], [], [], None
-    for i in range(n):
-        s = episode_seed(seed, 2, i)
-        obs = env.reset(s)
-        O, A, R, S = [], [], [], []
-        for _ in range(T):
-            a = act(obs)
-            O.append(obs)
-            A.append(a)
-            obs, r, ok = env.step(a)
-            R.append(r)
-            S.append(ok)
-        O, A = np.asarray(O, np.float32), np.asarray(A, np.float32)
-        returns.append(float(np.sum(R)))
-        successes.append(bool(np.any(S)))
-        learned.append(float(reward.predict(O, A).sum()) if reward is not None else math.nan)
-        if first is None:
-            first = Episode(O, A, np.asarray(R, np.float32), np.asarray(S, bool), None, "", s)
+def evaluate(env, behaviour: Behaviour, n: int, seed: int, reward: LearnedReward | None) -> tuple[dict, Episode]:
+    """Run ``behaviour`` for ``n`` episodes with the evaluation seeds. Returns the mean and std of the
+    true return, the success rate (any successful step), the mean learned return (NaN without a
+    reward model) and the first episode (for the held-out set)."""
+    episodes = [rollout(env, behaviour, episode_seed(seed, 2, i)) for i in range(n)]
+    returns = [float(e.reward.sum(dtype=np.float64)) for e in episodes]
+    success = [bool(e.success is not None and e.success.any()) for e in episodes]
+    learned = [float(reward.predict(e.obs, e.act).sum()) if reward is not None else math.nan for e in episodes]
     stats = {"return": float(np.mean(returns)), "return_std": float(np.std(returns)),
-             "success": float(np.mean(successes)), "learned_return": float(np.mean(learned))}
-    return stats, first
+             "success": float(np.mean(success)), "learned_return": float(np.mean(learned))}
+    return stats, episodes[0]
 
 
 class OfflineLabels:
@@ -278,6 +264,7 @@ class Finetune:
         self.env, self.eval_env = make_env(c.env), make_env(c.env)
         spec = self.env.spec
         self.spec, self.T = spec, spec.episode_length
+        self.metaworld = spec.domain == "metaworld"
         self.H = c.segment_length or spec.default_segment_length
         if self.H > self.T:
             raise PrefDataError(f"segment length {self.H} is longer than {spec.name}'s episodes ({self.T} steps)")
@@ -288,11 +275,10 @@ class Finetune:
         sac = sac_preset(c.sac)
         sac = replace(sac, **{k: v for k, v in (("hidden", c.sac_hidden), ("batch_size", c.sac_batch)) if v})
         self.sac_config = sac
-        names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "random_eval", "critic")
+        names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "critic")
         streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
         self.rng = {k: np.random.default_rng(streams[k]) for k in ("act", "sample", "query", "teacher")}
         self.critic_seed = _seed_of(streams["critic"])
-        self.random_eval_seed = _seed_of(streams["random_eval"])
         self.agent = SACAgent(obs_dim, act_dim, sac, seed=c.seed)
         self.buffer = OnlineBuffer(c.steps + self.T, obs_dim, act_dim)
         params = parse_teacher(c.teacher)
@@ -394,14 +380,14 @@ class Finetune:
     # -- the three things that happen between steps
     def evaluate(self) -> None:
         c = self.config
-        stats, first = evaluate(self.eval_env, lambda o: self.agent.act(o, deterministic=True), c.eval_episodes,
-                                c.seed, self.reward)
-        self.heldout.append(first._replace(source_policy=f"pebble-agent-step{self.step}"))
+        agent = Behaviour(f"pebble-agent-step{self.step}", lambda o, rng: self.agent.act(o, deterministic=True))
+        stats, first = evaluate(self.eval_env, agent, c.eval_episodes, c.seed, self.reward)
+        self.heldout.append(first)
         recent = self.train_returns[-10:]
         self.curve.append(CurvePoint(
             step=self.step, episodes=self.episode, queries=self.queries_used, labels=len(self.store),
             eval_return=stats["return"], eval_return_std=stats["return_std"],
-            eval_success=stats["success"] if self.spec.domain == "metaworld" else math.nan,
+            eval_success=stats["success"] if self.metaworld else math.nan,
             eval_learned_return=stats["learned_return"], train_return=float(np.mean(recent)) if recent else math.nan,
             wall_s=round(self.wall_s(), 1)))
         self.write_curve()
@@ -413,14 +399,14 @@ class Finetune:
         n = min(c.queries, c.feedback - self.queries_used)
         starts, lengths = self.buffer.episode_bounds()
         usable = np.flatnonzero(lengths >= self.H)[-c.query_window:]
-        window = self.buffer.episodes(usable, "pebble-agent")
+        window = self.buffer.episodes(usable, "pebble-agent", self.metaworld)
         recent = self.train_returns[-10:]
         # Before the first episode ends, the running one's return scaled to a full episode stands in.
         mean_return = float(np.mean(recent)) if recent else running_return * self.T / max(running_steps, 1)
-        uniform = c.query == "uniform" or (c.from_scratch and self.n_sessions == 0)
+        uniform = c.from_scratch and self.n_sessions == 0
         labels = run_session(window, usable, n, self.H, self.T, self.annotator, mean_return, self.rng["query"],
-                             self.rng["teacher"], None if uniform else self.reward, self.step, c.init_factor,
-                             MEAN_RETURN_SOURCE)
+                             self.rng["teacher"], None if uniform else self.reward, self.step, c.query,
+                             c.init_factor, MEAN_RETURN_SOURCE)
         self.store.add(labels)
         self.queries_used += n
         update = {"n_pairs": 0, "stopped": "no answered query"}
@@ -468,9 +454,8 @@ class Finetune:
         c = self.config
         self._started = time.perf_counter()
         if not self.random_policy:
-            act_rng = np.random.default_rng(self.random_eval_seed)
-            self.random_policy, _ = evaluate(self.eval_env, lambda o: act_rng.uniform(-1, 1, self.env.act_dim)
-                                             .astype(np.float32), c.eval_episodes, c.seed, None)
+            self.random_policy, _ = evaluate(self.eval_env, random_behaviour(self.env.act_dim), c.eval_episodes,
+                                             c.seed, None)
             self.log(f"random policy: return {self.random_policy['return']:.1f}")
         begin = self.step
         bar = tqdm(total=c.steps, initial=self.step, disable=not self.progress, unit="step",
@@ -530,13 +515,14 @@ class Finetune:
     def finish(self) -> dict:
         c = self.config
         outputs = {"curve": CURVE, "curve_png": CURVE_PNG, "checkpoint": CHECKPOINT}
-        heldout = EpisodeSet.from_episodes(self.heldout) if self.heldout else None
+        heldout = EpisodeSet.from_episodes(self.heldout, self.env.physics_layout) if self.heldout else None
         if self.reward is not None and self.store.n_queries:
             attrs = {"env": self.spec.name, "env_id": self.spec.env_id, "domain": self.spec.domain,
                      "obs_keys": list(self.env.obs_keys), "episode_length": self.T, "seed": c.seed,
                      "seeds": {"master": c.seed}, "source": {"kind": "pebble-finetune", "config": c.identity()},
                      "query_selection": c.query, "command": c.command or "eval.pebble.finetune (Python API)"}
-            path = self.store.write(self.out / LABELS, self.buffer, heldout, self.annotator, attrs, force=True)
+            path = self.store.write(self.out / LABELS, self.buffer, heldout, self.annotator, attrs, self.metaworld,
+                                    force=True)
             outputs["labels"] = LABELS
             from prefdata.format import load as load_dataset
 

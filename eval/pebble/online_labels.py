@@ -77,13 +77,13 @@ class LabelStore:
         self.sessions = list(sessions)
 
     def write(self, path: str | os.PathLike, buffer: OnlineBuffer, heldout: EpisodeSet | None,
-              annotator: Annotator, attrs: dict, force: bool = False) -> Path:
+              annotator: Annotator, attrs: dict, with_success: bool = False, force: bool = False) -> Path:
         """Write the labels as a dataset. ``attrs`` must hold env, env_id, domain, obs_keys,
         episode_length, seed and command; the teacher and per-session facts are added here."""
         if self.n_queries == 0:
             raise PrefDataError("no feedback session has run yet: there are no labels to write")
         touched, pool_episode = np.unique(self.seg_episode, return_inverse=True)
-        pool = buffer.episodes(touched, "pebble-agent")
+        pool = buffer.episodes(touched, "pebble-agent", with_success)
         last = self.sessions[-1]["thresholds"]
         full = {
             **attrs,

@@ -87,9 +87,9 @@ class OnlineBuffer:
             b = min(a + chunk, self.size)
             t.reward[a:b] = np.asarray(reward(t.obs[a:b], t.act[a:b]), dtype=np.float32).reshape(b - a)
 
-    def episodes(self, index: np.ndarray, policy_name: str) -> EpisodeSet:
+    def episodes(self, index: np.ndarray, policy_name: str, with_success: bool = False) -> EpisodeSet:
         """Episodes ``index`` ((E,) int into the started ones) as an EpisodeSet with their TRUE
-        reward (success included), for the teacher and for writing a dataset."""
+        reward (and success flags if ``with_success``), for the teacher and for writing a dataset."""
         starts, lengths = self.episode_bounds()
         index = np.asarray(index, dtype=np.int64)
         if index.size == 0:
@@ -101,7 +101,8 @@ class OnlineBuffer:
         return EpisodeSet(obs=t.obs[steps], act=t.act[steps], reward=self.true_reward[steps],
                           offsets=np.concatenate([[0], np.cumsum(lengths[index])]),
                           source_policy=[f"{policy_name}-episode{e}" for e in index],
-                          source_seed=[self._seeds[e] for e in index], success=self.success[steps])
+                          source_seed=[self._seeds[e] for e in index],
+                          success=self.success[steps] if with_success else None)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The filled part, for a checkpoint."""
