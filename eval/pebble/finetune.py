@@ -74,13 +74,13 @@ class FinetuneConfig:
     """'none' (train on the learned reward) or 'sac' (train on the TRUE reward, same settings, no feedback)."""
     teacher: str = "mistake"
     """B-Pref teacher spec (prefdata.teachers): oracle, mistake, equal, skip, myopic, stochastic, key=value."""
-    feedback: int = 100
+    feedback: int = 200
     """Total queries the teacher may be asked (skipped ones count: the teacher was asked)."""
     queries: int = 20
     """Queries per feedback session (the last session takes what is left of the budget)."""
     interval: int = 5000
     """Environment steps between feedback sessions."""
-    steps: int = 30000
+    steps: int = 60000
     """Environment steps in total."""
     seed_steps: int = 1000
     """Uniform-random actions before any update (PEBBLE: 1000)."""
@@ -93,8 +93,9 @@ class FinetuneConfig:
     (ceil(reward_epochs * n / batch) steps); None: 'pebble' without mixup, 'mcp' with it (as MCP's code)."""
     reward_epochs: int = 50
     """PEBBLE's reward_update: epochs per session (see reward_schedule)."""
-    reward_hidden: int = 256
-    """Hidden units of a fresh ensemble (from scratch); a reward run keeps its own architecture."""
+    reward_hidden: int = 128
+    """Hidden units of a fresh ensemble (from scratch; paper 256, 4x the cost per update); a reward run
+    keeps its own architecture."""
     reward_layers: int = 3
     """Hidden layers of a fresh ensemble."""
     reward_members: int = 3
@@ -127,7 +128,7 @@ class FinetuneConfig:
     """Evaluate the deterministic policy every this many steps (and at the end)."""
     eval_episodes: int = 10
     """Episodes per evaluation (paper: 10)."""
-    checkpoint_every: int = 5000
+    checkpoint_every: int = 10000
     """Write the resumable checkpoint at the first episode end after every this many steps."""
     seed: int = 0
     """Master seed of everything random in the run."""
