@@ -133,7 +133,7 @@ def test_session_thresholds_follow_the_current_return():
     assert set(low.seg_episode.tolist()) <= {10, 11, 12, 13}
 
 
-def test_label_store_gathers_pairs_from_the_buffer():
+def test_label_store_points_pairs_into_the_buffer():
     buf = _filled_buffer(n_episodes=3, T=10)
     window = buf.episodes(np.arange(3), "agent")
     annotator = Annotator("oracle", parse_teacher("oracle"))
@@ -141,11 +141,31 @@ def test_label_store_gathers_pairs_from_the_buffer():
     for k in range(2):
         store.add(run_session(window, np.arange(3), 3, 4, 10, annotator, 1.0, np.random.default_rng(k),
                               np.random.default_rng(k), None, step=k))
-    arrays = store.pair_arrays(buf)
-    assert arrays["obs"].shape == (6, 2, 4, 2) and store.n_queries == 6
-    # Oracle labels from the gathered true rewards agree with the stored labels.
-    starts, _ = buf.episode_bounds()
-    first = starts[store.seg_episode] + store.seg_start
-    r = buf.true_reward[first[store.pairs.seg][..., None] + np.arange(4)].sum(-1)
+    start = store.pair_starts(buf)
+    assert start.shape == (6, 2) and store.n_queries == 6
+    # Oracle labels recomputed from the buffer's true rewards at those steps agree with the stored ones.
+    r = buf.true_reward[start[..., None] + np.arange(4)].sum(-1)
     np.testing.assert_array_equal(store.pairs.label[:, 1] == 1, r[:, 1] > r[:, 0])
-    np.testing.assert_array_equal(arrays["obs"][:, :, 0], buf.obs[first[store.pairs.seg]])
+
+
+def test_paper_preset_and_command_line_overrides():
+    from eval.pebble.cli import build_parser, config_from_args
+
+    args = build_parser().parse_args(["--out", "x", "--preset", "paper", "--env", "quadruped", "--queries", "50"])
+    c = config_from_args(args)
+    assert (c.steps, c.unsup_steps, c.feedback, c.interval, c.sac) == (1_000_000, 9000, 1000, 30000, "paper-quadruped")
+    assert c.queries == 50  # an explicit option beats the preset
+    mw = config_from_args(build_parser().parse_args(["--out", "x", "--preset", "paper", "--env", "sweep-into"]))
+    assert (mw.feedback, mw.queries, mw.interval, mw.sac) == (10000, 50, 5000, "paper-metaworld")
+    assert config_from_args(build_parser().parse_args(["--out", "x"])).steps == 60000
+
+
+def test_bad_settings_are_refused():
+    from eval.pebble import FinetuneConfig
+
+    with pytest.raises(PrefDataError, match="teacher"):
+        FinetuneConfig(teacher="grumpy")
+    with pytest.raises(PrefDataError, match="mixup"):
+        FinetuneConfig(mixup="beta=-1")
+    with pytest.raises(PrefDataError, match="takes no --reward"):
+        FinetuneConfig(baseline="sac", reward="runs/x")

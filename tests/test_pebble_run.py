@@ -107,10 +107,13 @@ def test_from_a_reward_run_and_the_true_reward_baseline(scratch_run, tmp_path, c
     run = reward_learning.train(scratch_run / "labels.h5", TrainConfig(hidden=32, layers=2, epochs=3, val_fraction=0.0),
                                 tmp_path / "offline")
     out = tmp_path / "from-reward"
-    summary = finetune(tiny_config(reward=str(run), steps=1500, interval=500, feedback=10, mixup="beta=8"), out)
+    summary = finetune(tiny_config(reward=str(run), steps=1500, interval=500, feedback=10, mixup="beta=8",
+                                   offline_labels="keep"), out)
     assert summary["started_from"]["run"] == str(run.resolve())
     assert [s["step"] for s in summary["sessions"]] == [1000]  # seed_steps + interval
-    assert summary["sessions"][0]["reward_update"]["n_pairs"] == summary["labels"]
+    with load_dataset(scratch_run / "labels.h5") as offline:
+        n_offline = len(offline)
+    assert summary["sessions"][0]["reward_update"]["n_pairs"] == summary["labels"] + n_offline
     assert validate(out / "labels.h5") == []
     assert reward_learning.load(out / "reward").info["mixup"]["spec"].startswith("beta=8.0")
 

@@ -429,9 +429,7 @@ class Finetune:
     def _training_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(obs (S, obs_dim), act (S, act_dim), start (N, 2), label (N, 2)) over every label: the online
         ones in the buffer, then (offline_labels='keep') the reward run's own after them."""
-        starts, _ = self.buffer.episode_bounds()
-        first = starts[self.store.seg_episode] + self.store.seg_start
-        start, label = first[self.store.pairs.seg], self.store.pairs.label
+        start, label = self.store.pair_starts(self.buffer), self.store.pairs.label
         obs, act = self.buffer.obs, self.buffer.transitions.act[:self.buffer.size]
         if self.offline is not None:
             o = self.offline

@@ -55,14 +55,11 @@ class LabelStore:
                               "n_labels": len(s), "n_skipped": session.n_skipped,
                               "n_corrupted": int(s.corrupted.sum()), "thresholds": session.thresholds.to_dict()})
 
-    def pair_arrays(self, buffer: OnlineBuffer) -> dict[str, np.ndarray]:
-        """obs (N, 2, H, obs_dim), act (N, 2, H, act_dim) float32, label (N, 2) float32 of every
-        answered pair, gathered from the buffer."""
+    def pair_starts(self, buffer: OnlineBuffer) -> np.ndarray:
+        """(N, 2) int64: the flat buffer step where each answered pair's two segments begin."""
         starts, _ = buffer.episode_bounds()
-        first = starts[self.seg_episode] + self.seg_start  # (2Q,) flat buffer step of each segment's start
-        steps = first[self.pairs.seg][..., None] + np.arange(self.H)  # (N, 2, H)
-        t = buffer.transitions
-        return {"obs": t.obs[steps], "act": t.act[steps], "label": self.pairs.label}
+        first = starts[self.seg_episode] + self.seg_start  # (2Q,) one per queried segment
+        return first[self.pairs.seg]
 
     def state(self) -> dict[str, np.ndarray]:
         p = self.pairs
