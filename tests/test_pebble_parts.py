@@ -161,7 +161,7 @@ def test_paper_preset_and_command_line_overrides():
 
 
 def test_bad_settings_are_refused():
-    from eval.pebble import FinetuneConfig
+    from eval.pebble.finetune import FinetuneConfig
 
     with pytest.raises(PrefDataError, match="teacher"):
         FinetuneConfig(teacher="grumpy")

@@ -16,7 +16,7 @@ from prefdata.format import load as load_dataset
 from prefdata.validate import validate
 from reward_learning import TrainConfig
 
-from eval.pebble import FinetuneConfig, finetune
+from eval.pebble.finetune import FinetuneConfig, finetune
 from eval.pebble.cli import main
 from eval.pebble.curve import read_curve
 

@@ -70,10 +70,11 @@ def read_curve(path: str | os.PathLike) -> list[CurvePoint]:
     return out
 
 
-def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.PathLike,
-                title: str = "", force: bool = True) -> Path:
-    """One line per (name, curve). The y-axis is the success rate when every curve has one (Meta-world),
-    else the true return; a shaded band shows +- one std of the evaluation episodes."""
+def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.PathLike, title: str = "",
+                references: Sequence[tuple[str, float]] = (), force: bool = True) -> Path:
+    """One line per (name, curve), and a dashed line per (name, value) reference (the random
+    policy). The y-axis is the success rate when every curve has one (Meta-world), else the true
+    return; a shaded band shows +- one std of the evaluation episodes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -90,6 +91,8 @@ def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.
             s = [p.eval_return_std for p in points]
             ax.plot(x, y, marker="o", ms=3, label=name)
             ax.fill_between(x, [a - b for a, b in zip(y, s)], [a + b for a, b in zip(y, s)], alpha=0.2)
+    for k, (name, value) in enumerate(references):
+        ax.axhline(value, linestyle="--", color=f"C{len(runs) + k}", label=name)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("success rate" if success else "true return (evaluation)")
     ax.set_title(title)
@@ -100,3 +103,40 @@ def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.
         fig.savefig(tmp, format="png", dpi=100)
     plt.close(fig)
     return Path(out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m eval.pebble.curve RUN_DIR... --out FIG.png``: overlay the curves of finished runs."""
+    import argparse
+    import json
+
+    from prefdata.cli_support import run_cli
+
+    p = argparse.ArgumentParser(prog="python -m eval.pebble.curve",
+                                description="Overlay the learning curves of pebble-finetune run folders, with "
+                                            "the random policy of the first as a dashed line.")
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR[=NAME]", help="run folders, optionally named")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--title", default="")
+    p.add_argument("--force", action="store_true", help="overwrite --out")
+
+    def cmd(args) -> int:
+        curves, references = [], []
+        for item in args.runs:
+            folder, _, name = item.partition("=")
+            curves.append((name or Path(folder).name, read_curve(Path(folder) / "curve.csv")))
+            summary = Path(folder) / "summary.json"
+            if not references and summary.is_file():
+                references.append(("random policy", json.loads(summary.read_text())["random_policy"]["return"]))
+        plot_curves(curves, args.out, args.title, references, force=args.force)
+        print(args.out)
+        return 0
+
+    p.set_defaults(func=cmd)
+    return run_cli(p, argv)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -269,7 +269,7 @@ class Finetune:
         self.H = c.segment_length or spec.default_segment_length
         if self.H > self.T:
             raise PrefDataError(f"segment length {self.H} is longer than {spec.name}'s episodes ({self.T} steps)")
-        if not c.baseline == "sac" and c.first_session() < self.H:
+        if c.baseline != "sac" and c.first_session() < self.H:
             raise PrefDataError(f"the first feedback session (step {c.first_session()}) comes before one segment "
                                 f"({self.H} steps) has been collected")
         obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
@@ -298,6 +298,7 @@ class Finetune:
         self.random_policy: dict = {}
         self.wall_before = 0.0
         self.last_checkpoint = 0
+        self._started = time.perf_counter()
 
     def _make_reward(self, obs_dim: int, act_dim: int, streams: dict) -> LearnedReward:
         c = self.config
@@ -326,12 +327,9 @@ class Finetune:
         write_curve(self.out / CURVE, self.curve)
         name = "SAC (true reward)" if self.config.baseline == "sac" else (
             "PEBBLE" + (f" + MCP ({self.config.mixup})" if parse_mixup(self.config.mixup).enabled else ""))
-        runs = [(name, self.curve)]
-        if self.random_policy:
-            flat = replace(self.curve[0], eval_return=self.random_policy["return"],
-                           eval_return_std=self.random_policy["return_std"], eval_success=self.random_policy["success"])
-            runs.append(("random policy", [flat, replace(flat, step=self.curve[-1].step)]))
-        plot_curves(runs, self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}")
+        key = "success" if self.metaworld else "return"
+        plot_curves([(name, self.curve)], self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}",
+                    references=[("random policy", self.random_policy[key])] if self.random_policy else [])
 
     # -- checkpoints
     def checkpoint(self) -> None:
@@ -398,7 +396,7 @@ class Finetune:
     def session(self, running_return: float, running_steps: int) -> None:
         c = self.config
         n = min(c.queries, c.feedback - self.queries_used)
-        starts, lengths = self.buffer.episode_bounds()
+        _, lengths = self.buffer.episode_bounds()
         usable = np.flatnonzero(lengths >= self.H)[-c.query_window:]
         window = self.buffer.episodes(usable, "pebble-agent", self.metaworld)
         recent = self.train_returns[-10:]
