@@ -20,13 +20,16 @@ import argparse
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from prefdata.errors import PrefDataError
-from prefdata.sac import SAC_PRESETS, ReplayBuffer, SACAgent, SACConfig, sac_preset
+
+if TYPE_CHECKING:  # prefdata.sac imports torch, which the other commands should not pay for
+    from prefdata.sac import SACConfig
 
 CHECKPOINT_VERSION = 1
 # Settings a resumed run may change: they decide when to stop or save, not what is learned.
@@ -45,8 +48,8 @@ class TrainPolicyConfig:
     """Run folder (created; an existing run there is resumed)."""
     seed: int = 0
     """Seed of the weights, the exploration noise, the replay sampling and the episodes."""
-    sac: SACConfig = field(default_factory=SACConfig)
-    """The agent's hyperparameters."""
+    sac: SACConfig | None = None
+    """The agent's hyperparameters (default: the ``cpu`` preset)."""
     random_steps: int = 1000
     """Uniform-random actions before learning starts (PEBBLE: 1000)."""
     buffer_size: int = 1_000_000
@@ -61,6 +64,10 @@ class TrainPolicyConfig:
     """Stop (with a checkpoint, as a clean kill) after this many steps in this invocation; rerun to go on."""
 
     def __post_init__(self) -> None:
+        from prefdata.sac import SACConfig
+
+        if self.sac is None:
+            self.sac = SACConfig()
         if self.steps < 1 or self.n_snapshots < 1 or self.eval_episodes < 1 or self.random_steps < 0:
             raise PrefDataError("train-policy: steps, snapshots and eval episodes must be >= 1")
 
@@ -148,6 +155,7 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
 
     from prefdata.envs import make_env
     from prefdata.policy import NumpyPolicy, save_snapshot
+    from prefdata.sac import ReplayBuffer, SACAgent
 
     torch.set_num_threads(1)
     env = make_env(config.env)
@@ -257,9 +265,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=positive_int, default=50_000, help="environment steps (default: %(default)s)")
     p.add_argument("--out", required=True, help="run folder; an existing run there is resumed")
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed (default: %(default)s)")
-    p.add_argument("--sac", default="cpu", choices=list(SAC_PRESETS),
-                   help="SAC preset: cpu (256x256, batch 256), small (128x128, batch 256; the zoo), or the paper's "
-                        "Table 1 settings (default: %(default)s)")
+    p.add_argument("--sac", default="cpu",
+                   help="SAC preset: cpu (256x256, batch 256), small (128x128, batch 256; the zoo), or the "
+                        "paper's Table 1 settings paper-dmc, paper-quadruped, paper-metaworld (default: %(default)s)")
     p.add_argument("--hidden", default=None, help="override hidden sizes, e.g. 256,256")
     p.add_argument("--batch-size", type=positive_int, default=None, help="override the batch size")
     p.add_argument("--random-steps", type=nonneg_int, default=1000, help="random steps first (default: %(default)s)")
@@ -274,6 +282,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     from prefdata.cli_support import print_json
+    from prefdata.sac import sac_preset
 
     sac = sac_preset(args.sac)
     if args.hidden:
