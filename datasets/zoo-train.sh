@@ -9,12 +9,13 @@ train() {  # env steps
   "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac small --seed 0 \
     --snapshots 10 --eval-episodes 5 --checkpoint-every 10000 --out "runs/zoo/$1"
 }
+# Steps were cut for the later tasks to keep the whole zoo near 75 minutes of one shared core.
 train walker 120000
-train cheetah 120000
-train door-open 80000
-train quadruped 120000
-train window-open 60000
-train door-unlock 60000
-train button-press 60000
-train drawer-open 60000
-train sweep-into 60000
+train cheetah 100000
+train door-open 60000
+train quadruped 60000
+train window-open 40000
+train door-unlock 40000
+train button-press 40000
+train drawer-open 40000
+train sweep-into 40000

@@ -69,8 +69,8 @@ def load_reward_model(run_dir: str) -> PreferenceEnsemble:
         raise PrefDataError("query selection with a reward model needs the reward_learning package") from None
     try:
         return reward_learning.load(run_dir)
-    except PrefDataError:
-        raise
+    except PrefDataError as e:
+        raise PrefDataError(f"reward-model run {run_dir!r}: {e}") from None
     except Exception as e:  # a foreign package's own errors, reported with the path
         raise PrefDataError(f"cannot load reward-model run {run_dir!r}: {type(e).__name__}: {e}") from None
 

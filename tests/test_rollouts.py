@@ -181,7 +181,34 @@ def test_disagreement_queries_through_generate(tmp_path, monkeypatch):
 def test_non_uniform_query_needs_a_reward_run(tmp_path, capsys):
     with pytest.raises(PrefDataError, match="--reward-run"):
         GenerateConfig(annotators=_annotators("oracle"), query="entropy")
-    monkey = main(["generate", "--env", "synthetic", "--n", "5", "--query", "entropy", "--reward-run",
+    code = main(["generate", "--env", "synthetic", "--n", "5", "--query", "entropy", "--reward-run",
                    str(tmp_path / "none"), "--out", str(tmp_path / "e.h5")])
-    assert monkey == 2
+    assert code == 2
     assert "reward" in capsys.readouterr().err
+    assert not (tmp_path / "e.h5").exists()
+
+
+def test_reward_model_with_other_dims_is_refused(tmp_path, monkeypatch):
+    module = types.ModuleType("reward_learning")
+    module.load = lambda run_dir: FakeEnsemble()
+    monkeypatch.setitem(sys.modules, "reward_learning", module)
+    config = GenerateConfig(n_pairs=5, annotators=_annotators("oracle"), n_pool_episodes=1, n_heldout=1,
+                            query="entropy", reward_run="fake")
+    with pytest.raises(PrefDataError, match="reward model takes obs_dim 8"):
+        generate(resolve("synthetic", obs_dim=5), config, tmp_path / "x.h5")
+    assert not (tmp_path / "x.h5").exists()
+
+
+@pytest.mark.slow
+def test_entropy_queries_with_a_real_reward_run(tmp_path):
+    """Integration with the reward_learning package (runs where that package is installed)."""
+    reward_cli = pytest.importorskip("reward_learning.cli")
+    base = dict(annotators=_annotators("oracle"), n_pool_episodes=5, n_heldout=1)
+    generate(resolve("synthetic"), GenerateConfig(n_pairs=100, **base), tmp_path / "train.h5")
+    assert reward_cli.main([str(tmp_path / "train.h5"), "--out", str(tmp_path / "rm"), "--hidden", "16",
+                            "--layers", "1", "--epochs", "2"]) == 0
+    generate(resolve("synthetic"), GenerateConfig(n_pairs=20, query="entropy", reward_run=str(tmp_path / "rm"),
+                                                  seed=1, **base), tmp_path / "e.h5")
+    with load(tmp_path / "e.h5") as ds:
+        assert len(ds) == 20 and ds.attrs["query_selection_details"]["n_candidates"] == 200
+    assert validate(tmp_path / "e.h5") == []

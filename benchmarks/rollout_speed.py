@@ -1,0 +1,114 @@
+"""Rollout speed: our collector (numpy policy, action noise, physics recording) against the raw
+simulator stepped with precomputed random actions, on the same env in one process; then the
+end-to-end wall time of ``prefdata generate --env walker --n 1000 --teacher mistake``.
+
+    python benchmarks/rollout_speed.py [--envs walker,cheetah,quadruped,door-open] [--repeats 3]
+                                       [--skip-generate] [--json]
+
+Runs are interleaved (raw, ours, raw, ours, ...) and medians reported: the machine is shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from prefdata.envs import make_env  # noqa: E402
+from prefdata.policy import load_snapshot  # noqa: E402
+from prefdata.rollouts import collect, random_behaviour, snapshot_behaviour, zoo_snapshots  # noqa: E402
+
+
+def raw_rate(env, episodes: int) -> float:
+    """Steps/s of the bare simulator: dm_control's env.step or Meta-world's unwrapped step."""
+    T = env.spec.episode_length
+    actions = np.random.default_rng(0).uniform(-1, 1, (T, env.act_dim))
+    inner = env._env
+    start = time.perf_counter()
+    for e in range(episodes):
+        env.reset(e)
+        if env.spec.domain == "dmc":
+            for a in actions:
+                inner.step(a)
+        else:
+            for a in actions.astype(np.float32):
+                inner.step(a)
+    return episodes * T / (time.perf_counter() - start)
+
+
+def ours_rate(env, behaviour, episodes: int) -> float:
+    start = time.perf_counter()
+    collect(env, [behaviour], episodes, seed=0)
+    return episodes * env.spec.episode_length / (time.perf_counter() - start)
+
+
+def rollout_table(envs: list[str], repeats: int) -> list[dict]:
+    rows = []
+    for name in envs:
+        env = make_env(name)
+        snaps = zoo_snapshots(env.spec.name)
+        behaviour = (snapshot_behaviour(load_snapshot(snaps[-1]), noise=0.1) if snaps
+                     else random_behaviour(env.act_dim))
+        episodes = 2 if env.spec.domain == "dmc" else 4
+        raw, ours = [], []
+        for _ in range(repeats):
+            raw.append(raw_rate(env, episodes))
+            ours.append(ours_rate(env, behaviour, episodes))
+        r, o = float(np.median(raw)), float(np.median(ours))
+        rows.append({"env": env.spec.name, "policy": behaviour.label, "raw_steps_per_s": round(r),
+                     "ours_steps_per_s": round(o), "ratio": round(o / r, 3)})
+    return rows
+
+
+def generate_time() -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "walker.h5"
+        cmd = [sys.executable, "-m", "prefdata.cli", "generate", "--env", "walker", "--n", "1000",
+               "--teacher", "mistake", "--out", str(out), "--json"]
+        start = time.perf_counter()
+        result = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        wall = time.perf_counter() - start
+        if result.returncode != 0:
+            raise SystemExit(f"generate failed: {result.stderr}")
+        info = json.loads(result.stdout)
+        return {"command": "prefdata generate --env walker --n 1000 --teacher mistake", "wall_s": round(wall, 1),
+                "n_pairs": info["n_pairs"], "corrupted_fraction": round(info["n_corrupted"] / info["n_pairs"], 3),
+                "segment_length": info["segment_length"], "obs_dim": info["obs_dim"], "act_dim": info["act_dim"],
+                "n_pool_episodes": info["n_pool_episodes"], "n_heldout_episodes": info["n_heldout_episodes"],
+                "file_mb": round(out.stat().st_size / 2**20, 1)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--envs", default="walker,cheetah,quadruped,door-open")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--skip-generate", action="store_true")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args()
+    report = {"rollouts": rollout_table(args.envs.split(","), args.repeats)}
+    if not args.skip_generate:
+        report["generate"] = generate_time()
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return
+    print(f"{'env':<12} {'policy':<28} {'raw steps/s':>12} {'ours steps/s':>13} {'ratio':>6}")
+    for r in report["rollouts"]:
+        print(f"{r['env']:<12} {r['policy']:<28} {r['raw_steps_per_s']:>12} {r['ours_steps_per_s']:>13} {r['ratio']:>6}")
+    if "generate" in report:
+        g = report["generate"]
+        print(f"\n{g['command']}: {g['wall_s']} s wall; {g['n_pairs']} pairs, H={g['segment_length']}, "
+              f"{g['corrupted_fraction']:.1%} corrupted, obs {g['obs_dim']}, act {g['act_dim']}, pool {g['n_pool_episodes']} + held-out "
+              f"{g['n_heldout_episodes']} episodes, {g['file_mb']} MB")
+
+
+if __name__ == "__main__":
+    main()
