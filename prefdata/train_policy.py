@@ -215,11 +215,9 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
     bar = tqdm(total=marks[-1], initial=step, disable=not progress, unit="step", desc=f"train {spec.name}")
     started = time.perf_counter()
     steps_at_start = step
-    while step <= marks[-1]:
-        if step in marks and not any(s["train_step"] == step for s in snapshots):
-            take_snapshot()
-        if step >= marks[-1]:
-            break
+    if 0 in marks and not snapshots:
+        take_snapshot()
+    while step < marks[-1]:
         obs = env.reset(train_seed(config.seed, episode))
         episode_return = 0.0
         for _ in range(T):
@@ -238,6 +236,9 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
             bar.update(1)
         episode += 1
         bar.set_postfix(ret=f"{episode_return:.0f}")
+        # Snapshot before the checkpoint, so that a resumed run never evaluates the same step twice.
+        if step in marks:
+            take_snapshot()
         pause = config.pause_after is not None and step - steps_at_start >= config.pause_after
         if step - last_checkpoint >= config.checkpoint_every or step >= marks[-1] or pause:
             run.save_checkpoint({"version": CHECKPOINT_VERSION, "env": spec.name, "obs_dim": env.obs_dim,

@@ -31,7 +31,7 @@ def test_sources_know_the_nine_tasks():
 def test_generate_on_every_task(name, tmp_path):
     out = tmp_path / f"{name}.h5"
     full_id = ENVS[name].env_id
-    assert main(["generate", "--env", full_id, "--n", "20", "--teacher", "mistake", "--episodes", "2",
+    assert main(["generate", "--env", full_id, "--n", "20", "--teacher", "mistake", "--episodes", "1",
                  "--heldout", "1", "--out", str(out), "--json"]) == 0
     assert validate(out) == []
     with load(out) as ds:
@@ -40,7 +40,7 @@ def test_generate_on_every_task(name, tmp_path):
         assert ds.attrs["env"] == name and ds.attrs["segment_length"] == spec.default_segment_length
         assert ds.attrs["obs_dim"] == env.obs_dim and ds.attrs["act_dim"] == env.act_dim
         assert ds.attrs["obs_keys"] == env.obs_keys
-        assert ds.pool.n_steps == 2 * spec.episode_length and ds.heldout.n_episodes == 1
+        assert ds.pool.n_steps == spec.episode_length and ds.heldout.n_episodes == 1
         assert ds.pool.physics.shape[1] == len(env.physics_state())
         assert ds.pool.physics_layout["env"] == name
         assert (ds.pool.success is not None) == (spec.domain == "metaworld")

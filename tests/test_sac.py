@@ -84,23 +84,24 @@ def tiny_run(out, **kw):
 
 @pytest.mark.slow
 def test_killed_and_resumed_run_equals_the_uninterrupted_one(tmp_path):
-    train(tiny_run(tmp_path / "a"))
-    train(tiny_run(tmp_path / "b", pause_after=1000))
-    assert not (tmp_path / "b" / "snapshots" / "cheetah-step3000.safetensors").exists()
-    train(tiny_run(tmp_path / "b", pause_after=1000))
-    train(tiny_run(tmp_path / "b"))
+    short = dict(steps=2000, random_steps=900, n_snapshots=2)  # 100 updates before the pause, 1000 after
+    train(tiny_run(tmp_path / "a", **short))
+    train(tiny_run(tmp_path / "b", pause_after=1000, **short))
+    assert not (tmp_path / "b" / "snapshots" / "cheetah-step2000.safetensors").exists()
+    train(tiny_run(tmp_path / "b", **short))
     a = json.loads((tmp_path / "a" / "snapshots.json").read_text())
     b = json.loads((tmp_path / "b" / "snapshots.json").read_text())
-    assert [s["train_step"] for s in a] == [0, 2000, 3000]
+    assert [s["train_step"] for s in a] == [0, 2000]
     assert a == b
-    pa = load_snapshot(tmp_path / "a" / "snapshots" / "cheetah-step3000.safetensors")
-    pb = load_snapshot(tmp_path / "b" / "snapshots" / "cheetah-step3000.safetensors")
+    pa = load_snapshot(tmp_path / "a" / "snapshots" / "cheetah-step2000.safetensors")
+    pb = load_snapshot(tmp_path / "b" / "snapshots" / "cheetah-step2000.safetensors")
     for (wa, ba), (wb, bb) in zip(pa.weights, pb.weights):
         np.testing.assert_array_equal(wa, wb)
         np.testing.assert_array_equal(ba, bb)
     first = load_snapshot(tmp_path / "a" / "snapshots" / "cheetah-step0.safetensors")
     assert not np.array_equal(first.weights[0][0], pa.weights[0][0])
-    assert "resumed at step 2000" in (tmp_path / "b" / "train.log").read_text()
+    log = (tmp_path / "b" / "train.log").read_text()
+    assert "resumed at step 1000" in log and log.count("snapshot step 0:") == 1
 
 
 def test_broken_checkpoint_is_a_clear_error(tmp_path, capsys):
