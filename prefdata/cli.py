@@ -17,7 +17,7 @@ from prefdata.cli_support import (add_teacher_args, annotators_from_args, nonneg
                                   print_json, run_cli)
 from prefdata.errors import PrefDataError
 
-COMMAND_MODULES: list[str] = []
+COMMAND_MODULES: list[str] = ["prefdata.importers.cli"]
 
 
 def default_output(env: str, teacher: str, n: int, seed: int) -> Path:
@@ -33,9 +33,10 @@ def cmd_generate(args: argparse.Namespace) -> int:
     config = GenerateConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
                             segment_length=args.segment_length, n_pool_episodes=args.episodes,
                             n_heldout=args.heldout, seed=args.seed, query=args.query, command=command_line())
-    source = resolve(args.env)
+    spec = args.env or args.source
+    source = resolve(spec)
     teacher = args.teacher if not args.annotator else "crowd"
-    out = Path(args.out) if args.out else default_output(args.env, teacher, args.n, args.seed)
+    out = Path(args.out) if args.out else default_output(spec, teacher, args.n, args.seed)
     path = generate(source, config, out, force=args.force, progress=not args.json)
     return _report(path, args.json)
 
@@ -99,9 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate", help="collect episodes, cut segment pairs, label them, write a dataset",
                        description="Collect a segment pool and held-out episodes from an env, sample pairs "
                                    "uniformly, label them with a simulated teacher and write an HDF5 dataset.")
-    g.add_argument("--env", required=True, help="environment: synthetic, walker, cheetah, quadruped, window-open, "
+    where = g.add_mutually_exclusive_group(required=True)
+    where.add_argument("--env", help="environment: synthetic, walker, cheetah, quadruped, window-open, "
                                                "door-unlock, button-press, door-open, drawer-open, sweep-into "
                                                "(full ids accepted), or KIND:SOURCE for offline data")
+    where.add_argument("--source", help="offline episodes instead of an env: minari:ID_OR_PATH or d4rl:PATH "
+                                        "(pool / held-out split: docs/importers.md)")
     g.add_argument("--n", type=positive_int, default=1000, help="number of queries to label (default: %(default)s)")
     add_teacher_args(g)
     g.add_argument("--segment-length", type=positive_int, default=None,

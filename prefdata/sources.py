@@ -43,4 +43,9 @@ def resolve(spec: str, **options) -> EpisodeSource:
         from prefdata.synthetic import SyntheticSource
 
         return SyntheticSource(**options)
+    kind, sep, location = spec.partition(":")
+    if sep and kind in ("minari", "d4rl"):
+        from prefdata.importers.offline_source import OfflineSource
+
+        return OfflineSource(kind, location, **options)
     raise PrefDataError(f"unknown env {spec!r}; known envs: {', '.join(known_envs())}")

@@ -1,0 +1,106 @@
+"""``prefdata import`` and ``prefdata export``: datasets of other projects in and out of our format."""
+
+from __future__ import annotations
+
+import argparse
+
+from prefdata.cli_support import nonneg_int, positive_int, print_json
+
+
+def label_noise(ds) -> list[dict]:
+    """Per annotator: pairs, equal labels, and how often decided labels disagree with the true return."""
+    t = ds.table
+    names = [a.get("name", str(a.get("id"))) for a in ds.attrs.get("annotators") or []]
+    out = []
+    for k, name in enumerate(names):
+        mine = t.annotator == k
+        decided = mine & (t.label[:, 1] != 0.5)
+        out.append({"annotator": name, "n_pairs": int(mine.sum()), "n_equal": int((mine & ~decided).sum()),
+                    "n_decided": int(decided.sum()), "n_disagree_true_return": int(t.corrupted[decided].sum()),
+                    "disagree_fraction": float(t.corrupted[decided].mean()) if decided.any() else None})
+    return out
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from prefdata.format import load
+    from prefdata.generate import command_line
+    from prefdata.importers import import_dataset
+    from prefdata.importers.interface import ImportConfig
+    from prefdata.info import format_summary, summarize
+
+    config = ImportConfig(query_length=args.query_length, heldout_fraction=args.heldout_fraction, seed=args.seed,
+                          reader=args.reader, max_episode_steps=args.max_episode_steps, command=command_line())
+    path = import_dataset(args.format, args.sources, args.out, config, force=args.force)
+    with load(path) as ds:
+        info = summarize(ds)
+        info["has_true_reward"] = ds.attrs.get("has_true_reward")
+        info["n_crossing_segments"] = ds.attrs.get("n_crossing_segments", 0)
+        noise = label_noise(ds) if ds.attrs.get("has_true_reward") and len(ds) else []
+    if args.json:
+        print_json({**info, "label_noise": noise})
+        return 0
+    print(f"wrote {path}")
+    print(format_summary(info))
+    for row in noise:
+        frac = "n/a" if row["disagree_fraction"] is None else f"{row['disagree_fraction']:.3f}"
+        print(f"  {row['annotator']}: {row['n_pairs']} pairs, {row['n_equal']} equal, "
+              f"{row['n_disagree_true_return']}/{row['n_decided']} decided labels disagree with the true return ({frac})")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from prefdata.importers import export_dataset
+
+    out = export_dataset(args.dataset, args.format, args.out, force=args.force)
+    if args.json:
+        print_json({"dataset": args.dataset, "format": args.format, "out": out})
+    else:
+        print(f"wrote {out} ({args.format})")
+    return 0
+
+
+def register(sub) -> None:
+    from prefdata.importers import EXPORT_FORMATS, FORMATS
+    from prefdata.importers.interface import DEFAULT_HELDOUT_FRACTION
+
+    formats = "\n".join(f"  {name:<10} {cls.summary}" for name, cls in FORMATS.items())
+    i = sub.add_parser(
+        "import", help="convert a dataset of another project into our format",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Read a dataset of another project and write it as a prefdata HDF5 file. Labels are kept as "
+                    "given; where true rewards exist, oracle labels and the corrupted flag are computed.\n\n"
+                    f"formats:\n{formats}\n\npt and uni-rlhf take their label files (or folder) AND the D4RL-format "
+                    ".hdf5 dataset they index into. Details: docs/importers.md")
+    i.add_argument("format", choices=list(FORMATS), metavar="FORMAT", help=f"one of: {', '.join(FORMATS)}")
+    i.add_argument("sources", nargs="+", metavar="SOURCE", help="files, folders or a Minari dataset id")
+    i.add_argument("--out", required=True, help="output dataset file (.h5)")
+    i.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    i.add_argument("--query-length", type=positive_int, default=None,
+                   help="segment length of pt / uni-rlhf labels (default: from the file names, else 100 for pt); "
+                        "for d4rl / minari the segment length recorded in the file (default 50)")
+    i.add_argument("--heldout-fraction", type=float, default=DEFAULT_HELDOUT_FRACTION,
+                   help="fraction of a D4RL / Minari source's episodes kept as held-out, among episodes no pair "
+                        "touches (default: %(default)s)")
+    i.add_argument("--seed", type=nonneg_int, default=0, help="seed of the held-out choice (default: %(default)s)")
+    i.add_argument("--reader", choices=("auto", "minari", "h5py"), default="auto",
+                   help="Minari reader: the minari package or a plain h5py reader (default: %(default)s)")
+    i.add_argument("--max-episode-steps", type=positive_int, default=None,
+                   help="for D4RL files without timeouts: the env's step limit, as qlearning_dataset uses it")
+    i.add_argument("--json", action="store_true", help="print the summary as JSON")
+    i.set_defaults(func=cmd_import)
+
+    e = sub.add_parser(
+        "export", help="write a dataset's pairs (ipl) or its pool's episodes (minari) for other projects",
+        description="ipl: all pairs as one npz (obs_1, obs_2, action_1, action_2, label = P(second preferred)), "
+                    "as IPL, CPL and WiseRL read it; OUT is a file. minari: the segment pool's episodes as a "
+                    "Minari dataset; OUT is a dataset id, written under $MINARI_DATASETS_PATH "
+                    "(default ~/.minari/datasets).")
+    e.add_argument("dataset", help="a prefdata dataset file")
+    e.add_argument("--format", required=True, choices=EXPORT_FORMATS)
+    e.add_argument("out", metavar="OUT", help="npz path (ipl) or Minari dataset id (minari)")
+    e.add_argument("--force", action="store_true", help="overwrite an existing output")
+    e.add_argument("--json", action="store_true", help="print the result as JSON")
+    e.set_defaults(func=cmd_export)
+
+
+__all__ = ["register", "label_noise"]
