@@ -10,6 +10,7 @@ before it is called.
 
 from __future__ import annotations
 
+import codecs
 import collections
 import io
 import os
@@ -61,6 +62,8 @@ _ALLOWED: dict[tuple[str, str], Any] = {
     ("numpy", "ndarray"): np.ndarray,
     ("numpy", "dtype"): np.dtype,
     ("collections", "OrderedDict"): collections.OrderedDict,
+    # Protocol 2 pickles store bytes as a latin-1 string passed through codecs.encode.
+    ("_codecs", "encode"): codecs.encode,
     ("imitation.data.types", "Trajectory"): Fragment,
     ("imitation.data.types", "TrajectoryWithRew"): Fragment,
     ("imitation.algorithms.preference_comparisons", "PreferenceDataset"): PickledPreferenceDataset,
