@@ -28,11 +28,13 @@ from prefdata.importers.interface import (ImportConfig, Imported, choose_heldout
 
 @dataclass
 class LabelGroup:
-    """One set of labelled queries: start1, start2 (N,) int64 view indices; label (N, 2) float32."""
+    """One set of labelled queries: start1, start2 (N,) int64 view indices read from
+    ``index_files``; label (N, 2) float32; ``files`` all files of the set, for messages."""
 
     name: str
     kind: str
     files: list[str]
+    index_files: tuple[str, str]
     start1: np.ndarray
     start2: np.ndarray
     label: np.ndarray
@@ -61,12 +63,15 @@ def import_indexed(fmt: str, data: D4RLData, groups: Sequence[LabelGroup], H: in
     """Build the dataset: pool = raw episodes (+ crossing segments), one annotator per group."""
     view = qlearning_indices(data, config.max_episode_steps)
     starts = [np.concatenate([g.start1, g.start2]) for g in groups]
-    for g, s in zip(groups, starts):
-        if len(s) and (s.min() < 0 or s.max() + H > len(view)):
-            raise PrefDataError(
-                f"{g.files[1]}: start indices reach {int(s.max())} + query length {H} = {int(s.max()) + H}, past "
-                f"the {len(view)} steps of the qlearning_dataset view of {data.path} ({data.n_steps} raw steps); "
-                "is this the dataset the labels were made for?")
+    for g in groups:
+        for s, name in zip((g.start1, g.start2), g.index_files):
+            if len(s) and s.min() < 0:
+                raise PrefDataError(f"{name}: negative start index {int(s.min())}")
+            if len(s) and s.max() + H > len(view):
+                raise PrefDataError(
+                    f"{name}: start indices reach {int(s.max())} + query length {H} = {int(s.max()) + H}, past "
+                    f"the {len(view)} steps of the qlearning_dataset view of {data.path} ({data.n_steps} raw "
+                    "steps); is this the dataset the labels were made for?")
     unique_starts, inverse = np.unique(np.concatenate(starts), return_inverse=True)
     raw = view[unique_starts[:, None] + np.arange(H)]  # (U, H) raw steps of every distinct segment
     episodes = data.episodes()
@@ -91,7 +96,7 @@ def import_indexed(fmt: str, data: D4RLData, groups: Sequence[LabelGroup], H: in
     seg = np.empty((0, 2), np.int64)
     label, annotator, annotators = [], [], []
     at = 0
-    for k, (g, s) in enumerate(zip(groups, starts)):
+    for k, g in enumerate(groups):
         n = len(g.label)
         idx = inverse[at: at + 2 * n]
         at += 2 * n

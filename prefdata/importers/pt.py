@@ -60,7 +60,7 @@ def read_group(first: Path, second: Path, labels_path: Path) -> tuple[LabelGroup
     if len(lengths) > 1:
         raise PrefDataError(f"pt: {first.name} and {second.name} name different query lengths")
     group = LabelGroup(name=f"pt-human:{labels_path.parent.name}", kind="human",
-                       files=[str(first), str(second), str(labels_path)],
+                       files=[str(first), str(second), str(labels_path)], index_files=(str(first), str(second)),
                        start1=start1[len(start1) - n:], start2=start2[len(start2) - n:], label=label)
     return group, lengths.pop() if lengths else None
 

@@ -75,6 +75,7 @@ def read_set(suffix: str, files: dict[str, Path]) -> tuple[LabelGroup, int]:
     uuid = suffix[:-4].rsplit("_", 1)[-1]
     group = LabelGroup(name=f"uni-rlhf-{_KINDS[kind]}:{uuid}", kind=_KINDS[kind],
                        files=[str(label_path), str(files["indices_1"]), str(files["indices_2"])],
+                       index_files=(str(files["indices_1"]), str(files["indices_2"])),
                        start1=starts[0], start2=starts[1], label=label)
     return group, int(_NAME.match(label_path.name).group(3))
 
