@@ -9,6 +9,7 @@ import prefdata
 from prefdata.errors import PrefDataError
 from prefdata.format import file_hash
 from prefdata.importers import ImportConfig, import_dataset
+from prefdata.importers.cli import annotator_agreement
 from prefdata.importers.d4rl import qlearning_indices, read_d4rl
 from tests.import_builders import (d4rl_arrays, reference_qlearning, write_d4rl, write_pt, write_unirlhf)
 
@@ -129,6 +130,11 @@ def test_unirlhf_human_and_scripted_sets(tmp_path, small):
         np.testing.assert_array_equal(p["annotator"], [0] * 4 + [1] * 4)
         # The same queries in both sets share their segments.
         np.testing.assert_array_equal(p["seg"][:4], p["seg"][4:][::-1])
+        [row] = annotator_agreement(ds)
+    same_query_fake = fake[::-1, 1]
+    decided = (human != -1) & (same_query_fake != 0.5)
+    assert row["n_common"] == 4 and row["n_both_decided"] == decided.sum()
+    assert row["n_disagree"] == np.sum((human == 1)[decided] != (same_query_fake == 1)[decided])
 
 
 def test_heldout_episodes_are_untouched_by_pairs(tmp_path, small):

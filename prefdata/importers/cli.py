@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from prefdata.cli_support import nonneg_int, positive_int, print_json
 
 
@@ -18,6 +20,29 @@ def label_noise(ds) -> list[dict]:
         out.append({"annotator": name, "n_pairs": int(mine.sum()), "n_equal": int((mine & ~decided).sum()),
                     "n_decided": int(decided.sum()), "n_disagree_true_return": int(t.corrupted[decided].sum()),
                     "disagree_fraction": float(t.corrupted[decided].mean()) if decided.any() else None})
+    return out
+
+
+def annotator_agreement(ds) -> list[dict]:
+    """For every two annotators, the queries (same two segments, same order) both labelled, and how
+    often their decided labels disagree, e.g. Uni-RLHF's crowd against its scripted labels."""
+    t = ds.table
+    names = [a.get("name", str(a.get("id"))) for a in ds.attrs.get("annotators") or []]
+    out = []
+    for a in range(len(names)):
+        for b in range(a + 1, len(names)):
+            rows = {tuple(s): k for k, s in zip(np.flatnonzero(t.annotator == b), t.seg[t.annotator == b])}
+            both = [(k, rows[tuple(s)]) for k, s in zip(np.flatnonzero(t.annotator == a), t.seg[t.annotator == a])
+                    if tuple(s) in rows]
+            if not both:
+                continue
+            ka, kb = np.array(both).T
+            ya, yb = t.label[ka, 1], t.label[kb, 1]
+            decided = (ya != 0.5) & (yb != 0.5)
+            out.append({"annotators": [names[a], names[b]], "n_common": len(both), "n_both_decided": int(decided.sum()),
+                        "n_disagree": int(((ya > 0.5) != (yb > 0.5))[decided].sum()),
+                        "n_equal_only_first": int(((ya == 0.5) & (yb != 0.5)).sum()),
+                        "n_equal_only_second": int(((ya != 0.5) & (yb == 0.5)).sum())})
     return out
 
 
@@ -36,8 +61,9 @@ def cmd_import(args: argparse.Namespace) -> int:
         info["has_true_reward"] = ds.attrs.get("has_true_reward")
         info["n_crossing_segments"] = ds.attrs.get("n_crossing_segments", 0)
         noise = label_noise(ds) if ds.attrs.get("has_true_reward") and len(ds) else []
+        agreement = annotator_agreement(ds) if len(ds) else []
     if args.json:
-        print_json({**info, "label_noise": noise})
+        print_json({**info, "label_noise": noise, "annotator_agreement": agreement})
         return 0
     print(f"wrote {path}")
     print(format_summary(info))
@@ -45,6 +71,9 @@ def cmd_import(args: argparse.Namespace) -> int:
         frac = "n/a" if row["disagree_fraction"] is None else f"{row['disagree_fraction']:.3f}"
         print(f"  {row['annotator']}: {row['n_pairs']} pairs, {row['n_equal']} equal, "
               f"{row['n_disagree_true_return']}/{row['n_decided']} decided labels disagree with the true return ({frac})")
+    for row in agreement:
+        print(f"  {row['annotators'][0]} vs {row['annotators'][1]}: {row['n_common']} common queries, "
+              f"{row['n_disagree']}/{row['n_both_decided']} decided by both disagree")
     return 0
 
 
@@ -103,4 +132,4 @@ def register(sub) -> None:
     e.set_defaults(func=cmd_export)
 
 
-__all__ = ["register", "label_noise"]
+__all__ = ["register", "label_noise", "annotator_agreement"]
