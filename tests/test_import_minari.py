@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 
 import prefdata
 from prefdata.cli import main
+from prefdata.errors import PrefDataError
 from prefdata.format import file_hash
 from prefdata.importers import ImportConfig, TemporaryDataset, import_dataset, read
 from prefdata.sources import resolve
@@ -106,3 +109,22 @@ def test_import_minari_cli_writes_pool_and_heldout(tmp_path):
     with prefdata.load(out) as ds:
         assert ds.pool.n_episodes == 9 and ds.heldout.n_episodes == 1 and len(ds) == 0
     assert import_dataset("minari", ["test/cli-v0"], tmp_path / "n.h5", ImportConfig(heldout_fraction=0.0))
+
+
+def test_h5py_reader_works_without_the_minari_package(monkeypatch):
+    buffers = make_minari("test/plain-v0", LENGTHS[:3])
+    monkeypatch.setitem(sys.modules, "minari", None)  # import minari now fails
+    with pytest.raises(PrefDataError, match="prefdata\\[minari\\]"):
+        read("minari", ["test/plain-v0"], ImportConfig(reader="minari"))
+    imported = read("minari", ["test/plain-v0"], ImportConfig(heldout_fraction=0.0))
+    assert imported.attrs["minari_reader"] == "h5py"
+    np.testing.assert_array_equal(imported.pool.reward, np.concatenate([b.rewards for b in buffers]).astype(np.float32))
+
+
+def test_load_converts_a_d4rl_file(tmp_path):
+    arrays = d4rl_arrays([40] * 10, [False] * 10)
+    path = write_d4rl(tmp_path / "d.hdf5", arrays)
+    with prefdata.load(path) as ds:
+        assert isinstance(ds, TemporaryDataset) and ds.source_format == "d4rl" and len(ds) == 0
+        rows = np.concatenate([ds.pool.obs, ds.heldout.obs])
+        assert sorted(rows[:, 0].tolist()) == list(range(400))

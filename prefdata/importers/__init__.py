@@ -54,12 +54,12 @@ def import_dataset(fmt: str, sources: Sequence[str], out: str | os.PathLike, con
     return read(fmt, sources, config).write(out, force=force)
 
 
-def export_dataset(path: str | os.PathLike, fmt: str, out: str, force: bool = False) -> str:
+def export_dataset(path: str | os.PathLike, fmt: str, out: str, force: bool = False, progress: bool = False) -> str:
     """Write a dataset of ours as ``fmt`` (ipl: an npz path; minari: a dataset id)."""
     if fmt not in EXPORT_FORMATS:
         raise PrefDataError(f"cannot export to {fmt!r}; export formats: {', '.join(EXPORT_FORMATS)}")
     with PreferenceDataset(path) as ds:
-        return storage(fmt).write(ds, out, force=force)
+        return storage(fmt).write(ds, out, force=force, progress=progress)
 
 
 def _is_ours(path: Path) -> bool:

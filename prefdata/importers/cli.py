@@ -54,7 +54,8 @@ def cmd_import(args: argparse.Namespace) -> int:
     from prefdata.info import format_summary, summarize
 
     config = ImportConfig(query_length=args.query_length, heldout_fraction=args.heldout_fraction, seed=args.seed,
-                          reader=args.reader, max_episode_steps=args.max_episode_steps, command=command_line())
+                          reader=args.reader, max_episode_steps=args.max_episode_steps, command=command_line(),
+                          progress=not args.json)
     path = import_dataset(args.format, args.sources, args.out, config, force=args.force)
     with load(path) as ds:
         info = summarize(ds)
@@ -80,7 +81,7 @@ def cmd_import(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from prefdata.importers import export_dataset
 
-    out = export_dataset(args.dataset, args.format, args.out, force=args.force)
+    out = export_dataset(args.dataset, args.format, args.out, force=args.force, progress=not args.json)
     if args.json:
         print_json({"dataset": args.dataset, "format": args.format, "out": out})
     else:

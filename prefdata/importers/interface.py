@@ -43,6 +43,8 @@ class ImportConfig:
     """D4RL files without ``timeouts``: the env's step limit, which d4rl.qlearning_dataset then uses."""
     command: str = ""
     """The command line recorded in the file."""
+    progress: bool = False
+    """Show progress bars on the slow parts (episode-by-episode reading)."""
 
     def __post_init__(self) -> None:
         if self.query_length is not None and self.query_length < 1:
@@ -89,7 +91,7 @@ class Storage(ABC):
     def read(self, sources: Sequence[str], config: ImportConfig) -> Imported:
         """Read ``sources`` (paths, or ids where the format has them) into our terms."""
 
-    def write(self, ds: PreferenceDataset, out: str, force: bool = False) -> str:
+    def write(self, ds: PreferenceDataset, out: str, force: bool = False, progress: bool = False) -> str:
         raise PrefDataError(f"export to {self.name} is not supported; export formats are ipl and minari")
 
 

@@ -89,7 +89,7 @@ class IPLStorage(Storage):
         return Imported(pool=pool, heldout=None, seg_episode=np.arange(2 * n), seg_start=np.zeros(2 * n, np.int64),
                         pairs=pairs, attrs=attrs)
 
-    def write(self, ds: PreferenceDataset, out: str, force: bool = False) -> str:
+    def write(self, ds: PreferenceDataset, out: str, force: bool = False, progress: bool = False) -> str:
         """All pairs as one npz: obs_1, obs_2 (N, H, obs_dim) float32, action_1, action_2
         (N, H, act_dim) float32, label (N,) float64 = P(second preferred)."""
         if len(ds) == 0:

@@ -198,11 +198,11 @@ class MinariDatasetStorage(Storage):
 
     def read(self, sources: Sequence[str], config: ImportConfig) -> Imported:
         source = one_source(sources, self.name)
-        episodes, info = read_minari(source, config.reader, progress=False)
+        episodes, info = read_minari(source, config.reader, progress=config.progress)
         return episodes_only(episodes, info["dataset_id"], self.name, sources, config, obs_keys=info["obs_keys"],
                              minari_reader=info["reader"], minari_data_dir=info["data_dir"])
 
-    def write(self, ds: PreferenceDataset, out: str, force: bool = False) -> str:
+    def write(self, ds: PreferenceDataset, out: str, force: bool = False, progress: bool = False) -> str:
         """Write ``ds``'s pool as Minari dataset id ``out`` under ``minari_root()``."""
         minari = require_minari()
         from gymnasium import spaces
@@ -228,7 +228,8 @@ class MinariDatasetStorage(Storage):
                 "dataset_id": out, "minari_version": minari.__version__, "algorithm_name": "prefdata export",
                 "description": f"Segment pool of the prefdata dataset {ds.path.name} (env {ds.attrs.get('env')}); "
                                "the final observation of each episode repeats the last stored one."})
-            storage.update_episodes(_buffers(pool, EpisodeBuffer))
+            storage.update_episodes(tqdm(_buffers(pool, EpisodeBuffer), total=pool.n_episodes,
+                                         desc="minari export", disable=not progress, leave=False))
             _replace_dir(tmp, target)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -23,7 +23,7 @@ from prefdata.importers.indexed import LabelGroup, check_query_length, import_in
 from prefdata.importers.interface import ImportConfig, Imported, Storage, labels_from_ints
 from prefdata.importers.safe_pickle import safe_load
 
-_NAME = re.compile(r"^(human_label|fake_label|indices_1|indices_2)_(domain_.+_len_(\d+)_.+\.pkl)$")
+_NAME = re.compile(r"^(human_label|fake_label|indices_1|indices_2)_(domain_.+_env_(.+)_num_\d+_len_(\d+)_.+\.pkl)$")
 _KINDS = {"human_label": "human", "fake_label": "scripted"}
 
 
@@ -52,7 +52,8 @@ def unirlhf_sets(paths: Sequence[Path]) -> dict[str, dict[str, Path]]:
     return labelled
 
 
-def read_set(suffix: str, files: dict[str, Path]) -> tuple[LabelGroup, int]:
+def read_set(suffix: str, files: dict[str, Path]) -> tuple[LabelGroup, str, int]:
+    """One labelled set; returns it with the env and query length its file names give."""
     kind = "human_label" if "human_label" in files else "fake_label"
     label_path = files[kind]
     raw = np.asarray(safe_load(label_path))
@@ -77,7 +78,8 @@ def read_set(suffix: str, files: dict[str, Path]) -> tuple[LabelGroup, int]:
                        files=[str(label_path), str(files["indices_1"]), str(files["indices_2"])],
                        index_files=(str(files["indices_1"]), str(files["indices_2"])),
                        start1=starts[0], start2=starts[1], label=label)
-    return group, int(_NAME.match(label_path.name).group(3))
+    m = _NAME.match(label_path.name)
+    return group, m.group(3), int(m.group(4))
 
 
 class UniRLHFStorage(Storage):
@@ -86,11 +88,15 @@ class UniRLHFStorage(Storage):
 
     def read(self, sources: Sequence[str], config: ImportConfig) -> Imported:
         d4rl_path, label_paths = split_sources(sources, self.name)
-        groups, lengths = [], set()
+        groups, envs, lengths = [], set(), set()
         for suffix, files in sorted(unirlhf_sets(label_paths).items()):
-            group, length = read_set(suffix, files)
+            group, env, length = read_set(suffix, files)
             groups.append(group)
+            envs.add(env)
             lengths.add(length)
+        if len(envs) > 1:
+            raise PrefDataError(f"uni-rlhf: the label sets are for different envs {sorted(envs)}; they cannot index "
+                                "into one dataset")
         if len(lengths) > 1:
             raise PrefDataError(f"uni-rlhf: the label sets have different query lengths {sorted(lengths)}")
         H = check_query_length(self.name, lengths.pop(), config.query_length, None, groups[0].files)
