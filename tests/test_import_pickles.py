@@ -105,3 +105,9 @@ def test_ipl_wrong_query_length_in_name(tmp_path):
     write_ipl(tmp_path / "num4_q9_human_train.npz", 4, 5)
     with pytest.raises(PrefDataError, match="query length 9.*5 steps"):
         import_dataset("ipl", [str(tmp_path / "num4_q9_human_train.npz")], tmp_path / "x.h5")
+
+
+def test_codecs_encode_only_for_latin1_bytes():
+    data = b"\x80\x02c_codecs\nencode\nX\x03\x00\x00\x00abcX\x06\x00\x00\x00base64\x86R."
+    with pytest.raises(PrefDataError, match="only allowed for latin1"):
+        safe_loads(data)

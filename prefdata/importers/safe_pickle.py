@@ -55,6 +55,13 @@ def _set_attributes(obj: object, state: Any) -> None:
         object.__setattr__(obj, key, value)
 
 
+def _latin1_bytes(text: str, encoding: str = "latin1") -> bytes:
+    """Protocol 2 pickles store bytes as ``_codecs.encode(str, "latin1")``; only that use is allowed."""
+    if not isinstance(text, str) or encoding not in ("latin1", "latin-1"):
+        raise pickle.UnpicklingError(f"_codecs.encode is only allowed for latin1 text, got {encoding!r}")
+    return codecs.encode(text, "latin1")
+
+
 _NUMPY_CORE = ("numpy.core.multiarray", "numpy._core.multiarray")
 _ALLOWED: dict[tuple[str, str], Any] = {
     **{(m, "_reconstruct"): np._core.multiarray._reconstruct for m in _NUMPY_CORE},
@@ -62,8 +69,7 @@ _ALLOWED: dict[tuple[str, str], Any] = {
     ("numpy", "ndarray"): np.ndarray,
     ("numpy", "dtype"): np.dtype,
     ("collections", "OrderedDict"): collections.OrderedDict,
-    # Protocol 2 pickles store bytes as a latin-1 string passed through codecs.encode.
-    ("_codecs", "encode"): codecs.encode,
+    ("_codecs", "encode"): _latin1_bytes,
     ("imitation.data.types", "Trajectory"): Fragment,
     ("imitation.data.types", "TrajectoryWithRew"): Fragment,
     ("imitation.algorithms.preference_comparisons", "PreferenceDataset"): PickledPreferenceDataset,
