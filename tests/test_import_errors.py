@@ -76,7 +76,7 @@ def test_not_a_d4rl_or_prefdata_file(tmp_path, capsys):
     other = tmp_path / "other.h5"
     with h5py.File(other, "w") as f:
         f["x"] = np.zeros(3)
-    with pytest.raises(PrefDataError, match="other.h5.*neither a prefdata dataset"):
+    with pytest.raises(PrefDataError, match="other.h5: not a prefdata dataset"):
         prefdata.load(other)
     _fails(capsys, ["export", str(other), "--format", "ipl", str(tmp_path / "o.npz")], "other.h5",
            "not a prefdata dataset")

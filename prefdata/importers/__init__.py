@@ -71,8 +71,14 @@ def _is_ours(path: Path) -> bool:
     return (value.decode() if isinstance(value, bytes) else value) == FORMAT_NAME
 
 
+def _first_byte(path: Path) -> bytes:
+    with open(path, "rb") as f:
+        return f.read(1)
+
+
 def detect(path: str | os.PathLike) -> str:
-    """'prefdata' or the name of the foreign format of a file, folder or Minari id."""
+    """'prefdata' or the name of the foreign format of a file, folder or Minari id. Files that no
+    foreign format claims count as 'prefdata', so PreferenceDataset reports what is wrong with them."""
     p = Path(path)
     if p.is_file() and h5py.is_hdf5(p) and _is_ours(p):
         return "prefdata"
@@ -85,12 +91,11 @@ def detect(path: str | os.PathLike) -> str:
     for name in _DETECT_ORDER:
         if FORMATS[name].detect(p):
             return name
-    if p.is_file() and h5py.is_hdf5(p):
-        raise PrefDataError(f"{path}: an HDF5 file that is neither a prefdata dataset (no format attribute), "
-                            "a D4RL-format file nor a Minari main_data.hdf5")
-    raise PrefDataError(f"{path}: not a prefdata dataset nor a file prefdata.load recognises (IPL npz, imitation "
-                        "pickle, Minari dataset, D4RL hdf5); PT and Uni-RLHF label files need their D4RL "
-                        "dataset: use `prefdata import pt|uni-rlhf LABELS... DATASET.hdf5 --out FILE`")
+    if p.is_file() and _first_byte(p) == b"\x80":
+        raise PrefDataError(f"{path}: a pickle that prefdata.load does not open alone; PT and Uni-RLHF label "
+                            "files need their D4RL dataset: use `prefdata import pt|uni-rlhf LABELS... "
+                            "DATASET.hdf5 --out FILE`")
+    return "prefdata"
 
 
 class TemporaryDataset(PreferenceDataset):

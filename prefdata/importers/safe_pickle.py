@@ -74,7 +74,7 @@ _ALLOWED: dict[tuple[str, str], Any] = {
     ("imitation.data.types", "TrajectoryWithRew"): Fragment,
     ("imitation.algorithms.preference_comparisons", "PreferenceDataset"): PickledPreferenceDataset,
 }
-# numpy 1.x pickles dtypes of the fixed-size kinds through these names too.
+# Scalar types themselves, as pickled where a file stores e.g. dtype=np.float64 as a value.
 for _name in ("float64", "float32", "int64", "int32", "bool_"):
     _ALLOWED[("numpy", _name)] = getattr(np, _name)
 
