@@ -26,13 +26,13 @@ def default_output(env: str, teacher: str, n: int, seed: int) -> Path:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from prefdata.generate import GenerateConfig, command_line, generate
+    from prefdata.generate import GenerateConfig, generate
     from prefdata.sources import resolve
 
     annotators = annotators_from_args(args)
     config = GenerateConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
                             segment_length=args.segment_length, n_pool_episodes=args.episodes,
-                            n_heldout=args.heldout, seed=args.seed, query=args.query, command=command_line())
+                            n_heldout=args.heldout, seed=args.seed, query=args.query, command=args.command_line)
     source = resolve(args.env)
     teacher = args.teacher if not args.annotator else "crowd"
     out = Path(args.out) if args.out else default_output(args.env, teacher, args.n, args.seed)
@@ -82,11 +82,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_relabel(args: argparse.Namespace) -> int:
-    from prefdata.generate import command_line
     from prefdata.relabel import relabel
 
     path = relabel(args.input, args.out, annotators_from_args(args), seed=args.seed, crowd_mode=args.crowd,
-                   command=command_line(), force=args.force)
+                   command=args.command_line, force=args.force)
     return _report(path, args.json)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from typing import Callable, Sequence
 
@@ -14,8 +15,11 @@ from prefdata.teachers import Annotator, PRESETS, parse_teacher
 
 
 def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
-    """Parse, dispatch to ``args.func(args)``, and turn user errors into one line and exit code 2."""
+    """Parse, dispatch to ``args.func(args)``, and turn user errors into one line and exit code 2.
+    ``args.command_line`` is the command as typed, recorded in every output the command writes."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    args.command_line = shlex.join([parser.prog, *argv])
     func: Callable | None = getattr(args, "func", None)
     if func is None:
         parser.print_help()

@@ -7,8 +7,6 @@ episodes, segment sampling, teacher draws. Each stage is therefore reproducible 
 from __future__ import annotations
 
 import os
-import shlex
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -129,8 +127,3 @@ def generate(source: EpisodeSource, config: GenerateConfig, out: str | os.PathLi
         "command": config.command or "prefdata.generate.generate (Python API)",
     }
     return write_dataset(out, pool, heldout, seg_episode, seg_start, table, attrs, force=force)
-
-
-def command_line() -> str:
-    """The running command line, for the ``command`` attribute."""
-    return shlex.join([Path(sys.argv[0]).name] + sys.argv[1:])

@@ -1,0 +1,25 @@
+import numpy as np
+import pytest
+
+from prefdata.generate import GenerateConfig, generate
+from prefdata.synthetic import SyntheticSource
+from prefdata.teachers import Annotator, parse_teacher
+
+
+def make_dataset(path, teacher="mistake", n=200, seed=0, heldout=5, episodes=6, **source_kwargs):
+    """A small synthetic dataset written with the public pipeline."""
+    params = parse_teacher(teacher)
+    config = GenerateConfig(n_pairs=n, annotators=[Annotator(params.name, params)], n_pool_episodes=episodes,
+                            n_heldout=heldout, seed=seed)
+    source = SyntheticSource(**({"episode_length": 60} | source_kwargs))
+    return generate(source, config, path)
+
+
+@pytest.fixture
+def small_dataset(tmp_path):
+    return make_dataset(tmp_path / "small.h5")
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)

@@ -1,0 +1,212 @@
+"""Round trip of the dataset format, determinism, validation and bad files."""
+
+import filecmp
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+import prefdata
+from prefdata.episodes import EpisodeSet
+from prefdata.errors import PrefDataError
+from prefdata.format import PairTable, write_dataset
+from prefdata.synthetic import SyntheticSource, true_reward
+from prefdata.validate import validate
+from tests.conftest import make_dataset
+
+
+def test_pair_arrays_equal_direct_slices_of_the_pool(small_dataset):
+    with prefdata.load(small_dataset) as ds:
+        assert len(ds) == 200
+        idx = np.array([7, 0, 199, 7])
+        got = ds.pair_arrays(idx)
+        H = ds.segment_length
+        pool = ds.pool
+        episode, start = ds.segment_index
+        for row, i in enumerate(idx):
+            for side in (0, 1):
+                s = ds.table.seg[i, side]
+                a = pool.offsets[episode[s]] + start[s]
+                np.testing.assert_array_equal(got["obs"][row, side], pool.obs[a:a + H])
+                np.testing.assert_array_equal(got["act"][row, side], pool.act[a:a + H])
+                np.testing.assert_array_equal(got["reward"][row, side], pool.reward[a:a + H])
+        assert got["obs"].shape == (4, 2, H, 8) and got["act"].shape == (4, 2, H, 2)
+        assert got["reward"].shape == (4, 2, H) and got["label"].shape == (4, 2)
+        assert got["corrupted"].dtype == bool
+        # the stored true rewards are the synthetic task's reward of the stored states and actions
+        np.testing.assert_allclose(got["reward"], true_reward(got["obs"], got["act"]), rtol=1e-6)
+        # the oracle label agrees with the stored true returns
+        sums = got["reward"].sum(-1)
+        np.testing.assert_array_equal(got["oracle_label"][:, 1] == 1, sums[:, 0] < sums[:, 1])
+
+
+def test_heldout_episodes_are_full_and_disjoint(small_dataset):
+    with prefdata.load(small_dataset) as ds:
+        held = list(ds.heldout_episodes())
+        assert len(held) == 5 and all(len(e.reward) == 60 for e in held)
+        assert not set(ds.heldout.source_seed) & set(ds.pool.source_seed)
+        assert ds.attrs["n_heldout_episodes"] == 5
+
+
+def test_attributes_describe_the_file(small_dataset):
+    with prefdata.load(small_dataset) as ds:
+        a = ds.attrs
+        assert a["schema_version"] == 1 and a["format"] == "prefdata"
+        assert a["teacher"] == "mistake" and a["segment_length"] == 25 and a["episode_length"] == 60
+        (ann,) = a["annotators"]
+        assert ann["params"]["eps_mistake"] == 0.1 and ann["params"]["beta"] == "inf"
+        th = ann["thresholds"]
+        assert th["mean_return"] == pytest.approx(ds.pool.returns().mean())
+        assert th["margin"] == pytest.approx(th["mean_return"] * 25 / 60)
+        assert set(a["seeds"]) == {"pool", "heldout", "pairs", "teacher"}
+
+
+def test_same_seed_gives_byte_identical_file(tmp_path):
+    path = tmp_path / "d.h5"
+    make_dataset(path, seed=3)
+    shutil.move(path, tmp_path / "first.h5")
+    make_dataset(path, seed=3)
+    assert filecmp.cmp(path, tmp_path / "first.h5", shallow=False)
+    make_dataset(tmp_path / "other.h5", seed=4)
+    with prefdata.load(path) as a, prefdata.load(tmp_path / "other.h5") as b:
+        assert not np.array_equal(a.table.seg, b.table.seg) or not np.array_equal(a.pool.obs, b.pool.obs)
+
+
+def test_generated_file_validates(small_dataset):
+    assert validate(small_dataset) == []
+
+
+def test_storage_is_compressed_and_chunked(small_dataset):
+    with h5py.File(small_dataset) as f:
+        for name in ("pool/obs", "pool/act", "pool/reward", "pairs/label"):
+            assert f[name].compression == "gzip" and f[name].chunks is not None
+        assert f["pool/obs"].dtype == np.float32
+        assert "obs" not in f["pairs"]  # segments are referenced, never copied
+
+
+def test_missing_file():
+    with pytest.raises(PrefDataError, match="no such file"):
+        prefdata.load("/nonexistent/x.h5")
+
+
+def test_corrupt_and_truncated_files(small_dataset, tmp_path):
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not an hdf5 file at all")
+    with pytest.raises(PrefDataError, match="not a readable HDF5"):
+        prefdata.load(junk)
+    truncated = tmp_path / "trunc.h5"
+    truncated.write_bytes(small_dataset.read_bytes()[:2000])
+    with pytest.raises(PrefDataError):
+        prefdata.load(truncated).pair_arrays()
+    assert validate(truncated)
+
+
+def test_wrong_schema_version(small_dataset):
+    with h5py.File(small_dataset, "r+") as f:
+        f.attrs["schema_version"] = 99
+    with pytest.raises(PrefDataError, match="schema version 99"):
+        prefdata.load(small_dataset)
+    assert any("schema version" in p for p in validate(small_dataset))
+
+
+def test_foreign_hdf5_is_refused(tmp_path):
+    path = tmp_path / "foreign.h5"
+    with h5py.File(path, "w") as f:
+        f["observations"] = np.zeros((3, 2))
+    with pytest.raises(PrefDataError, match="not a prefdata dataset"):
+        prefdata.load(path)
+
+
+def test_validate_names_every_problem(small_dataset):
+    with h5py.File(small_dataset, "r+") as f:
+        r = f["pool/reward"][()]
+        r[3] = np.nan
+        del f["pool/reward"]
+        f["pool/reward"] = r
+        lab = f["pairs/label"][()]
+        lab[0] = [2.0, -1.0]
+        del f["pairs/label"]
+        f["pairs/label"] = lab
+        del f.attrs["teacher"]
+    problems = validate(small_dataset)
+    text = "\n".join(problems)
+    assert "NaN" in text and "/pairs/label" in text and "'teacher'" in text
+    assert len(problems) >= 3
+    with pytest.raises(PrefDataError, match="NaN"):
+        prefdata.load(small_dataset).pool
+
+
+def _pool(obs_dim=3, n=2, T=10):
+    g = np.random.default_rng(0)
+    return EpisodeSet(obs=g.random((n * T, obs_dim)), act=g.random((n * T, 2)), reward=g.random(n * T),
+                      offsets=np.arange(n + 1) * T, source_policy=["p"] * n, source_seed=np.arange(n))
+
+
+def _pairs(n=1):
+    return PairTable(seg=[[0, 1]] * n, label=[[1, 0]] * n, oracle_label=[[1, 0]] * n, corrupted=[False] * n,
+                     annotator=[0] * n)
+
+
+ATTRS = {"segment_length": 4, "env": "x", "env_id": "x", "episode_length": 10, "teacher": "oracle",
+         "annotators": [], "obs_keys": ["s"], "n_skipped": 0, "seed": 0, "command": "test"}
+
+
+def test_dims_that_do_not_match_are_refused_and_nothing_is_written(tmp_path):
+    out = tmp_path / "bad.h5"
+    with pytest.raises(PrefDataError, match="obs dim"):
+        write_dataset(out, _pool(3), _pool(4), np.array([0, 1]), np.array([0, 2]), _pairs(), ATTRS)
+    with pytest.raises(PrefDataError, match="run past the end"):
+        write_dataset(out, _pool(3), None, np.array([0, 1]), np.array([0, 8]), _pairs(), ATTRS)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_nan_in_episodes_is_refused():
+    g = np.random.default_rng(0)
+    reward = g.random(10)
+    reward[4] = np.nan
+    with pytest.raises(PrefDataError, match="reward contains NaN"):
+        EpisodeSet(obs=g.random((10, 2)), act=g.random((10, 1)), reward=reward, offsets=[0, 10],
+                   source_policy=["p"], source_seed=[0])
+
+
+def test_labels_must_be_distributions():
+    with pytest.raises(PrefDataError, match=r"\[0, 1\]"):
+        PairTable(seg=[[0, 1]], label=[[1.5, -0.5]], oracle_label=[[1, 0]], corrupted=[False], annotator=[0])
+
+
+def test_no_overwrite_without_force(small_dataset):
+    before = small_dataset.read_bytes()
+    with pytest.raises(PrefDataError, match="--force"):
+        make_dataset(small_dataset, seed=9)
+    assert small_dataset.read_bytes() == before
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    import prefdata.format as fmt
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(fmt, "write_episode_store", boom)
+    with pytest.raises(RuntimeError):
+        make_dataset(tmp_path / "x.h5")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bounded_reading_does_not_touch_pairs_until_asked(small_dataset):
+    ds = prefdata.load(small_dataset)
+    assert ds._pool is None and ds._table is None  # opening reads attributes only
+    ds.pair_arrays([0])
+    assert ds._pool is not None
+    ds.close()
+
+
+def test_synthetic_source_is_deterministic_and_spans_returns():
+    src = SyntheticSource(episode_length=50)
+    a, b = src.episodes(8, seed=1), src.episodes(8, seed=1)
+    np.testing.assert_array_equal(a.obs, b.obs)
+    returns = a.returns()
+    assert returns.max() - returns.min() > 10  # good and bad episodes
+    with pytest.raises(PrefDataError):
+        src.episodes(0, seed=1)
