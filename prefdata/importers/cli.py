@@ -48,13 +48,12 @@ def annotator_agreement(ds) -> list[dict]:
 
 def cmd_import(args: argparse.Namespace) -> int:
     from prefdata.format import load
-    from prefdata.generate import command_line
     from prefdata.importers import import_dataset
     from prefdata.importers.interface import ImportConfig
     from prefdata.info import format_summary, summarize
 
     config = ImportConfig(query_length=args.query_length, heldout_fraction=args.heldout_fraction, seed=args.seed,
-                          reader=args.reader, max_episode_steps=args.max_episode_steps, command=command_line(),
+                          reader=args.reader, max_episode_steps=args.max_episode_steps, command=args.command_line,
                           progress=not args.json)
     path = import_dataset(args.format, args.sources, args.out, config, force=args.force)
     with load(path) as ds:
