@@ -74,9 +74,11 @@ def test_generate_labels_a_minari_dataset_with_a_teacher(tmp_path):
     make_minari("test/gen-v0", LENGTHS)
     argv = ["generate", "--source", "minari:test/gen-v0", "--n", "40", "--teacher", "mistake",
             "--segment-length", "8", "--episodes", "5", "--heldout", "2", "--seed", "3"]
-    assert main(argv + ["--out", str(tmp_path / "a.h5")]) == 0
-    assert main(argv + ["--out", str(tmp_path / "b.h5")]) == 0
-    assert file_hash(tmp_path / "a.h5") == file_hash(tmp_path / "b.h5")
+    out = ["--out", str(tmp_path / "a.h5"), "--force"]  # the same command line twice: same bytes
+    assert main(argv + out) == 0
+    first = file_hash(tmp_path / "a.h5")
+    assert main(argv + out) == 0
+    assert file_hash(tmp_path / "a.h5") == first
     with prefdata.load(tmp_path / "a.h5") as ds:
         assert len(ds) == 40 and ds.pool.n_episodes == 5 and ds.heldout.n_episodes == 1
         assert ds.attrs["env"] == "minari:test/gen-v0"
