@@ -56,7 +56,7 @@ def _report(path: Path, as_json: bool) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from prefdata.format import load
+    from prefdata import load
     from prefdata.info import format_summary, summarize
 
     with load(args.path) as ds:
@@ -68,18 +68,20 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from prefdata.validate import validate
+    from prefdata.validate import is_error, validate
 
     problems = validate(args.path)
+    errors = [p for p in problems if is_error(p)]
     if args.json:
-        print_json({"path": args.path, "valid": not problems, "problems": problems})
-    elif problems:
-        print(f"{args.path}: {len(problems)} problem(s)", file=sys.stderr)
+        print_json({"path": args.path, "valid": not errors, "problems": problems})
+    else:
+        if errors:
+            print(f"{args.path}: {len(errors)} problem(s)", file=sys.stderr)
         for p in problems:
             print(f"  - {p}", file=sys.stderr)
-    else:
-        print(f"{args.path}: valid")
-    return 1 if problems else 0
+        if not errors:
+            print(f"{args.path}: valid")
+    return 1 if errors else 0
 
 
 def cmd_relabel(args: argparse.Namespace) -> int:

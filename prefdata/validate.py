@@ -13,6 +13,7 @@ from prefdata.format import FORMAT_NAME, SCHEMA_VERSION, decode_attr
 REQUIRED_ATTRS = ("format", "schema_version", "package_version", "env", "env_id", "obs_keys", "obs_dim",
                   "act_dim", "segment_length", "episode_length", "teacher", "annotators", "n_skipped",
                   "seed", "command")
+WARNING = "warning: "
 _STORE = {"obs": 2, "act": 2, "reward": 1, "offsets": 1, "source_policy": 1, "source_seed": 1}
 
 
@@ -53,8 +54,14 @@ def _check_store(f: h5py.File, name: str, obs_dim, act_dim, problems: list[str])
     return offsets
 
 
+def is_error(problem: str) -> bool:
+    """Problems that make a file invalid; the rest (no held-out episodes, no pairs) are warnings."""
+    return not problem.startswith(WARNING)
+
+
 def validate(path: str | os.PathLike) -> list[str]:
-    """Every problem found in the file, as readable lines; empty when the file is valid."""
+    """Every problem found in the file, as readable lines (warnings start with 'warning: ');
+    the file is valid when none is an error."""
     problems: list[str] = []
     try:
         f = h5py.File(path, "r")
@@ -76,7 +83,7 @@ def validate(path: str | os.PathLike) -> list[str]:
         if "heldout" in f:
             _check_store(f, "heldout", attrs.get("obs_dim"), attrs.get("act_dim"), problems)
         else:
-            problems.append("no /heldout group: learned rewards cannot be evaluated on held-out episodes")
+            problems.append(f"{WARNING}no /heldout group: learned rewards cannot be evaluated on held-out episodes")
         n_seg = None
         if "segments" not in f or any(k not in f["segments"] for k in ("episode", "start")):
             problems.append("/segments/episode and /segments/start are required")
@@ -117,7 +124,7 @@ def _check_pairs(f: h5py.File, attrs: dict, n_seg: int | None, problems: list[st
         if ndim == 2 and p[k].shape[1:] != (2,):
             problems.append(f"/pairs/{k} should be (N, 2), is {p[k].shape}")
     if n == 0:
-        problems.append("the dataset has no pairs")
+        problems.append(f"{WARNING}the dataset has no pairs (a pool only: label it with `prefdata generate --source`)")
         return
     seg = p["seg"][()]
     if n_seg is not None and (seg.min() < 0 or seg.max() >= n_seg):
@@ -136,6 +143,6 @@ def _check_pairs(f: h5py.File, attrs: dict, n_seg: int | None, problems: list[st
 
 
 def check_or_raise(path: str | os.PathLike) -> None:
-    problems = validate(path)
+    problems = [p for p in validate(path) if is_error(p)]
     if problems:
         raise PrefDataError(f"{path} is not a valid dataset:\n  " + "\n  ".join(problems))

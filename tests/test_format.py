@@ -210,3 +210,14 @@ def test_synthetic_source_is_deterministic_and_spans_returns():
     assert returns.max() - returns.min() > 10  # good and bad episodes
     with pytest.raises(PrefDataError):
         src.episodes(0, seed=1)
+
+
+def test_missing_heldout_is_a_warning_not_an_error(tmp_path):
+    from prefdata.validate import is_error
+
+    path = write_dataset(tmp_path / "noheld.h5", _pool(3), None, np.array([0, 1]), np.array([0, 2]), _pairs(), ATTRS)
+    problems = validate(path)
+    assert any("no /heldout" in p for p in problems)
+    assert not [p for p in problems if is_error(p)]
+    with prefdata.load(path) as ds, pytest.raises(PrefDataError, match="no held-out"):
+        ds.heldout
