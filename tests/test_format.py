@@ -149,7 +149,7 @@ def _pairs(n=1):
 
 
 ATTRS = {"segment_length": 4, "env": "x", "env_id": "x", "episode_length": 10, "teacher": "oracle",
-         "annotators": [], "obs_keys": ["s"], "n_skipped": 0, "seed": 0, "command": "test"}
+         "annotators": [{"id": 0, "name": "oracle"}], "obs_keys": ["s"], "n_skipped": 0, "seed": 0, "command": "test"}
 
 
 def test_dims_that_do_not_match_are_refused_and_nothing_is_written(tmp_path):
