@@ -212,3 +212,23 @@ def test_entropy_queries_with_a_real_reward_run(tmp_path):
     with load(tmp_path / "e.h5") as ds:
         assert len(ds) == 20 and ds.attrs["query_selection_details"]["n_candidates"] == 200
     assert validate(tmp_path / "e.h5") == []
+
+
+def test_shipped_zoo_snapshots_fit_their_tasks():
+    import json
+
+    from prefdata.policy import load_snapshot
+    from prefdata.rollouts import check_policy_fits, zoo_dir, zoo_snapshots
+
+    index = json.loads((zoo_dir() / "index.json").read_text())
+    assert "walker" in index
+    for env_name in index:
+        files = zoo_snapshots(env_name)
+        assert len(files) >= 3
+        env = make_env(env_name)
+        returns = []
+        for f in files:
+            policy = load_snapshot(f)
+            check_policy_fits(policy, env)
+            returns.append(policy.meta["eval_return"])
+        assert policy.meta["train_step"] > 0 and max(returns) > returns[0]
