@@ -23,11 +23,17 @@ sys.path.insert(0, str(ROOT))
 from prefdata.envs import env_names, env_spec  # noqa: E402
 from prefdata.generate import sample_segments  # noqa: E402
 from prefdata.rollouts import SimulatorSource, zoo_dir  # noqa: E402
+from prefdata.sac import SAC_PRESETS  # noqa: E402
 
 RUNS = ROOT / "runs" / "zoo"
 ZOO = zoo_dir()
 CARD = ROOT / "datasets" / "zoo-card.md"
 KEEP_FRACTIONS = (0.25, 0.5, 0.75)
+# How a run's budget changed while it ran (the command shown is the final one; snapshot steps follow it).
+NOTES = {
+    "cheetah": "Started with --steps 100000 --checkpoint-every 10000, stopped at step 10000 and resumed "
+               "with the command below (the machine was slower than planned).",
+}
 
 
 def choose(snapshots: list[dict]) -> list[dict]:
@@ -95,6 +101,17 @@ def main(envs: list[str]) -> None:
     write_card({k: info[k] for k in env_names() if k in info}, index)
 
 
+def size_options(config: dict) -> str:
+    """The --hidden / --batch-size options a run used on top of the ``small`` preset."""
+    small = SAC_PRESETS["small"]
+    out = ""
+    if tuple(config["sac"]["hidden"]) != small.hidden:
+        out += " --hidden " + ",".join(map(str, config["sac"]["hidden"]))
+    if config["sac"]["batch_size"] != small.batch_size:
+        out += f" --batch-size {config['sac']['batch_size']}"
+    return out
+
+
 def write_card(info: dict, index: dict) -> None:
     out = ["# Policy zoo card", "",
            "Actor snapshots shipped in `prefdata/zoo/` (float32 safetensors, actor weights only). Each task was",
@@ -110,9 +127,10 @@ def write_card(info: dict, index: dict) -> None:
         out += [f"## {env} ({spec.env_id})", "",
                 f"Command: `prefdata train-policy --env {env} --steps {c['steps']} --sac small --seed {c['seed']} "
                 f"--snapshots {c['n_snapshots']} --eval-episodes {c['eval_episodes']} "
-                f"--checkpoint-every {c['checkpoint_every']} --out runs/zoo/{env}`",
+                f"--checkpoint-every {c['checkpoint_every']} --out runs/zoo/{env}{size_options(c)}`",
                 f"(SAC {'x'.join(map(str, c['sac']['hidden']))}, batch {c['sac']['batch_size']}, "
-                f"lr {c['sac']['actor_lr']:g}, {c['random_steps']} random steps first).", "",
+                f"lr {c['sac']['actor_lr']:g}, {c['random_steps']} random steps first).",
+                *([NOTES[env]] if env in NOTES else []), "",
                 f"Random policy: return {d['random']['return_mean']:.1f} +- {d['random']['return_std']:.1f}, "
                 f"success {d['random']['success_rate']:.2f}.", "",
                 "| step | eval return | std | success | in zoo |", "|---:|---:|---:|---:|:-:|"]

@@ -5,17 +5,19 @@
 set -euo pipefail
 PY=${1:-python}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
-train() {  # env steps
+train() {  # env steps [extra train-policy options]
   "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac small --seed 0 \
-    --snapshots 10 --eval-episodes 5 --checkpoint-every 10000 --out "runs/zoo/$1"
+    --snapshots 10 --eval-episodes 5 --checkpoint-every 5000 --out "runs/zoo/$1" "${@:3}"
 }
-# Steps were cut for the later tasks to keep the whole zoo near 75 minutes of one shared core.
-train walker 120000
-train cheetah 100000
-train door-open 60000
-train quadruped 60000
-train window-open 40000
-train door-unlock 40000
-train button-press 40000
-train drawer-open 40000
-train sweep-into 40000
+# Steps and sizes after walker were cut to what one core shared with several other jobs could do in
+# the time the project had (walker ran at ~250 steps/s alone, the later tasks at ~40-100).
+train walker 120000 --checkpoint-every 10000
+train cheetah 60000
+train door-open 40000
+SMALLER=(--hidden 64,64 --batch-size 128)
+train quadruped 40000 "${SMALLER[@]}"
+train window-open 25000 "${SMALLER[@]}"
+train door-unlock 25000 "${SMALLER[@]}"
+train button-press 25000 "${SMALLER[@]}"
+train drawer-open 25000 "${SMALLER[@]}"
+train sweep-into 25000 "${SMALLER[@]}"

@@ -13,6 +13,7 @@ simulator step of 100-300 us (see benchmarks/rollout_speed.py).
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -59,8 +60,14 @@ def expert_behaviour(spec: EnvSpec, noise: float) -> Behaviour:
 
     cls_name = "Sawyer" + "".join(w.capitalize() for w in spec.name.split("-")) + "V3Policy"
     expert = getattr(mw_policies, cls_name)()
-    return Behaviour("expert", lambda obs, rng: np.asarray(expert.get_action(obs), dtype=np.float64), noise,
-                     {"kind": "metaworld-scripted", "class": cls_name})
+
+    def act(obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        # The scripted policies warn when their gains exceed the action range; the env clips anyway.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            return np.asarray(expert.get_action(obs), dtype=np.float64)
+
+    return Behaviour("expert", act, noise, {"kind": "metaworld-scripted", "class": cls_name})
 
 
 def check_policy_fits(policy: NumpyPolicy, env) -> None:
