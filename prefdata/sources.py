@@ -51,4 +51,9 @@ def resolve(spec: str, **options) -> EpisodeSource:
         from prefdata.rollouts import SimulatorSource
 
         return SimulatorSource(spec, **options)
+    kind, sep, location = spec.partition(":")
+    if sep and kind in ("minari", "d4rl"):
+        from prefdata.importers.offline_source import OfflineSource
+
+        return OfflineSource(kind, location, **options)
     raise PrefDataError(f"unknown env {spec!r}; known envs: {', '.join(known_envs())}")
