@@ -1,0 +1,123 @@
+"""Bad input to reward training: a clear PrefDataError (CLI: exit 2, one line), nothing half-written."""
+
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+import reward_learning as rl
+from prefdata.errors import PrefDataError
+from prefdata.format import PairTable, write_dataset
+from prefdata.synthetic import SyntheticSource
+from reward_learning import run as runs
+from reward_learning.cli import main
+from tests.test_reward_train import make_dataset
+
+TINY = dict(hidden=16, layers=1, epochs=2, batch=32)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("data") / "ok.h5", 150, "mistake")
+
+
+def broken_copy(src, dst, edit):
+    shutil.copy(src, dst)
+    with h5py.File(dst, "r+") as f:
+        edit(f)
+    return dst
+
+
+def test_dataset_without_pairs(tmp_path):
+    pool = SyntheticSource().episodes(2, seed=0)
+    empty = PairTable(seg=np.zeros((0, 2)), label=np.zeros((0, 2)), oracle_label=np.zeros((0, 2)),
+                      corrupted=np.zeros(0), annotator=np.zeros(0))
+    path = write_dataset(tmp_path / "empty.h5", pool, None, np.zeros(2, np.int64), np.zeros(2, np.int64), empty,
+                         {"segment_length": 25, "env": "synthetic", "episode_length": 200, "teacher": "oracle",
+                          "annotators": [], "domain": "synthetic"})
+    with pytest.raises(PrefDataError, match="no labelled pairs"):
+        rl.train(path, rl.TrainConfig(**TINY), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_nan_observations(data, tmp_path):
+    path = broken_copy(data, tmp_path / "nan.h5", lambda f: f["pool/obs"].__setitem__((3, 1), np.nan))
+    with pytest.raises(PrefDataError, match="NaN"):
+        rl.train(path, rl.TrainConfig(**TINY), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_label_outside_unit_interval(data, tmp_path):
+    path = broken_copy(data, tmp_path / "label.h5", lambda f: f["pairs/label"].__setitem__(0, [1.5, -0.5]))
+    assert main([str(path), "--out", str(tmp_path / "run"), "--hidden", "16"]) == 2
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(PrefDataError, match=r"\[0, 1\]"):
+        rl.train(path, rl.TrainConfig(**TINY), tmp_path / "run")
+
+
+def test_resume_on_a_dataset_of_other_dims(data, tmp_path):
+    run = rl.train(data, rl.TrainConfig(**TINY), tmp_path / "run")
+    (run / "summary.json").unlink()
+    other = make_dataset(tmp_path / "o5.h5", 100, "oracle", obs_dim=5)
+    with pytest.raises(PrefDataError, match="obs_dim=8.*obs_dim=5"):
+        rl.train(other, rl.TrainConfig(**TINY), run, resume=True)
+
+
+def test_checkpoint_of_other_dims(data, tmp_path, monkeypatch):
+    other = make_dataset(tmp_path / "o5.h5", 100, "oracle", obs_dim=5)
+    foreign = rl.train(other, rl.TrainConfig(**TINY), tmp_path / "foreign")
+    killed = tmp_path / "killed"
+
+    def die(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runs, "append_metrics", die)
+    with pytest.raises(KeyboardInterrupt):
+        rl.train(data, rl.TrainConfig(**TINY), killed)
+    monkeypatch.undo()
+    shutil.copy(foreign / "checkpoint.safetensors", killed / "checkpoint.safetensors")
+    with pytest.raises(PrefDataError, match="checkpoint input size 7 does not match.*10"):
+        rl.train(data, rl.TrainConfig(**TINY), killed, resume=True)
+
+
+def test_resume_with_other_settings(data, tmp_path):
+    run = rl.train(data, rl.TrainConfig(**TINY), tmp_path / "run")
+    (run / "summary.json").unlink()
+    with pytest.raises(PrefDataError, match="lr differ"):
+        rl.train(data, rl.TrainConfig(**{**TINY, "lr": 1e-3}), run, resume=True)
+
+
+def test_unknown_mixup_option_and_other_settings(data, tmp_path, capsys):
+    with pytest.raises(PrefDataError, match="unknown option 'foo'"):
+        rl.TrainConfig(mixup="beta=8,foo=1")
+    assert main([str(data), "--out", str(tmp_path / "run"), "--mixup", "beta=8,foo=1"]) == 2
+    assert "unknown option 'foo'" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+    for bad in (dict(schedule="fast"), dict(val_fraction=1.0), dict(hidden=0), dict(device="tpu")):
+        with pytest.raises(PrefDataError):
+            rl.TrainConfig(**bad)
+    with pytest.raises(PrefDataError, match="annotator"):
+        rl.train(data, rl.TrainConfig(**TINY, annotators="nobody"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+
+
+def test_existing_folders_are_not_overwritten(data, tmp_path):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep")
+    with pytest.raises(PrefDataError, match="already exists"):
+        rl.train(data, rl.TrainConfig(**TINY), tmp_path / "mine")
+    with pytest.raises(PrefDataError, match="not a run folder"):
+        rl.train(data, rl.TrainConfig(**TINY), tmp_path / "mine", force=True)
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "keep"
+    with pytest.raises(PrefDataError, match="no such run folder"):
+        rl.load(tmp_path / "absent")
+
+
+def test_cuda_without_a_gpu(data, tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is present")
+    with pytest.raises(PrefDataError, match="no CUDA"):
+        rl.train(data, rl.TrainConfig(**TINY, device="cuda"), tmp_path / "run")

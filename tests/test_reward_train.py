@@ -1,0 +1,182 @@
+"""Training runs on synthetic data: learning under label noise, determinism, resume, run folders, API."""
+
+import json
+
+import numpy as np
+import pytest
+from safetensors.numpy import load_file
+
+import reward_learning as rl
+from prefdata.errors import PrefDataError
+from prefdata.generate import GenerateConfig, generate
+from prefdata.synthetic import SyntheticSource, true_reward
+from prefdata.teachers import Annotator, parse_teacher
+from reward_learning import run as runs
+
+SMALL = dict(hidden=32, layers=2, epochs=4, batch=64)
+
+
+def make_dataset(path, n, teacher="oracle", seed=0, crowd=None, obs_dim=8):
+    annotators = crowd or [Annotator(name=teacher, params=parse_teacher(teacher))]
+    config = GenerateConfig(n_pairs=n, annotators=annotators, crowd_mode="all" if crowd else "split",
+                            n_pool_episodes=20, n_heldout=0, seed=seed)
+    return generate(SyntheticSource(obs_dim=obs_dim), config, path)
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory):
+    """1000 queries, 20% of labels flipped (B-Pref 'mistake' teacher)."""
+    return make_dataset(tmp_path_factory.mktemp("data") / "noisy.h5", 1000, "mistake,eps_mistake=0.2")
+
+
+def weights(run_dir):
+    return load_file(str(run_dir / "weights.safetensors"))
+
+
+def metrics(run_dir):
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    for r in rows:
+        r.pop("seconds")
+    return rows
+
+
+@pytest.mark.parametrize("mixup,schedule", [("none", "pebble"), ("beta=8", "mcp")])
+def test_learns_true_preferences_through_20_percent_flipped_labels(noisy, tmp_path, mixup, schedule):
+    config = rl.TrainConfig(hidden=64, epochs=30, mixup=mixup, schedule=schedule, val_fraction=0.2, seed=3)
+    run = rl.train(noisy, config, tmp_path / "run")
+    final = json.loads((run / "summary.json").read_text())["final"]
+    # the held-out labels are ~80% right; the model must recover the true order better than they do
+    assert final["val_acc"] < 0.9
+    assert final["val_oracle_acc"] > 0.85
+    # and its rewards track the true reward on fresh states of the task
+    model = rl.load(run)
+    eps = SyntheticSource().episodes(10, seed=99)
+    starts = eps.offsets[:-1, None] + np.arange(0, 200 - 25, 25)  # (10, 7) segment starts
+    steps = starts.reshape(-1)[:, None] + np.arange(25)
+    est = model.predict(eps.obs[steps], eps.act[steps]).sum(-1)
+    true = true_reward(eps.obs[steps], eps.act[steps]).sum(-1)
+    assert np.corrcoef(est, true)[0, 1] > 0.6
+
+
+def test_same_seed_same_weights_other_seed_other_weights(noisy, tmp_path):
+    config = rl.TrainConfig(**SMALL, mixup="beta=8,lambda=per-pair", seed=5)
+    a = weights(rl.train(noisy, config, tmp_path / "a"))
+    b = weights(rl.train(noisy, config, tmp_path / "b"))
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    c = weights(rl.train(noisy, rl.TrainConfig(**SMALL, mixup="beta=8,lambda=per-pair", seed=6), tmp_path / "c"))
+    assert not np.array_equal(a["weights.0"], c["weights.0"])
+
+
+class Killed(Exception):
+    pass
+
+
+@pytest.mark.parametrize("mixup,schedule", [("beta=8", "mcp"), ("none", "pebble")])
+def test_resume_after_a_kill_equals_uninterrupted(noisy, tmp_path, monkeypatch, mixup, schedule):
+    config = rl.TrainConfig(**{**SMALL, "epochs": 5}, mixup=mixup, schedule=schedule, seed=1)
+    full = rl.train(noisy, config, tmp_path / "full")
+
+    save = runs.save_checkpoint
+    calls = []
+
+    def save_then_die(out, trainer, state, rngs):
+        save(out, trainer, state, rngs)
+        calls.append(state.epoch)
+        if len(calls) == 2:
+            runs.append_metrics(out, {"epoch": -1, "seconds": 0})  # a line written after the checkpoint
+            raise Killed
+
+    monkeypatch.setattr(runs, "save_checkpoint", save_then_die)
+    with pytest.raises(Killed):
+        rl.train(noisy, config, tmp_path / "killed")
+    killed = tmp_path / "killed"
+    assert (killed / "INCOMPLETE").exists() and not (killed / "summary.json").exists()
+    with pytest.raises(PrefDataError, match="not finished"):
+        rl.load(killed)
+    monkeypatch.setattr(runs, "save_checkpoint", save)
+    with pytest.raises(PrefDataError, match="--resume"):
+        rl.train(noisy, config, killed)
+    rl.train(noisy, config, killed, resume=True)
+    a, b = weights(full), weights(killed)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert metrics(full) == metrics(killed)
+    assert not (killed / "INCOMPLETE").exists()
+
+
+def test_run_folder_contents_and_load_api(noisy, tmp_path):
+    run = rl.train(noisy, rl.TrainConfig(**SMALL, mixup="beta=auto", command="test"), tmp_path / "run")
+    info = json.loads((run / "config.json").read_text())
+    assert info["dataset"]["sha256"] and info["dataset"]["obs_dim"] == 8
+    assert info["mixup"]["beta"] == 8.0  # synthetic domain follows DMControl's default
+    assert info["schedule"]["kind"] == "pebble" and info["command"] == "test"
+    rows = metrics(run)
+    assert [r["epoch"] for r in rows] == list(range(1, len(rows) + 1))
+    assert {"train_loss", "train_acc", "val_loss", "val_acc", "val_oracle_acc"} <= rows[-1].keys()
+    m = rl.load(run)
+    assert (m.obs_dim, m.act_dim, m.config["hidden"]) == (8, 2, 32)
+    assert m.dataset["sha256"] == info["dataset"]["sha256"]
+    rng = np.random.default_rng(0)
+    obs, act = rng.standard_normal((4, 7, 8)), rng.standard_normal((4, 7, 2))
+    members = m.predict_members(obs, act)
+    assert members.shape == (3, 4, 7) and np.all(np.abs(members) <= 1)
+    np.testing.assert_allclose(m.predict(obs, act), members.mean(0), rtol=1e-6)
+    o0, a0, o1, a1 = (rng.standard_normal((5, 25, d)) for d in (8, 2, 8, 2))
+    pm = m.preference_prob_members(o0, a0, o1, a1)
+    assert pm.shape == (3, 5)
+    r0, r1 = m.predict_members(o0, a0).sum(-1), m.predict_members(o1, a1).sum(-1)
+    np.testing.assert_allclose(pm, 1 / (1 + np.exp(r0 - r1)), rtol=1e-5)
+    np.testing.assert_allclose(m.preference_prob(o0, a0, o1, a1), pm.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(m.preference_prob(o1, a1, o0, a0), 1 - m.preference_prob(o0, a0, o1, a1), atol=1e-6)
+
+
+def test_mcp_schedule_runs_ceil_epochs_n_over_batch_iterations(noisy, tmp_path):
+    config = rl.TrainConfig(**SMALL, schedule="mcp", mixup="beta=8,mode=mixed-only", val_fraction=0.0)
+    run = rl.train(noisy, config, tmp_path / "run")
+    n_train = json.loads((run / "config.json").read_text())["split"]["n_train"]
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["steps"] == -(-4 * n_train // 64)
+    assert metrics(run)[-1]["val_loss"] is None
+
+
+def test_pebble_early_stop_on_clean_labels(tmp_path):
+    data = make_dataset(tmp_path / "clean.h5", 200, "oracle")
+    run = rl.train(data, rl.TrainConfig(hidden=64, epochs=200, early_stop_acc=0.9), tmp_path / "run")
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["stopped"].startswith("early stop") and summary["epochs"] < 200
+    assert summary["final"]["train_acc"] > 0.9
+
+
+def test_annotator_selection(tmp_path):
+    crowd = [Annotator("alice", parse_teacher("oracle")), Annotator("bob", parse_teacher("mistake,eps_mistake=0.5")),
+             Annotator("carol", parse_teacher("oracle"))]
+    data = make_dataset(tmp_path / "crowd.h5", 100, crowd=crowd)
+    from prefdata.format import load
+
+    with load(data) as ds:
+        everyone = rl.batches.read_pairs(ds, "all")
+        alice = rl.batches.read_pairs(ds, "alice")
+        bob = rl.batches.read_pairs(ds, "1")
+        vote = rl.batches.read_pairs(ds, "majority")
+        with pytest.raises(PrefDataError, match="dave"):
+            rl.batches.read_pairs(ds, "dave")
+    assert len(everyone) == 300 and len(alice) == len(bob) == len(vote) == 100
+    np.testing.assert_array_equal(alice.label, alice.oracle)
+    # two oracles out of three outvote bob on every pair
+    np.testing.assert_array_equal(vote.label, alice.label)
+    np.testing.assert_array_equal(np.sort(vote.group), np.arange(100))
+    # the split keeps every label of one segment pair on one side
+    train, val = rl.batches.split_validation(everyone, 0.2, 10_000, np.random.default_rng(0))
+    assert not set(train.group) & set(val.group) and len(val) == 60
+
+
+def test_majority_ties_give_equal_labels():
+    from reward_learning.batches import LabelledPairs, majority_vote
+
+    label = np.array([[1, 0], [0, 1], [0.5, 0.5], [0, 1], [0, 1], [1, 0]], np.float32)
+    pairs = LabelledPairs(start=np.zeros((6, 2), np.int64), label=label, oracle=label,
+                          group=np.array([0, 0, 1, 1, 2, 2]))
+    out = majority_vote(pairs)
+    np.testing.assert_array_equal(out.label, [[0.5, 0.5], [0, 1], [0.5, 0.5]])
