@@ -51,7 +51,7 @@ _TYPES = {"hidden": positive_int, "layers": positive_int, "members": positive_in
           "epochs": positive_int, "threads": positive_int, "val_max_pairs": positive_int, "seed": nonneg_int,
           "max_steps": positive_int, "lr": _positive_float, "early_stop_acc": _unit_float,
           "val_fraction": _unit_float}
-_CHOICES = {"schedule": ("pebble", "mcp")}
+_CHOICES = {"schedule": ("pebble", "mcp"), "ensemble": ("auto", "loop", "batched")}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -36,6 +36,7 @@ from reward_learning.model import RewardEnsemble
 from reward_learning import run as runs
 
 SCHEDULES = ("pebble", "mcp")
+ENSEMBLE_MODES = ("auto", "loop", "batched")
 VAL_CHUNK = 512
 """Validation pairs per forward pass: bounds memory on large validation sets."""
 
@@ -70,6 +71,10 @@ class TrainConfig:
     """PyTorch intra-op threads (1 measured best on shared 2-core machines: docs/reward_learning.md)."""
     device: str = "cpu"
     """'cpu' or 'cuda' (pool, pairs and all random draws of an epoch live on the device)."""
+    ensemble: str = "auto"
+    """'loop' (members one after another, per-member backward: fastest on CPU), 'batched' (one
+    batched matmul per layer for all members: fewer kernel launches on a GPU), 'auto' (batched on
+    cuda, loop on cpu). Same maths; results agree to float rounding."""
     val_fraction: float = 0.1
     """Fraction of the distinct segment pairs held out for validation (0: none)."""
     val_max_pairs: int = 10000
@@ -95,15 +100,11 @@ class TrainConfig:
             raise PrefDataError(f"seed must be >= 0, got {self.seed}")
         if self.max_steps is not None and self.max_steps < 1:
             raise PrefDataError(f"max_steps must be >= 1, got {self.max_steps}")
+        if self.ensemble not in ENSEMBLE_MODES:
+            raise PrefDataError(f"ensemble must be one of {', '.join(ENSEMBLE_MODES)}, got {self.ensemble!r}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         parse_mixup(self.mixup)
-
-    def identity(self) -> dict:
-        """The fields that define the result (all but the command line)."""
-        d = asdict(self)
-        d.pop("command")
-        return d
 
 
 @dataclass
@@ -169,7 +170,7 @@ class Trainer:
     def __init__(self, config: TrainConfig, mixup: MixupSpec, gather: SegmentGather, train: LabelledPairs,
                  val: LabelledPairs, model: RewardEnsemble, device: torch.device):
         self.config, self.mixup, self.gather, self.model, self.device = config, mixup, gather, model, device
-        self.batched = device.type == "cuda"
+        self.batched = config.ensemble == "batched" or (config.ensemble == "auto" and device.type == "cuda")
         self.train_start = torch.from_numpy(train.start).to(device)
         self.train_label = torch.from_numpy(train.label).to(device)
         self.val = val

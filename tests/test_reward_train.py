@@ -180,3 +180,17 @@ def test_majority_ties_give_equal_labels():
                           group=np.array([0, 0, 1, 1, 2, 2]))
     out = majority_vote(pairs)
     np.testing.assert_array_equal(out.label, [[0.5, 0.5], [0, 1], [0.5, 0.5]])
+
+
+@pytest.mark.parametrize("mixup", ["none", "beta=8,mode=mixed-only", "beta=8,lambda=per-pair"])
+def test_batched_ensemble_matches_member_loop(noisy, tmp_path, mixup):
+    """The GPU code path (one batched matmul per layer, one backward) run on CPU."""
+    base = dict(hidden=32, layers=2, epochs=2, batch=64, mixup=mixup, val_fraction=0.1)
+    loop = rl.train(noisy, rl.TrainConfig(**base, ensemble="loop"), tmp_path / "loop")
+    batched = rl.train(noisy, rl.TrainConfig(**base, ensemble="batched"), tmp_path / "batched")
+    a, b = weights(loop), weights(batched)
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], atol=2e-5)
+    for x, y in zip(metrics(loop), metrics(batched)):
+        assert x["val_loss"] == pytest.approx(y["val_loss"], rel=1e-4)
+        assert x["train_acc"] == pytest.approx(y["train_acc"], abs=0.01)
