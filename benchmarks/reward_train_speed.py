@@ -3,6 +3,7 @@
     python benchmarks/reward_train_speed.py speed      # step time and % of sgemm, 1 and 2 threads, +-mixup
     python benchmarks/reward_train_speed.py memory     # peak RSS training on a 1M-pair dataset
     python benchmarks/reward_train_speed.py parallel   # two 1-thread processes vs one 2-thread process
+    python benchmarks/reward_train_speed.py speed --device cuda --threads 1 --steps 50   # on a GPU machine
 
 The reference loop is written here from the description of the PEBBLE / MCP code (not copied): the
 labelled pairs' segments live in RAM as (N, H, D) arrays; every step, for each member, numpy fancy
@@ -21,7 +22,6 @@ import argparse
 import json
 import math
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -60,8 +60,9 @@ class ReferenceTrainer:
     """The official-style loop: separate member MLPs, pairs materialised in RAM."""
 
     def __init__(self, seg0: np.ndarray, seg1: np.ndarray, label: np.ndarray, hidden: int, layers: int,
-                 members: int, lr: float, batch: int, beta: float | None, seed: int):
+                 members: int, lr: float, batch: int, beta: float | None, seed: int, device: str = "cpu"):
         self.seg0, self.seg1, self.label = seg0, seg1, label  # (N, H, D), (N, H, D), (N, 2)
+        self.device = torch.device(device)
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self.members, self.batch, self.beta = members, batch, beta
@@ -72,12 +73,12 @@ class ReferenceTrainer:
                 mods += [nn.Linear(d, hidden), nn.LeakyReLU()]
                 d = hidden
             mods += [nn.Linear(d, 1), nn.Tanh()]
-            self.nets.append(nn.Sequential(*mods))
+            self.nets.append(nn.Sequential(*mods).to(self.device))
         params = [p for net in self.nets for p in net.parameters()]
         self.optimizer = torch.optim.Adam(params, lr=lr)
 
     def r_hat_member(self, x: np.ndarray, member: int) -> torch.Tensor:
-        return self.nets[member](torch.from_numpy(x).float())
+        return self.nets[member](torch.from_numpy(x).float().to(self.device))
 
     def train(self, steps: int) -> None:
         n = len(self.label)
@@ -99,7 +100,7 @@ class ReferenceTrainer:
                         s0 = np.concatenate([s0, lam * s0 + (1 - lam) * s0[shuffle]])
                         s1 = np.concatenate([s1, lam * s1 + (1 - lam) * s1[shuffle]])
                         y = np.concatenate([y, lam * y + (1 - lam) * y[shuffle]])
-                    target = torch.from_numpy(y).float()
+                    target = torch.from_numpy(y).float().to(self.device)
                     r1 = self.r_hat_member(s0, m).sum(axis=1)
                     r2 = self.r_hat_member(s1, m).sum(axis=1)
                     r_hat = torch.cat([r1, r2], axis=-1)
@@ -124,19 +125,30 @@ def reference_arrays(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 # ------------------------------------------------------------------------------ measurements
 
-def sgemm_rate(threads: int, reps: int = 20) -> float:
-    """Measured GFLOP/s (wall clock, median) of the (12800 x 256) @ (256 x 256) float32 matmul that
-    dominates a step."""
+def sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def sgemm_rate(threads: int, device: str = "cpu", reps: int = 20) -> tuple[float, float]:
+    """GFLOP/s of the (12800 x 256) @ (256 x 256) float32 matmul that dominates a step, by wall clock
+    and by CPU time (process_time: what the cores did while this process ran, which a shared
+    machine's other load disturbs much less). Medians over ``reps``."""
     torch.set_num_threads(threads)
-    a, b = torch.randn(12800, 256), torch.randn(256, 256)
+    a, b = torch.randn(12800, 256, device=device), torch.randn(256, 256, device=device)
     for _ in range(3):
         a @ b
-    times = []
+    wall, cpu = [], []
     for _ in range(reps):
-        t = time.perf_counter()
-        a @ b
-        times.append(time.perf_counter() - t)
-    return 2 * 12800 * 256 * 256 / statistics.median(times) / 1e9
+        sync(device)
+        t, c = time.perf_counter(), time.process_time()
+        for _ in range(5):
+            a @ b
+        sync(device)
+        wall.append((time.perf_counter() - t) / 5)
+        cpu.append((time.process_time() - c) / 5)
+    flops = 2 * 12800 * 256 * 256
+    return flops / statistics.median(wall) / 1e9, flops / statistics.median(cpu) / 1e9
 
 
 def step_flops(rows: int, d: int, hidden: int, layers: int, members: int) -> float:
@@ -151,17 +163,21 @@ def cmd_speed(args) -> None:
     seg0, seg1, label = reference_arrays(data)
     results = []
     for threads in args.threads:
-        rate = sgemm_rate(threads)
+        rate, cpu_rate = sgemm_rate(threads, args.device)
         for mixup in ("none", f"beta={args.beta}"):
             beta = None if mixup == "none" else args.beta
             config = rl.TrainConfig(hidden=args.hidden, layers=args.layers, batch=args.batch, mixup=mixup,
-                                    threads=threads, val_fraction=0.0, epochs=10**6, max_steps=args.steps)
+                                    threads=threads, val_fraction=0.0, epochs=10**6, max_steps=args.steps,
+                                    device=args.device)
             ref_t, our_t, ref_cpu, our_cpu = [], [], [], []
             for rep in range(args.repeats):
                 torch.set_num_threads(threads)
-                ref = ReferenceTrainer(seg0, seg1, label, args.hidden, args.layers, 3, 3e-4, args.batch, beta, rep)
+                ref = ReferenceTrainer(seg0, seg1, label, args.hidden, args.layers, 3, 3e-4, args.batch, beta, rep,
+                                       args.device)
+                sync(args.device)
                 t, c = time.perf_counter(), time.process_time()
                 ref.train(args.steps)
+                sync(args.device)
                 ref_t.append((time.perf_counter() - t) / args.steps)
                 ref_cpu.append((time.process_time() - c) / args.steps)
                 with tempfile.TemporaryDirectory(dir=tmp) as d:
@@ -172,16 +188,29 @@ def cmd_speed(args) -> None:
             rows = 2 * args.batch * H * (2 if beta else 1)
             flops = step_flops(rows, OBS + ACT, args.hidden, args.layers, 3)
             r, o = statistics.median(ref_t), statistics.median(our_t)
-            results.append({"threads": threads, "mixup": mixup, "sgemm_gflops": round(rate, 1),
-                            "step_gflop": round(flops / 1e9, 1),
+            rc, oc = statistics.median(ref_cpu), statistics.median(our_cpu)
+            results.append({"device": args.device, "threads": threads, "mixup": mixup, "step_gflop": round(flops / 1e9, 1),
+                            "sgemm_gflops_wall": round(rate, 1), "sgemm_gflops_cpu": round(cpu_rate, 1),
                             "ref_ms_per_step": round(1e3 * r, 1), "ours_ms_per_step": round(1e3 * o, 1),
-                            "speedup": round(r / o, 3), "ref_pct_sgemm": round(100 * flops / r / 1e9 / rate, 1),
-                            "ours_pct_sgemm": round(100 * flops / o / 1e9 / rate, 1),
-                            "ref_cpu_ms": round(1e3 * statistics.median(ref_cpu), 1),
-                            "ours_cpu_ms": round(1e3 * statistics.median(our_cpu), 1)})
+                            "speedup_wall": round(r / o, 3),
+                            "ref_pct_sgemm_wall": round(100 * flops / r / 1e9 / rate, 1),
+                            "ours_pct_sgemm_wall": round(100 * flops / o / 1e9 / rate, 1),
+                            "ref_cpu_ms": round(1e3 * rc, 1), "ours_cpu_ms": round(1e3 * oc, 1),
+                            "speedup_cpu": round(rc / oc, 3),
+                            "ref_pct_sgemm_cpu": round(100 * flops / rc / 1e9 / cpu_rate, 1),
+                            "ours_pct_sgemm_cpu": round(100 * flops / oc / 1e9 / cpu_rate, 1)})
             print(json.dumps(results[-1]), flush=True)
     print(f"load average at the end: {os.getloadavg()}")
     print("ours = whole reward_learning.train() calls (dataset open, hashing, checkpoints, weights)")
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident set (VmHWM). Not ru_maxrss: Linux carries that across exec from
+    the forked parent, which here has just built the big dataset."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError("no VmHWM in /proc/self/status")
 
 
 def cmd_memory(args) -> None:
@@ -189,13 +218,16 @@ def cmd_memory(args) -> None:
     t = time.perf_counter()
     data = make_data(tmp / "million.h5", 1_000_000, episodes=100)
     print(f"dataset {data}: {data.stat().st_size / 1e6:.0f} MB on disk ({time.perf_counter() - t:.0f} s to make)")
-    code = (f"import resource, sys, time; sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})\n"
+    code = (f"import sys, time; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})\n"
+            "from reward_train_speed import peak_rss_mb\n"
+            "import torch\n"
+            "print('rss_after_import_torch_mb', peak_rss_mb())\n"
             "import reward_learning as rl\n"
             f"c = rl.TrainConfig(max_steps={args.steps}, mixup={args.mixup!r}, threads=1)\n"
             "t = time.perf_counter()\n"
             f"rl.train({str(data)!r}, c, {str(tmp / 'million-run')!r}, force=True)\n"
             "print('train_seconds', round(time.perf_counter() - t, 1))\n"
-            "print('peak_rss_mb', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+            "print('peak_rss_mb', peak_rss_mb())\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     print(out.strip())
     n, d = 1_000_000, OBS + ACT
@@ -244,6 +276,8 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=128)
     p.add_argument("--beta", type=float, default=8.0)
     p.add_argument("--mixup", default="none", help="mixup of the memory run")
+    p.add_argument("--device", default="cpu", help="speed: cpu or cuda (on a GPU: add --threads 1; "
+                                                   "CPU-time columns are then meaningless)")
     args = p.parse_args()
     Path(args.workdir).mkdir(parents=True, exist_ok=True)
     {"speed": cmd_speed, "memory": cmd_memory, "parallel": cmd_parallel}[args.what](args)
