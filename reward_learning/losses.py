@@ -17,11 +17,12 @@ def soft_cross_entropy(logits: torch.Tensor, label: torch.Tensor) -> torch.Tenso
     return -(label * F.log_softmax(logits, dim=-1)).sum(-1).mean(-1)
 
 
-def correct_and_counted(logits: torch.Tensor, label: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def correct_and_counted(scores: torch.Tensor, label: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Accuracy counts over the pairs with a strict preference (equal labels are not counted).
-    logits, label: (..., N, 2) -> (correct, counted), each (...,) float."""
+    scores: (..., N, 2) logits or probabilities (the larger side is the prediction); label:
+    (..., N, 2) -> (correct, counted), each (...,) float."""
     strict = label[..., 1] != label[..., 0]
-    agree = (logits[..., 1] > logits[..., 0]) == (label[..., 1] > label[..., 0])
+    agree = (scores[..., 1] > scores[..., 0]) == (label[..., 1] > label[..., 0])
     return (agree & strict).sum(-1).float(), strict.sum(-1).float()
 
 

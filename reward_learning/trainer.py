@@ -19,7 +19,7 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -285,10 +285,10 @@ class Trainer:
         oracle = torch.from_numpy(self.val.oracle).to(self.device)
         loss = soft_cross_entropy(logits, label).mean()
         p = preference_prob(logits).mean(0)  # ensemble-mean P(second preferred), (N,)
-        mean_logits = torch.stack([torch.zeros_like(p), torch.logit(p.clamp(1e-7, 1 - 1e-7))], dim=-1)
+        scores = torch.stack([1 - p, p], dim=-1)
         out = {"val_loss": float(loss)}
         for name, target in (("val_acc", label), ("val_oracle_acc", oracle)):
-            correct, counted = correct_and_counted(mean_logits, target)
+            correct, counted = correct_and_counted(scores, target)
             out[name] = float(correct / counted) if counted > 0 else None
         return out
 
