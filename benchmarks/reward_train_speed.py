@@ -34,6 +34,9 @@ import torch
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# cuBLAS reads this when its first handle is made; reward_learning trains with deterministic
+# algorithms, and the sgemm measurement may touch the GPU first
+os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
 
 from prefdata.generate import GenerateConfig, generate  # noqa: E402
 from prefdata.synthetic import SyntheticSource  # noqa: E402

@@ -79,7 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_train(args: argparse.Namespace) -> int:
     values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if f.name != "command"}
     config = TrainConfig(**values, command=command_line())
-    out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
+    try:
+        out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
+    except KeyboardInterrupt:
+        print(f"interrupted; {args.out} is incomplete: rerun with --resume to continue from its last "
+              "finished epoch", file=sys.stderr)
+        return 130
     summary = json.loads((Path(out) / "summary.json").read_text())
     if args.json:
         print_json({"run": str(out), **summary})

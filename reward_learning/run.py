@@ -36,6 +36,7 @@ if TYPE_CHECKING:
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.safetensors"
 WEIGHTS, SUMMARY, INCOMPLETE = "weights.safetensors", "summary.json", "INCOMPLETE"
+META_KEY = "reward_learning"
 PREDICT_CHUNK = 65536
 """Rows per forward pass in ``predict``: bounds memory whatever the input size."""
 
@@ -140,6 +141,12 @@ def _cpu(t: torch.Tensor) -> torch.Tensor:
     return t.detach().to("cpu").contiguous()
 
 
+def _one_key(meta: dict) -> dict[str, str]:
+    """safetensors metadata as one sorted JSON string: the library writes several keys in a random
+    order, which would make files of identical runs differ in their bytes."""
+    return {META_KEY: json.dumps(meta, sort_keys=True)}
+
+
 def save_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[str, np.random.Generator]) -> None:
     """Everything needed to continue at the next epoch boundary, in one atomically replaced file."""
     tensors = {f"model.{k}": _cpu(v) for k, v in trainer.model.state_dict().items()}
@@ -150,15 +157,10 @@ def save_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[st
         tensors[f"adam.{i}.exp_avg_sq"] = _cpu(s["exp_avg_sq"])
         steps[str(i)] = float(s["step"])
     tensors["order.current"] = torch.from_numpy(np.ascontiguousarray(trainer.order.current))
-    meta = {
-        "state": json.dumps(asdict(state) | {"rng": {}}),
-        "rng": json.dumps({k: g.bit_generator.state for k, g in rngs.items()}),
-        "adam_groups": json.dumps(opt["param_groups"]),
-        "adam_steps": json.dumps(steps),
-        "in_dim": str(trainer.model.in_dim),
-    }
+    meta = {"state": asdict(state), "rng": {k: g.bit_generator.state for k, g in rngs.items()},
+            "adam_groups": opt["param_groups"], "adam_steps": steps, "in_dim": trainer.model.in_dim}
     with atomic_path(out / CHECKPOINT, force=True) as tmp:
-        save_file(tensors, str(tmp), metadata=meta)
+        save_file(tensors, str(tmp), metadata=_one_key(meta))
 
 
 def restore_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[str, np.random.Generator]) -> None:
@@ -166,7 +168,7 @@ def restore_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict
     path = out / CHECKPOINT
     try:
         with safe_open(str(path), framework="pt") as f:
-            meta = f.metadata()
+            meta = json.loads(f.metadata()[META_KEY])
         tensors = load_file(str(path))
     except Exception as e:  # safetensors raises its own error types on damaged files
         raise PrefDataError(f"{path}: unreadable checkpoint ({e}); start again without --resume") from None
@@ -180,16 +182,16 @@ def restore_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict
         raise PrefDataError(f"{path}: checkpoint weight shapes do not match this run's model")
     device = next(model.parameters()).device
     model.load_state_dict({k: v.to(device) for k, v in weights.items()})
-    steps = json.loads(meta["adam_steps"])
+    steps = meta["adam_steps"]
     opt_state = {int(i): {"step": torch.tensor(steps[i], dtype=torch.float32),
                           "exp_avg": tensors[f"adam.{i}.exp_avg"].to(device),
                           "exp_avg_sq": tensors[f"adam.{i}.exp_avg_sq"].to(device)} for i in steps}
-    trainer.optimizer.load_state_dict({"state": opt_state, "param_groups": json.loads(meta["adam_groups"])})
+    trainer.optimizer.load_state_dict({"state": opt_state, "param_groups": meta["adam_groups"]})
     trainer.order.current = tensors["order.current"].numpy().copy()
-    saved = json.loads(meta["state"])
+    saved = meta["state"]
     state.epoch, state.step = int(saved["epoch"]), int(saved["step"])
     state.stopped, state.last_metrics = saved["stopped"], saved["last_metrics"]
-    for name, s in json.loads(meta["rng"]).items():
+    for name, s in meta["rng"].items():
         rngs[name].bit_generator.state = s
     lines = (out / METRICS).read_text().splitlines()[:state.epoch]
     (out / METRICS).write_text("".join(line + "\n" for line in lines))
@@ -197,10 +199,10 @@ def restore_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict
 
 def finish(out: Path, model: RewardEnsemble, state: "State", seconds: float) -> None:
     """Final weights, then summary.json (the completion mark), then drop the INCOMPLETE marker."""
-    meta = {"format": "reward_learning.RewardEnsemble", "in_dim": str(model.in_dim), "hidden": str(model.hidden),
-            "layers": str(model.layers), "members": str(model.members)}
+    meta = {"format": "reward_learning.RewardEnsemble", "in_dim": model.in_dim, "hidden": model.hidden,
+            "layers": model.layers, "members": model.members}
     with atomic_path(out / WEIGHTS, force=True) as tmp:
-        save_file({k: _cpu(v) for k, v in model.state_dict().items()}, str(tmp), metadata=meta)
+        save_file({k: _cpu(v) for k, v in model.state_dict().items()}, str(tmp), metadata=_one_key(meta))
     write_json(out / SUMMARY, {"done": True, "epochs": state.epoch, "steps": state.step, "stopped": state.stopped,
                                "final": state.last_metrics, "train_seconds": round(seconds, 3)})
     (out / INCOMPLETE).unlink(missing_ok=True)

@@ -215,7 +215,7 @@ class Trainer:
             loss.backward()
             stats = torch.stack([loss.detach(), correct.sum(), counted.sum()])
         else:
-            stats = torch.zeros(3)
+            stats = torch.zeros(3, device=self.device)
             for m in range(self.config.members):
                 loss_m, correct, counted = self._member_loss(
                     self.gather(start[m]), y[m], None if lam is None else lam[m],
@@ -240,7 +240,7 @@ class Trainer:
         for k in range(steps):
             idx = order[:, k * cfg.batch:k * cfg.batch + sizes[k]]
             lam, perm = (None, None) if mixing is None else mixing[k]
-            stats += self.step(idx, lam, perm).to(self.device)
+            stats += self.step(idx, lam, perm)
             if bar is not None:
                 bar.update(1)
         loss, correct, counted = stats.tolist()

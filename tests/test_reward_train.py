@@ -65,6 +65,7 @@ def test_same_seed_same_weights_other_seed_other_weights(noisy, tmp_path):
     assert a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
+    assert (tmp_path / "a" / "weights.safetensors").read_bytes() == (tmp_path / "b" / "weights.safetensors").read_bytes()
     c = weights(rl.train(noisy, rl.TrainConfig(**SMALL, mixup="beta=8,lambda=per-pair", seed=6), tmp_path / "c"))
     assert not np.array_equal(a["weights.0"], c["weights.0"])
 
@@ -102,6 +103,7 @@ def test_resume_after_a_kill_equals_uninterrupted(noisy, tmp_path, monkeypatch, 
     a, b = weights(full), weights(killed)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
+    assert (full / "weights.safetensors").read_bytes() == (killed / "weights.safetensors").read_bytes()
     assert metrics(full) == metrics(killed)
     assert not (killed / "INCOMPLETE").exists()
 
