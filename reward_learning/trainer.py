@@ -19,7 +19,7 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -36,6 +36,7 @@ from reward_learning.model import RewardEnsemble
 from reward_learning import run as runs
 
 SCHEDULES = ("pebble", "mcp")
+ENSEMBLE_MODES = ("auto", "loop", "batched")
 VAL_CHUNK = 512
 """Validation pairs per forward pass: bounds memory on large validation sets."""
 
@@ -70,6 +71,10 @@ class TrainConfig:
     """PyTorch intra-op threads (1 measured best on shared 2-core machines: docs/reward_learning.md)."""
     device: str = "cpu"
     """'cpu' or 'cuda' (pool, pairs and all random draws of an epoch live on the device)."""
+    ensemble: str = "auto"
+    """'loop' (members one after another, per-member backward: fastest on CPU), 'batched' (one
+    batched matmul per layer for all members: fewer kernel launches on a GPU), 'auto' (batched on
+    cuda, loop on cpu). Same maths; results agree to float rounding."""
     val_fraction: float = 0.1
     """Fraction of the distinct segment pairs held out for validation (0: none)."""
     val_max_pairs: int = 10000
@@ -95,15 +100,11 @@ class TrainConfig:
             raise PrefDataError(f"seed must be >= 0, got {self.seed}")
         if self.max_steps is not None and self.max_steps < 1:
             raise PrefDataError(f"max_steps must be >= 1, got {self.max_steps}")
+        if self.ensemble not in ENSEMBLE_MODES:
+            raise PrefDataError(f"ensemble must be one of {', '.join(ENSEMBLE_MODES)}, got {self.ensemble!r}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         parse_mixup(self.mixup)
-
-    def identity(self) -> dict:
-        """The fields that define the result (all but the command line)."""
-        d = asdict(self)
-        d.pop("command")
-        return d
 
 
 @dataclass
@@ -169,7 +170,7 @@ class Trainer:
     def __init__(self, config: TrainConfig, mixup: MixupSpec, gather: SegmentGather, train: LabelledPairs,
                  val: LabelledPairs, model: RewardEnsemble, device: torch.device):
         self.config, self.mixup, self.gather, self.model, self.device = config, mixup, gather, model, device
-        self.batched = device.type == "cuda"
+        self.batched = config.ensemble == "batched" or (config.ensemble == "auto" and device.type == "cuda")
         self.train_start = torch.from_numpy(train.start).to(device)
         self.train_label = torch.from_numpy(train.label).to(device)
         self.val = val
@@ -214,7 +215,7 @@ class Trainer:
             loss.backward()
             stats = torch.stack([loss.detach(), correct.sum(), counted.sum()])
         else:
-            stats = torch.zeros(3)
+            stats = torch.zeros(3, device=self.device)
             for m in range(self.config.members):
                 loss_m, correct, counted = self._member_loss(
                     self.gather(start[m]), y[m], None if lam is None else lam[m],
@@ -239,7 +240,7 @@ class Trainer:
         for k in range(steps):
             idx = order[:, k * cfg.batch:k * cfg.batch + sizes[k]]
             lam, perm = (None, None) if mixing is None else mixing[k]
-            stats += self.step(idx, lam, perm).to(self.device)
+            stats += self.step(idx, lam, perm)
             if bar is not None:
                 bar.update(1)
         loss, correct, counted = stats.tolist()
@@ -284,10 +285,10 @@ class Trainer:
         oracle = torch.from_numpy(self.val.oracle).to(self.device)
         loss = soft_cross_entropy(logits, label).mean()
         p = preference_prob(logits).mean(0)  # ensemble-mean P(second preferred), (N,)
-        mean_logits = torch.stack([torch.zeros_like(p), torch.logit(p.clamp(1e-7, 1 - 1e-7))], dim=-1)
+        scores = torch.stack([1 - p, p], dim=-1)
         out = {"val_loss": float(loss)}
         for name, target in (("val_acc", label), ("val_oracle_acc", oracle)):
-            correct, counted = correct_and_counted(mean_logits, target)
+            correct, counted = correct_and_counted(scores, target)
             out[name] = float(correct / counted) if counted > 0 else None
         return out
 
