@@ -16,7 +16,6 @@ from dataclasses import fields
 from typing import Sequence
 
 from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
-from prefdata.generate import command_line
 
 from eval.pebble.feedback import QUERY_METHODS
 from eval.pebble.finetune import PRESETS, FinetuneConfig, finetune, preset
@@ -91,7 +90,7 @@ def config_from_args(args: argparse.Namespace) -> FinetuneConfig:
     given = {f.name: getattr(args, f.name) for f in fields(FinetuneConfig)
              if f.name != "command" and getattr(args, f.name) is not None}
     env = given.get("env", FinetuneConfig.env)
-    return FinetuneConfig(**{**preset(args.preset, env), **given, "command": command_line()})
+    return FinetuneConfig(**{**preset(args.preset, env), **given, "command": getattr(args, "command_line", "")})
 
 
 def cmd_finetune(args: argparse.Namespace) -> int:
