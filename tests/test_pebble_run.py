@@ -141,3 +141,25 @@ def test_a_reward_run_of_other_dims_is_refused(tmp_path, capsys):
     assert main(TINY + ["--reward", str(run), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error:") and "Traceback" not in err and not out.exists()
+
+
+def test_curve_overlay_command(scratch_run, tmp_path):
+    from eval.pebble.curve import main as curve_main
+
+    out = tmp_path / "overlay.png"
+    assert curve_main([f"{scratch_run}=PEBBLE", f"{scratch_run}=again", "--out", str(out)]) == 0
+    assert out.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_metaworld_run_measures_success(tmp_path):
+    pytest.importorskip("metaworld")
+    out = tmp_path / "door"
+    summary = finetune(tiny_config(env="door-open", steps=1000, seed_steps=200, unsup_steps=200, interval=200,
+                                   feedback=10, queries=5, eval_every=500, segment_length=None), out)
+    curve = read_curve(out / "curve.csv")
+    assert [p.step for p in curve] == [0, 500, 1000]
+    assert all(p.eval_success in (0.0, 1.0) for p in curve)  # one episode per evaluation
+    assert validate(out / "labels.h5") == []
+    with load_dataset(out / "labels.h5") as ds:
+        assert ds.segment_length == 25 and ds.pool.success is not None and ds.heldout.success is not None
+    assert summary["queries"] == 10

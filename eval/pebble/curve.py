@@ -71,10 +71,10 @@ def read_curve(path: str | os.PathLike) -> list[CurvePoint]:
 
 
 def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.PathLike, title: str = "",
-                references: Sequence[tuple[str, float]] = (), force: bool = True) -> Path:
-    """One line per (name, curve), and a dashed line per (name, value) reference (the random
-    policy). The y-axis is the success rate when every curve has one (Meta-world), else the true
-    return; a shaded band shows +- one std of the evaluation episodes."""
+                references: Sequence[tuple[str, dict]] = (), force: bool = True) -> Path:
+    """One line per (name, curve), and a dashed line per (name, {"return": R, "success": S})
+    reference (the random policy). The y-axis is the success rate when every curve has one
+    (Meta-world), else the true return; a shaded band shows +- one std of the evaluation episodes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -92,7 +92,7 @@ def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.
             ax.plot(x, y, marker="o", ms=3, label=name)
             ax.fill_between(x, [a - b for a, b in zip(y, s)], [a + b for a, b in zip(y, s)], alpha=0.2)
     for k, (name, value) in enumerate(references):
-        ax.axhline(value, linestyle="--", color=f"C{len(runs) + k}", label=name)
+        ax.axhline(value["success" if success else "return"], linestyle="--", color=f"C{len(runs) + k}", label=name)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("success rate" if success else "true return (evaluation)")
     ax.set_title(title)
@@ -127,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             curves.append((name or Path(folder).name, read_curve(Path(folder) / "curve.csv")))
             summary = Path(folder) / "summary.json"
             if not references and summary.is_file():
-                references.append(("random policy", json.loads(summary.read_text())["random_policy"]["return"]))
+                references.append(("random policy", json.loads(summary.read_text())["random_policy"]))
         plot_curves(curves, args.out, args.title, references, force=args.force)
         print(args.out)
         return 0

@@ -327,9 +327,8 @@ class Finetune:
         write_curve(self.out / CURVE, self.curve)
         name = "SAC (true reward)" if self.config.baseline == "sac" else (
             "PEBBLE" + (f" + MCP ({self.config.mixup})" if parse_mixup(self.config.mixup).enabled else ""))
-        key = "success" if self.metaworld else "return"
         plot_curves([(name, self.curve)], self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}",
-                    references=[("random policy", self.random_policy[key])] if self.random_policy else [])
+                    references=[("random policy", self.random_policy)] if self.random_policy else [])
 
     # -- checkpoints
     def checkpoint(self) -> None:
