@@ -167,5 +167,7 @@ def test_bad_settings_are_refused():
         FinetuneConfig(teacher="grumpy")
     with pytest.raises(PrefDataError, match="mixup"):
         FinetuneConfig(mixup="beta=-1")
+    with pytest.raises(PrefDataError, match="unknown env 'walkr'"):
+        FinetuneConfig(env="walkr")
     with pytest.raises(PrefDataError, match="takes no --reward"):
         FinetuneConfig(baseline="sac", reward="runs/x")

@@ -162,6 +162,9 @@ class FinetuneConfig:
             raise PrefDataError(f"reward_schedule must be 'pebble' or 'mcp', got {self.reward_schedule!r}")
         if self.pause_after is not None and self.pause_after < 1:
             raise PrefDataError(f"pause_after must be >= 1, got {self.pause_after}")
+        from prefdata.envs import env_spec
+
+        env_spec(self.env)
         parse_teacher(self.teacher)
         parse_mixup(self.mixup)
 
