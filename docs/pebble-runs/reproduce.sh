@@ -34,3 +34,4 @@ $PY -m eval.pebble.curve runs/pebble-walker-mistake=PEBBLE runs/mcp-walker-mista
 $PY -m eval.pebble.curve runs/ft-walker-mistake="offline reward, online labels only" \
   runs/ft-keep-walker-mistake="offline reward, offline + online labels" --title "walker-walk, from an offline reward" \
   --out docs/pebble-runs/walker-from-offline.png --force
+$PY docs/pebble-runs/analyse.py pebble-walker-mistake mcp-walker-mistake ft-walker-mistake ft-keep-walker-mistake
