@@ -10,14 +10,16 @@ train() {  # env steps [extra train-policy options]
     --snapshots 10 --eval-episodes 5 --checkpoint-every 5000 --out "runs/zoo/$1" "${@:3}"
 }
 # Steps and sizes after walker were cut to what one core shared with several other jobs could do in
-# the time the project had (walker ran at ~250 steps/s alone, the later tasks at ~40-100).
+# the time the project had (walker ran at ~250 steps/s alone, cheetah and door-open at ~40-100).
 train walker 120000 --checkpoint-every 10000
 train cheetah 60000
 train door-open 40000
 SMALLER=(--hidden 64,64 --batch-size 128)
 train quadruped 40000 "${SMALLER[@]}"
-train window-open 25000 "${SMALLER[@]}"
-train door-unlock 25000 "${SMALLER[@]}"
-train button-press 25000 "${SMALLER[@]}"
-train drawer-open 25000 "${SMALLER[@]}"
-train sweep-into 25000 "${SMALLER[@]}"
+train window-open 40000 "${SMALLER[@]}"
+train door-unlock 40000 "${SMALLER[@]}"
+train button-press 40000 "${SMALLER[@]}"
+train drawer-open 40000 "${SMALLER[@]}"
+train sweep-into 40000 "${SMALLER[@]}"
+# quadruped had not clearly beaten the random policy at 40k steps: the same run resumed to 120k.
+train quadruped 120000 "${SMALLER[@]}"
