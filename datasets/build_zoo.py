@@ -2,8 +2,9 @@
 
     python datasets/build_zoo.py [ENV ...]     (default: every task with a run under runs/zoo/)
 
-Per task it keeps the untrained actor, the best snapshot and three whose evaluated returns lie
-closest to 1/4, 1/2 and 3/4 of the way between them; copies them to prefdata/zoo/, records them in
+Per task it keeps five: the untrained actor, the best snapshot by return, the best by success
+rate (Meta-world), and snapshots whose evaluated returns lie closest to 1/4, 1/2 and 3/4 of the way
+from the first to the best; copies them to prefdata/zoo/, records them in
 prefdata/zoo/index.json and rewrites datasets/zoo-card.md (steps, returns, success, the random
 baseline, the command, the training log's summary and the spread of segment returns of a pool).
 """
@@ -38,13 +39,14 @@ NOTES = {
 
 def choose(snapshots: list[dict]) -> list[dict]:
     first = snapshots[0]
-    best = max(snapshots, key=lambda s: (s["eval_success"], s["eval_return"]))
-    chosen = {first["train_step"]: first, best["train_step"]: best}
+    best = max(snapshots, key=lambda s: s["eval_return"])
+    most_successful = max(snapshots, key=lambda s: (s["eval_success"], s["eval_return"]))
+    chosen = {s["train_step"]: s for s in (first, best, most_successful)}
     lo, hi = first["eval_return"], best["eval_return"]
     for f in KEEP_FRACTIONS:
         target = lo + f * (hi - lo)
         rest = [s for s in snapshots if s["train_step"] not in chosen and s["train_step"] < best["train_step"]]
-        if rest:
+        if rest and len(chosen) < 2 + len(KEEP_FRACTIONS):
             pick = min(rest, key=lambda s: abs(s["eval_return"] - target))
             chosen[pick["train_step"]] = pick
     return sorted(chosen.values(), key=lambda s: s["train_step"])
