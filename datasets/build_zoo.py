@@ -34,6 +34,10 @@ KEEP_FRACTIONS = (0.25, 0.5, 0.75)
 NOTES = {
     "cheetah": "Started with --steps 100000 --checkpoint-every 10000, stopped at step 10000 and resumed "
                "with the command below (the machine was slower than planned).",
+    "quadruped": "Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
+                 "120000 steps with the command below, as it had not clearly beaten the random policy.",
+    "sweep-into": "Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
+                  "80000 steps with the command below, as it had not clearly beaten the random policy.",
 }
 
 

@@ -23,3 +23,5 @@ train drawer-open 40000 "${SMALLER[@]}"
 train sweep-into 40000 "${SMALLER[@]}"
 # quadruped had not clearly beaten the random policy at 40k steps: the same run resumed to 120k.
 train quadruped 120000 "${SMALLER[@]}"
+# sweep-into had not clearly beaten the random policy at 40k steps either: resumed to 80k.
+train sweep-into 80000 "${SMALLER[@]}"
