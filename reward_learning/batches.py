@@ -113,8 +113,8 @@ class SegmentGather:
     features: (S, obs_dim + act_dim) float32, the pool's steps.
     """
 
-    def __init__(self, obs: np.ndarray, act: np.ndarray, segment_length: int, device: torch.device):
-        self.features = torch.from_numpy(np.concatenate([obs, act], axis=1)).to(device)
+    def __init__(self, features: np.ndarray, segment_length: int, device: torch.device):
+        self.features = torch.from_numpy(features).to(device)
         self.offsets = torch.arange(segment_length, device=device)
 
     def __call__(self, start: torch.Tensor) -> torch.Tensor:

@@ -307,38 +307,52 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
     Until ``summary.json`` exists the folder is incomplete, and ``load`` refuses it.
     """
     out = Path(out_dir)
-    mixup_spec = parse_mixup(config.mixup)
     device = resolve_device(config.device)
-    with load_dataset(dataset_path) as ds:
-        sha = file_hash(ds.path)
-        mixup = mixup_spec.resolve(str(ds.attrs.get("domain", "")))
-        pairs = read_pairs(ds, config.annotators)
-        rngs = _streams(config.seed)
-        train_pairs, val_pairs = split_validation(pairs, config.val_fraction, config.val_max_pairs, rngs["split"])
-        pool = ds.pool
-        dataset_info = {"path": str(ds.path.resolve()), "sha256": sha, "n_pairs": len(ds),
-                        "obs_dim": ds.obs_dim, "act_dim": ds.act_dim, "segment_length": ds.segment_length,
-                        "domain": ds.attrs.get("domain"), "env_id": ds.attrs.get("env_id"),
-                        "teacher": ds.attrs.get("teacher")}
-        H = ds.segment_length
-    plan = make_plan(config, len(train_pairs))
-    info = runs.run_info(config, mixup, dataset_info, plan, len(train_pairs), len(val_pairs))
+    rngs = _streams(config.seed)
+    data = _read_data(dataset_path, config, rngs["split"])
+    plan = make_plan(config, len(data.train))
+    info = runs.run_info(config, data.mixup, data.info, plan, len(data.train), len(data.val))
     if runs.prepare_folder(out, info, resume=resume, force=force) == "done":
         return out
     with torch_settings(config.threads, device):
         gen = torch.Generator().manual_seed(int(rngs["init"].integers(2**63)))
-        model = RewardEnsemble(ds.obs_dim + ds.act_dim, config.hidden, config.layers, config.members)
+        model = RewardEnsemble(data.features.shape[1], config.hidden, config.layers, config.members)
         model.reset_parameters(gen)
         model.to(device)
-        gather = SegmentGather(pool.obs, pool.act, H, device)
-        del pool
-        trainer = Trainer(config, mixup, gather, train_pairs, val_pairs, model, device)
+        gather = SegmentGather(data.features, data.info["segment_length"], device)
+        trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device)
+        del data  # on cuda the host copies can go; on cpu the tensors share their memory
         state = State()
         if runs.has_checkpoint(out):
             runs.restore_checkpoint(out, trainer, state, rngs)
         seconds = _run_epochs(trainer, state, rngs, out, progress)
         runs.finish(out, model, state, seconds)
     return out
+
+
+@dataclass
+class RunData:
+    """What training needs of the dataset; the dataset object itself (and its cached tables) is
+    released once this is built. features: (S, obs_dim + act_dim) float32 pool steps."""
+
+    train: LabelledPairs
+    val: LabelledPairs
+    features: np.ndarray
+    mixup: MixupSpec
+    info: dict
+    """Dataset identity for config.json: path, sha256, sizes, dims, domain, env_id, teacher."""
+
+
+def _read_data(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
+    with load_dataset(dataset_path) as ds:
+        mixup = parse_mixup(config.mixup).resolve(str(ds.attrs.get("domain", "")))
+        pairs = read_pairs(ds, config.annotators)
+        train_pairs, val_pairs = split_validation(pairs, config.val_fraction, config.val_max_pairs, split_rng)
+        features = np.concatenate([ds.pool.obs, ds.pool.act], axis=1)
+        info = {"path": str(ds.path.resolve()), "sha256": file_hash(ds.path), "n_pairs": len(ds),
+                "obs_dim": ds.obs_dim, "act_dim": ds.act_dim, "segment_length": ds.segment_length,
+                "domain": ds.attrs.get("domain"), "env_id": ds.attrs.get("env_id"), "teacher": ds.attrs.get("teacher")}
+    return RunData(train_pairs, val_pairs, features, mixup, info)
 
 
 def _run_epochs(trainer: Trainer, state: State, rngs: dict, out: Path, progress: bool) -> float:
