@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from dataclasses import fields
 from pathlib import Path
 from typing import Sequence
 
 from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
-from prefdata.generate import command_line
 from reward_learning.trainer import TrainConfig, train
 
 
@@ -78,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_train(args: argparse.Namespace) -> int:
     values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if f.name != "command"}
-    config = TrainConfig(**values, command=command_line())
+    config = TrainConfig(**values, command=args.command_line)
     try:
         out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
     except KeyboardInterrupt:
@@ -98,7 +98,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_cli(build_parser(), argv)
+    parser = build_parser()
+    parser.set_defaults(command_line=shlex.join(["reward-train", *(sys.argv[1:] if argv is None else argv)]))
+    return run_cli(parser, argv)
 
 
 if __name__ == "__main__":

@@ -344,6 +344,16 @@ class RunData:
 
 
 def _read_data(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
+    """Read and check the dataset; errors about its contents name the file."""
+    try:
+        return _read_checked(dataset_path, config, split_rng)
+    except PrefDataError as e:
+        if str(e).startswith(str(dataset_path)):
+            raise
+        raise PrefDataError(f"{dataset_path}: {e}") from None
+
+
+def _read_checked(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
     with load_dataset(dataset_path) as ds:
         mixup = parse_mixup(config.mixup).resolve(str(ds.attrs.get("domain", "")))
         pairs = read_pairs(ds, config.annotators)

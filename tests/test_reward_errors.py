@@ -121,3 +121,18 @@ def test_cuda_without_a_gpu(data, tmp_path):
         pytest.skip("a GPU is present")
     with pytest.raises(PrefDataError, match="no CUDA"):
         rl.train(data, rl.TrainConfig(**TINY, device="cuda"), tmp_path / "run")
+
+
+def test_cli_trains_and_a_finished_run_resumes_as_a_no_op(data, tmp_path, capsys):
+    import json
+
+    argv = [str(data), "--out", str(tmp_path / "run"), "--hidden", "16", "--layers", "1", "--epochs", "2",
+            "--mixup", "beta=8", "--schedule", "mcp", "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["done"] and out["run"] == str(tmp_path / "run")
+    before = (tmp_path / "run" / "weights.safetensors").read_bytes()
+    assert main(argv + ["--resume"]) == 0
+    assert (tmp_path / "run" / "weights.safetensors").read_bytes() == before
+    info = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert info["command"].startswith("reward-train ") and "--mixup beta=8" in info["command"]
