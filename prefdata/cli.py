@@ -17,7 +17,7 @@ from prefdata.cli_support import (add_teacher_args, annotators_from_args, nonneg
                                   print_json, run_cli)
 from prefdata.errors import PrefDataError
 
-COMMAND_MODULES: list[str] = []
+COMMAND_MODULES: list[str] = ["prefdata.annotate.commands"]
 
 
 def default_output(env: str, teacher: str, n: int, seed: int) -> Path:

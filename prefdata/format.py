@@ -14,6 +14,7 @@ Layout::
     /pairs/oracle_label (N, 2) float32
     /pairs/corrupted  (N,) bool
     /pairs/annotator  (N,) int32   index into the ``annotators`` attribute
+    /queries/seg      (Q, 2) int64 optional: queries for people to label (docs/format-annotation.md)
 
 An episode store holds ``obs`` (S, obs_dim) float32, ``act`` (S, act_dim) float32, ``reward`` (S,)
 float32, ``offsets`` (E + 1,) int64, ``source_policy`` (E,) str, ``source_seed`` (E,) int64, and
@@ -134,15 +135,22 @@ def write_episode_store(group: h5py.Group, episodes: EpisodeSet) -> None:
 
 def write_dataset(path: str | os.PathLike, pool: EpisodeSet, heldout: EpisodeSet | None,
                   seg_episode: np.ndarray, seg_start: np.ndarray, pairs: PairTable, attrs: dict,
-                  force: bool = False) -> Path:
+                  force: bool = False, queries: np.ndarray | None = None) -> Path:
     """Write a whole dataset atomically. ``attrs`` must hold at least segment_length, env,
-    episode_length, teacher and annotators; schema and package versions are added here."""
+    episode_length, teacher and annotators; schema and package versions are added here.
+    ``queries``: optional (Q, 2) segment indices of queries for people, stored as /queries/seg."""
     H = int(attrs["segment_length"])
     seg_episode = np.asarray(seg_episode, dtype=np.int64)
     seg_start = np.asarray(seg_start, dtype=np.int64)
     _check_segments(pool, seg_episode, seg_start, H)
     if len(pairs) and (pairs.seg.min() < 0 or pairs.seg.max() >= len(seg_episode)):
         raise PrefDataError("pairs reference segments that do not exist")
+    if queries is not None:
+        queries = np.asarray(queries, dtype=np.int64)
+        if queries.ndim != 2 or queries.shape[1] != 2:
+            raise PrefDataError(f"queries must be (Q, 2) segment indices, got shape {queries.shape}")
+        if len(queries) and (queries.min() < 0 or queries.max() >= len(seg_episode)):
+            raise PrefDataError("queries reference segments that do not exist")
     if heldout is not None and heldout.obs_dim != pool.obs_dim:
         raise PrefDataError(f"held-out episodes have obs dim {heldout.obs_dim}, pool has {pool.obs_dim}")
     full = {
@@ -168,6 +176,8 @@ def write_dataset(path: str | os.PathLike, pool: EpisodeSet, heldout: EpisodeSet
             _dataset(p, "oracle_label", pairs.oracle_label)
             _dataset(p, "corrupted", pairs.corrupted)
             _dataset(p, "annotator", pairs.annotator)
+            if queries is not None:
+                _dataset(f.create_group("queries"), "seg", queries)
     return Path(path)
 
 
@@ -303,6 +313,13 @@ class PreferenceDataset:
             g = self._file["segments"]
             self._segments = self._read(lambda: (g["episode"][()], g["start"][()]))
         return self._segments
+
+    @property
+    def queries(self) -> np.ndarray | None:
+        """(Q, 2) int64 segment indices of the queries stored for people (/queries/seg), or None."""
+        if "queries" not in self._file:
+            return None
+        return self._read(lambda: self._file["queries/seg"][()])
 
     # -- gathering
     def segment_steps(self, seg: np.ndarray) -> np.ndarray:

@@ -95,6 +95,12 @@ def validate(path: str | os.PathLike) -> list[str]:
                     if bad:
                         problems.append(f"{bad} segments of length {H} run past the end of their episodes")
         _check_pairs(f, attrs, n_seg, problems)
+        if "queries" in f:
+            q = f["queries/seg"][()] if "seg" in f["queries"] else None
+            if q is None or q.ndim != 2 or q.shape[1:] != (2,):
+                problems.append("/queries/seg should be a (Q, 2) array of segment indices")
+            elif n_seg is not None and len(q) and (q.min() < 0 or q.max() >= n_seg):
+                problems.append(f"/queries/seg points outside the {n_seg} segments")
     return problems
 
 
@@ -117,7 +123,8 @@ def _check_pairs(f: h5py.File, attrs: dict, n_seg: int | None, problems: list[st
         if ndim == 2 and p[k].shape[1:] != (2,):
             problems.append(f"/pairs/{k} should be (N, 2), is {p[k].shape}")
     if n == 0:
-        problems.append("the dataset has no pairs")
+        if "queries" not in f:
+            problems.append("the dataset has no pairs")
         return
     seg = p["seg"][()]
     if n_seg is not None and (seg.min() < 0 or seg.max() >= n_seg):

@@ -1,0 +1,124 @@
+"""The human-labelling commands: ``pairs``, ``annotate``, ``collect`` and ``agreement``."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from prefdata.cli_support import add_teacher_args, annotators_from_args, nonneg_int, positive_int, print_json
+from prefdata.errors import PrefDataError
+
+_INSTALL = "pip install 'prefdata[annotate]'"
+
+
+def _need(module: str) -> None:
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        raise PrefDataError(f"this command needs the optional package {module!r}: {_INSTALL}")
+
+
+def cmd_pairs(args: argparse.Namespace) -> int:
+    from prefdata.annotate.queries import PairsConfig, make_pairs
+    from prefdata.cli import _report
+    from prefdata.generate import command_line
+    from prefdata.sources import resolve
+
+    no_teacher = not args.annotator and args.teacher == "none"
+    annotators = [] if no_teacher else annotators_from_args(args)
+    config = PairsConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
+                         segment_length=args.segment_length, n_pool_episodes=args.episodes,
+                         n_heldout=args.heldout, seed=args.seed, command=command_line())
+    path = make_pairs(resolve(args.env), config, Path(args.out), force=args.force, progress=not args.json)
+    return _report(path, args.json)
+
+
+def cmd_annotate(args: argparse.Namespace) -> int:
+    # The GL backend is chosen when MuJoCo is first imported; render.py sets the default first.
+    import prefdata.annotate.render  # noqa: F401
+
+    _need("flask")
+    from prefdata.annotate.server import AnnotateConfig, serve
+
+    config = AnnotateConfig(dataset=args.dataset, annotator=args.annotator, host=args.host, port=args.port,
+                            subset=args.subset, width=args.width, height=args.height, fps=args.fps,
+                            ahead=args.ahead)
+    if config.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"warning: listening on {config.host}: anyone who can reach it and has the URL can answer")
+    try:
+        serve(config)
+    except KeyboardInterrupt:
+        print("stopped; every answer given is saved")
+    return 0
+
+
+def cmd_collect(args: argparse.Namespace) -> int:
+    from prefdata.annotate.collect import collect
+    from prefdata.cli import _report
+    from prefdata.generate import command_line
+
+    path = collect(args.dataset, args.out, annotators=args.annotator, force=args.force, command=command_line())
+    return _report(path, args.json)
+
+
+def cmd_agreement(args: argparse.Namespace) -> int:
+    _need("statsmodels")
+    from prefdata.annotate.agreement import agreement, format_report
+
+    report = agreement(args.dataset)
+    print_json(report) if args.json else print(format_report(report))
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("pairs", help="make queries (segment pairs) for people to label",
+                       description="Collect a segment pool from an env and sample pairs of segments as queries "
+                                   "for `prefdata annotate`. With --teacher none they carry no labels; with a "
+                                   "simulated teacher its labels are stored beside them for comparison.")
+    p.add_argument("--env", required=True, help="a simulator environment whose rollouts record physics (walker, ...)")
+    p.add_argument("--n", type=positive_int, default=100, help="number of queries (default: %(default)s)")
+    add_teacher_args(p, default="none")
+    p.add_argument("--segment-length", type=positive_int, default=None,
+                   help="steps per segment (default: 50 DMControl, 25 Meta-world)")
+    p.add_argument("--episodes", type=positive_int, default=20, help="pool episodes (default: %(default)s)")
+    p.add_argument("--heldout", type=nonneg_int, default=100, help="held-out episodes (default: %(default)s)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="master seed (default: %(default)s)")
+    p.add_argument("--out", required=True, help="output file")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_pairs)
+
+    a = sub.add_parser("annotate", help="label a dataset's queries on a local web page",
+                       description="Serve a local web page showing each query's two segments as clips side by "
+                                   "side; answer with the buttons or keys (left, right, equal, skip, undo). Every "
+                                   "answer is saved at once to DATASET.annotations/NAME.jsonl; stopping and "
+                                   "starting again resumes where you stopped.")
+    a.add_argument("dataset", help="a dataset with physics in its pool (from `prefdata pairs` or `generate`)")
+    a.add_argument("--annotator", required=True, metavar="NAME", help="your name (letters, digits, _ . -)")
+    a.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
+    a.add_argument("--port", type=nonneg_int, default=8765, help="port; 0 for any free one (default: %(default)s)")
+    a.add_argument("--subset", default=None, metavar="K/N",
+                   help="label only share K of N (queries q with q %% N == K-1), to split the work among N people")
+    a.add_argument("--width", type=positive_int, default=160, help="clip width in pixels (default: %(default)s)")
+    a.add_argument("--height", type=positive_int, default=120, help="clip height in pixels (default: %(default)s)")
+    a.add_argument("--fps", type=float, default=20.0, help="clip playback, steps per second (default: %(default)s)")
+    a.add_argument("--ahead", type=nonneg_int, default=10, help="queries rendered ahead (default: %(default)s)")
+    a.set_defaults(func=cmd_annotate)
+
+    c = sub.add_parser("collect", help="turn people's answers into a labelled dataset",
+                       description="Write a dataset of our format with one pair row per (query, annotator) "
+                                   "answer (skips left out), for reward-train --annotators.")
+    c.add_argument("dataset", help="the dataset that was annotated")
+    c.add_argument("--out", required=True, help="output file")
+    c.add_argument("--annotator", action="append", default=None, metavar="NAME",
+                   help="only these annotators (repeat; default: all with answers)")
+    c.add_argument("--force", action="store_true", help="overwrite an existing output file")
+    c.add_argument("--json", action="store_true", help="print the summary as JSON")
+    c.set_defaults(func=cmd_collect)
+
+    g = sub.add_parser("agreement", help="agreement between annotators and with the oracle",
+                       description="Cohen's kappa between every two raters, Fleiss' kappa among the people, and "
+                                   "each rater and the people's majority against the oracle (true rewards).")
+    g.add_argument("dataset", help="an annotated dataset, a collected one, or any labelled dataset")
+    g.add_argument("--json", action="store_true", help="print as JSON")
+    g.set_defaults(func=cmd_agreement)

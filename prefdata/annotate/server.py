@@ -1,0 +1,290 @@
+"""``prefdata annotate``: a local web page on which a person answers a dataset's queries.
+
+Every URL carries a random token (``/a/TOKEN/...``); a request without it gets 403. The page shows
+the two segments of the current query as clips side by side, played in step by the page from frame
+strips the clip worker renders ahead. An answer is POSTed with the query it answers, so a key
+pressed twice can never land on the next query (409), and it is on disk (``answers.AnswerLog``)
+before the reply comes back. Reloading the page, or restarting the server, resumes at the first
+query this annotator has not answered.
+"""
+
+from __future__ import annotations
+
+import errno
+import hmac
+import secrets
+import socket
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from prefdata.annotate.answers import ANSWERS, AnswerLog, annotation_dir, check_annotator_name, queries_fingerprint
+from prefdata.annotate.clips import ClipWorker
+from prefdata.annotate.queries import dataset_queries
+from prefdata.annotate.render import scene_for
+from prefdata.errors import PrefDataError
+from prefdata.format import PreferenceDataset
+
+
+@dataclass
+class AnnotateConfig:
+    """Everything ``prefdata annotate`` needs."""
+
+    dataset: str
+    """The dataset whose queries are labelled (any file of our format with physics in its pool)."""
+    annotator: str
+    """The person's name; their answers go to DATASET.annotations/NAME.jsonl."""
+    host: str = "127.0.0.1"
+    """Address to listen on; the default is reachable from this machine only."""
+    port: int = 8765
+    """TCP port; 0 picks a free one."""
+    subset: str | None = None
+    """'K/N': label only the queries q with q % N == K - 1 (to share the queries among N people)."""
+    width: int = 160
+    """Clip width in pixels (shown twice as large)."""
+    height: int = 120
+    """Clip height in pixels."""
+    fps: float = 20.0
+    """Playback speed of the clips, in steps per second."""
+    ahead: int = 10
+    """Queries rendered ahead of the one on screen."""
+    token: str | None = None
+    """The URL token; random (128 bits) unless given."""
+
+    def __post_init__(self) -> None:
+        check_annotator_name(self.annotator)
+        if not 0 <= self.port <= 65535:
+            raise PrefDataError(f"port must lie in 0..65535, got {self.port}")
+        if self.width < 16 or self.height < 16 or self.width > 1024 or self.height > 1024:
+            raise PrefDataError(f"clip size {self.width}x{self.height} must lie within 16..1024 pixels")
+        if not 0 < self.fps <= 240:
+            raise PrefDataError(f"fps must lie in (0, 240], got {self.fps}")
+        if self.ahead < 0:
+            raise PrefDataError(f"ahead must be >= 0, got {self.ahead}")
+        if self.token is not None and (len(self.token) < 16 or not self.token.replace("-", "").replace("_", "").isalnum()):
+            raise PrefDataError("token must be at least 16 letters, digits, '-' or '_'")
+
+
+def parse_subset(subset: str | None, n_queries: int) -> list[int]:
+    """Query ids one annotator labels, in order: all of them, or those of share K of N."""
+    if subset is None:
+        return list(range(n_queries))
+    k, sep, n = subset.partition("/")
+    try:
+        k_i, n_i = int(k), int(n)
+    except ValueError:
+        k_i = n_i = 0
+    if not sep or not 1 <= k_i <= n_i:
+        raise PrefDataError(f"subset must be K/N with 1 <= K <= N, got {subset!r}")
+    return [q for q in range(n_queries) if q % n_i == k_i - 1]
+
+
+class AnnotationSession:
+    """One annotator's work on one dataset: queries, answers on disk, clips being rendered."""
+
+    def __init__(self, config: AnnotateConfig):
+        self.config = config
+        self.dataset_path = Path(config.dataset)
+        with PreferenceDataset(self.dataset_path) as ds:
+            self.queries = dataset_queries(ds)
+            pool = ds.pool
+            if pool.physics is None:
+                raise PrefDataError(
+                    f"{self.dataset_path} has no physics state in its pool (/pool/physics), so its segments cannot "
+                    f"be rendered for people (env {ds.attrs.get('env')!r}). Make the dataset with a simulator env "
+                    "(e.g. `prefdata pairs --env walker`), whose rollouts record qpos/qvel per step")
+            self.scene = scene_for(pool.physics_layout, pool.physics.shape[1])
+            steps = ds.segment_steps(np.arange(len(ds.segment_index[0])))
+            self.fingerprint = queries_fingerprint(self.queries, *ds.segment_index, ds.segment_length)
+            self.segment_length = ds.segment_length
+            self.env = str(ds.attrs.get("env"))
+        if len(self.queries) == 0:
+            raise PrefDataError(f"{self.dataset_path} has no queries to label")
+        self.order = parse_subset(config.subset, len(self.queries))
+        self.in_order = set(self.order)
+        self.folder = annotation_dir(self.dataset_path)
+        self.worker = ClipWorker(self.scene, pool.physics, steps, self.folder / "clips", config.width, config.height)
+        self.log: AnswerLog | None = None
+        self._lock = threading.RLock()
+
+    def open(self) -> None:
+        """Open (create) the answer log and start rendering; the first writes of the session."""
+        self.log = AnswerLog(self.folder / f"{self.config.annotator}.jsonl", self.config.annotator,
+                             len(self.queries), self.fingerprint, dataset=self.dataset_path.name)
+        self.worker.start()
+        self._plan()
+
+    def close(self) -> None:
+        self.worker.stop()
+        if self.log is not None:
+            self.log.close()
+
+    # -- what the page sees
+    def _pending(self) -> list[int]:
+        return [q for q in self.order if q not in self.log.current]
+
+    def _plan(self) -> None:
+        ahead = self._pending()[: self.config.ahead + 1]
+        self.worker.plan([int(s) for q in ahead for s in self.queries[q]])
+
+    def state(self) -> dict:
+        with self._lock:
+            return self._state()
+
+    def _state(self) -> dict:
+        log = self.log
+        pending = self._pending()
+        current = pending[0] if pending else None
+        answered = [a for q, a in log.current.items() if q in self.in_order]
+        last = log.current[log.order[-1]] if log.order else None
+        token = self.config.token
+        return {
+            "annotator": log.annotator, "dataset": self.dataset_path.name, "env": self.env,
+            "total": len(self.order), "answered": len(answered),
+            "skipped": sum(a.answer == "skip" for a in answered),
+            "query": current, "done": current is None,
+            "position": None if current is None else self.order.index(current),
+            "next": pending[1:3],
+            "frames": self.segment_length, "fps": self.config.fps,
+            "width": self.config.width, "height": self.config.height,
+            "can_undo": bool(log.order),
+            "last": None if last is None else {"query": last.query, "answer": last.answer},
+            "clip_url": f"/a/{token}/clip/",
+        }
+
+    def answer(self, query, answer) -> dict:
+        if not isinstance(query, int) or isinstance(query, bool):
+            raise RequestError(400, "query must be a whole number")
+        if answer not in ANSWERS:
+            raise RequestError(400, f"answer must be one of {', '.join(ANSWERS)}")
+        if query not in self.in_order:
+            raise RequestError(404, f"query {query} does not exist for this annotator")
+        with self._lock:
+            if query in self.log.current:
+                raise RequestError(409, f"query {query} is already answered; undo it first to change the answer")
+            self.log.answer(query, answer, tuple(self.queries[query]))
+            self._plan()
+            return self.state()
+
+    def undo(self) -> dict:
+        with self._lock:
+            if not self.log.order:
+                raise RequestError(409, "nothing to undo")
+            self.log.undo()
+            self._plan()
+            return self.state()
+
+    def clip(self, query: int, side: str) -> Path:
+        if query < 0 or query >= len(self.queries) or side not in ("left", "right"):
+            raise RequestError(404, "no such clip")
+        return self.worker.clip(int(self.queries[query][0 if side == "left" else 1]))
+
+
+class RequestError(Exception):
+    """A bad request from the page: an HTTP status and a message."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+
+
+def create_app(session: AnnotationSession):
+    """The Flask app serving one session under /a/<token>/."""
+    from flask import Flask, abort, jsonify, render_template, request, send_file
+
+    app = Flask(__name__, template_folder=str(Path(__file__).parent / "templates"))
+    token = session.config.token
+
+    @app.before_request
+    def check_token():
+        given = (request.view_args or {}).get("token", "")
+        if not hmac.compare_digest(str(given).encode(), token.encode()):
+            abort(403)
+
+    @app.errorhandler(RequestError)
+    def request_error(e: RequestError):
+        return jsonify({"error": str(e)}), e.status
+
+    @app.errorhandler(PrefDataError)
+    def server_error(e: PrefDataError):
+        return jsonify({"error": str(e)}), 503
+
+    @app.errorhandler(403)
+    def forbidden(_):
+        return ("403 Forbidden: this page needs the URL with its token, as printed by `prefdata annotate`\n",
+                403, {"Content-Type": "text/plain; charset=utf-8"})
+
+    @app.get("/a/<token>/")
+    def page(token):
+        return render_template("annotate.html", base=f"/a/{token}/")
+
+    @app.get("/a/<token>/api/state")
+    def state(token):
+        return jsonify(session.state())
+
+    def body() -> dict:
+        data = request.get_json(silent=True)
+        if not isinstance(data, dict):
+            raise RequestError(400, "expected a JSON object")
+        return data
+
+    @app.post("/a/<token>/api/answer")
+    def answer(token):
+        data = body()
+        return jsonify(session.answer(data.get("query"), data.get("answer")))
+
+    @app.post("/a/<token>/api/undo")
+    def undo(token):
+        return jsonify(session.undo())
+
+    @app.get("/a/<token>/clip/<int:query>/<side>.jpg")
+    def clip(token, query, side):
+        response = send_file(session.clip(query, side), mimetype="image/jpeg", max_age=3600)
+        return response
+
+    return app
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening socket, or a clear error when the port is taken."""
+    try:
+        return socket.create_server((host, port), backlog=64)
+    except OSError as e:
+        if e.errno == errno.EADDRINUSE:
+            raise PrefDataError(f"port {port} on {host} is in use by another program; "
+                                "pass --port with a free port (or --port 0 for any)") from None
+        raise PrefDataError(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
+
+
+def serve(config: AnnotateConfig, announce=print) -> None:
+    """Check everything, then serve until interrupted. Nothing is written before the port is bound."""
+    from werkzeug.serving import make_server
+
+    if config.token is None:
+        config.token = secrets.token_urlsafe(16)
+    session = AnnotationSession(config)
+    sock = bind(config.host, config.port)
+    try:
+        session.open()
+        server = make_server(config.host, sock.getsockname()[1], create_app(session), threaded=True,
+                             fd=sock.fileno())
+        host, port = server.server_address[:2]
+        state = session.state()
+        if not state["done"]:
+            announce(f"rendering the first clips ({session.scene.env}, camera {session.scene.camera!r}) ...")
+            session.clip(state["query"], "left")
+            session.clip(state["query"], "right")
+        url_host = f"[{host}]" if ":" in host else host
+        announce(f"annotator {config.annotator}: {state['answered']} of {state['total']} queries answered")
+        announce(f"open http://{url_host}:{port}/a/{config.token}/   (Ctrl-C to stop; answers are saved as you go)")
+        sys.stdout.flush()
+        try:
+            server.serve_forever()
+        finally:
+            server.server_close()
+    finally:
+        sock.close()
+        session.close()
