@@ -102,7 +102,7 @@ def register(sub) -> None:
     a.add_argument("--width", type=positive_int, default=160, help="clip width in pixels (default: %(default)s)")
     a.add_argument("--height", type=positive_int, default=120, help="clip height in pixels (default: %(default)s)")
     a.add_argument("--fps", type=float, default=20.0, help="clip playback, steps per second (default: %(default)s)")
-    a.add_argument("--ahead", type=nonneg_int, default=10, help="queries rendered ahead (default: %(default)s)")
+    a.add_argument("--ahead", type=nonneg_int, default=100, help="queries rendered ahead (default: %(default)s)")
     a.set_defaults(func=cmd_annotate)
 
     c = sub.add_parser("collect", help="turn people's answers into a labelled dataset",

@@ -49,8 +49,8 @@ class AnnotateConfig:
     """Clip height in pixels."""
     fps: float = 20.0
     """Playback speed of the clips, in steps per second."""
-    ahead: int = 10
-    """Queries rendered ahead of the one on screen."""
+    ahead: int = 100
+    """Queries rendered ahead of the one on screen (about 6 s of CPU rendering each with osmesa)."""
     token: str | None = None
     """The URL token; random (128 bits) unless given."""
 
