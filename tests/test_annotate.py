@@ -353,3 +353,23 @@ def test_agreement_without_any_labels_is_an_error(tmp_path):
     path = make_pairs(SyntheticSource(), PairsConfig(n_pairs=4, n_pool_episodes=2, n_heldout=0), tmp_path / "q.h5")
     with pytest.raises(PrefDataError, match="no labels"):
         agreement(path)
+
+
+def test_metaworld_state_renders_the_scene():
+    import mujoco
+
+    from prefdata.annotate.render import FrameRenderer, scene_for
+
+    scene = scene_for({"domain": "metaworld", "env": "window-open", "nq": 10, "nv": 10})
+    data = mujoco.MjData(scene.model)
+    mujoco.mj_resetData(scene.model, data)
+    rows = np.concatenate([data.qpos, data.qvel])[None].repeat(2, 0)
+    rows[1, :7] += 0.3  # move the arm's joints: the picture must change
+    renderer = FrameRenderer(scene, 64, 48)
+    try:
+        frames = renderer.frames(rows)
+    finally:
+        renderer.close()
+    assert frames.shape == (2, 48, 64, 3)
+    assert frames[0].std() > 10
+    assert np.abs(frames[0].astype(int) - frames[1]).mean() > 1

@@ -45,8 +45,17 @@ def start_server(dataset: Path, annotator: str) -> tuple[subprocess.Popen, str]:
 
 
 def kill(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=10)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+
+
+def stop(proc: subprocess.Popen) -> str:
+    """Stop a server as a service manager would (SIGTERM); returns the rest of its output."""
+    proc.send_signal(signal.SIGTERM)
+    rest = proc.stdout.read()
+    assert proc.wait(timeout=30) == 0, rest
+    return rest
 
 
 @pytest.fixture
@@ -141,6 +150,7 @@ def test_label_pairs_in_chromium_with_clicks_keys_undo_and_restart(tmp_path, bro
         press(browser, Keys.ARROW_LEFT)                         # query 3: left
         wait_for(browser, 4, 4)
         assert browser.find_element("id", "done").is_displayed()
+        assert "every answer given is saved" in stop(proc)
     finally:
         kill(proc)
 

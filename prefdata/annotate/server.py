@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import errno
 import hmac
+import logging
 import secrets
+import signal
 import socket
 import sys
 import threading
@@ -263,6 +265,9 @@ def serve(config: AnnotateConfig, announce=print) -> None:
     """Check everything, then serve until interrupted. Nothing is written before the port is bound."""
     from werkzeug.serving import make_server
 
+    # One line per request would drown the URL and the answers are in the log anyway.
+    logging.getLogger("werkzeug").setLevel(logging.WARNING)
+
     if config.token is None:
         config.token = secrets.token_urlsafe(16)
     session = AnnotationSession(config)
@@ -281,10 +286,18 @@ def serve(config: AnnotateConfig, announce=print) -> None:
         announce(f"annotator {config.annotator}: {state['answered']} of {state['total']} queries answered")
         announce(f"open http://{url_host}:{port}/a/{config.token}/   (Ctrl-C to stop; answers are saved as you go)")
         sys.stdout.flush()
+        # SIGTERM (a service manager, `kill`) stops the server as Ctrl-C does.
+        previous = signal.signal(signal.SIGTERM, _interrupt)
         try:
-            server.serve_forever()
+            server.serve_forever()  # returns on Ctrl-C: werkzeug swallows the KeyboardInterrupt
         finally:
+            signal.signal(signal.SIGTERM, previous)
             server.server_close()
+        announce("stopped; every answer given is saved")
     finally:
         sock.close()
         session.close()
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
