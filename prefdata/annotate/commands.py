@@ -21,14 +21,13 @@ def _need(module: str) -> None:
 def cmd_pairs(args: argparse.Namespace) -> int:
     from prefdata.annotate.queries import PairsConfig, make_pairs
     from prefdata.cli import _report
-    from prefdata.generate import command_line
     from prefdata.sources import resolve
 
     no_teacher = not args.annotator and args.teacher == "none"
     annotators = [] if no_teacher else annotators_from_args(args)
     config = PairsConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
                          segment_length=args.segment_length, n_pool_episodes=args.episodes,
-                         n_heldout=args.heldout, seed=args.seed, command=command_line())
+                         n_heldout=args.heldout, seed=args.seed, command=args.command_line)
     path = make_pairs(resolve(args.env), config, Path(args.out), force=args.force, progress=not args.json)
     return _report(path, args.json)
 
@@ -55,9 +54,8 @@ def cmd_annotate(args: argparse.Namespace) -> int:
 def cmd_collect(args: argparse.Namespace) -> int:
     from prefdata.annotate.collect import collect
     from prefdata.cli import _report
-    from prefdata.generate import command_line
 
-    path = collect(args.dataset, args.out, annotators=args.annotator, force=args.force, command=command_line())
+    path = collect(args.dataset, args.out, annotators=args.annotator, force=args.force, command=args.command_line)
     return _report(path, args.json)
 
 
