@@ -55,7 +55,7 @@ def main() -> None:
     renderer.close()
 
     with tempfile.TemporaryDirectory() as cache:
-        worker = ClipWorker(scene, physics, steps, cache, args.width, args.height).start()
+        worker = ClipWorker(scene, physics, steps, np.zeros(args.clips, np.int64), cache, args.width, args.height).start()
         worker.plan(range(args.clips))
         for seg in range(args.clips):
             worker.clip(seg)

@@ -355,21 +355,24 @@ def test_agreement_without_any_labels_is_an_error(tmp_path):
         agreement(path)
 
 
-def test_metaworld_state_renders_the_scene():
-    import mujoco
-
+def test_metaworld_state_renders_the_scene_placed_by_the_episode_seed():
     from prefdata.annotate.render import FrameRenderer, scene_for
 
-    scene = scene_for({"domain": "metaworld", "env": "window-open", "nq": 10, "nv": 10})
-    data = mujoco.MjData(scene.model)
-    mujoco.mj_resetData(scene.model, data)
-    rows = np.concatenate([data.qpos, data.qvel])[None].repeat(2, 0)
-    rows[1, :7] += 0.3  # move the arm's joints: the picture must change
+    scene = scene_for({"domain": "metaworld", "env": "window-open", "nq": 10, "nv": 10, "nmocap": 1})
+    import mujoco
+
+    state = mujoco.MjData(scene.model)
+    mujoco.mj_resetData(scene.model, state)
+    row = np.concatenate([state.qpos, state.qvel, state.mocap_pos.ravel(), state.mocap_quat.ravel()])
+    moved = row.copy()
+    moved[:7] += 0.3  # the arm's joints: the picture must change
     renderer = FrameRenderer(scene, 64, 48)
     try:
-        frames = renderer.frames(rows)
+        a, b = renderer.frames(np.stack([row, moved]), episode_seed=0)
+        other_task = renderer.frames(row[None], episode_seed=1)[0]
     finally:
         renderer.close()
-    assert frames.shape == (2, 48, 64, 3)
-    assert frames[0].std() > 10
-    assert np.abs(frames[0].astype(int) - frames[1]).mean() > 1
+    assert a.shape == (48, 64, 3) and a.std() > 10
+    assert np.abs(a.astype(int) - b).mean() > 1
+    # Another seed is another task variant: the window stands elsewhere although the state is the same.
+    assert np.abs(a.astype(int) - other_task).mean() > 0.5

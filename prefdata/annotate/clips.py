@@ -1,7 +1,7 @@
 """Clips of segments, rendered ahead in a background thread and cached on disk.
 
 A clip is one JPEG frame strip per segment (``render.frame_strip``). Its cache file is named by a
-hash of the segment's physics rows and the picture settings, so a clip is rendered once per
+hash of the segment's physics rows, its episode's seed and the picture settings, so a clip is rendered once per
 content, whichever dataset or server asks again, and a regenerated dataset never shows stale clips.
 One worker thread owns the only OpenGL context; the server tells it which segments come next
 (``plan``) and asks for the one on screen (``clip``), which jumps the queue.
@@ -27,14 +27,16 @@ _CLIP_VERSION = "1"
 class ClipWorker:
     """Renders segment clips in one background thread.
 
-    physics: (S, P) float64 pool physics; steps: (M, H) int64 pool step indices of every segment.
+    physics: (S, P) float64 pool physics; steps: (M, H) int64 pool step indices of every segment;
+    seeds: (M,) int64 the simulator seed of each segment's episode.
     """
 
-    def __init__(self, scene: Scene, physics: np.ndarray, steps: np.ndarray, cache_dir: str | os.PathLike,
-                 width: int = 160, height: int = 120):
+    def __init__(self, scene: Scene, physics: np.ndarray, steps: np.ndarray, seeds: np.ndarray,
+                 cache_dir: str | os.PathLike, width: int = 160, height: int = 120):
         self.scene = scene
         self.physics = physics
         self.steps = steps
+        self.seeds = np.asarray(seeds, dtype=np.int64)
         self.cache_dir = Path(cache_dir)
         self.width, self.height = width, height
         self._cond = threading.Condition()
@@ -50,7 +52,7 @@ class ClipWorker:
         h = hashlib.sha256()
         h.update(np.ascontiguousarray(self.physics[self.steps[seg]]).tobytes())
         h.update(f"{_CLIP_VERSION}|{self.scene.domain}|{self.scene.env}|{self.scene.camera}|"
-                 f"{self.width}x{self.height}".encode())
+                 f"{self.width}x{self.height}|{self.seeds[seg]}".encode())
         return h.hexdigest()[:32]
 
     def path(self, seg: int) -> Path:
@@ -117,7 +119,7 @@ class ClipWorker:
                     if self._stop:
                         return
                     seg = self._next()
-                data = frame_strip(renderer.frames(self.physics[self.steps[seg]]))
+                data = frame_strip(renderer.frames(self.physics[self.steps[seg]], int(self.seeds[seg])))
                 self._write(self.path(seg), data)
                 with self._cond:
                     self.rendered += 1

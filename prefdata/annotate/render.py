@@ -7,7 +7,8 @@ camera. DMControl models come from ``dm_control.suite``, Meta-world models from 
 
 OpenGL: MUJOCO_GL defaults to ``osmesa`` here (software, works on any CPU machine with Debian's
 libosmesa6); set MUJOCO_GL=egl on a GPU machine. The GL context belongs to the thread that made the
-renderer, so a ``FrameRenderer`` is made and used in one thread only.
+renderer, so a ``FrameRenderer`` is made and used in one thread only, and OSMesa draws garbage
+when two are open at once in one thread: close one before making the next.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import io
 import os
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -42,6 +44,8 @@ class Scene:
     nmocap: int = 0
     upside_down: bool = False
     """Meta-world's corner cameras film upside down; frames are turned by 180 degrees."""
+    setup: Callable[[int], None] | None = None
+    """Called with an episode's seed before its steps are shown (Meta-world places objects then)."""
 
     @property
     def width(self) -> int:
@@ -55,16 +59,17 @@ def scene_for(layout: dict, physics_width: int | None = None) -> Scene:
         raise PrefDataError("the pool's physics state has no layout (physics_layout attribute); cannot render it")
     domain = layout.get("domain")
     env = str(layout.get("env", ""))
+    setup = None
     if domain == "dmc":
         model, camera = _dmc_model(env, str(layout.get("env_id", "")))
     elif domain == "metaworld":
-        model, camera = _metaworld_model(env)
+        model, camera, setup = _metaworld_model(env)
     else:
         raise PrefDataError(f"the renderer supports DMControl ('dmc') and Meta-world ('metaworld') physics, "
                             f"not domain {domain!r} (env {env!r})")
     scene = Scene(model=model, camera=camera, env=env, domain=str(domain), nq=int(layout.get("nq", -1)),
                   nv=int(layout.get("nv", -1)), nmocap=int(layout.get("nmocap", 0)),
-                  upside_down=domain == "metaworld")
+                  upside_down=domain == "metaworld", setup=setup)
     if (scene.nq, scene.nv) != (model.nq, model.nv):
         raise PrefDataError(f"the physics layout says nq={scene.nq}, nv={scene.nv}, but the {env} model has "
                             f"nq={model.nq}, nv={model.nv}: the state belongs to another model")
@@ -92,17 +97,38 @@ def _dmc_model(env: str, env_id: str):
 
 
 def _metaworld_model(env: str):
+    """The task's model, and the reset that places its objects for an episode seed.
+
+    Meta-world moves the task's objects (window, door, goal) by editing the model at reset, and
+    the stored state does not hold them. As the simulator rollouts do (prefdata.envs, which
+    records this in the layout's ``setup``), the episode seed picks the task variant
+    ``tasks[seed % len(tasks)]`` of an MT1 env made with seed 0 and seeds the reset."""
+    import warnings
+
     import gymnasium as gym
-    import metaworld  # noqa: F401  (registers the Meta-World/ gymnasium ids)
 
     name = env if env.endswith(f"-{METAWORLD_VERSION}") else f"{env}-{METAWORLD_VERSION}"
-    try:
-        made = gym.make("Meta-World/MT1", env_name=name, disable_env_checker=True)
-    except (ValueError, KeyError, gym.error.Error) as e:
-        raise PrefDataError(f"{env!r} is not a Meta-world task the renderer can load ({e})") from None
-    model = made.unwrapped.model
-    made.close()
-    return model, METAWORLD_CAMERA
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import metaworld  # noqa: F401  (registers the Meta-World/ gymnasium ids)
+
+        try:
+            made = gym.make("Meta-World/MT1", env_name=name, seed=0, disable_env_checker=True)
+        except (ValueError, KeyError, gym.error.Error) as e:
+            raise PrefDataError(f"{env!r} is not a Meta-world task the renderer can load ({e})") from None
+    wrapper = made
+    while not hasattr(wrapper, "tasks"):
+        wrapper = wrapper.env
+    tasks = list(wrapper.tasks)
+    task_env = made.unwrapped
+
+    def setup(seed: int) -> None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            task_env.set_task(tasks[seed % len(tasks)])
+            task_env.reset(seed=seed % 2**32)
+
+    return task_env.model, METAWORLD_CAMERA, setup
 
 
 class FrameRenderer:
@@ -120,9 +146,14 @@ class FrameRenderer:
             raise PrefDataError(f"cannot open an offscreen OpenGL context (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): "
                                 f"{e}; on a CPU machine install libosmesa6 and set MUJOCO_GL=osmesa") from None
 
-    def frames(self, physics: np.ndarray) -> np.ndarray:
-        """physics: (T, P) float64 rows -> (T, height, width, 3) uint8 frames."""
+    def frames(self, physics: np.ndarray, episode_seed: int | None = None) -> np.ndarray:
+        """physics: (T, P) float64 rows of one episode, whose seed is ``episode_seed`` ->
+        (T, height, width, 3) uint8 frames."""
         s = self.scene
+        if s.setup is not None:
+            if episode_seed is None:
+                raise PrefDataError(f"rendering {s.env} needs the episode's seed (its objects are placed at reset)")
+            s.setup(int(episode_seed))
         out = []
         for row in np.asarray(physics, dtype=np.float64):
             self.data.qpos[:] = row[: s.nq]

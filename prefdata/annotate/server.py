@@ -100,6 +100,7 @@ class AnnotationSession:
                     "(e.g. `prefdata pairs --env walker`), whose rollouts record qpos/qvel per step")
             self.scene = scene_for(pool.physics_layout, pool.physics.shape[1])
             steps = ds.segment_steps(np.arange(len(ds.segment_index[0])))
+            seeds = pool.source_seed[ds.segment_index[0]]
             self.fingerprint = queries_fingerprint(self.queries, *ds.segment_index, ds.segment_length)
             self.segment_length = ds.segment_length
             self.env = str(ds.attrs.get("env"))
@@ -108,7 +109,8 @@ class AnnotationSession:
         self.order = parse_subset(config.subset, len(self.queries))
         self.in_order = set(self.order)
         self.folder = annotation_dir(self.dataset_path)
-        self.worker = ClipWorker(self.scene, pool.physics, steps, self.folder / "clips", config.width, config.height)
+        self.worker = ClipWorker(self.scene, pool.physics, steps, seeds, self.folder / "clips", config.width,
+                                 config.height)
         self.log: AnswerLog | None = None
         self._lock = threading.RLock()
 
