@@ -272,9 +272,28 @@ def test_collect_writes_one_row_per_answer_with_annotator_ids(dataset, tmp_path)
         assert arrays["obs"].shape[:3] == (5, 2, ds.segment_length)
     with pytest.raises(PrefDataError, match="already exists"):
         collect(dataset, out)
+    again = collect(dataset, tmp_path / "again.h5")
+    assert file_hash(again) == file_hash(out)
     collect(dataset, out, annotators=["bob"], force=True)
     with load(out) as ds:
         assert len(ds) == 2 and [a["name"] for a in ds.attrs["annotators"]] == ["bob"]
+
+
+def test_a_generated_file_with_physics_is_annotated_on_its_pairs(tmp_path):
+    from annotate_data import WalkerSource
+
+    path = generate(WalkerSource(), GenerateConfig(n_pairs=3, n_pool_episodes=2, n_heldout=0,
+                                                   annotators=[Annotator("oracle", parse_teacher("oracle"))]),
+                    tmp_path / "generated.h5")
+    s = session(path)
+    try:
+        assert s.state()["total"] == 3
+        s.answer(0, "right")
+    finally:
+        s.close()
+    out = collect(path, tmp_path / "labelled.h5")
+    with load(out) as ds, load(path) as src:
+        assert ds.table.seg.tolist() == [src.table.seg[0].tolist()]
 
 
 def test_collect_without_answers_is_an_error(dataset, tmp_path):
