@@ -141,8 +141,12 @@ class AnswerLog:
         self.path = Path(path)
         self.annotator = check_annotator_name(annotator)
         self.n_queries = int(n_queries)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as e:
+            raise PrefDataError(f"cannot write answers to {self.path}: {e.strerror or e} (the answers live "
+                                "beside the dataset; copy it to a folder you can write to)") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -20,6 +20,7 @@ import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from prefdata.annotate.queries import dataset_queries
 from prefdata.annotate.render import scene_for
 from prefdata.errors import PrefDataError
 from prefdata.format import PreferenceDataset
+
+if TYPE_CHECKING:
+    from flask import Flask
 
 
 @dataclass
@@ -159,7 +163,8 @@ class AnnotationSession:
             "clip_url": f"/a/{token}/clip/",
         }
 
-    def answer(self, query, answer) -> dict:
+    def answer(self, query: object, answer: object) -> dict:
+        """Record an answer from the page (``query`` and ``answer`` as the JSON body gave them)."""
         if not isinstance(query, int) or isinstance(query, bool):
             raise RequestError(400, "query must be a whole number")
         if answer not in ANSWERS:
@@ -195,7 +200,7 @@ class RequestError(Exception):
         self.status = status
 
 
-def create_app(session: AnnotationSession):
+def create_app(session: AnnotationSession) -> "Flask":
     """The Flask app serving one session under /a/<token>/."""
     from flask import Flask, abort, jsonify, render_template, request, send_file
 
@@ -263,7 +268,7 @@ def bind(host: str, port: int) -> socket.socket:
         raise PrefDataError(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
 
 
-def serve(config: AnnotateConfig, announce=print) -> None:
+def serve(config: AnnotateConfig, announce: Callable[[str], None] = print) -> None:
     """Check everything, then serve until interrupted. Nothing is written before the port is bound."""
     from werkzeug.serving import make_server
 
