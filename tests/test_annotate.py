@@ -395,3 +395,25 @@ def test_metaworld_state_renders_the_scene_placed_by_the_episode_seed():
     assert np.abs(a.astype(int) - b).mean() > 1
     # Another seed is another task variant: the window stands elsewhere although the state is the same.
     assert np.abs(a.astype(int) - other_task).mean() > 0.5
+
+
+def test_swapped_sides_store_answers_for_the_segments(dataset):
+    s = session(dataset, "dora", swap_sides=True)
+    try:
+        swapped = [q for q in range(6) if s.swapped(q)]
+        straight = [q for q in range(6) if not s.swapped(q)]
+        assert swapped and straight  # six queries: both kinds occur for this name
+        client = create_app(s).test_client()
+        base = f"/a/{TOKEN}/"
+        q = swapped[0]
+        # The page's left clip is the query's second segment.
+        assert client.get(base + f"clip/{q}/left.jpg").data == s.worker.clip(int(s.queries[q][1])).read_bytes()
+        for query in range(6):
+            assert client.post(base + "api/answer", json={"query": query, "answer": "left"}).status_code == 200
+        assert client.get(base + "api/state").get_json()["last"]["answer"] == "left"
+    finally:
+        s.close()
+    _, current, _ = read_log(annotation_dir(dataset) / "dora.jsonl")
+    assert {q: current[q].answer for q in range(6)} == {q: "right" if q in swapped else "left" for q in range(6)}
+    events = [json.loads(line) for line in (annotation_dir(dataset) / "dora.jsonl").read_text().splitlines()[1:]]
+    assert [e.get("shown_swapped", False) for e in events] == [q in swapped for q in range(6)]

@@ -6,7 +6,8 @@ opened again. One file per annotator, locked while a server writes it, so that t
 once never touch the same file and the same annotator cannot run two servers on one log.
 
 Lines: a header ``{"type": "header", "fingerprint": ...}`` naming the queries the answers belong to,
-then ``{"type": "answer", "query", "seg", "answer", "annotator", "time"}`` and
+then ``{"type": "answer", "query", "seg", "answer", "annotator", "time"[, "shown_swapped"]}`` (the
+answer always speaks of the segments: left = the first) and
 ``{"type": "undo", "query", "annotator", "time"}`` events. The current answers are the replay of the
 events: an answer sets a query's answer, an undo retracts the most recent remaining answer.
 """
@@ -189,14 +190,17 @@ class AnswerLog:
         self._file.flush()
         os.fsync(self._file.fileno())
 
-    def answer(self, query: int, answer: str, seg: tuple[int, int]) -> Answer:
-        """Record an answer (written to disk before returning). The caller has checked ``query``."""
+    def answer(self, query: int, answer: str, seg: tuple[int, int], swapped: bool = False) -> Answer:
+        """Record an answer (written to disk before returning). ``answer`` speaks of the segments
+        ('left' = the first); ``swapped`` records that the page showed them the other way round."""
         if answer not in ANSWERS:
             raise PrefDataError(f"answer must be one of {', '.join(ANSWERS)}, got {answer!r}")
         if not 0 <= query < self.n_queries:
             raise PrefDataError(f"query {query} does not exist (the dataset has {self.n_queries})")
         event = {"type": "answer", "query": int(query), "seg": [int(seg[0]), int(seg[1])], "answer": answer,
                  "annotator": self.annotator, "time": _now()}
+        if swapped:
+            event["shown_swapped"] = True
         self._append(event)
         if query in self.current:
             self.order.remove(query)

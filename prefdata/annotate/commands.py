@@ -41,7 +41,7 @@ def cmd_annotate(args: argparse.Namespace) -> int:
 
     config = AnnotateConfig(dataset=args.dataset, annotator=args.annotator, host=args.host, port=args.port,
                             subset=args.subset, width=args.width, height=args.height, fps=args.fps,
-                            ahead=args.ahead)
+                            ahead=args.ahead, swap_sides=args.swap_sides)
     if config.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"warning: listening on {config.host}: anyone who can reach it and has the URL can answer")
     try:
@@ -101,6 +101,9 @@ def register(sub) -> None:
     a.add_argument("--height", type=positive_int, default=120, help="clip height in pixels (default: %(default)s)")
     a.add_argument("--fps", type=float, default=20.0, help="clip playback, steps per second (default: %(default)s)")
     a.add_argument("--ahead", type=nonneg_int, default=100, help="queries rendered ahead (default: %(default)s)")
+    a.add_argument("--swap-sides", action="store_true",
+                   help="show about half the queries with the second segment on the left (fixed per annotator "
+                        "and query), against a bias for one side; answers are stored for the segments")
     a.set_defaults(func=cmd_annotate)
 
     c = sub.add_parser("collect", help="turn people's answers into a labelled dataset",

@@ -2,7 +2,9 @@
 
 Every URL carries a random token (``/a/TOKEN/...``); a request without it gets 403. The page shows
 the two segments of the current query as clips side by side, played in step by the page from frame
-strips the clip worker renders ahead. An answer is POSTed with the query it answers, so a key
+strips the clip worker renders ahead. With ``swap_sides`` the page shows about half the queries the other way round and
+the server turns the answer back, so the log always speaks of the first and second segment. An
+answer is POSTed with the query it answers, so a key
 pressed twice can never land on the next query (409), and it is on disk (``answers.AnswerLog``)
 before the reply comes back. Reloading the page, or restarting the server, resumes at the first
 query this annotator has not answered.
@@ -11,6 +13,7 @@ query this annotator has not answered.
 from __future__ import annotations
 
 import errno
+import hashlib
 import hmac
 import logging
 import secrets
@@ -59,6 +62,9 @@ class AnnotateConfig:
     """Queries rendered ahead of the one on screen (about 6 s of CPU rendering each with osmesa)."""
     token: str | None = None
     """The URL token; random (128 bits) unless given."""
+    swap_sides: bool = False
+    """Show the second segment on the left for about half the queries (fixed per annotator and
+    query), against a bias for one side; answers are stored for the segments, not the screen."""
 
     def __post_init__(self) -> None:
         check_annotator_name(self.annotator)
@@ -136,11 +142,24 @@ class AnnotationSession:
 
     def _plan(self) -> None:
         ahead = self._pending()[: self.config.ahead + 1]
-        self.worker.plan([int(s) for q in ahead for s in self.queries[q]])
+        self.worker.plan([int(s) for q in ahead for s in self.queries[q][::-1 if self.swapped(q) else 1]])
 
     def state(self) -> dict:
         with self._lock:
             return self._state()
+
+    def swapped(self, query: int) -> bool:
+        """Whether this annotator sees the query's second segment on the left."""
+        if not self.config.swap_sides:
+            return False
+        digest = hashlib.sha256(f"{self.config.annotator}\0{query}".encode()).digest()
+        return bool(digest[0] & 1)
+
+    def _screen(self, query: int, answer: str) -> str:
+        """A segment answer as the page shows it, or a page answer as stored: the same swap both ways."""
+        if self.swapped(query) and answer in ("left", "right"):
+            return "right" if answer == "left" else "left"
+        return answer
 
     def _state(self) -> dict:
         log = self.log
@@ -159,7 +178,7 @@ class AnnotationSession:
             "frames": self.segment_length, "fps": self.config.fps,
             "width": self.config.width, "height": self.config.height,
             "can_undo": bool(log.order),
-            "last": None if last is None else {"query": last.query, "answer": last.answer},
+            "last": None if last is None else {"query": last.query, "answer": self._screen(last.query, last.answer)},
             "clip_url": f"/a/{token}/clip/",
         }
 
@@ -174,7 +193,8 @@ class AnnotationSession:
         with self._lock:
             if query in self.log.current:
                 raise RequestError(409, f"query {query} is already answered; undo it first to change the answer")
-            self.log.answer(query, answer, tuple(self.queries[query]))
+            self.log.answer(query, self._screen(query, answer), tuple(self.queries[query]),
+                            swapped=self.swapped(query))
             self._plan()
             return self.state()
 
@@ -189,7 +209,8 @@ class AnnotationSession:
     def clip(self, query: int, side: str) -> Path:
         if query < 0 or query >= len(self.queries) or side not in ("left", "right"):
             raise RequestError(404, "no such clip")
-        return self.worker.clip(int(self.queries[query][0 if side == "left" else 1]))
+        first_on_screen = (side == "left") != self.swapped(query)
+        return self.worker.clip(int(self.queries[query][0 if first_on_screen else 1]))
 
 
 class RequestError(Exception):
