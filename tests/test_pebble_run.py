@@ -96,6 +96,13 @@ def test_resume_after_a_pause_equals_the_uninterrupted_run(scratch_run, tmp_path
         np.testing.assert_array_equal(x.pair_arrays()["obs"], y.pair_arrays()["obs"])
 
 
+def test_a_finished_run_extended_to_more_steps_equals_the_longer_run(scratch_run, tmp_path):
+    out = tmp_path / "extended"
+    assert finetune(tiny_config(steps=1000), out)["steps"] == 1000
+    assert finetune(tiny_config(), out, resume=True)["steps"] == 2000
+    assert _curve_rows(out / "curve.csv") == _curve_rows(scratch_run / "curve.csv")
+
+
 def test_resume_refuses_other_settings_and_existing_folders(scratch_run):
     with pytest.raises(PrefDataError, match="teacher"):
         finetune(tiny_config(teacher="oracle"), scratch_run, resume=True)
