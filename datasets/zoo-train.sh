@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Trains the embedded policy zoo, one task after another on one thread (the order others need first).
+# Each run is resumable: rerunning this script continues where a killed run stopped.
+# Usage: bash datasets/zoo-train.sh [python]   (runs go to runs/zoo/ENV)
+set -euo pipefail
+PY=${1:-python}
+export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+train() {  # env steps [extra train-policy options]
+  "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac small --seed 0 \
+    --snapshots 10 --eval-episodes 5 --checkpoint-every 5000 --out "runs/zoo/$1" "${@:3}"
+}
+# Steps and sizes after walker were cut to what one core shared with several other jobs could do in
+# the time the project had (walker ran at ~250 steps/s alone, cheetah and door-open at ~40-100).
+train walker 120000 --checkpoint-every 10000
+train cheetah 60000
+train door-open 40000
+SMALLER=(--hidden 64,64 --batch-size 128)
+train quadruped 40000 "${SMALLER[@]}"
+train window-open 40000 "${SMALLER[@]}"
+train door-unlock 40000 "${SMALLER[@]}"
+train button-press 40000 "${SMALLER[@]}"
+train drawer-open 40000 "${SMALLER[@]}"
+train sweep-into 40000 "${SMALLER[@]}"
+# quadruped had not clearly beaten the random policy at 40k steps: the same run resumed to 120k.
+train quadruped 120000 "${SMALLER[@]}"
