@@ -1,0 +1,186 @@
+"""``reward-eval``: evaluate a learned reward on held-out data, or compare runs over seeds.
+
+    reward-eval RUN --dataset DATASET [--json] [--plots DIR]
+    reward-eval compare RUN... [--results FILE.jsonl] [--json] [--plots DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
+from prefdata.errors import PrefDataError
+
+_SUMMARY_KEYS = ("spearman_episode", "pearson_episode", "spearman_step", "accuracy_oracle", "accuracy_labels",
+                 "accuracy_labels_true_reward", "ece", "nll", "brier", "ece_labels", "nll_labels", "brier_labels")
+
+
+def _fmt(value: Any) -> str:
+    return "-" if value is None else f"{value:.4f}" if isinstance(value, float) else str(value)
+
+
+def format_result(r: dict[str, Any]) -> str:
+    lines = [f"run      {r['run']}  (method {r['method']}, seed {r['seed']})",
+             f"dataset  {r['dataset']}  (env {r['env']}, teacher {r['teacher']})"
+             + ("" if r["same_dataset"] else "  [not the run's training dataset]"),
+             f"episodes {r['n_episodes']} held-out ({r['n_steps']} steps); pairs {r['n_pairs']} fresh from them "
+             f"({r['n_pairs_oracle']} with an oracle preference, {r['n_pairs_labels']} with a teacher preference)",
+             f"ECE over {r['ece_bins']} confidence bins in [0.5, 1]; calibration against oracle labels "
+             "(*_labels: against the teacher's labels)"]
+    lines += [f"  {k:<28} {_fmt(r.get(k))}" for k in _SUMMARY_KEYS]
+    return "\n".join(lines)
+
+
+def write_run_plots(r: dict[str, Any], out_dir: Path, force: bool) -> list[Path]:
+    from eval.plots import reliability_diagram, return_scatter
+
+    name = f"{r['env']} {r['teacher']} / {r['method']} seed {r['seed']}"
+    return [reliability_diagram(r["reliability"], r["ece"], out_dir / "reliability.png", title=name, force=force),
+            return_scatter(r["episodes"]["true_return"], r["episodes"]["pred_return"], r["spearman_episode"],
+                           out_dir / "returns.png", title=name, force=force)]
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from eval.evaluation import EvalConfig, evaluate
+
+    config = EvalConfig(n_pairs=args.pairs, pair_seed=args.pair_seed, ece_bins=args.ece_bins)
+    result = evaluate(args.run, args.dataset, config)
+    if args.plots:
+        result["plots"] = [str(p) for p in write_run_plots(result, Path(args.plots), args.force)]
+    if args.json:
+        print_json(result)
+    else:
+        print(format_result(result))
+        for p in result.get("plots", []):
+            print(f"wrote {p}")
+    return 0
+
+
+def read_results(path: str) -> list[dict[str, Any]]:
+    """Evaluation results stored one JSON object a line (as benchmarks/robustness.py writes them)."""
+    p = Path(path)
+    if not p.is_file():
+        raise PrefDataError(f"{p}: no such results file")
+    out = []
+    for n, line in enumerate(p.read_text().splitlines(), 1):
+        if line.strip():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError as e:
+                raise PrefDataError(f"{p}:{n}: not a JSON line ({e.msg})") from None
+    return out
+
+
+def evaluate_runs(runs: Sequence[str], config, progress: bool) -> list[dict[str, Any]]:
+    """Evaluate each run on the dataset it was trained on (the path recorded in the run)."""
+    from tqdm import tqdm
+
+    from eval.evaluation import evaluate, load_run
+
+    results = []
+    for run in tqdm(runs, desc="evaluating runs", disable=not progress):
+        dataset = (getattr(load_run(run), "dataset", None) or {}).get("path")
+        if not dataset or not Path(dataset).is_file():
+            raise PrefDataError(f"{run}: its training dataset {dataset!r} is not there to evaluate on")
+        results.append(evaluate(run, dataset, config))
+    return results
+
+
+def write_compare_plots(comparison: dict[str, Any], out_dir: Path, force: bool,
+                        metrics: Sequence[str] = ("spearman_episode", "accuracy_oracle", "ece")) -> list[Path]:
+    import numpy as np
+
+    from eval.plots import grouped_bars
+
+    datasets = sorted({g["dataset"] for g in comparison["groups"]})
+    methods = sorted({g["method"] for g in comparison["groups"]})
+    paths = []
+    for metric in metrics:
+        mean, low, high = (np.full((len(datasets), len(methods)), np.nan) for _ in range(3))
+        for g in comparison["groups"]:
+            s = g["metrics"][metric]
+            i, j = datasets.index(g["dataset"]), methods.index(g["method"])
+            mean[i, j] = s["mean"]
+            low[i, j] = s["mean"] - s["std"]
+            high[i, j] = s["mean"] + s["std"]
+        paths.append(grouped_bars(datasets, methods, mean, low, high, metric, out_dir / f"compare_{metric}.png",
+                                  title=f"{metric}: mean ± std over seeds", force=force))
+    return paths
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from eval.compare import CompareConfig, compare_results, format_table
+    from eval.evaluation import EvalConfig
+
+    if not args.runs and not args.results:
+        raise PrefDataError("compare: give run folders and/or --results FILE.jsonl")
+    results = [r for path in args.results for r in read_results(path)]
+    config = EvalConfig(n_pairs=args.pairs, pair_seed=args.pair_seed, ece_bins=args.ece_bins)
+    results += evaluate_runs(args.runs, config, progress=not args.json)
+    comparison = compare_results(results, CompareConfig(baseline=args.baseline, bootstrap_seed=args.bootstrap_seed))
+    if args.plots:
+        comparison["plots"] = [str(p) for p in write_compare_plots(comparison, Path(args.plots), args.force)]
+    if args.json:
+        print_json(comparison)
+    else:
+        print(format_table(comparison, ("spearman_episode", "accuracy_oracle", "ece")))
+        for p in comparison.get("plots", []):
+            print(f"wrote {p}")
+    return 0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--pairs", type=positive_int, default=2000,
+                   help="fresh pairs cut from the held-out episodes for accuracy and calibration (default: %(default)s)")
+    p.add_argument("--pair-seed", type=nonneg_int, default=0,
+                   help="seed of those pairs and of the teacher's draws on them (default: %(default)s)")
+    p.add_argument("--ece-bins", type=positive_int, default=10,
+                   help="equal-width confidence bins over [0.5, 1] for ECE (default: %(default)s)")
+    p.add_argument("--plots", metavar="DIR", default=None, help="write PNG figures into DIR")
+    p.add_argument("--force", action="store_true", help="overwrite existing figures")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def build_evaluate_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="reward-eval", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Evaluate a learned reward on the held-out episodes of a dataset: Spearman/Pearson of "
+                    "episode returns, per-step Spearman, pair accuracy against oracle and teacher labels, "
+                    "calibration (ECE, NLL, Brier).",
+        epilog="To compare runs over seeds: reward-eval compare RUN... (see reward-eval compare --help).")
+    p.add_argument("run", help="a run folder written by reward-train")
+    p.add_argument("--dataset", required=True, help="dataset with held-out episodes (normally the training one)")
+    _common(p)
+    p.set_defaults(func=cmd_evaluate)
+    return p
+
+
+def build_compare_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="reward-eval compare",
+        description="Evaluate runs (each on the dataset it was trained on) and aggregate over seeds by method "
+                    "and dataset (env and teacher): mean, std, IQM, 95% percentile-bootstrap CIs, and paired "
+                    "differences against the baseline method.")
+    p.add_argument("runs", nargs="*", help="run folders written by reward-train")
+    p.add_argument("--results", action="append", default=[], metavar="FILE.jsonl",
+                   help="also read evaluation results, one JSON object a line (repeatable)")
+    p.add_argument("--baseline", default="none", help="method to pair the others against (default: %(default)s)")
+    p.add_argument("--bootstrap-seed", type=nonneg_int, default=0, help="seed of the bootstrap (default: %(default)s)")
+    _common(p)
+    p.set_defaults(func=cmd_compare)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "compare":
+        return run_cli(build_compare_parser(), argv[1:])
+    return run_cli(build_evaluate_parser(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

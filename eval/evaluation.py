@@ -1,0 +1,184 @@
+"""``eval.evaluate(run_dir, dataset_path)``: every metric of a learned reward, on data it never saw.
+
+- Episode level: the model's return of each held-out episode (sum of predicted per-step rewards)
+  against the true return: Spearman (the paper's Figure 4) and Pearson; per step, Spearman over all
+  held-out steps.
+- Pair level: fresh pairs cut from the held-out episodes (see ``eval.pairs``), labelled by the oracle
+  and by the dataset's own teacher. Accuracy against both, and the same accuracy of the TRUE reward,
+  so that the gap (true reward minus model) is 0 for a perfect model even when labels are noisy.
+- Calibration of the model's P(second preferred) on those pairs against the oracle labels (``ece``,
+  ``nll``, ``brier``; the ``*_labels`` variants use the teacher's labels). See ``eval.calibration``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from eval.calibration import DEFAULT_BINS, probabilistic_scores, reliability
+from eval.metrics import pair_accuracy, return_correlations, step_spearman
+from eval.pairs import EvalPairs, heldout_pairs, require_heldout
+from prefdata.episodes import EpisodeSet
+from prefdata.errors import PrefDataError
+from prefdata.format import PreferenceDataset, file_hash
+
+_PREDICT_ROWS = 65536  # rows per predict() call: bounds memory on 1000-step x 100-episode sets
+
+
+class RewardModel(Protocol):
+    """What evaluation needs of a learned reward (``reward_learning.load`` returns one)."""
+
+    obs_dim: int
+    act_dim: int
+
+    def predict(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """(..., obs_dim), (..., act_dim) -> (...) per-step reward (ensemble mean)."""
+
+    def preference_prob(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray, act1: np.ndarray) -> np.ndarray:
+        """(N, H, dim) each -> (N,) P(second segment preferred)."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Settings of one evaluation (recorded in its output)."""
+
+    n_pairs: int = 2000
+    """Fresh pairs cut from the held-out episodes for accuracy and calibration."""
+    pair_seed: int = 0
+    """Seed of the pairs' segments and of the teacher's draws on them; the same for every run, so
+    runs on one dataset are judged on identical pairs."""
+    ece_bins: int = DEFAULT_BINS
+    """Equal-width confidence bins over [0.5, 1] for ECE and the reliability diagram."""
+
+    def __post_init__(self) -> None:
+        if self.n_pairs < 1:
+            raise PrefDataError(f"evaluation: n_pairs must be >= 1, got {self.n_pairs}")
+        if self.ece_bins < 1:
+            raise PrefDataError(f"evaluation: ece_bins must be >= 1, got {self.ece_bins}")
+        if self.pair_seed < 0:
+            raise PrefDataError(f"evaluation: pair_seed must be >= 0, got {self.pair_seed}")
+
+
+def predict_steps(model: RewardModel, episodes: EpisodeSet) -> np.ndarray:
+    """The model's reward on every step of ``episodes``: (S,) float64."""
+    out = np.empty(episodes.n_steps, dtype=np.float64)
+    for a in range(0, episodes.n_steps, _PREDICT_ROWS):
+        b = min(a + _PREDICT_ROWS, episodes.n_steps)
+        out[a:b] = np.asarray(model.predict(episodes.obs[a:b], episodes.act[a:b]), dtype=np.float64).reshape(-1)
+    if not np.all(np.isfinite(out)):
+        raise PrefDataError("the reward model predicts NaN or infinite rewards on the held-out episodes")
+    return out
+
+
+def pair_scores(model: RewardModel, episodes: EpisodeSet, pairs: EvalPairs, n_bins: int) -> dict[str, Any]:
+    """Accuracy and calibration of the model on ``pairs`` (segments of ``episodes``)."""
+    s0, s1 = pairs.steps[:, 0], pairs.steps[:, 1]
+    p = np.asarray(model.preference_prob(episodes.obs[s0], episodes.act[s0], episodes.obs[s1], episodes.act[s1]),
+                   dtype=np.float64).reshape(-1)
+    if p.shape != (len(pairs),):
+        raise PrefDataError(f"preference_prob returned shape {p.shape} for {len(pairs)} pairs")
+    true_second = pairs.oracle_label[:, 1]  # the true reward's own "probability": 0, 1 (0.5 on ties)
+    acc_oracle, n_oracle = pair_accuracy(p, pairs.oracle_label)
+    rel = reliability(p, pairs.oracle_label, n_bins)
+    out: dict[str, Any] = {
+        "n_pairs": len(pairs), "n_pairs_oracle": n_oracle, "n_ties": pairs.n_ties,
+        "accuracy_oracle": acc_oracle,
+        "accuracy_oracle_gap": pair_accuracy(true_second, pairs.oracle_label)[0] - acc_oracle,
+        "ece": rel.ece, "ece_bins": rel.n_bins, **probabilistic_scores(p, pairs.oracle_label),
+        "reliability": {"edges": rel.edges.tolist(), "confidence": rel.confidence.tolist(),
+                        "accuracy": rel.accuracy.tolist(), "count": rel.count.tolist()},
+    }
+    if pairs.label is None:
+        out.update({"n_pairs_labels": 0, "accuracy_labels": None, "accuracy_labels_true_reward": None,
+                    "accuracy_labels_gap": None, "ece_labels": None, "nll_labels": None, "brier_labels": None})
+        return out
+    kept = pairs.label_kept
+    acc_labels, n_labels = pair_accuracy(p[kept], pairs.label)
+    acc_true, _ = pair_accuracy(true_second[kept], pairs.label)
+    scores = probabilistic_scores(p[kept], pairs.label)
+    out.update({
+        "n_pairs_labels": n_labels, "accuracy_labels": acc_labels, "accuracy_labels_true_reward": acc_true,
+        "accuracy_labels_gap": acc_true - acc_labels,
+        "ece_labels": reliability(p[kept], pairs.label, n_bins).ece,
+        "nll_labels": scores["nll"], "brier_labels": scores["brier"],
+    })
+    return out
+
+
+def evaluate_model(model: RewardModel, ds: PreferenceDataset, config: EvalConfig = EvalConfig()) -> dict[str, Any]:
+    """All metrics of ``model`` on the held-out part of ``ds`` (see the module docstring)."""
+    if (model.obs_dim, model.act_dim) != (ds.obs_dim, ds.act_dim):
+        raise PrefDataError(f"the reward model takes obs_dim={model.obs_dim}, act_dim={model.act_dim} but "
+                            f"{ds.path} has obs_dim={ds.obs_dim}, act_dim={ds.act_dim}: a run and a dataset "
+                            "of different environments")
+    heldout = require_heldout(ds)
+    pred_step = predict_steps(model, heldout)
+    pred_return = np.add.reduceat(pred_step, heldout.offsets[:-1])
+    true_return = heldout.returns()
+    result: dict[str, Any] = {
+        "dataset": str(ds.path), "env": ds.attrs.get("env"), "teacher": ds.attrs.get("teacher"),
+        "n_episodes": heldout.n_episodes, "n_steps": heldout.n_steps,
+        **return_correlations(true_return, pred_return),
+        "spearman_step": step_spearman(heldout.reward, pred_step),
+        "pairs": "fresh pairs from the held-out episodes",
+    }
+    result.update(pair_scores(model, heldout, heldout_pairs(ds, config.n_pairs, config.pair_seed), config.ece_bins))
+    result["episodes"] = {"true_return": true_return.tolist(), "pred_return": pred_return.tolist()}
+    result["eval_config"] = asdict(config)
+    return result
+
+
+def load_run(run_dir: str | os.PathLike):
+    """The reward model of a run folder, with a clear error for a missing or broken run."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise PrefDataError(f"{run_dir}: no such run folder")
+    if not (run_dir / "config.json").is_file():
+        raise PrefDataError(f"{run_dir}: not a reward-learning run (no config.json)")
+    import reward_learning
+
+    return reward_learning.load(run_dir)
+
+
+def run_identity(model) -> dict[str, Any]:
+    """Method, seed and training data of a loaded run, from its config.json."""
+    info = dict(getattr(model, "info", {}) or {})
+    config = dict(getattr(model, "config", {}) or {})
+    dataset = dict(getattr(model, "dataset", {}) or {})
+    mixup = info.get("mixup") or {"spec": config.get("mixup", "none")}
+    return {"method": method_name(mixup), "mixup": mixup.get("spec"), "seed": config.get("seed"),
+            "trained_on": dataset.get("path"), "trained_on_sha256": dataset.get("sha256"),
+            "train_split": info.get("split"), "schedule": (info.get("schedule") or {}).get("kind"),
+            "model": info.get("model")}
+
+
+def method_name(mixup: dict[str, Any]) -> str:
+    """A short label of a run's mixup setting: 'none' (PEBBLE) or e.g. 'beta=8' (MCP with the paper's
+    per-batch lambda on original plus mixed pairs); other options are appended."""
+    if not mixup.get("enabled", mixup.get("spec", "none") != "none"):
+        return "none"
+    if "beta" not in mixup:
+        return str(mixup.get("spec"))
+    parts = [f"beta={float(mixup['beta']):g}" if mixup["beta"] is not None else "beta=auto"]
+    if mixup.get("mode", "both") != "both":
+        parts.append(f"mode={mixup['mode']}")
+    if mixup.get("lam", "per-batch") != "per-batch":
+        parts.append(f"lambda={mixup['lam']}")
+    return ",".join(parts)
+
+
+def evaluate(run_dir: str | os.PathLike, dataset_path: str | os.PathLike,
+             config: EvalConfig = EvalConfig()) -> dict[str, Any]:
+    """Evaluate the run in ``run_dir`` on the held-out part of the dataset at ``dataset_path``."""
+    model = load_run(run_dir)
+    with PreferenceDataset(dataset_path) as ds:
+        result = evaluate_model(model, ds, config)
+        sha = file_hash(ds.path)
+    identity = run_identity(model)
+    result = {"run": str(run_dir), **identity, "dataset_sha256": sha,
+              "same_dataset": identity["trained_on_sha256"] == sha, **result}
+    return result
