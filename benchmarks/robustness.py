@@ -132,6 +132,7 @@ def train_and_evaluate(cfg: GridConfig, env: str, eps: float, seed: int, method:
     import torch
 
     from eval.evaluation import EvalConfig, evaluate
+    from prefdata.format import load
     from reward_learning import TrainConfig, train
 
     torch.set_num_threads(cfg.threads)
@@ -145,6 +146,8 @@ def train_and_evaluate(cfg: GridConfig, env: str, eps: float, seed: int, method:
     train(data, config, run_dir, resume=run_dir.exists())
     t_train = time.perf_counter() - t0
     result = evaluate(run_dir, data, EvalConfig(n_pairs=cfg.eval_pairs))
+    with load(data) as ds:
+        result["train_corrupted_fraction"] = float(ds.table.corrupted.mean())
     result.update({"cell": cell_key(env, eps, seed, method), "grid_env": env, "eps": eps, "grid_seed": seed,
                    "grid_method": method, "train_seconds": t_train,
                    "eval_seconds": time.perf_counter() - t0 - t_train})
@@ -214,7 +217,7 @@ def run_grid(cfg: GridConfig, workers: int, log) -> None:
 
 # ------------------------------------------------------------------------------------------ report
 
-REPORT_METRICS = ("spearman_episode", "accuracy_oracle", "ece", "nll", "spearman_step", "accuracy_labels")
+REPORT_METRICS = ("spearman_episode", "accuracy_oracle", "ece", "ece_labels", "nll", "spearman_step", "accuracy_labels")
 
 
 def _fmt(x: float, digits: int = 3) -> str:
@@ -229,8 +232,21 @@ def load_results(path: Path) -> list[dict[str, Any]]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
+SUMMARY_METRICS = ("spearman_episode", "accuracy_oracle", "ece", "ece_labels")
+HIGHER_BETTER = ("spearman_episode", "accuracy_oracle", "spearman_step", "accuracy_labels", "pearson_episode")
+
+
+def paired_diffs(results: list[dict[str, Any]], metric: str, env: str | None) -> list[float]:
+    """MCP minus PEBBLE per (env, eps > 0, seed) cell that has both runs."""
+    cells: dict[tuple, dict[str, float]] = {}
+    for r in results:
+        if r["eps"] > 0 and (env is None or r["grid_env"] == env) and r.get(metric) is not None:
+            cells.setdefault((r["grid_env"], r["eps"], r["grid_seed"]), {})[r["grid_method"]] = r[metric]
+    return [c["mcp"] - c["pebble"] for _, c in sorted(cells.items()) if "mcp" in c and "pebble" in c]
+
+
 def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[dict], argv: list[str]) -> None:
-    from eval.compare import CompareConfig, compare_results
+    from eval.compare import CompareConfig, compare_results, summarize
     from eval.plots import grouped_bars, reliability_diagram
 
     results = load_results(cfg.results)
@@ -255,15 +271,16 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
              "iteration count, and differ only in the mixup term of the loss.", ""]
     lines += ["## Setup and CPU budget", "",
               f"- Datasets: envs {', '.join(envs)}; per seed one pool of {cfg.pool_episodes} episodes and "
-              f"{cfg.heldout} held-out episodes from the env's policy zoo, {cfg.n_pairs} uniformly sampled "
+              f"{cfg.heldout} held-out episodes from the env's source (the policy zoo for simulators), {cfg.n_pairs} uniformly sampled "
               "queries labelled by the mistake teacher with eps 0, then relabelled (`prefdata.relabel`) with "
               f"eps {', '.join(f'{e:g}' for e in cfg.eps if e)}: identical segments for every eps.",
               f"- Reward models (a CPU-sized budget, not the paper's): ensembles of {cfg.members} MLPs with "
               f"{cfg.layers} hidden layers of {cfg.hidden} (paper: 256), batch {cfg.batch}, Adam 3e-4, "
               f"validation fraction 0.1, the fixed schedule ceil({cfg.epochs} * n_train / {cfg.batch}) iterations "
               "for BOTH methods (no early stop), one CPU thread.",
-              "- PEBBLE = `--mixup none`; MCP = `--mixup beta=8` (walker, cheetah) / `beta=0.5` (door-open), "
-              "one lambda per batch and member, loss on original plus mixed pairs (Eq. 8).",
+              "- PEBBLE = `--mixup none`; MCP = `--mixup beta=B` with the paper's beta per domain ("
+              + ", ".join(f"{env}: {beta_for(env):g}" for env in envs)
+              + "), one lambda per batch and member, loss on original plus mixed pairs (Eq. 8).",
               f"- Evaluation (`eval.evaluate`): Spearman of predicted vs true return over the {cfg.heldout} "
               f"held-out episodes; accuracy and calibration on {cfg.eval_pairs} fresh pairs cut from the held-out "
               "episodes (oracle labels; ECE with 10 confidence bins over [0.5, 1]).",
@@ -273,9 +290,21 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
               "- Differences from the paper: offline uniform queries instead of PEBBLE's online disagreement "
               "sampling; smaller networks and a fixed schedule; no policy learning (the reward is judged "
               "directly, as in the paper's Figure 4 and 16).", ""]
+    lines += ["## Label noise actually present", "",
+              "| env | eps | corrupted share of the training pairs (mean over seeds) | teacher vs true reward on the "
+              "fresh evaluation pairs |", "|---|---|---|---|"]
+    for env in envs:
+        for eps in eps_list:
+            rs = [r for r in results if r["grid_env"] == env and r["eps"] == eps]
+            if rs:
+                corrupted = np.mean([r.get("train_corrupted_fraction", math.nan) for r in rs])
+                agree = np.mean([r.get("accuracy_labels_true_reward") or math.nan for r in rs])
+                lines.append(f"| {env} | {eps:g} | {_fmt(corrupted)} | {_fmt(agree)} agree |")
+    lines.append("")
     for metric, title, better in (("spearman_episode", "Spearman of episode returns (held-out)", "higher"),
                                   ("accuracy_oracle", "Pair accuracy against oracle labels (fresh held-out pairs)", "higher"),
                                   ("ece", "Expected calibration error against oracle labels", "lower"),
+                                  ("ece_labels", "Expected calibration error against the teacher's (noisy) labels", "lower"),
                                   ("nll", "NLL against oracle labels", "lower")):
         lines += [f"## {title} ({better} is better)", "",
                   "| env | eps | n | PEBBLE mean ± std | PEBBLE IQM | PEBBLE 95% CI | MCP mean ± std | MCP IQM | "
@@ -300,8 +329,24 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
                              + " | ".join(cell(sa)) + " | " + " | ".join(cell(sb)) + " | "
                              + (f"{_fmt(sp['mean'], 4)} | {_ci(sp)} | {wins}" if sp else "– | – | –") + " |")
         lines.append("")
-    lines += ["## Findings (computed from the paired differences)", ""]
-    for metric, better in (("spearman_episode", "higher"), ("accuracy_oracle", "higher"), ("ece", "lower")):
+    lines += ["## Summary: MCP − PEBBLE pooled over the corrupted settings (eps > 0)", "",
+              "Paired differences of every (eps > 0, seed) cell of an env, and of all envs together; "
+              "mean, 95% percentile-bootstrap CI, and in how many pairs MCP is better.", "",
+              "| env | n | " + " | ".join(f"{m} (MCP − PEBBLE) | 95% CI | MCP better" for m in SUMMARY_METRICS) + " |",
+              "|---|---|" + "---|---|---|" * len(SUMMARY_METRICS)]
+    for env in [*envs, "all"]:
+        row, n = [], 0
+        for metric in SUMMARY_METRICS:
+            diffs = paired_diffs(results, metric, None if env == "all" else env)
+            s = summarize(diffs, CompareConfig())
+            n = s["n"]
+            better = np.sum(np.asarray(diffs) > 0) if metric in HIGHER_BETTER else np.sum(np.asarray(diffs) < 0)
+            row += [_fmt(s["mean"], 4), _ci(s), f"{int(better)}/{len(diffs)}"]
+        if n:
+            lines.append(f"| {env} | {n} | " + " | ".join(row) + " |")
+    lines += ["", "## Findings per setting (computed from the paired differences)", ""]
+    for metric, better in (("spearman_episode", "higher"), ("accuracy_oracle", "higher"), ("ece", "lower"),
+                           ("ece_labels", "lower")):
         for env in envs:
             for eps in eps_list:
                 p = paired.get((label(env, eps), mcp_method(env)))
@@ -388,10 +433,17 @@ def main(argv: list[str] | None = None) -> int:
         old = json.loads(grid_file.read_text())
         cfg = GridConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in old.items()})
     elif grid_file.exists():
+        # More envs or seeds extend a grid; any other change would mix budgets in one results file.
         old = json.loads(grid_file.read_text())
-        if old != json.loads(json.dumps(asdict(cfg))):
-            print(f"error: {grid_file} holds another grid ({old}); use another --out", file=sys.stderr)
+        new = json.loads(json.dumps(asdict(cfg)))
+        changed = [k for k in new if k not in ("envs", "seeds") and old.get(k) != new[k]]
+        if changed:
+            print(f"error: {grid_file} holds a grid with other {', '.join(changed)}; use another --out",
+                  file=sys.stderr)
             return 2
+        cfg = GridConfig(**{**new, "envs": tuple(dict.fromkeys([*old["envs"], *cfg.envs])),
+                            "seeds": max(old["seeds"], cfg.seeds), "eps": tuple(new["eps"]),
+                            "methods": tuple(new["methods"])})
 
     def log(msg: str) -> None:
         print(f"{time.strftime('%H:%M:%S')} {msg}", flush=True)
