@@ -372,6 +372,18 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
         path = grouped_bars(names, ["PEBBLE", "MCP"], mean, low, high, metric, fig_dir / f"robustness_{metric}.png",
                             title=f"{metric} over seeds (mean ± std)", force=True)
         figures.append((metric, path))
+    for metric in ("spearman_episode", "accuracy_oracle", "ece"):
+        names = [f"{env} eps {eps:g}" for env in envs for eps in eps_list]
+        mean, low, high = (np.full((len(names), 1), np.nan) for _ in range(3))
+        for i, (env, eps) in enumerate((env, eps) for env in envs for eps in eps_list):
+            p = paired.get((label(env, eps), mcp_method(env)))
+            if p and p["metrics"][metric]["n"]:
+                s = p["metrics"][metric]
+                mean[i, 0], low[i, 0], high[i, 0] = s["mean"], s["ci_low"], s["ci_high"]
+        path = grouped_bars(names, ["MCP − PEBBLE"], mean, low, high, f"Δ {metric}",
+                            fig_dir / f"robustness_paired_{metric}.png",
+                            title=f"paired difference MCP − PEBBLE in {metric} (mean, 95% bootstrap CI)", force=True)
+        figures.append((f"paired {metric}", path))
     example_env = "cheetah" if "cheetah" in envs else envs[0]
     example = {r["grid_method"]: r for r in results
                if r["grid_env"] == example_env and r["eps"] == 0.1 and r["grid_seed"] == 0}

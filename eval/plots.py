@@ -87,6 +87,7 @@ def grouped_bars(groups: Sequence[str], methods: Sequence[str], mean: np.ndarray
         ax.bar(pos, np.nan_to_num(mean[:, m]), width, color=colors(m), label=name, edgecolor="black", linewidth=0.5)
         ok = np.isfinite(yerr).all(axis=0)
         ax.errorbar(pos[ok], mean[ok, m], yerr=yerr[:, ok], fmt="none", ecolor="black", capsize=3, linewidth=1)
+    ax.axhline(0.0, color="black", linewidth=0.8)
     ax.set_xticks(x)
     ax.set_xticklabels(groups, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel(ylabel)
