@@ -24,6 +24,7 @@ import math
 import os
 import platform
 import shlex
+import signal
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -461,6 +462,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{time.strftime('%H:%M:%S')} {msg}", flush=True)
 
     if not args.report_only:
+        # A plain kill ends the grid through the finally below, so its wall time is still recorded.
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
         Path(cfg.out).mkdir(parents=True, exist_ok=True)
         grid_file.write_text(json.dumps(asdict(cfg), indent=2) + "\n")
         t0 = time.perf_counter()
