@@ -218,7 +218,8 @@ def run_grid(cfg: GridConfig, workers: int, log) -> None:
 
 # ------------------------------------------------------------------------------------------ report
 
-REPORT_METRICS = ("spearman_episode", "accuracy_oracle", "ece", "ece_labels", "nll", "spearman_step", "accuracy_labels")
+REPORT_METRICS = ("spearman_episode", "accuracy_oracle", "ece", "ece_labels", "overconfidence", "nll", "spearman_step",
+                  "accuracy_labels")
 
 
 def _fmt(x: float, digits: int = 3) -> str:
@@ -247,10 +248,14 @@ def paired_diffs(results: list[dict[str, Any]], metric: str, env: str | None) ->
 
 
 def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[dict], argv: list[str]) -> None:
+    from eval.calibration import signed_gap
     from eval.compare import CompareConfig, compare_results, summarize
     from eval.plots import grouped_bars, reliability_diagram
 
     results = load_results(cfg.results)
+    for r in results:  # results written before the key existed: the same number from the stored bins
+        rel = r["reliability"]
+        r.setdefault("overconfidence", signed_gap(rel["confidence"], rel["accuracy"], rel["count"]))
     comparison = compare_results(results, CompareConfig(metrics=REPORT_METRICS, baseline="none"))
     groups = {(g["dataset"], g["method"]): g for g in comparison["groups"]}
     paired = {(p["dataset"], p["method"]): p for p in comparison["paired"]}
@@ -306,6 +311,8 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
                                   ("accuracy_oracle", "Pair accuracy against oracle labels (fresh held-out pairs)", "higher"),
                                   ("ece", "Expected calibration error against oracle labels", "lower"),
                                   ("ece_labels", "Expected calibration error against the teacher's (noisy) labels", "lower"),
+                                  ("overconfidence", "Overconfidence against oracle labels: mean confidence "
+                                   "minus accuracy (> 0 over-, < 0 underconfident)", "closer to 0"),
                                   ("nll", "NLL against oracle labels", "lower")):
         lines += [f"## {title} ({better} is better)", "",
                   "| env | eps | n | PEBBLE mean ± std | PEBBLE IQM | PEBBLE 95% CI | MCP mean ± std | MCP IQM | "
@@ -322,7 +329,7 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
                 sb = b["metrics"][metric] if b else None
                 sp = p["metrics"][metric] if p else None
                 wins = "–"
-                if sp and sp["n"]:
+                if sp and sp["n"] and better != "closer to 0":
                     v = np.asarray(sp["values"])
                     wins = f"{int(np.sum(v > 0 if better == 'higher' else v < 0))}/{len(v)}"
                 cell = lambda s: (f"{_fmt(s['mean'])} ± {_fmt(s['std'])}", _fmt(s["iqm"]), _ci(s)) if s else ("–",) * 3

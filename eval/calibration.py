@@ -42,6 +42,22 @@ class Reliability:
         weight = self.count[filled] / self.count.sum()
         return float(np.sum(weight * np.abs(self.accuracy[filled] - self.confidence[filled])))
 
+    @property
+    def overconfidence(self) -> float:
+        """Mean confidence minus accuracy over all pairs: > 0 overconfident, < 0 underconfident
+        (ECE without the absolute value, so gaps of opposite sign cancel)."""
+        return signed_gap(self.confidence, self.accuracy, self.count)
+
+
+def signed_gap(confidence: np.ndarray, accuracy: np.ndarray, count: np.ndarray) -> float:
+    """Count-weighted mean of (confidence - accuracy) over bins. All (B,), NaN in empty bins."""
+    count = np.asarray(count, dtype=np.float64)
+    filled = count > 0
+    if not filled.any():
+        return math.nan
+    gap = np.asarray(confidence, dtype=np.float64)[filled] - np.asarray(accuracy, dtype=np.float64)[filled]
+    return float(np.sum(count[filled] * gap) / count.sum())
+
 
 def _decided(p_second: np.ndarray, label: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Drop pairs labelled equal; return (p, second) as (K,) float64 and (K,) bool."""

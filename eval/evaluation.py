@@ -88,7 +88,8 @@ def pair_scores(model: RewardModel, episodes: EpisodeSet, pairs: EvalPairs, n_bi
         "n_pairs": len(pairs), "n_pairs_oracle": n_oracle, "n_ties": pairs.n_ties,
         "accuracy_oracle": acc_oracle,
         "accuracy_oracle_gap": pair_accuracy(true_second, pairs.oracle_label)[0] - acc_oracle,
-        "ece": rel.ece, "ece_bins": rel.n_bins, **probabilistic_scores(p, pairs.oracle_label),
+        "ece": rel.ece, "ece_bins": rel.n_bins, "overconfidence": rel.overconfidence,
+        **probabilistic_scores(p, pairs.oracle_label),
         "reliability": {"edges": rel.edges.tolist(), "confidence": rel.confidence.tolist(),
                         "accuracy": rel.accuracy.tolist(), "count": rel.count.tolist()},
     }

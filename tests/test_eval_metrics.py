@@ -50,7 +50,10 @@ def test_constant_p_matching_base_rate_has_zero_ece():
     assert rel.ece == pytest.approx(0.0, abs=1e-12)
     assert rel.count.sum() == 100 and (rel.count > 0).sum() == 1
     # the same labels with an overconfident 0.9: accuracy 0.7 at confidence 0.9
-    assert reliability(np.full(100, 0.9), label).ece == pytest.approx(0.2)
+    over = reliability(np.full(100, 0.9), label)
+    assert over.ece == pytest.approx(0.2) and over.overconfidence == pytest.approx(0.2)
+    # an underconfident 0.6: accuracy 0.7 at confidence 0.6
+    assert reliability(np.full(100, 0.6), label).overconfidence == pytest.approx(-0.1)
     # predicting the first segment with confidence 0.7 is right only 30% of the time
     assert reliability(np.full(100, 0.3), label).ece == pytest.approx(0.4)
 
