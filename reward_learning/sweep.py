@@ -1,0 +1,191 @@
+"""Run a grid of cells, each a train-and-evaluate run, resumably, on an engine (local or Ray).
+
+Layout of a sweep folder::
+
+    OUT/grid.json            the expanded grid: every cell's axes, dataset and resolved config
+    OUT/datasets/            generated datasets by content key (unless [sweep] cache says elsewhere)
+    OUT/cells/LABEL-KEY/     cell.json (its config), work/ (the cell function's files),
+                             result.json (written last, atomically: the done marker), error.json
+    OUT/results.jsonl        one line per cell in grid order: done, failed or pending
+    OUT/table.md, table.json the results table, rewritten after every cell
+    OUT/*.png                the grid's plots, at the end
+
+A cell whose result.json exists is never run again; a failed cell is tried again on the next run.
+A cell's result depends only on its config: every random stream is seeded from it and every worker
+computes on one thread, so engines and worker counts give the same table.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+from tqdm import tqdm
+
+from prefdata.atomic import atomic_path
+from prefdata.errors import PrefDataError
+from reward_learning.sweep_data import dataset_path, ensure_dataset
+from reward_learning.sweep_engine import Outcome, open_engine
+from reward_learning.sweep_grid import Cell, DatasetSpec, Grid, load_cell_module
+
+RESULT = "result.json"
+ERROR = "error.json"
+CONFIG = "cell.json"
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as JSON atomically, replacing ``path``."""
+    with atomic_path(path, force=True) as tmp:
+        tmp.write_text(json.dumps(obj, indent=1, sort_keys=False, allow_nan=True) + "\n")
+
+
+def read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+
+
+def cell_dir(grid: Grid, cell: Cell) -> Path:
+    return grid.out / "cells" / cell.dirname
+
+
+def _describe(cell: Cell) -> dict:
+    return {"index": cell.index, "key": cell.key, "label": cell.label, "axes": cell.axes,
+            "dataset": cell.dataset.to_dict(), "config": cell.config}
+
+
+@dataclass
+class CellTask:
+    """What a worker needs to run one cell (picklable; paths as strings)."""
+
+    cell: Cell
+    cell_module: str
+    dir: str
+    cache: str
+
+
+def execute_cell(task: CellTask) -> dict:
+    """Build the cell's dataset if missing, run the cell function, write the done marker last."""
+    start = time.perf_counter()
+    module = load_cell_module(task.cell_module)
+    out = Path(task.dir)
+    dataset = ensure_dataset(Path(task.cache), task.cell.dataset)
+    workdir = out / "work"
+    workdir.mkdir(parents=True, exist_ok=True)
+    metrics = module.run(dataset, task.cell.config, workdir)
+    bad = [k for k, v in metrics.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
+    if bad:
+        raise PrefDataError(f"cell function {task.cell_module}.run returned non-numeric metrics: {', '.join(bad)}")
+    record = {**_describe(task.cell), "status": "done", "metrics": metrics, "dataset_file": str(dataset),
+              "wall_s": round(time.perf_counter() - start, 3), "host": platform.node(), "pid": os.getpid()}
+    write_json(out / RESULT, record)
+    (out / ERROR).unlink(missing_ok=True)
+    return record
+
+
+def prepare_datasets(arg: tuple[str, list[DatasetSpec]]) -> list[str]:
+    """Build a group of datasets that share one pool (the pool first, then each teacher's labels)."""
+    cache, specs = arg
+    return [str(ensure_dataset(Path(cache), spec)) for spec in specs]
+
+
+def load_records(grid: Grid) -> dict[str, dict]:
+    """Each cell's current record: its result.json, else its error.json, else pending."""
+    records = {}
+    for cell in grid.cells:
+        d = cell_dir(grid, cell)
+        records[cell.key] = (read_json(d / RESULT) or read_json(d / ERROR)
+                             or {**_describe(cell), "status": "pending"})
+    return records
+
+
+def _failure(cell: Cell, outcome: Outcome, stage: str) -> dict:
+    return {**_describe(cell), "status": "failed", "stage": stage, "error": outcome.error,
+            "traceback": outcome.traceback}
+
+
+def _dataset_groups(grid: Grid, cells: list[Cell]) -> list[tuple[str, list[DatasetSpec]]]:
+    """Datasets still to build, grouped by the pool (or file) they come from."""
+    groups: dict[str, dict[str, DatasetSpec]] = {}
+    for cell in cells:
+        spec = cell.dataset
+        if dataset_path(grid.cache, spec).exists():
+            continue
+        base = spec.pool.key if spec.pool is not None else spec.path
+        groups.setdefault(base, {})[spec.key] = spec
+    return [(str(grid.cache), list(specs.values())) for specs in groups.values()]
+
+
+def write_outputs(grid: Grid, records: dict[str, dict], plots: bool = False) -> None:
+    from reward_learning.sweep_report import write_plots, write_tables
+
+    with atomic_path(grid.out / "results.jsonl", force=True) as tmp:
+        with open(tmp, "w") as f:
+            for cell in grid.cells:
+                f.write(json.dumps(records[cell.key], allow_nan=True) + "\n")
+    write_tables(grid, records)
+    if plots:
+        write_plots(grid, records)
+
+
+def run_sweep(grid: Grid, engine: str = "local", workers: int | None = None, progress: bool = False) -> dict[str, dict]:
+    """Run every cell of ``grid`` that has no done marker; return every cell's record by key."""
+    grid.out.mkdir(parents=True, exist_ok=True)
+    write_json(grid.out / "grid.json", {"name": grid.name, "source": str(grid.source), "cell": grid.cell_module,
+                                        "cache": str(grid.cache), "cells": [_describe(c) for c in grid.cells]})
+    records = load_records(grid)
+    todo = [c for c in grid.cells if records[c.key]["status"] != "done"]
+    for cell in todo:
+        d = cell_dir(grid, cell)
+        d.mkdir(parents=True, exist_ok=True)
+        write_json(d / CONFIG, _describe(cell))
+    with open_engine(engine, workers) as run:
+        groups = _dataset_groups(grid, todo)
+        failed_data: set[str] = set()
+        bar = tqdm(total=len(groups), desc="datasets", unit="pool", disable=not progress or not groups)
+        for i, outcome in run(prepare_datasets, groups):
+            bar.update()
+            if not outcome.ok:
+                broken = {s.key for s in groups[i][1]}
+                failed_data |= broken
+                for cell in todo:
+                    if cell.dataset.key in broken:
+                        records[cell.key] = _failure(cell, outcome, "dataset")
+                        write_json(cell_dir(grid, cell) / ERROR, records[cell.key])
+        bar.close()
+        runnable = [c for c in todo if c.dataset.key not in failed_data]
+        tasks = [CellTask(c, grid.cell_module, str(cell_dir(grid, c)), str(grid.cache)) for c in runnable]
+        bar = tqdm(total=len(tasks), desc=f"cells ({engine})", unit="cell", disable=not progress)
+        for i, outcome in run(execute_cell, tasks):
+            cell = runnable[i]
+            d = cell_dir(grid, cell)
+            if outcome.ok:
+                records[cell.key] = outcome.value
+                if not (d / RESULT).exists():  # a worker on another machine wrote its copy there
+                    write_json(d / RESULT, outcome.value)
+            else:
+                records[cell.key] = _failure(cell, outcome, "cell")
+                write_json(d / ERROR, records[cell.key])
+            bar.update()
+            bar.set_postfix(failed=sum(r["status"] == "failed" for r in records.values()))
+            write_outputs(grid, records)
+        bar.close()
+    write_outputs(grid, records, plots=True)
+    return records
+
+
+def counts(records: dict[str, dict]) -> dict[str, int]:
+    out = {"done": 0, "failed": 0, "pending": 0}
+    for r in records.values():
+        out[r["status"]] += 1
+    return out
+
+
+def iter_failures(records: dict[str, dict]) -> Iterator[dict]:
+    return (r for r in records.values() if r["status"] == "failed")

@@ -1,0 +1,123 @@
+"""``reward-sweep GRID.toml [--engine local|ray] [--workers N]`` and ``reward-sweep status GRID.toml``.
+
+Runs every cell of a grid (datasets x teachers x mixup settings x seeds x ...) that is not done yet,
+and writes results.jsonl, table.md, table.json and the grid's plots under the sweep's folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from typing import Sequence
+
+from prefdata.cli_support import positive_int, print_json, run_cli
+
+
+@dataclass
+class SweepArgs:
+    """The options of ``reward-sweep``."""
+
+    grid: str
+    """The GRID.toml file (see docs/sweeps.md)."""
+    engine: str = "local"
+    """``local``: single-thread worker processes on this machine; ``ray``: Ray tasks on the cluster in
+    RAY_ADDRESS, or on a local Ray instance when it is unset."""
+    workers: int | None = None
+    """Cells run at once (default: the CPUs this process may use; on Ray, as many as the cluster takes)."""
+    out: str | None = None
+    """The sweep's folder (default: [sweep] out in the grid, else runs/sweeps/NAME)."""
+    json: bool = False
+    """Print the final status as JSON."""
+
+
+def _summary(grid, records) -> dict:
+    from reward_learning.sweep import counts
+
+    return {"name": grid.name, "out": str(grid.out), "cells": len(grid.cells), **counts(records),
+            "failed_cells": [{"label": r["label"], "stage": r.get("stage"), "error": r["error"]}
+                             for r in records.values() if r["status"] == "failed"],
+            "table": str(grid.out / "table.md")}
+
+
+def _print(summary: dict, as_json: bool, records=None) -> None:
+    if as_json:
+        print_json(summary)
+        return
+    print(f"sweep {summary['name']}: {summary['cells']} cells, {summary['done']} done, "
+          f"{summary['failed']} failed, {summary['pending']} pending ({summary['out']})")
+    for f in summary["failed_cells"]:
+        print(f"  failed {f['label']} ({f['stage']}): {f['error']}", file=sys.stderr)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from reward_learning.sweep import run_sweep
+    from reward_learning.sweep_grid import read_grid
+
+    opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json)
+    grid = read_grid(opts.grid, out=opts.out)
+    records = run_sweep(grid, engine=opts.engine, workers=opts.workers, progress=not opts.json)
+    summary = _summary(grid, records)
+    _print(summary, opts.json)
+    if not opts.json:
+        print(f"table: {summary['table']}")
+    return 1 if summary["failed"] else 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    from reward_learning.sweep import load_records
+    from reward_learning.sweep_grid import read_grid
+    from reward_learning.sweep_report import markdown, table
+
+    grid = read_grid(args.grid, out=args.out)
+    records = load_records(grid)
+    summary = _summary(grid, records)
+    if args.json:
+        summary["table"] = table(grid, records)
+        print_json(summary)
+    else:
+        print(markdown(table(grid, records), records), end="")
+        pending = [r["label"] for r in records.values() if r["status"] == "pending"]
+        if pending:
+            print("\nPending: " + ", ".join(pending))
+    return 0
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("grid", metavar="GRID.toml", help="the grid file")
+    p.add_argument("--out", default=None, help="the sweep's folder (default: [sweep] out, else runs/sweeps/NAME)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def build_run_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="reward-sweep", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__.splitlines()[0] + "\n\nRun the cells of a grid that are not done yet; "
+                    "'reward-sweep status GRID.toml' shows progress and the table so far without running.")
+    _add_common(p)
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: single-thread worker processes here; ray: Ray tasks on the cluster in "
+                        "RAY_ADDRESS, or a local Ray instance when it is unset (default: %(default)s)")
+    p.add_argument("--workers", type=positive_int, default=None,
+                   help="cells at once (default: the usable CPUs; on Ray, as many as the cluster schedules)")
+    p.set_defaults(func=cmd_run)
+    return p
+
+
+def build_status_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="reward-sweep status",
+                                description="Show a sweep's cells (done, failed, pending) and its table so far.")
+    _add_common(p)
+    p.set_defaults(func=cmd_status)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "status":
+        return run_cli(build_status_parser(), argv[1:])
+    return run_cli(build_run_parser(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

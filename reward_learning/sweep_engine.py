@@ -1,0 +1,162 @@
+"""Where a sweep's tasks run: single-thread worker processes here, or Ray tasks on a cluster.
+
+An engine takes a picklable top-level function and a list of arguments and yields
+``(index, Outcome)`` as tasks finish, in any order. A task that raises, or whose worker dies, gives a
+failed outcome; the others go on. Each worker runs PyTorch (and the BLAS libraries) on one thread:
+on small models several single-thread processes do more work than one multi-thread process.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import traceback
+from collections import deque
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any, Callable, Iterator, Sequence
+
+from prefdata.errors import PrefDataError
+
+ENGINES = ("local", "ray")
+_THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+@dataclass
+class Outcome:
+    ok: bool
+    value: Any = None
+    """The task's return value when ``ok``."""
+    error: str = ""
+    """One line: the exception type and message, when not ``ok``."""
+    traceback: str = ""
+
+
+def single_thread() -> None:
+    """Make this process compute on one thread (call before any heavy work)."""
+    for var in _THREAD_VARS:
+        os.environ[var] = "1"
+    try:
+        import torch
+    except ImportError:
+        return
+    torch.set_num_threads(1)
+    try:
+        torch.set_num_interop_threads(1)
+    except RuntimeError:
+        pass  # already fixed once work has started in this process; intra-op threads are what matter
+
+
+def guarded(fn: Callable, arg: Any) -> Outcome:
+    """Run ``fn(arg)`` on one thread, turning an exception into a failed outcome."""
+    single_thread()
+    try:
+        return Outcome(ok=True, value=fn(arg))
+    except Exception as e:  # a failing cell is recorded and the sweep goes on
+        return Outcome(ok=False, error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+_DIED = "worker process died (killed or crashed) during this task"
+
+
+def _run_pool(fn: Callable, args: Sequence, queue: deque, workers: int) -> Iterator[tuple[int, Outcome | None]]:
+    """Run tasks taken from the front of ``queue`` until it is empty or the pool breaks. Tasks in
+    flight when a worker dies yield None (any of them may be the cause); unstarted ones stay queued."""
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=single_thread) as pool:
+        running: dict[Future, int] = {}
+        while queue or running:
+            while queue and len(running) < workers:
+                i = queue.popleft()
+                running[pool.submit(guarded, fn, args[i])] = i
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            broken = False
+            for future in done:
+                i = running.pop(future)
+                try:
+                    yield i, future.result()
+                except BrokenProcessPool:
+                    broken = True
+                    yield i, None
+            if broken:
+                for i in running.values():
+                    yield i, None
+                return
+
+
+def run_local(fn: Callable, args: Sequence, workers: int | None = None) -> Iterator[tuple[int, Outcome]]:
+    """Spawned worker processes (no state inherited from the parent), at most ``workers`` at once.
+
+    When a worker dies (killed, out of memory, a crash in native code) every task in flight is lost;
+    those are rerun one at a time, so only the task that kills its worker on its own is failed."""
+    workers = workers or default_workers()
+    queue = deque(range(len(args)))
+    while queue:
+        suspects = []
+        for i, outcome in _run_pool(fn, args, queue, workers):
+            if outcome is None:
+                suspects.append(i)
+            else:
+                yield i, outcome
+        for i in suspects:
+            for j, outcome in _run_pool(fn, args, deque([i]), 1):
+                yield j, outcome or Outcome(ok=False, error=_DIED)
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise PrefDataError("--engine ray needs Ray: pip install 'prefdata[ray]'") from None
+    return ray
+
+
+def _run_ray(ray, fn: Callable, args: Sequence, workers: int | None) -> Iterator[tuple[int, Outcome]]:
+    task = ray.remote(num_cpus=1, max_retries=0)(guarded)
+    pending = deque(range(len(args)))
+    running: dict[Any, int] = {}
+    limit = workers or len(args)
+    while pending or running:
+        while pending and len(running) < limit:
+            i = pending.popleft()
+            running[task.remote(fn, args[i])] = i
+        done, _ = ray.wait(list(running), num_returns=1)
+        for ref in done:
+            i = running.pop(ref)
+            try:
+                yield i, ray.get(ref)
+            except ray.exceptions.RayError as e:
+                yield i, Outcome(ok=False, error=f"ray task failed: {type(e).__name__}: {e}")
+
+
+@contextlib.contextmanager
+def open_engine(engine: str, workers: int | None = None) -> Iterator[Callable[[Callable, Sequence], Iterator[tuple[int, Outcome]]]]:
+    """``with open_engine("local", 2) as run: for i, outcome in run(fn, args): ...``
+
+    ``ray`` connects to the cluster in RAY_ADDRESS, or starts a local one with ``workers`` CPUs when
+    none is set, and shuts it down afterwards; a Ray session the caller started is used as it is.
+    Each Ray task asks for one CPU; at most ``workers`` are in flight when given."""
+    if engine == "local":
+        n = workers or default_workers()
+        yield lambda fn, args: run_local(fn, args, n)
+        return
+    if engine != "ray":
+        raise PrefDataError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
+    ray = _import_ray()
+    started = not ray.is_initialized()
+    if started:
+        if os.environ.get("RAY_ADDRESS"):
+            ray.init(address=os.environ["RAY_ADDRESS"])
+        else:
+            ray.init(num_cpus=workers or default_workers(), include_dashboard=False)
+    try:
+        yield lambda fn, args: _run_ray(ray, fn, args, workers)
+    finally:
+        if started:
+            ray.shutdown()
