@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import traceback
 from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -35,18 +36,13 @@ class Outcome:
 
 
 def single_thread() -> None:
-    """Make this process compute on one thread (call before any heavy work)."""
+    """Make this process compute on one thread. PyTorch and the BLAS libraries read these variables
+    when first imported, so a worker that never needs PyTorch does not pay for importing it."""
     for var in _THREAD_VARS:
         os.environ[var] = "1"
-    try:
-        import torch
-    except ImportError:
-        return
-    torch.set_num_threads(1)
-    try:
-        torch.set_num_interop_threads(1)
-    except RuntimeError:
-        pass  # already fixed once work has started in this process; intra-op threads are what matter
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        torch.set_num_threads(1)
 
 
 def guarded(fn: Callable, arg: Any) -> Outcome:
@@ -104,8 +100,9 @@ def run_local(fn: Callable, args: Sequence, workers: int | None = None) -> Itera
                 suspects.append(i)
             else:
                 yield i, outcome
-        for i in suspects:
-            for j, outcome in _run_pool(fn, args, deque([i]), 1):
+        suspects = deque(suspects)
+        while suspects:
+            for j, outcome in _run_pool(fn, args, suspects, 1):
                 yield j, outcome or Outcome(ok=False, error=_DIED)
 
 

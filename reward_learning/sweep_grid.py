@@ -256,7 +256,7 @@ def expand(grid: Grid) -> list[Cell]:
     """The product datasets x teacher x data_seed x the other axes, in file order."""
     entries = _dataset_entries(grid)
     teachers = grid.axes.get("teacher", [None])
-    for t in teachers:
+    for t in grid.axes.get("teacher", []):
         if not isinstance(t, str):
             raise PrefDataError(f"grid: teachers are spec strings such as 'mistake', got {t!r}")
         parse_teacher(t)

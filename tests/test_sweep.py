@@ -1,0 +1,174 @@
+"""reward-sweep: grid expansion, the local engine, resuming, failures, the command line."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from prefdata.errors import PrefDataError
+from reward_learning.sweep import RESULT, cell_dir, load_records, run_sweep
+from reward_learning.sweep_cli import main
+from reward_learning.sweep_grid import parse_grid, read_grid
+from tests import sweep_toy_cell
+
+ROOT = Path(__file__).resolve().parents[1]
+
+TOY = """
+[sweep]
+name = "toy"
+cell = "tests.sweep_toy_cell"
+
+[[datasets]]
+env = "synthetic"
+n = 48
+episodes = 3
+heldout = 2
+segment_length = 10
+env_options = {{ episode_length = 40 }}
+
+[grid]
+teacher = {teachers}
+seed = {seeds}
+
+[train]
+steps = 8
+"""
+
+
+TEACHERS = ("oracle", "mistake,eps_mistake=0.3")
+
+
+def toy_grid(tmp_path: Path, seeds=(0, 1), name="grid.toml", teachers=TEACHERS) -> Path:
+    path = tmp_path / name
+    path.write_text(TOY.format(seeds=list(seeds), teachers=json.dumps(list(teachers))))
+    return path
+
+
+def test_grid_expands_the_product_in_file_order(tmp_path):
+    grid = read_grid(toy_grid(tmp_path, seeds=(0, 1, 2)), out=tmp_path / "out")
+    assert [(c.axes["teacher"], c.axes["seed"]) for c in grid.cells] == [
+        (t, s) for t in ("oracle", "mistake,eps_mistake=0.3") for s in (0, 1, 2)]
+    assert len({c.key for c in grid.cells}) == 6
+    # Both teachers label one pool: the same pool key, different dataset keys.
+    assert len({c.dataset.pool.key for c in grid.cells}) == 1
+    assert len({c.dataset.key for c in grid.cells}) == 2
+    assert grid.cells[0].config == {**sweep_toy_cell.resolve({}), "steps": 8, "seed": 0}
+
+
+def test_cell_identity_ignores_other_cells(tmp_path):
+    """Adding a seed leaves the existing cells' keys (and so their folders) as they were."""
+    small = read_grid(toy_grid(tmp_path, seeds=(0,)), out=tmp_path / "out")
+    big = read_grid(toy_grid(tmp_path, seeds=(0, 1), name="big.toml"), out=tmp_path / "out")
+    assert {c.key for c in small.cells} < {c.key for c in big.cells}
+
+
+@pytest.mark.parametrize("doc, message", [
+    ({"datasets": []}, "no datasets"),
+    ({"datasets": [{"env": "synthetic", "path": "x.h5"}]}, "exactly one of"),
+    ({"datasets": [{"path": "missing.h5"}]}, "does not exist"),
+    ({"datasets": [{"env": "synthetic", "colour": 1}]}, "unknown key"),
+    ({"datasets": [{"env": "synthetic", "n": 0}]}, "n must be"),
+    ({"datasets": [{"env": "synthetic"}], "grid": {"seed": 3}}, "non-empty list"),
+    ({"datasets": [{"env": "synthetic"}], "grid": {"teacher": ["nonsense"]}}, "teacher"),
+    ({"datasets": [{"env": "synthetic"}], "grid": {"seed": [0, 0]}}, "identical"),
+    ({"datasets": [{"env": "synthetic"}], "grid": {"colour": [1]}}, "unknown setting"),
+    ({"datasets": [{"env": "synthetic"}], "grid": {"seed": [0]}, "train": {"seed": 1}}, "both fixed"),
+    ({"datasets": [{"env": "synthetic"}], "sweep": {"cell": "no.such.module"}}, "cannot import"),
+])
+def test_bad_grids_are_named(tmp_path, doc, message):
+    doc = {"sweep": {"cell": "tests.sweep_toy_cell", **doc.pop("sweep", {})}, **doc}
+    with pytest.raises(PrefDataError, match=message):
+        parse_grid(doc, out=tmp_path)
+
+
+def run_toy(tmp_path: Path, out: str, workers: int, seeds=(0, 1), teachers=TEACHERS) -> dict:
+    grid = read_grid(toy_grid(tmp_path, seeds, teachers=teachers), out=tmp_path / out)
+    records = run_sweep(grid, engine="local", workers=workers)
+    return grid, records
+
+
+def test_local_one_and_two_workers_give_the_same_table(tmp_path):
+    grid1, rec1 = run_toy(tmp_path, "w1", 1)
+    grid2, rec2 = run_toy(tmp_path, "w2", 2)
+    assert all(r["status"] == "done" for r in rec1.values())
+    assert (grid1.out / "table.json").read_bytes() == (grid2.out / "table.json").read_bytes()
+    rows = json.loads((grid1.out / "table.json").read_text())["rows"]
+    assert len(rows) == 4 and all(r["metrics"]["threads"] == 1 for r in rows)
+    # The teachers differ, so the labels (and the fitted losses) differ: the table is not degenerate.
+    assert rows[0]["metrics"]["final_loss"] != rows[2]["metrics"]["final_loss"]
+    assert len(list((grid1.out / "datasets").glob("*.h5"))) == 3  # one pool, two teachers
+
+
+def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, capsys):
+    path = toy_grid(tmp_path, seeds=(0, 1, 2))
+    monkeypatch.setenv(sweep_toy_cell.FAIL, "1")
+    assert main([str(path), "--out", str(tmp_path / "out"), "--workers", "2"]) == 1
+    err = capsys.readouterr().err
+    assert "told to fail on seed 1" in err
+    grid = read_grid(path, out=tmp_path / "out")
+    records = load_records(grid)
+    status = [records[c.key]["status"] for c in grid.cells]
+    assert status == ["done", "failed", "done"] * 2
+    assert "told to fail on seed 1" in (grid.out / "table.md").read_text()
+    failed = [c for c in grid.cells if records[c.key]["status"] == "failed"]
+    assert "ValueError" in json.loads((cell_dir(grid, failed[0]) / "error.json").read_text())["traceback"]
+
+    # Next run: only the failed cells run again, the done ones are left alone.
+    monkeypatch.delenv(sweep_toy_cell.FAIL)
+    before = {c.key: (cell_dir(grid, c) / RESULT).stat().st_mtime_ns for c in grid.cells if c not in failed}
+    assert main([str(path), "--out", str(tmp_path / "out"), "--workers", "2", "--json"]) == 0
+    after = {k: (cell_dir(grid, c) / RESULT).stat().st_mtime_ns for c in grid.cells for k in [c.key] if k in before}
+    assert before == after
+    assert all(r["status"] == "done" for r in load_records(grid).values())
+    assert not (cell_dir(grid, failed[0]) / "error.json").exists()
+
+
+def test_a_worker_that_dies_fails_only_its_cell(tmp_path, monkeypatch):
+    monkeypatch.setenv(sweep_toy_cell.CRASH, "0")
+    grid, records = run_toy(tmp_path, "out", workers=2, seeds=(0, 1, 2), teachers=["oracle"])
+    status = [records[c.key]["status"] for c in grid.cells]
+    assert status == ["failed", "done", "done"]
+    assert "worker process died" in records[grid.cells[0].key]["error"]
+
+
+def test_killed_sweep_resumes_without_redoing_finished_cells(tmp_path):
+    path = toy_grid(tmp_path, seeds=(0, 1, 2))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "reward_learning.sweep_cli", str(path), "--out", str(out), "--workers", "1"]
+    env = {**os.environ, sweep_toy_cell.KILL_DRIVER: "2"}
+    killed = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    assert killed.returncode == -9, killed.stderr  # the cell on seed 2 killed the sweep itself
+
+    grid = read_grid(path, out=out)
+    partial = load_records(grid)
+    assert [partial[c.key]["status"] for c in grid.cells[:3]] == ["done", "done", "pending"]
+    lines = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert [r["status"] for r in lines][:2] == ["done", "done"]  # partial results were written as it went
+    status = subprocess.run([sys.executable, "-m", "reward_learning.sweep_cli", "status", str(path), "--out", str(out),
+                             "--json"], cwd=ROOT, capture_output=True, text=True)
+    assert json.loads(status.stdout)["done"] == 2
+
+    finished = grid.cells[:2]
+    stamps = {c.key: (cell_dir(grid, c) / RESULT).stat().st_mtime_ns for c in finished}
+    pids = {c.key: partial[c.key]["pid"] for c in finished}
+    resumed = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    records = load_records(grid)
+    assert all(r["status"] == "done" for r in records.values())
+    assert {c.key: (cell_dir(grid, c) / RESULT).stat().st_mtime_ns for c in finished} == stamps
+    assert {c.key: records[c.key]["pid"] for c in finished} == pids
+
+
+def test_cli_bad_grid_exits_2_without_traceback(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[grid]\nseed = [0]\n")
+    assert main([str(bad), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "no datasets" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+    assert main([str(tmp_path / "missing.toml")]) == 2
