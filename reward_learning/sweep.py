@@ -18,12 +18,13 @@ computes on one thread, so engines and worker counts give the same table.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from tqdm import tqdm
 
@@ -32,6 +33,7 @@ from prefdata.errors import PrefDataError
 from reward_learning.sweep_data import dataset_path, ensure_dataset
 from reward_learning.sweep_engine import Outcome, open_engine
 from reward_learning.sweep_grid import Cell, DatasetSpec, Grid, load_cell_module
+from reward_learning.sweep_report import write_plots, write_tables
 
 RESULT = "result.json"
 ERROR = "error.json"
@@ -122,16 +124,36 @@ def _dataset_groups(grid: Grid, cells: list[Cell]) -> list[tuple[str, list[Datas
     return [(str(grid.cache), list(specs.values())) for specs in groups.values()]
 
 
-def write_outputs(grid: Grid, records: dict[str, dict], plots: bool = False) -> None:
-    from reward_learning.sweep_report import write_plots, write_tables
-
+def write_results(grid: Grid, records: dict[str, dict]) -> None:
     with atomic_path(grid.out / "results.jsonl", force=True) as tmp:
         with open(tmp, "w") as f:
             for cell in grid.cells:
                 f.write(json.dumps(records[cell.key], allow_nan=True) + "\n")
-    write_tables(grid, records)
+
+
+def write_outputs(grid: Grid, records: dict[str, dict], plots: bool = False) -> None:
+    """results.jsonl, table.md and table.json; with ``plots``, the PNGs too."""
+    write_results(grid, records)
+    t = write_tables(grid, records)
     if plots:
-        write_plots(grid, records)
+        write_plots(grid, t)
+
+
+class TableThrottle:
+    """Rewrites the table after a cell unless that would spend more than a tenth of the driver's
+    time on it: the bootstrap of a 500-cell table takes seconds, cells of a tiny grid less.
+    results.jsonl is written after every cell regardless, and ``reward-sweep status`` is always current."""
+
+    def __init__(self) -> None:
+        self.cost = 0.0
+        self.last = -math.inf
+
+    def after_cell(self, write) -> None:
+        now = time.monotonic()
+        if now - self.last >= 9 * self.cost:
+            write()
+            self.last = time.monotonic()
+            self.cost = self.last - now
 
 
 def run_sweep(grid: Grid, engine: str = "local", workers: int | None = None, progress: bool = False) -> dict[str, dict]:
@@ -161,20 +183,22 @@ def run_sweep(grid: Grid, engine: str = "local", workers: int | None = None, pro
         bar.close()
         runnable = [c for c in todo if c.dataset.key not in failed_data]
         tasks = [CellTask(c, grid.cell_module, str(cell_dir(grid, c)), str(grid.cache)) for c in runnable]
+        throttle = TableThrottle()
         bar = tqdm(total=len(tasks), desc=f"cells ({engine})", unit="cell", disable=not progress)
         for i, outcome in run(execute_cell, tasks):
             cell = runnable[i]
             d = cell_dir(grid, cell)
             if outcome.ok:
                 records[cell.key] = outcome.value
-                if not (d / RESULT).exists():  # a worker on another machine wrote its copy there
+                if not (d / RESULT).exists():  # the worker's machine does not share this folder
                     write_json(d / RESULT, outcome.value)
             else:
                 records[cell.key] = _failure(cell, outcome, "cell")
                 write_json(d / ERROR, records[cell.key])
             bar.update()
             bar.set_postfix(failed=sum(r["status"] == "failed" for r in records.values()))
-            write_outputs(grid, records)
+            write_results(grid, records)
+            throttle.after_cell(lambda: write_tables(grid, records))
         bar.close()
     write_outputs(grid, records, plots=True)
     return records
@@ -186,6 +210,3 @@ def counts(records: dict[str, dict]) -> dict[str, int]:
         out[r["status"]] += 1
     return out
 
-
-def iter_failures(records: dict[str, dict]) -> Iterator[dict]:
-    return (r for r in records.values() if r["status"] == "failed")

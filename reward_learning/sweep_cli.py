@@ -40,7 +40,7 @@ def _summary(grid, records) -> dict:
             "table": str(grid.out / "table.md")}
 
 
-def _print(summary: dict, as_json: bool, records=None) -> None:
+def _print(summary: dict, as_json: bool) -> None:
     if as_json:
         print_json(summary)
         return
@@ -56,7 +56,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json)
     grid = read_grid(opts.grid, out=opts.out)
-    records = run_sweep(grid, engine=opts.engine, workers=opts.workers, progress=not opts.json)
+    try:
+        records = run_sweep(grid, engine=opts.engine, workers=opts.workers, progress=not opts.json)
+    except KeyboardInterrupt:
+        print(f"interrupted; finished cells are kept in {grid.out}; run the same command to resume",
+              file=sys.stderr)
+        return 130
     summary = _summary(grid, records)
     _print(summary, opts.json)
     if not opts.json:

@@ -61,14 +61,34 @@ def default_workers() -> int:
 _DIED = "worker process died (killed or crashed) during this task"
 
 
-def _run_pool(fn: Callable, args: Sequence, queue: deque, workers: int) -> Iterator[tuple[int, Outcome | None]]:
-    """Run tasks taken from the front of ``queue`` until it is empty or the pool breaks. Tasks in
-    flight when a worker dies yield None (any of them may be the cause); unstarted ones stay queued."""
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                             initializer=single_thread) as pool:
+class LocalPool:
+    """Spawned single-thread worker processes (no state inherited from the parent), kept for every
+    batch of tasks of a sweep so that each worker imports PyTorch once."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self._pools: dict[int, ProcessPoolExecutor] = {}
+
+    def _pool(self, size: int) -> ProcessPoolExecutor:
+        if size not in self._pools:
+            self._pools[size] = ProcessPoolExecutor(max_workers=size, mp_context=get_context("spawn"),
+                                                    initializer=single_thread)
+        return self._pools[size]
+
+    def _drop(self, size: int) -> None:
+        self._pools.pop(size).shutdown(wait=True, cancel_futures=True)
+
+    def close(self) -> None:
+        for size in list(self._pools):
+            self._drop(size)
+
+    def _batch(self, fn: Callable, args: Sequence, queue: deque, size: int) -> Iterator[tuple[int, Outcome | None]]:
+        """Run tasks taken from the front of ``queue`` until it is empty or the pool breaks. Tasks in
+        flight when a worker dies yield None (any of them may be the cause); unstarted ones stay queued."""
+        pool = self._pool(size)
         running: dict[Future, int] = {}
         while queue or running:
-            while queue and len(running) < workers:
+            while queue and len(running) < size:
                 i = queue.popleft()
                 running[pool.submit(guarded, fn, args[i])] = i
             done, _ = wait(running, return_when=FIRST_COMPLETED)
@@ -83,27 +103,24 @@ def _run_pool(fn: Callable, args: Sequence, queue: deque, workers: int) -> Itera
             if broken:
                 for i in running.values():
                     yield i, None
+                self._drop(size)
                 return
 
-
-def run_local(fn: Callable, args: Sequence, workers: int | None = None) -> Iterator[tuple[int, Outcome]]:
-    """Spawned worker processes (no state inherited from the parent), at most ``workers`` at once.
-
-    When a worker dies (killed, out of memory, a crash in native code) every task in flight is lost;
-    those are rerun one at a time, so only the task that kills its worker on its own is failed."""
-    workers = workers or default_workers()
-    queue = deque(range(len(args)))
-    while queue:
-        suspects = []
-        for i, outcome in _run_pool(fn, args, queue, workers):
-            if outcome is None:
-                suspects.append(i)
-            else:
-                yield i, outcome
-        suspects = deque(suspects)
-        while suspects:
-            for j, outcome in _run_pool(fn, args, suspects, 1):
-                yield j, outcome or Outcome(ok=False, error=_DIED)
+    def run(self, fn: Callable, args: Sequence) -> Iterator[tuple[int, Outcome]]:
+        """At most ``workers`` tasks at once. When a worker dies (killed, out of memory, a crash in
+        native code) every task in flight is lost; those are rerun one at a time, so only a task
+        that kills its worker on its own is failed."""
+        queue = deque(range(len(args)))
+        while queue:
+            suspects = deque()
+            for i, outcome in self._batch(fn, args, queue, self.workers):
+                if outcome is None:
+                    suspects.append(i)
+                else:
+                    yield i, outcome
+            while suspects:
+                for j, outcome in self._batch(fn, args, suspects, 1):
+                    yield j, outcome or Outcome(ok=False, error=_DIED)
 
 
 def _import_ray():
@@ -140,8 +157,11 @@ def open_engine(engine: str, workers: int | None = None) -> Iterator[Callable[[C
     none is set, and shuts it down afterwards; a Ray session the caller started is used as it is.
     Each Ray task asks for one CPU; at most ``workers`` are in flight when given."""
     if engine == "local":
-        n = workers or default_workers()
-        yield lambda fn, args: run_local(fn, args, n)
+        pool = LocalPool(workers or default_workers())
+        try:
+            yield pool.run
+        finally:
+            pool.close()
         return
     if engine != "ray":
         raise PrefDataError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")

@@ -139,7 +139,7 @@ class Grid:
     axes: dict[str, list]
     """``[grid]``: name -> list of values, in file order; their product (with datasets) is the cells."""
     fixed: dict
-    """``[train]``: settings shared by every cell."""
+    """``[train]`` (and ``[eval]`` as key "eval"): settings shared by every cell."""
     source: Path | None = None
     cells: list[Cell] = field(default_factory=list)
 
@@ -185,7 +185,7 @@ def read_grid(path: str | os.PathLike, out: str | os.PathLike | None = None) -> 
 
 def parse_grid(doc: dict, default_name: str = "sweep", out: str | os.PathLike | None = None,
                source: Path | None = None) -> Grid:
-    _check_keys("the grid file", doc, {"sweep", "datasets", "grid", "train"})
+    _check_keys("the grid file", doc, {"sweep", "datasets", "grid", "train", "eval"})
     sweep = doc.get("sweep", {})
     _check_keys("[sweep]", sweep, _SWEEP_KEYS)
     name = str(sweep.get("name", default_name))
@@ -198,7 +198,11 @@ def parse_grid(doc: dict, default_name: str = "sweep", out: str | os.PathLike | 
     for key, values in axes.items():
         if not isinstance(values, list) or not values:
             raise PrefDataError(f"grid: [grid] {key} must be a non-empty list of values, got {values!r}")
-    fixed = doc.get("train", {})
+    fixed = dict(doc.get("train", {}))
+    if "eval" in doc:
+        if "eval" in fixed or "eval" in axes:
+            raise PrefDataError("grid: 'eval' is the [eval] table, not a training setting")
+        fixed["eval"] = doc["eval"]
     clash = sorted(set(fixed) & set(axes))
     if clash:
         raise PrefDataError(f"grid: {', '.join(clash)} both fixed in [train] and an axis in [grid]; keep one")

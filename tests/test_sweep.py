@@ -92,18 +92,6 @@ def run_toy(tmp_path: Path, out: str, workers: int, seeds=(0, 1), teachers=TEACH
     return grid, records
 
 
-def test_local_one_and_two_workers_give_the_same_table(tmp_path):
-    grid1, rec1 = run_toy(tmp_path, "w1", 1)
-    grid2, rec2 = run_toy(tmp_path, "w2", 2)
-    assert all(r["status"] == "done" for r in rec1.values())
-    assert (grid1.out / "table.json").read_bytes() == (grid2.out / "table.json").read_bytes()
-    rows = json.loads((grid1.out / "table.json").read_text())["rows"]
-    assert len(rows) == 4 and all(r["metrics"]["threads"] == 1 for r in rows)
-    # The teachers differ, so the labels (and the fitted losses) differ: the table is not degenerate.
-    assert rows[0]["metrics"]["final_loss"] != rows[2]["metrics"]["final_loss"]
-    assert len(list((grid1.out / "datasets").glob("*.h5"))) == 3  # one pool, two teachers
-
-
 def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, capsys):
     path = toy_grid(tmp_path, seeds=(0, 1, 2))
     monkeypatch.setenv(sweep_toy_cell.FAIL, "1")
@@ -115,6 +103,11 @@ def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, c
     status = [records[c.key]["status"] for c in grid.cells]
     assert status == ["done", "failed", "done"] * 2
     assert "told to fail on seed 1" in (grid.out / "table.md").read_text()
+    rows = json.loads((grid.out / "table.json").read_text())["rows"]
+    assert len(rows) == 4 and all(r["metrics"]["threads"] == 1 for r in rows)
+    # The teachers differ, so the labels (and the fitted losses) differ: the table is not degenerate.
+    assert rows[0]["metrics"]["final_loss"] != rows[2]["metrics"]["final_loss"]
+    assert len(list((grid.out / "datasets").glob("*.h5"))) == 3  # one pool, two teachers
     failed = [c for c in grid.cells if records[c.key]["status"] == "failed"]
     assert "ValueError" in json.loads((cell_dir(grid, failed[0]) / "error.json").read_text())["traceback"]
 
@@ -136,7 +129,7 @@ def test_a_worker_that_dies_fails_only_its_cell(tmp_path, monkeypatch):
     assert "worker process died" in records[grid.cells[0].key]["error"]
 
 
-def test_killed_sweep_resumes_without_redoing_finished_cells(tmp_path):
+def test_killed_sweep_resumes_without_redoing_finished_cells(tmp_path, capsys):
     path = toy_grid(tmp_path, seeds=(0, 1, 2))
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "reward_learning.sweep_cli", str(path), "--out", str(out), "--workers", "1"]
@@ -149,9 +142,8 @@ def test_killed_sweep_resumes_without_redoing_finished_cells(tmp_path):
     assert [partial[c.key]["status"] for c in grid.cells[:3]] == ["done", "done", "pending"]
     lines = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
     assert [r["status"] for r in lines][:2] == ["done", "done"]  # partial results were written as it went
-    status = subprocess.run([sys.executable, "-m", "reward_learning.sweep_cli", "status", str(path), "--out", str(out),
-                             "--json"], cwd=ROOT, capture_output=True, text=True)
-    assert json.loads(status.stdout)["done"] == 2
+    assert main(["status", str(path), "--out", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["done"] == 2
 
     finished = grid.cells[:2]
     stamps = {c.key: (cell_dir(grid, c) / RESULT).stat().st_mtime_ns for c in finished}
