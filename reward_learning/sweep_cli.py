@@ -84,7 +84,8 @@ def cmd_status(args: argparse.Namespace) -> int:
         print(markdown(table(grid, records), records), end="")
         pending = [r["label"] for r in records.values() if r["status"] == "pending"]
         if pending:
-            print("\nPending: " + ", ".join(pending))
+            more = f", ... and {len(pending) - 10} more" if len(pending) > 10 else ""
+            print(f"\nPending ({len(pending)}): " + ", ".join(pending[:10]) + more)
     return 0
 
 

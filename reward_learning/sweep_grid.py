@@ -65,7 +65,9 @@ class PoolRecipe:
     n: int
     seed: int
     segment_length: int | None = None
-    episodes: int = 20
+    """None: the env's default (50 DMControl, 25 Meta-world and synthetic)."""
+    episodes: int | None = None
+    """Pool episodes; None: the env's default (about 100k steps; 20 synthetic)."""
     heldout: int = 100
     env_options: tuple[tuple[str, Any], ...] = ()
 
@@ -237,7 +239,8 @@ def _dataset_entries(grid: Grid) -> list[tuple[str, dict]]:
             info = {"env": str(entry["env"]), "n": _int(f"{where} n", entry.get("n", 1000), 1),
                     "segment_length": (None if entry.get("segment_length") is None
                                        else _int(f"{where} segment_length", entry["segment_length"], 1)),
-                    "episodes": _int(f"{where} episodes", entry.get("episodes", 20), 1),
+                    "episodes": (None if entry.get("episodes") is None
+                                 else _int(f"{where} episodes", entry["episodes"], 1)),
                     "heldout": _int(f"{where} heldout", entry.get("heldout", 100), 0),
                     "env_options": tuple(sorted(options.items()))}
             name = str(entry.get("name", entry["env"]))
