@@ -17,6 +17,7 @@ computes on one thread, so engines and worker counts give the same table.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -24,7 +25,7 @@ import platform
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from tqdm import tqdm
 
@@ -38,6 +39,7 @@ from reward_learning.sweep_report import write_plots, write_tables
 RESULT = "result.json"
 ERROR = "error.json"
 CONFIG = "cell.json"
+LOCK = ".lock"
 
 
 def write_json(path: Path, obj: Any) -> None:
@@ -156,9 +158,51 @@ class TableThrottle:
             self.cost = self.last - now
 
 
+@contextlib.contextmanager
+def sweep_lock(out: Path) -> Iterator[None]:
+    """One driver per sweep folder: two at once would run the same cells twice. A lock left by a
+    driver that died on this machine is taken over; one from another machine must be removed by hand."""
+    lock = out / LOCK
+    me = {"host": platform.node(), "pid": os.getpid()}
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            holder = read_json(lock) or {}
+            if holder.get("host") == me["host"] and not _alive(int(holder.get("pid", 0))):
+                lock.unlink(missing_ok=True)
+                continue
+            raise PrefDataError(f"another reward-sweep ({holder.get('host')}, pid {holder.get('pid')}) is running "
+                                f"the sweep in {out}; wait for it, or delete {lock} if it is gone") from None
+        with os.fdopen(fd, "w") as f:
+            json.dump(me, f)
+        break
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def run_sweep(grid: Grid, engine: str = "local", workers: int | None = None, progress: bool = False) -> dict[str, dict]:
     """Run every cell of ``grid`` that has no done marker; return every cell's record by key."""
     grid.out.mkdir(parents=True, exist_ok=True)
+    with sweep_lock(grid.out):
+        return _run_unlocked(grid, engine, workers, progress)
+
+
+def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool) -> dict[str, dict]:
     write_json(grid.out / "grid.json", {"name": grid.name, "source": str(grid.source), "cell": grid.cell_module,
                                         "cache": str(grid.cache), "cells": [_describe(c) for c in grid.cells]})
     records = load_records(grid)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -164,3 +165,12 @@ def test_cli_bad_grid_exits_2_without_traceback(tmp_path, capsys):
     assert "no datasets" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
     assert main([str(tmp_path / "missing.toml")]) == 2
+
+
+def test_a_second_driver_on_the_same_sweep_is_refused(tmp_path):
+    grid = read_grid(toy_grid(tmp_path), out=tmp_path / "out")
+    grid.out.mkdir()
+    (grid.out / ".lock").write_text(json.dumps({"host": platform.node(), "pid": os.getpid()}))
+    with pytest.raises(PrefDataError, match="another reward-sweep"):
+        run_sweep(grid)
+    assert not (grid.out / "cells").exists()
