@@ -7,6 +7,7 @@ and writes results.jsonl, table.md, table.json and the grid's plots under the sw
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from dataclasses import dataclass
 from typing import Sequence
@@ -50,12 +51,17 @@ def _print(summary: dict, as_json: bool) -> None:
         print(f"  failed {f['label']} ({f['stage']}): {f['error']}", file=sys.stderr)
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from reward_learning.sweep import run_sweep
     from reward_learning.sweep_grid import read_grid
 
     opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json)
     grid = read_grid(opts.grid, out=opts.out)
+    signal.signal(signal.SIGTERM, _interrupt)  # a scheduler's stop request: leave as on Ctrl-C
     try:
         records = run_sweep(grid, engine=opts.engine, workers=opts.workers, progress=not opts.json)
     except KeyboardInterrupt:

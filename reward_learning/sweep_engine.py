@@ -11,6 +11,8 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
+import time
 import traceback
 from collections import deque
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -45,6 +47,19 @@ def single_thread() -> None:
         torch.set_num_threads(1)
 
 
+def _local_worker(parent: int) -> None:
+    """Initialiser of a local worker: one thread, and exit when the sweep's driver is gone, so that
+    a killed sweep leaves no worker behind to write into a cell a resumed sweep is running again."""
+    single_thread()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-driver").start()
+
+
 def guarded(fn: Callable, arg: Any) -> Outcome:
     """Run ``fn(arg)`` on one thread, turning an exception into a failed outcome."""
     single_thread()
@@ -72,7 +87,7 @@ class LocalPool:
     def _pool(self, size: int) -> ProcessPoolExecutor:
         if size not in self._pools:
             self._pools[size] = ProcessPoolExecutor(max_workers=size, mp_context=get_context("spawn"),
-                                                    initializer=single_thread)
+                                                    initializer=_local_worker, initargs=(os.getpid(),))
         return self._pools[size]
 
     def _drop(self, size: int) -> None:
@@ -81,6 +96,14 @@ class LocalPool:
     def close(self) -> None:
         for size in list(self._pools):
             self._drop(size)
+
+    def terminate(self) -> None:
+        """Stop now (an interrupted sweep): the cells in flight are lost and run again next time."""
+        for pool in self._pools.values():
+            for process in list(getattr(pool, "_processes", {}).values()):
+                process.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+        self._pools.clear()
 
     def _batch(self, fn: Callable, args: Sequence, queue: deque, size: int) -> Iterator[tuple[int, Outcome | None]]:
         """Run tasks taken from the front of ``queue`` until it is empty or the pool breaks. Tasks in
@@ -160,8 +183,10 @@ def open_engine(engine: str, workers: int | None = None) -> Iterator[Callable[[C
         pool = LocalPool(workers or default_workers())
         try:
             yield pool.run
-        finally:
-            pool.close()
+        except BaseException:
+            pool.terminate()
+            raise
+        pool.close()
         return
     if engine != "ray":
         raise PrefDataError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")

@@ -174,3 +174,24 @@ def test_a_second_driver_on_the_same_sweep_is_refused(tmp_path):
     with pytest.raises(PrefDataError, match="another reward-sweep"):
         run_sweep(grid)
     assert not (grid.out / "cells").exists()
+
+
+def test_file_datasets_are_used_as_they_are_or_relabelled(tmp_path):
+    from prefdata.generate import GenerateConfig, generate
+    from prefdata.synthetic import SyntheticSource
+    from prefdata.teachers import Annotator, parse_teacher
+    from reward_learning.sweep_data import dataset_path
+
+    path = tmp_path / "mine.h5"
+    generate(SyntheticSource(episode_length=30), GenerateConfig(
+        n_pairs=20, annotators=[Annotator("oracle", parse_teacher("oracle"))], segment_length=5,
+        n_pool_episodes=2, n_heldout=1), path)
+    doc = {"sweep": {"cell": "tests.sweep_toy_cell"}, "datasets": [{"path": str(path)}], "grid": {"seed": [0, 1]}}
+    as_is = parse_grid(doc, out=tmp_path / "a")
+    assert [dataset_path(as_is.cache, c.dataset) for c in as_is.cells] == [path, path]
+    doc["grid"]["teacher"] = ["mistake"]
+    relabelled = parse_grid(doc, out=tmp_path / "b")
+    assert all(dataset_path(relabelled.cache, c.dataset).parent == relabelled.cache for c in relabelled.cells)
+    doc["grid"] = {"data_seed": [0, 1]}  # no teacher: the file's labels do not depend on a seed
+    with pytest.raises(PrefDataError, match="identical"):
+        parse_grid(doc, out=tmp_path / "c")
