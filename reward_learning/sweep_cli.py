@@ -104,8 +104,11 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 def build_run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="reward-sweep", formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=__doc__.splitlines()[0] + "\n\nRun the cells of a grid that are not done yet; "
-                    "'reward-sweep status GRID.toml' shows progress and the table so far without running.")
+        description="Run the cells of a grid (datasets x teachers x mixup settings x seeds x ...) that are "
+                    "not done yet, each a reward-model training run and its evaluation, and write "
+                    "results.jsonl, table.md, table.json and plots in the sweep's folder. Run it again "
+                    "after a kill to resume.\n\n'reward-sweep status GRID.toml' shows progress and the "
+                    "table so far without running anything. Grid format: docs/sweeps.md.")
     _add_common(p)
     p.add_argument("--engine", choices=("local", "ray"), default="local",
                    help="local: single-thread worker processes here; ray: Ray tasks on the cluster in "
