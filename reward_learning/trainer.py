@@ -19,7 +19,7 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -215,7 +215,7 @@ class Trainer:
             loss.backward()
             stats = torch.stack([loss.detach(), correct.sum(), counted.sum()])
         else:
-            stats = torch.zeros(3)
+            stats = torch.zeros(3, device=self.device)
             for m in range(self.config.members):
                 loss_m, correct, counted = self._member_loss(
                     self.gather(start[m]), y[m], None if lam is None else lam[m],
@@ -240,7 +240,7 @@ class Trainer:
         for k in range(steps):
             idx = order[:, k * cfg.batch:k * cfg.batch + sizes[k]]
             lam, perm = (None, None) if mixing is None else mixing[k]
-            stats += self.step(idx, lam, perm).to(self.device)
+            stats += self.step(idx, lam, perm)
             if bar is not None:
                 bar.update(1)
         loss, correct, counted = stats.tolist()
@@ -285,10 +285,10 @@ class Trainer:
         oracle = torch.from_numpy(self.val.oracle).to(self.device)
         loss = soft_cross_entropy(logits, label).mean()
         p = preference_prob(logits).mean(0)  # ensemble-mean P(second preferred), (N,)
-        mean_logits = torch.stack([torch.zeros_like(p), torch.logit(p.clamp(1e-7, 1 - 1e-7))], dim=-1)
+        scores = torch.stack([1 - p, p], dim=-1)
         out = {"val_loss": float(loss)}
         for name, target in (("val_acc", label), ("val_oracle_acc", oracle)):
-            correct, counted = correct_and_counted(mean_logits, target)
+            correct, counted = correct_and_counted(scores, target)
             out[name] = float(correct / counted) if counted > 0 else None
         return out
 
