@@ -17,7 +17,7 @@ from prefdata.cli_support import (add_teacher_args, annotators_from_args, nonneg
                                   print_json, run_cli)
 from prefdata.errors import PrefDataError
 
-COMMAND_MODULES: list[str] = ["prefdata.train_policy"]
+COMMAND_MODULES: list[str] = ["prefdata.importers.cli", "prefdata.train_policy"]
 
 
 def default_output(env: str, teacher: str, n: int, seed: int) -> Path:
@@ -26,17 +26,18 @@ def default_output(env: str, teacher: str, n: int, seed: int) -> Path:
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
-    from prefdata.generate import GenerateConfig, command_line, generate
+    from prefdata.generate import GenerateConfig, generate
     from prefdata.sources import resolve
 
     annotators = annotators_from_args(args)
     config = GenerateConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
                             segment_length=args.segment_length, n_pool_episodes=args.episodes,
                             n_heldout=args.heldout, seed=args.seed, query=args.query, reward_run=args.reward_run,
-                            command=command_line())
-    source = resolve(args.env)
+                            command=args.command_line)
+    spec = args.env or args.source
+    source = resolve(spec)
     teacher = args.teacher if not args.annotator else "crowd"
-    out = Path(args.out) if args.out else default_output(args.env, teacher, args.n, args.seed)
+    out = Path(args.out) if args.out else default_output(spec, teacher, args.n, args.seed)
     path = generate(source, config, out, force=args.force, progress=not args.json)
     return _report(path, args.json)
 
@@ -56,7 +57,7 @@ def _report(path: Path, as_json: bool) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from prefdata.format import load
+    from prefdata import load
     from prefdata.info import format_summary, summarize
 
     with load(args.path) as ds:
@@ -68,26 +69,27 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from prefdata.validate import validate
+    from prefdata.validate import is_error, validate
 
     problems = validate(args.path)
+    errors = [p for p in problems if is_error(p)]
     if args.json:
-        print_json({"path": args.path, "valid": not problems, "problems": problems})
-    elif problems:
-        print(f"{args.path}: {len(problems)} problem(s)", file=sys.stderr)
+        print_json({"path": args.path, "valid": not errors, "problems": problems})
+    else:
+        if errors:
+            print(f"{args.path}: {len(errors)} problem(s)", file=sys.stderr)
         for p in problems:
             print(f"  - {p}", file=sys.stderr)
-    else:
-        print(f"{args.path}: valid")
-    return 1 if problems else 0
+        if not errors:
+            print(f"{args.path}: valid")
+    return 1 if errors else 0
 
 
 def cmd_relabel(args: argparse.Namespace) -> int:
-    from prefdata.generate import command_line
     from prefdata.relabel import relabel
 
     path = relabel(args.input, args.out, annotators_from_args(args), seed=args.seed, crowd_mode=args.crowd,
-                   command=command_line(), force=args.force)
+                   command=args.command_line, force=args.force)
     return _report(path, args.json)
 
 
@@ -100,9 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate", help="collect episodes, cut segment pairs, label them, write a dataset",
                        description="Collect a segment pool and held-out episodes from an env, sample pairs "
                                    "uniformly, label them with a simulated teacher and write an HDF5 dataset.")
-    g.add_argument("--env", required=True, help="environment: synthetic, walker, cheetah, quadruped, window-open, "
+    where = g.add_mutually_exclusive_group(required=True)
+    where.add_argument("--env", help="environment: synthetic, walker, cheetah, quadruped, window-open, "
                                                "door-unlock, button-press, door-open, drawer-open, sweep-into "
                                                "(full ids accepted), or KIND:SOURCE for offline data")
+    where.add_argument("--source", help="offline episodes instead of an env: minari:ID_OR_PATH or d4rl:PATH "
+                                        "(pool / held-out split: docs/importers.md)")
     g.add_argument("--n", type=positive_int, default=1000, help="number of queries to label (default: %(default)s)")
     add_teacher_args(g)
     g.add_argument("--segment-length", type=positive_int, default=None,
