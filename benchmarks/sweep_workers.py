@@ -11,9 +11,13 @@ wall time of both, cells per second and the ratio; the engine's time includes st
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
+import tomllib
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout, not installed
 
 GRID = """
 [sweep]
@@ -74,7 +78,6 @@ def main() -> None:
 
     from reward_learning.sweep_data import ensure_dataset
     from reward_learning.sweep_grid import parse_grid
-    import tomllib
 
     with tempfile.TemporaryDirectory() as tmp:
         doc = tomllib.loads(GRID.format(seeds=list(range(args.cells // 2)), epochs=args.epochs))

@@ -70,10 +70,14 @@ class PoolRecipe:
     """Pool episodes; None: the env's default (about 100k steps; 20 synthetic)."""
     heldout: int = 100
     env_options: tuple[tuple[str, Any], ...] = ()
+    source_key: str = ""
+    """Content key of the episode source's ``describe()`` (its behaviours: policy snapshots, noise), so
+    that a retrained policy zoo gives new pools rather than reusing the cached ones."""
 
     def to_dict(self) -> dict:
         return {"env": self.env, "env_options": dict(self.env_options), "n": self.n, "seed": self.seed,
-                "segment_length": self.segment_length, "episodes": self.episodes, "heldout": self.heldout}
+                "segment_length": self.segment_length, "episodes": self.episodes, "heldout": self.heldout,
+                "source_key": self.source_key}
 
     @property
     def key(self) -> str:
@@ -214,10 +218,20 @@ def parse_grid(doc: dict, default_name: str = "sweep", out: str | os.PathLike | 
     return grid
 
 
+def _source_key(where: str, env: str, options: dict) -> str:
+    from prefdata.sources import resolve
+
+    try:
+        source = resolve(env, **options)
+    except TypeError as e:
+        raise PrefDataError(f"grid: {where}: bad env_options for {env!r}: {e}") from None
+    return content_key(source.describe())
+
+
 def _dataset_entries(grid: Grid) -> list[tuple[str, dict]]:
     from prefdata.format import file_hash
 
-    entries, names = [], set()
+    entries, names, sources = [], set(), {}
     for k, entry in enumerate(grid.datasets):
         where = f"[[datasets]] #{k + 1}"
         if not isinstance(entry, dict):
@@ -243,6 +257,10 @@ def _dataset_entries(grid: Grid) -> list[tuple[str, dict]]:
                                  else _int(f"{where} episodes", entry["episodes"], 1)),
                     "heldout": _int(f"{where} heldout", entry.get("heldout", 100), 0),
                     "env_options": tuple(sorted(options.items()))}
+            source = (info["env"], canonical_json(options))
+            if source not in sources:
+                sources[source] = _source_key(where, info["env"], options)
+            info["source_key"] = sources[source]
             name = str(entry.get("name", entry["env"]))
         if name in names:
             raise PrefDataError(f"grid: two datasets are named {name!r}; give each a distinct name =")
