@@ -87,7 +87,7 @@ def test_bad_grids_are_named(tmp_path, doc, message):
         parse_grid(doc, out=tmp_path)
 
 
-def run_toy(tmp_path: Path, out: str, workers: int, seeds=(0, 1), teachers=TEACHERS) -> dict:
+def run_toy(tmp_path: Path, out: str, workers: int, seeds=(0, 1), teachers=TEACHERS):
     grid = read_grid(toy_grid(tmp_path, seeds, teachers=teachers), out=tmp_path / out)
     records = run_sweep(grid, engine="local", workers=workers)
     return grid, records
