@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Sequence
 
 from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
-from prefdata.generate import command_line
 from reward_learning.trainer import TrainConfig, train
 
 
@@ -51,7 +50,7 @@ _TYPES = {"hidden": positive_int, "layers": positive_int, "members": positive_in
           "epochs": positive_int, "threads": positive_int, "val_max_pairs": positive_int, "seed": nonneg_int,
           "max_steps": positive_int, "lr": _positive_float, "early_stop_acc": _unit_float,
           "val_fraction": _unit_float}
-_CHOICES = {"schedule": ("pebble", "mcp")}
+_CHOICES = {"schedule": ("pebble", "mcp"), "method": ("pebble", "surf")}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_train(args: argparse.Namespace) -> int:
     values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if f.name != "command"}
-    config = TrainConfig(**values, command=command_line())
+    config = TrainConfig(**values, command=args.command_line)
     out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
     summary = json.loads((Path(out) / "summary.json").read_text())
     if args.json:

@@ -33,9 +33,11 @@ from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, re
 from reward_learning.losses import correct_and_counted, preference_prob, segment_logits, soft_cross_entropy
 from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
 from reward_learning.model import RewardEnsemble
+from reward_learning.surf import parse_surf
 from reward_learning import run as runs
 
 SCHEDULES = ("pebble", "mcp")
+METHODS = ("pebble", "surf")
 VAL_CHUNK = 512
 """Validation pairs per forward pass: bounds memory on large validation sets."""
 
@@ -64,6 +66,11 @@ class TrainConfig:
     mixup: str = "none"
     """'none' (PEBBLE) or an MCP spec such as 'beta=8' or 'beta=0.5,mode=mixed-only,lambda=per-pair'
     (see reward_learning.mixup); beta=auto takes 8 for DMControl, 0.5 for Meta-world."""
+    method: str = "pebble"
+    """'pebble': labelled pairs only (with --mixup: MCP); 'surf': SURF's pseudo-labelled unlabelled pairs
+    and temporal cropping on top (with --mixup: MCP + SURF); see reward_learning.surf and docs/methods.md."""
+    surf: str = "auto"
+    """SURF settings for --method surf: 'auto' (paper Table 3) or e.g. 'mu=4,tau=0.99,crop=45-55,weight=1'."""
     seed: int = 0
     """Master seed: same seed, data, threads and machine give identical weights."""
     threads: int = 1
@@ -98,6 +105,9 @@ class TrainConfig:
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         parse_mixup(self.mixup)
+        if self.method not in METHODS:
+            raise PrefDataError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        parse_surf(self.surf)
 
     def identity(self) -> dict:
         """The fields that define the result (all but the command line)."""
@@ -293,7 +303,7 @@ class Trainer:
 
 
 def _streams(seed: int) -> dict[str, np.random.Generator]:
-    names = ("split", "init", "order", "mixup")
+    names = ("split", "init", "order", "mixup", "surf")
     return {n: np.random.default_rng(s) for n, s in zip(names, np.random.SeedSequence(seed).spawn(len(names)))}
 
 
@@ -320,8 +330,11 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
                         "domain": ds.attrs.get("domain"), "env_id": ds.attrs.get("env_id"),
                         "teacher": ds.attrs.get("teacher")}
         H = ds.segment_length
+        surf = parse_surf(config.surf).resolve(str(ds.attrs.get("env", "")), H) if config.method == "surf" else None
     plan = make_plan(config, len(train_pairs))
     info = runs.run_info(config, mixup, dataset_info, plan, len(train_pairs), len(val_pairs))
+    if surf is not None:
+        info["surf"] = {"spec": surf.to_spec(), **asdict(surf)}
     if runs.prepare_folder(out, info, resume=resume, force=force) == "done":
         return out
     with torch_settings(config.threads, device):
@@ -330,8 +343,14 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
         model.reset_parameters(gen)
         model.to(device)
         gather = SegmentGather(pool.obs, pool.act, H, device)
+        if surf is None:
+            trainer = Trainer(config, mixup, gather, train_pairs, val_pairs, model, device)
+        else:
+            from reward_learning.surf_trainer import SurfTrainer  # it subclasses Trainer: imported here
+
+            trainer = SurfTrainer(config, mixup, gather, train_pairs, val_pairs, model, device, surf,
+                                  pool.offsets, H)
         del pool
-        trainer = Trainer(config, mixup, gather, train_pairs, val_pairs, model, device)
         state = State()
         if runs.has_checkpoint(out):
             runs.restore_checkpoint(out, trainer, state, rngs)

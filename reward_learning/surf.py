@@ -1,0 +1,207 @@
+"""SURF: semi-supervised reward learning with temporal cropping (Park et al., 2022; MCP paper Table 3).
+
+Every gradient step each ensemble member, besides its labelled batch of ``B`` pairs, draws ``mu * B``
+unlabelled pairs uniformly from the dataset's pool (any two segments of the stored length, never
+shown to a teacher). Its own prediction on the full unlabelled segments gives a hard pseudo-label
+where it is confident: max(P, 1 - P) >= tau. Both batches are then temporally cropped and trained
+with the soft cross-entropy; the unlabelled loss is the mean over ALL unlabelled pairs with the
+unconfident ones counting zero (FixMatch's convention, as the reference code), times its weight.
+
+Cropping: a pair's two segments get ONE crop length, uniform in [lo, hi], so their reward sums have
+the same number of terms and stay comparable; each segment gets its OWN start offset inside its
+stored window, uniform in [0, H - length] (the reference code does the same). Independent offsets
+are the point of the augmentation: the label judges the two behaviours, not their alignment in
+time, so the model is taught to be invariant to shifting either window by a few steps. A crop lies
+inside its stored segment and therefore inside its episode. Crops are masks over the stored H steps,
+so one batch holds pairs of different lengths.
+
+With MCP (``--mixup``), the labelled batch is mixed first and the original plus mixed pairs are then
+cropped, as in the paper's MCP + SURF; unlabelled pairs are never mixed.
+
+Spec grammar (``--surf``): ``auto`` or comma-separated ``key=value`` with keys ``mu`` (int >= 1),
+``tau`` (float in (0.5, 1), or ``auto``: the per-env table below), ``crop`` (``LO-HI`` steps, or
+``auto``: stored length minus 15 to minus 5, which is the paper's 60 -> [45, 55] and 35 -> [20, 30])
+and ``weight`` (float >= 0, the unlabelled loss weight).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+
+from prefdata.errors import PrefDataError
+from prefdata.generate import sample_segments
+from reward_learning.losses import correct_and_counted, soft_cross_entropy
+from reward_learning.mixup import MixupSpec, mix_pairs
+
+TAU_DEFAULT = 0.99
+"""Pseudo-label threshold of every task not in TAU_BY_ENV (Table 3: 'Others')."""
+TAU_BY_ENV = {"cheetah": 0.999, "window-open": 0.999, "sweep-into": 0.999}
+"""Table 3's stricter threshold, keyed by the dataset's ``env`` attribute."""
+CROP_SHORTER = (15, 5)
+"""The default crop is the stored length minus 15 to minus 5 steps (Table 3 for both domains)."""
+
+
+@dataclass(frozen=True)
+class SurfSpec:
+    """A parsed ``--surf`` spec; ``None`` fields are resolved from the dataset (``resolve``)."""
+
+    mu: int = 4
+    """Unlabelled pairs per labelled pair in each batch (Table 3: 4)."""
+    tau: float | None = None
+    """Confidence max(P, 1 - P) at or above which an unlabelled pair is pseudo-labelled; None: TAU_BY_ENV."""
+    crop: tuple[int, int] | None = None
+    """Inclusive (shortest, longest) crop length in steps; None: stored length - (15, 5)."""
+    weight: float = 1.0
+    """Weight of the unlabelled loss (Table 3: 1)."""
+
+    def __post_init__(self) -> None:
+        if self.mu < 1:
+            raise PrefDataError(f"surf: mu must be an integer >= 1, got {self.mu}")
+        if self.tau is not None and not (0.5 < self.tau < 1.0):
+            raise PrefDataError(f"surf: tau must lie in (0.5, 1), got {self.tau}")
+        if self.crop is not None and not (1 <= self.crop[0] <= self.crop[1]):
+            raise PrefDataError(f"surf: crop must be LO-HI with 1 <= LO <= HI, got {self.crop}")
+        if not (np.isfinite(self.weight) and self.weight >= 0):
+            raise PrefDataError(f"surf: weight must be a finite number >= 0, got {self.weight}")
+
+    def resolve(self, env: str, segment_length: int) -> "SurfSpec":
+        """Fix tau from the env and the crop from the stored segment length; check the crop fits."""
+        tau = TAU_BY_ENV.get(env, TAU_DEFAULT) if self.tau is None else self.tau
+        crop = self.crop
+        if crop is None:
+            crop = (segment_length - CROP_SHORTER[0], segment_length - CROP_SHORTER[1])
+            if crop[0] < 1:
+                raise PrefDataError(
+                    f"surf: segments of {segment_length} steps are too short for the default crop (length - 15 "
+                    f"to length - 5); give crop=LO-HI, or generate the dataset with a longer --segment-length "
+                    "(the paper stores 60 steps for DMControl, 35 for Meta-world)")
+        if crop[1] > segment_length:
+            raise PrefDataError(f"surf: crop {crop[0]}-{crop[1]} is longer than the stored segments "
+                                f"({segment_length} steps)")
+        return replace(self, tau=tau, crop=crop)
+
+    def to_spec(self) -> str:
+        """The canonical spec string (parse_surf(s.to_spec()) == s)."""
+        tau = "auto" if self.tau is None else repr(float(self.tau))
+        crop = "auto" if self.crop is None else f"{self.crop[0]}-{self.crop[1]}"
+        return f"mu={self.mu},tau={tau},crop={crop},weight={float(self.weight)!r}"
+
+
+def parse_surf(spec: str) -> SurfSpec:
+    """Parse ``"auto"`` or e.g. ``"mu=4,tau=0.99,crop=45-55,weight=1"``; unknown keys raise PrefDataError."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise PrefDataError("surf: empty spec; use 'auto' or e.g. 'mu=4,tau=0.99'")
+    text = spec.strip().lower()
+    if text == "auto":
+        return SurfSpec()
+    fields: dict = {}
+    for item in text.split(","):
+        key, sep, value = (s.strip() for s in item.partition("="))
+        if not sep or not value:
+            raise PrefDataError(f"surf: expected key=value in {spec!r}, got {item!r}")
+        if key in fields:
+            raise PrefDataError(f"surf: {key!r} given twice in {spec!r}")
+        try:
+            if key == "mu":
+                fields["mu"] = int(value)
+            elif key == "tau":
+                fields["tau"] = None if value == "auto" else float(value)
+            elif key == "weight":
+                fields["weight"] = float(value)
+            elif key == "crop":
+                if value == "auto":
+                    fields["crop"] = None
+                else:
+                    lo, dash, hi = value.partition("-")
+                    if not dash:
+                        raise ValueError
+                    fields["crop"] = (int(lo), int(hi))
+            else:
+                raise PrefDataError(f"surf: unknown option {key!r} in {spec!r} (known: mu, tau, crop, weight)")
+        except ValueError:
+            raise PrefDataError(f"surf: bad value {value!r} for {key!r} in {spec!r}") from None
+    return SurfSpec(**fields)
+
+
+# ------------------------------------------------------------------------------------ random parts
+
+def draw_crops(rng: np.random.Generator, n: int, segment_length: int, crop: tuple[int, int]) -> np.ndarray:
+    """Crops of ``n`` pairs: (n, 3) int64 columns (length, offset of segment 0, offset of segment 1),
+    one length per pair in [crop[0], crop[1]], independent offsets in [0, H - length]."""
+    length = rng.integers(crop[0], crop[1] + 1, size=n)
+    offset = rng.integers(0, segment_length - length + 1, size=(2, n))
+    return np.stack([length, offset[0], offset[1]], axis=1).astype(np.int64)
+
+
+def draw_unlabelled(rng: np.random.Generator, offsets: np.ndarray, n: int, segment_length: int) -> np.ndarray:
+    """``n`` unlabelled pairs drawn uniformly from the pool (B-Pref's segment sampling).
+    offsets: (E + 1,) the pool's episode offsets -> (n, 2) int64 flat first steps."""
+    # sample_segments reads only the pool's episode lengths
+    episode, start = sample_segments(SimpleNamespace(lengths=np.diff(offsets)), 2 * n, segment_length, rng)
+    return (offsets[episode] + start).reshape(n, 2)
+
+
+def crop_mask(crops: torch.Tensor, segment_length: int) -> torch.Tensor:
+    """Which stored steps each crop keeps. crops: (..., N, 3) as draw_crops -> (..., N, 2, H) float32."""
+    t = torch.arange(segment_length, device=crops.device)
+    offset = crops[..., 1:].unsqueeze(-1)  # (..., N, 2, 1)
+    length = crops[..., :1].unsqueeze(-1)  # (..., N, 1, 1)
+    return ((t >= offset) & (t < offset + length)).float()
+
+
+# ---------------------------------------------------------------------------------------- the loss
+
+def pseudo_labels(logits: torch.Tensor, tau: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Hard pseudo-labels where the model is confident.
+
+    logits: (..., N, 2) Bradley-Terry logits -> (target (..., N, 2) float32, one-hot on the predicted
+    preferred segment and all zero where max(P, 1 - P) < tau; keep (..., N) bool).
+    """
+    prob = torch.softmax(logits.detach(), dim=-1)
+    confidence, choice = prob.max(dim=-1)
+    keep = confidence >= tau
+    target = torch.nn.functional.one_hot(choice, 2).to(prob.dtype) * keep.unsqueeze(-1)
+    return target, keep
+
+
+def surf_loss(forward, x: torch.Tensor, y: torch.Tensor, crops: torch.Tensor, xu: torch.Tensor,
+              crops_u: torch.Tensor, spec: SurfSpec, mixup: MixupSpec, lam: torch.Tensor | None,
+              perm: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One member's (or every member's, batched) SURF loss.
+
+    forward: (..., R, D) rows -> (..., R) per-step rewards; x: (..., B, 2, H, D) labelled segments;
+    y: (..., B, 2) labels; crops: (..., B', 3) with B' = 2B for mixup mode 'both', else B;
+    xu: (..., U, 2, H, D) unlabelled segments; crops_u: (..., U, 3); lam, perm: mixup.mix_pairs's or None.
+    Returns (loss (...), correct (...), counted (...), pseudo-labelled count (...)); accuracy is
+    that of the full stored segments of the original labelled pairs.
+    """
+    b, H = y.shape[-2], x.shape[-2]
+    if lam is not None:
+        x_mix, y_mix = mix_pairs(x, y, lam, perm)
+        if mixup.mode == "both":
+            x_in, y_in = torch.cat([x, x_mix], dim=-4), torch.cat([y, y_mix], dim=-2)
+        else:
+            x_in, y_in = x_mix, y_mix
+    else:
+        x_in, y_in = x, y
+    # labelled pairs and unlabelled pairs go through the network in one pass
+    n_in = x_in.shape[-4]
+    both = torch.cat([x_in, xu], dim=-4)
+    lead = both.shape[:-4]
+    r = forward(both.reshape(lead + (-1, both.shape[-1]))).reshape(both.shape[:-1])  # (..., n_in + U, 2, H)
+    r_l, r_u = r[..., :n_in, :, :], r[..., n_in:, :, :]
+    loss = soft_cross_entropy((r_l * crop_mask(crops, H)).sum(-1), y_in)
+    target, keep = pseudo_labels(r_u.sum(-1), spec.tau)
+    loss = loss + spec.weight * soft_cross_entropy((r_u * crop_mask(crops_u, H)).sum(-1), target)
+    if lam is not None and mixup.mode == "mixed-only":
+        with torch.no_grad():
+            own = forward(x.reshape(lead + (-1, x.shape[-1]))).reshape(x.shape[:-1]).sum(-1)
+    else:
+        own = r_l[..., :b, :, :].detach().sum(-1)
+    correct, counted = correct_and_counted(own, y)
+    return loss, correct, counted, keep.sum(-1).float()
+
