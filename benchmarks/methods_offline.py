@@ -223,7 +223,8 @@ def write_report(cfg: GridConfig, report: Path, sessions: list[dict]) -> None:
                                   ("ece", "Expected calibration error against oracle labels", "lower"),
                                   ("nll", "NLL against oracle labels", "lower")):
         lines += [f"## {title} ({better} is better)", "",
-                  "| env | method | n | mean ± std | IQM | 95% CI | − PEBBLE (paired) | 95% CI | better than PEBBLE in |",
+                  "| env | method | n | mean ± std | IQM | 95% CI | − PEBBLE (paired) | 95% CI "
+                  "| better than PEBBLE in |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for env in envs:
             for m in methods:

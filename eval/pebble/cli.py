@@ -16,10 +16,9 @@ from dataclasses import fields
 from typing import Sequence
 
 from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
-from prefdata.generate import command_line
 
 from eval.pebble.feedback import QUERY_METHODS
-from eval.pebble.finetune import PRESETS, FinetuneConfig, finetune, preset
+from eval.pebble.finetune import METHODS, PRESETS, FinetuneConfig, finetune, preset
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -43,7 +42,7 @@ def _widths(text: str) -> tuple[int, ...]:
 _TYPES = {"seed_steps": nonneg_int, "unsup_steps": nonneg_int, "reset_updates": nonneg_int, "seed": nonneg_int,
           "sac_hidden": _widths}
 _CHOICES = {"baseline": ("none", "sac"), "query": QUERY_METHODS, "offline_labels": ("drop", "keep"),
-            "reward_schedule": ("pebble", "mcp")}
+            "reward_schedule": ("pebble", "mcp"), "method": METHODS}
 _REQUIRED_FIRST = ("env", "reward", "teacher", "feedback", "steps", "mixup", "interval", "baseline")
 
 
@@ -91,7 +90,7 @@ def config_from_args(args: argparse.Namespace) -> FinetuneConfig:
     given = {f.name: getattr(args, f.name) for f in fields(FinetuneConfig)
              if f.name != "command" and getattr(args, f.name) is not None}
     env = given.get("env", FinetuneConfig.env)
-    return FinetuneConfig(**{**preset(args.preset, env), **given, "command": command_line()})
+    return FinetuneConfig(**{**preset(args.preset, env), **given, "command": args.command_line})
 
 
 def cmd_finetune(args: argparse.Namespace) -> int:

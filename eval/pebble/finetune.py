@@ -51,6 +51,8 @@ from eval.pebble.feedback import QUERY_METHODS, run_session
 from eval.pebble.online_labels import LabelStore
 from eval.pebble.replay import OnlineBuffer
 from eval.pebble.reward_update import LearnedReward, check_dims
+from eval.pebble.mrn import meta_every, online_meta_step
+from eval.pebble.rune import RuneSchedule, with_bonus
 
 CHECKPOINT_VERSION = 1
 CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, SUMMARY, LOG = (
@@ -88,6 +90,17 @@ class FinetuneConfig:
     """Unsupervised pre-training steps after the random ones, from scratch only (PEBBLE: 9000)."""
     mixup: str = "none"
     """Reward update: 'none' (PEBBLE) or an MCP spec, e.g. 'beta=8' (DMControl) or 'beta=0.5' (Meta-world)."""
+    method: str = "pebble"
+    """The agent's use of the learned reward: 'pebble' (the ensemble mean), 'rune' (plus the ensemble's
+    disagreement as an exploration bonus, eval.pebble.rune) or 'mrn' (plus Meta-Reward-Net's bi-level
+    reward updates, eval.pebble.mrn); see docs/methods.md."""
+    rune_beta0: float = 0.05
+    """RUNE: initial weight of the bonus (paper Table 4: 0.05)."""
+    rune_rho: float = 1e-5
+    """RUNE: the weight decays as beta0 * (1 - rho) ** step (paper Table 4: 1e-5)."""
+    meta_every: int | None = None
+    """MRN: environment steps between meta-steps; None: paper Table 5 for the env (walker 1000,
+    quadruped 3000, door-open and sweep-into 10000, others 5000)."""
     reward_schedule: str | None = None
     """'pebble' (up to reward_epochs epochs, early stop at 0.97 training accuracy) or 'mcp'
     (ceil(reward_epochs * n / batch) steps); None: 'pebble' without mixup, 'mcp' with it (as MCP's code)."""
@@ -163,6 +176,14 @@ class FinetuneConfig:
             raise PrefDataError(f"pause_after must be >= 1, got {self.pause_after}")
         parse_teacher(self.teacher)
         parse_mixup(self.mixup)
+        if self.method not in METHODS:
+            raise PrefDataError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.method != "pebble" and self.baseline == "sac":
+            raise PrefDataError(f"--method {self.method} changes how the learned reward is used; "
+                                "--baseline sac has none")
+        RuneSchedule(self.rune_beta0, self.rune_rho)
+        if self.meta_every is not None and self.meta_every < 1:
+            raise PrefDataError(f"meta_every must be >= 1, got {self.meta_every}")
 
     @property
     def from_scratch(self) -> bool:
@@ -186,6 +207,7 @@ PAPER_FEEDBACK = {
     "door-open": (4000, 20, 5000), "drawer-open": (4000, 20, 5000), "sweep-into": (10000, 50, 5000),
 }
 PRESETS = ("cpu", "paper")
+METHODS = ("pebble", "rune", "mrn")
 
 
 def preset(name: str, env: str) -> dict:
@@ -440,11 +462,25 @@ class Finetune:
         return obs, act, start, label
 
     def sac_update(self) -> None:
+        c = self.config
+        if c.method == "mrn" and self.meta_due():
+            # seed kind 3 is MRN's meta-steps (1 and 2 are training and evaluation episodes)
+            loss = online_meta_step(self.agent, self.reward, self.buffer, self.store, c.queries,
+                                    self.sac_config.batch_size, np.random.SeedSequence([c.seed, 3, self.step]))
+            self.log(f"MRN meta-step: outer loss {loss:.4f}")
         batch = self.buffer.sample(self.sac_config.batch_size, self.rng["sample"])
-        if self.config.from_scratch and self.n_sessions == 0:
+        if c.from_scratch and self.n_sessions == 0:
             intrinsic = self.entropy(batch.obs, torch.from_numpy(self.buffer.obs))
             batch = batch._replace(reward=intrinsic[:, None])
+        elif c.method == "rune":
+            batch = with_bonus(batch, self.reward.ensemble, RuneSchedule(c.rune_beta0, c.rune_rho).weight(self.step))
         self.agent.update(batch)
+
+    def meta_due(self) -> bool:
+        """MRN's meta-steps come every meta_every steps once labels exist, while the feedback budget
+        lasts (as the reference code)."""
+        every = self.config.meta_every or meta_every(self.spec.name)
+        return self.step % every == 0 and len(self.store) > 0 and self.queries_used < self.config.feedback
 
     # -- the loop
     def run(self) -> str:
