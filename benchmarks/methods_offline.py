@@ -27,7 +27,7 @@ import platform
 import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -304,13 +304,17 @@ def main(argv: list[str] | None = None) -> int:
                      pool_episodes=args.pool_episodes, heldout=args.heldout, hidden=args.hidden,
                      epochs=args.epochs, eval_pairs=args.eval_pairs, out=args.out)
     grid_file, sessions_file = Path(cfg.out) / "grid.json", Path(cfg.out) / "sessions.jsonl"
+    run_envs = cfg.envs
     if grid_file.exists():
         old = json.loads(grid_file.read_text())
+        new = json.loads(json.dumps(asdict(cfg)))
         if args.report_only:
             cfg = GridConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in old.items()})
-        elif old != json.loads(json.dumps(asdict(cfg))):
+        elif {k: v for k, v in old.items() if k != "envs"} != {k: v for k, v in new.items() if k != "envs"}:
             print(f"error: {grid_file} holds another grid ({old}); use another --out", file=sys.stderr)
             return 2
+        else:  # envs may be run one at a time (as their datasets become possible); the grid keeps all
+            cfg.envs = tuple(dict.fromkeys([*old["envs"], *cfg.envs]))
 
     def log(msg: str) -> None:
         print(f"{time.strftime('%H:%M:%S')} {msg}", flush=True)
@@ -320,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         grid_file.write_text(json.dumps(asdict(cfg), indent=2) + "\n")
         t0 = time.perf_counter()
         try:
-            run_grid(cfg, log)
+            run_grid(replace(cfg, envs=run_envs), log)
         finally:
             append_line(sessions_file, {"command": shlex.join(["python", "benchmarks/methods_offline.py"] + argv),
                                         "wall_seconds": time.perf_counter() - t0,
