@@ -181,6 +181,8 @@ def test_surf_run_is_deterministic_and_records_its_settings(tmp_path):
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
     plain = load_file(train(path, tiny(method="pebble", mixup="beta=8"), tmp_path / "c") / "weights.safetensors")
     assert not all(torch.equal(wa[k], plain[k]) for k in wa)
+    batched = load_file(train(path, tiny(mixup="beta=8", ensemble="batched"), tmp_path / "d") / "weights.safetensors")
+    assert all(torch.allclose(wa[k], batched[k], atol=1e-5) for k in wa)  # same draws, same gradients
     config = json.loads((a / "config.json").read_text())
     assert config["surf"]["crop"] == [25, 35] and config["surf"]["tau"] == 0.99  # synthetic: 'Others'
     metrics = [json.loads(line) for line in (a / "metrics.jsonl").read_text().splitlines()]
@@ -194,3 +196,30 @@ def test_cli_rejects_bad_method_and_short_segments(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
     with pytest.raises(SystemExit):
         reward_train([str(path), "--out", str(tmp_path / "r"), "--method", "bogus"])
+
+
+class Killed(Exception):
+    pass
+
+
+def test_a_killed_surf_run_resumes_to_the_uninterrupted_result(tmp_path, monkeypatch):
+    """The crops and unlabelled pairs come from the checkpointed 'surf' stream."""
+    from reward_learning import run as runs
+
+    path = long_segment_dataset(tmp_path / "d.h5")
+    config = TrainConfig(hidden=16, layers=2, batch=16, epochs=4, schedule="pebble", early_stop_acc=0.999,
+                         method="surf", surf="mu=2,crop=25-35", seed=3)
+    full = load_file(train(path, config, tmp_path / "full") / "weights.safetensors")
+    save = runs.save_checkpoint
+
+    def save_then_die(out, trainer, state, rngs):
+        save(out, trainer, state, rngs)
+        if state.epoch == 2:
+            raise Killed
+
+    monkeypatch.setattr(runs, "save_checkpoint", save_then_die)
+    with pytest.raises(Killed):
+        train(path, config, tmp_path / "killed")
+    monkeypatch.setattr(runs, "save_checkpoint", save)
+    resumed = load_file(train(path, config, tmp_path / "killed", resume=True) / "weights.safetensors")
+    assert all(torch.equal(full[k], resumed[k]) for k in full)
