@@ -326,7 +326,9 @@ def main(argv: list[str] | None = None) -> int:
         try:
             run_grid(replace(cfg, envs=run_envs), log)
         finally:
-            append_line(sessions_file, {"command": shlex.join(["python", "benchmarks/methods_offline.py"] + argv),
+            nice = os.nice(0)
+            command = shlex.join(["python", "benchmarks/methods_offline.py"] + argv)
+            append_line(sessions_file, {"command": f"nice -n {nice} {command}" if nice else command, "nice": nice,
                                         "wall_seconds": time.perf_counter() - t0,
                                         "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
         log(f"grid done in {(time.perf_counter() - t0) / 60:.1f} min")
