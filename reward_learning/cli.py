@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from dataclasses import fields
 from pathlib import Path
@@ -78,7 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_train(args: argparse.Namespace) -> int:
     values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if f.name != "command"}
     config = TrainConfig(**values, command=args.command_line)
-    out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
+    try:
+        out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
+    except KeyboardInterrupt:
+        print(f"interrupted; {args.out} is incomplete: rerun with --resume to continue from its last "
+              "finished epoch", file=sys.stderr)
+        return 130
     summary = json.loads((Path(out) / "summary.json").read_text())
     if args.json:
         print_json({"run": str(out), **summary})
@@ -92,7 +98,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_cli(build_parser(), argv)
+    parser = build_parser()
+    parser.set_defaults(command_line=shlex.join(["reward-train", *(sys.argv[1:] if argv is None else argv)]))
+    return run_cli(parser, argv)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -225,7 +225,7 @@ class Trainer:
             loss.backward()
             stats = torch.stack([loss.detach(), correct.sum(), counted.sum()])
         else:
-            stats = torch.zeros(3)
+            stats = torch.zeros(3, device=self.device)
             for m in range(self.config.members):
                 loss_m, correct, counted = self._member_loss(
                     self.gather(start[m]), y[m], None if lam is None else lam[m],
@@ -250,7 +250,7 @@ class Trainer:
         for k in range(steps):
             idx = order[:, k * cfg.batch:k * cfg.batch + sizes[k]]
             lam, perm = (None, None) if mixing is None else mixing[k]
-            stats += self.step(idx, lam, perm).to(self.device)
+            stats += self.step(idx, lam, perm)
             if bar is not None:
                 bar.update(1)
         loss, correct, counted = stats.tolist()
@@ -295,10 +295,10 @@ class Trainer:
         oracle = torch.from_numpy(self.val.oracle).to(self.device)
         loss = soft_cross_entropy(logits, label).mean()
         p = preference_prob(logits).mean(0)  # ensemble-mean P(second preferred), (N,)
-        mean_logits = torch.stack([torch.zeros_like(p), torch.logit(p.clamp(1e-7, 1 - 1e-7))], dim=-1)
+        scores = torch.stack([1 - p, p], dim=-1)
         out = {"val_loss": float(loss)}
         for name, target in (("val_acc", label), ("val_oracle_acc", oracle)):
-            correct, counted = correct_and_counted(mean_logits, target)
+            correct, counted = correct_and_counted(scores, target)
             out[name] = float(correct / counted) if counted > 0 else None
         return out
 
@@ -317,47 +317,76 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
     Until ``summary.json`` exists the folder is incomplete, and ``load`` refuses it.
     """
     out = Path(out_dir)
-    mixup_spec = parse_mixup(config.mixup)
     device = resolve_device(config.device)
-    with load_dataset(dataset_path) as ds:
-        sha = file_hash(ds.path)
-        mixup = mixup_spec.resolve(str(ds.attrs.get("domain", "")))
-        pairs = read_pairs(ds, config.annotators)
-        rngs = _streams(config.seed)
-        train_pairs, val_pairs = split_validation(pairs, config.val_fraction, config.val_max_pairs, rngs["split"])
-        pool = ds.pool
-        dataset_info = {"path": str(ds.path.resolve()), "sha256": sha, "n_pairs": len(ds),
-                        "obs_dim": ds.obs_dim, "act_dim": ds.act_dim, "segment_length": ds.segment_length,
-                        "domain": ds.attrs.get("domain"), "env_id": ds.attrs.get("env_id"),
-                        "teacher": ds.attrs.get("teacher")}
-        H = ds.segment_length
-        surf = parse_surf(config.surf).resolve(str(ds.attrs.get("env", "")), H) if config.method == "surf" else None
-    plan = make_plan(config, len(train_pairs))
-    info = runs.run_info(config, mixup, dataset_info, plan, len(train_pairs), len(val_pairs))
-    if surf is not None:
+    rngs = _streams(config.seed)
+    data = _read_data(dataset_path, config, rngs["split"])
+    plan = make_plan(config, len(data.train))
+    info = runs.run_info(config, data.mixup, data.info, plan, len(data.train), len(data.val))
+    surf = None
+    if config.method == "surf":
+        surf = parse_surf(config.surf).resolve(str(data.info.get("env") or ""), data.info["segment_length"])
         info["surf"] = {"spec": surf.to_spec(), **asdict(surf)}
     if runs.prepare_folder(out, info, resume=resume, force=force) == "done":
         return out
     with torch_settings(config.threads, device):
         gen = torch.Generator().manual_seed(int(rngs["init"].integers(2**63)))
-        model = RewardEnsemble(ds.obs_dim + ds.act_dim, config.hidden, config.layers, config.members)
+        model = RewardEnsemble(data.features.shape[1], config.hidden, config.layers, config.members)
         model.reset_parameters(gen)
         model.to(device)
-        gather = SegmentGather(pool.obs, pool.act, H, device)
+        gather = SegmentGather(data.features, data.info["segment_length"], device)
         if surf is None:
-            trainer = Trainer(config, mixup, gather, train_pairs, val_pairs, model, device)
+            trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device)
         else:
             from reward_learning.surf_trainer import SurfTrainer  # it subclasses Trainer: imported here
 
-            trainer = SurfTrainer(config, mixup, gather, train_pairs, val_pairs, model, device, surf,
-                                  pool.offsets, H)
-        del pool
+            trainer = SurfTrainer(config, data.mixup, gather, data.train, data.val, model, device, surf,
+                                  data.pool_offsets, data.info["segment_length"])
+        del data  # on cuda the host copies can go; on cpu the tensors share their memory
         state = State()
         if runs.has_checkpoint(out):
             runs.restore_checkpoint(out, trainer, state, rngs)
         seconds = _run_epochs(trainer, state, rngs, out, progress)
         runs.finish(out, model, state, seconds)
     return out
+
+
+@dataclass
+class RunData:
+    """What training needs of the dataset; the dataset object itself (and its cached tables) is
+    released once this is built. features: (S, obs_dim + act_dim) float32 pool steps."""
+
+    train: LabelledPairs
+    val: LabelledPairs
+    features: np.ndarray
+    mixup: MixupSpec
+    info: dict
+    """Dataset identity for config.json: path, sha256, sizes, dims, domain, env, env_id, teacher."""
+    pool_offsets: np.ndarray
+    """(E + 1,) int64 episode offsets into ``features`` (SURF draws unlabelled segments inside episodes)."""
+
+
+def _read_data(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
+    """Read and check the dataset; errors about its contents name the file."""
+    try:
+        return _read_checked(dataset_path, config, split_rng)
+    except PrefDataError as e:
+        if str(e).startswith(str(dataset_path)):
+            raise
+        raise PrefDataError(f"{dataset_path}: {e}") from None
+
+
+def _read_checked(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
+    with load_dataset(dataset_path) as ds:
+        mixup = parse_mixup(config.mixup).resolve(str(ds.attrs.get("domain", "")))
+        pairs = read_pairs(ds, config.annotators)
+        train_pairs, val_pairs = split_validation(pairs, config.val_fraction, config.val_max_pairs, split_rng)
+        features = np.concatenate([ds.pool.obs, ds.pool.act], axis=1)
+        info = {"path": str(ds.path.resolve()), "sha256": file_hash(ds.path), "n_pairs": len(ds),
+                "obs_dim": ds.obs_dim, "act_dim": ds.act_dim, "segment_length": ds.segment_length,
+                "domain": ds.attrs.get("domain"), "env": ds.attrs.get("env"), "env_id": ds.attrs.get("env_id"),
+                "teacher": ds.attrs.get("teacher")}
+        offsets = ds.pool.offsets
+    return RunData(train_pairs, val_pairs, features, mixup, info, offsets)
 
 
 def _run_epochs(trainer: Trainer, state: State, rngs: dict, out: Path, progress: bool) -> float:
