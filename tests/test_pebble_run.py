@@ -16,7 +16,7 @@ from prefdata.format import load as load_dataset
 from prefdata.validate import validate
 from reward_learning import TrainConfig
 
-from eval.pebble import FinetuneConfig, finetune
+from eval.pebble.finetune import FinetuneConfig, finetune
 from eval.pebble.cli import main
 from eval.pebble.curve import read_curve
 
@@ -107,10 +107,13 @@ def test_from_a_reward_run_and_the_true_reward_baseline(scratch_run, tmp_path, c
     run = reward_learning.train(scratch_run / "labels.h5", TrainConfig(hidden=32, layers=2, epochs=3, val_fraction=0.0),
                                 tmp_path / "offline")
     out = tmp_path / "from-reward"
-    summary = finetune(tiny_config(reward=str(run), steps=1500, interval=500, feedback=10, mixup="beta=8"), out)
+    summary = finetune(tiny_config(reward=str(run), steps=1500, interval=500, feedback=10, mixup="beta=8",
+                                   offline_labels="keep"), out)
     assert summary["started_from"]["run"] == str(run.resolve())
     assert [s["step"] for s in summary["sessions"]] == [1000]  # seed_steps + interval
-    assert summary["sessions"][0]["reward_update"]["n_pairs"] == summary["labels"]
+    with load_dataset(scratch_run / "labels.h5") as offline:
+        n_offline = len(offline)
+    assert summary["sessions"][0]["reward_update"]["n_pairs"] == summary["labels"] + n_offline
     assert validate(out / "labels.h5") == []
     assert reward_learning.load(out / "reward").info["mixup"]["spec"].startswith("beta=8.0")
 
@@ -138,3 +141,25 @@ def test_a_reward_run_of_other_dims_is_refused(tmp_path, capsys):
     assert main(TINY + ["--reward", str(run), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error:") and "Traceback" not in err and not out.exists()
+
+
+def test_curve_overlay_command(scratch_run, tmp_path):
+    from eval.pebble.curve import main as curve_main
+
+    out = tmp_path / "overlay.png"
+    assert curve_main([f"{scratch_run}=PEBBLE", f"{scratch_run}=again", "--out", str(out)]) == 0
+    assert out.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_metaworld_run_measures_success(tmp_path):
+    pytest.importorskip("metaworld")
+    out = tmp_path / "door"
+    summary = finetune(tiny_config(env="door-open", steps=1000, seed_steps=200, unsup_steps=200, interval=200,
+                                   feedback=10, queries=5, eval_every=500, segment_length=None), out)
+    curve = read_curve(out / "curve.csv")
+    assert [p.step for p in curve] == [0, 500, 1000]
+    assert all(p.eval_success in (0.0, 1.0) for p in curve)  # one episode per evaluation
+    assert validate(out / "labels.h5") == []
+    with load_dataset(out / "labels.h5") as ds:
+        assert ds.segment_length == 25 and ds.pool.success is not None and ds.heldout.success is not None
+    assert summary["queries"] == 10

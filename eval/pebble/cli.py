@@ -90,7 +90,7 @@ def config_from_args(args: argparse.Namespace) -> FinetuneConfig:
     given = {f.name: getattr(args, f.name) for f in fields(FinetuneConfig)
              if f.name != "command" and getattr(args, f.name) is not None}
     env = given.get("env", FinetuneConfig.env)
-    return FinetuneConfig(**{**preset(args.preset, env), **given, "command": args.command_line})
+    return FinetuneConfig(**{**preset(args.preset, env), **given, "command": getattr(args, "command_line", "")})
 
 
 def cmd_finetune(args: argparse.Namespace) -> int:

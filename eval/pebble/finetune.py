@@ -76,13 +76,13 @@ class FinetuneConfig:
     """'none' (train on the learned reward) or 'sac' (train on the TRUE reward, same settings, no feedback)."""
     teacher: str = "mistake"
     """B-Pref teacher spec (prefdata.teachers): oracle, mistake, equal, skip, myopic, stochastic, key=value."""
-    feedback: int = 100
+    feedback: int = 200
     """Total queries the teacher may be asked (skipped ones count: the teacher was asked)."""
     queries: int = 20
     """Queries per feedback session (the last session takes what is left of the budget)."""
     interval: int = 5000
     """Environment steps between feedback sessions."""
-    steps: int = 30000
+    steps: int = 60000
     """Environment steps in total."""
     seed_steps: int = 1000
     """Uniform-random actions before any update (PEBBLE: 1000)."""
@@ -106,8 +106,9 @@ class FinetuneConfig:
     (ceil(reward_epochs * n / batch) steps); None: 'pebble' without mixup, 'mcp' with it (as MCP's code)."""
     reward_epochs: int = 50
     """PEBBLE's reward_update: epochs per session (see reward_schedule)."""
-    reward_hidden: int = 256
-    """Hidden units of a fresh ensemble (from scratch); a reward run keeps its own architecture."""
+    reward_hidden: int = 128
+    """Hidden units of a fresh ensemble (from scratch; paper 256, 4x the cost per update); a reward run
+    keeps its own architecture."""
     reward_layers: int = 3
     """Hidden layers of a fresh ensemble."""
     reward_members: int = 3
@@ -140,7 +141,7 @@ class FinetuneConfig:
     """Evaluate the deterministic policy every this many steps (and at the end)."""
     eval_episodes: int = 10
     """Episodes per evaluation (paper: 10)."""
-    checkpoint_every: int = 5000
+    checkpoint_every: int = 10000
     """Write the resumable checkpoint at the first episode end after every this many steps."""
     seed: int = 0
     """Master seed of everything random in the run."""
@@ -290,7 +291,7 @@ class Finetune:
         self.H = c.segment_length or spec.default_segment_length
         if self.H > self.T:
             raise PrefDataError(f"segment length {self.H} is longer than {spec.name}'s episodes ({self.T} steps)")
-        if not c.baseline == "sac" and c.first_session() < self.H:
+        if c.baseline != "sac" and c.first_session() < self.H:
             raise PrefDataError(f"the first feedback session (step {c.first_session()}) comes before one segment "
                                 f"({self.H} steps) has been collected")
         obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
@@ -319,6 +320,7 @@ class Finetune:
         self.random_policy: dict = {}
         self.wall_before = 0.0
         self.last_checkpoint = 0
+        self._started = time.perf_counter()
 
     def _make_reward(self, obs_dim: int, act_dim: int, streams: dict) -> LearnedReward:
         c = self.config
@@ -347,12 +349,10 @@ class Finetune:
         write_curve(self.out / CURVE, self.curve)
         name = "SAC (true reward)" if self.config.baseline == "sac" else (
             "PEBBLE" + (f" + MCP ({self.config.mixup})" if parse_mixup(self.config.mixup).enabled else ""))
-        runs = [(name, self.curve)]
-        if self.random_policy:
-            flat = replace(self.curve[0], eval_return=self.random_policy["return"],
-                           eval_return_std=self.random_policy["return_std"], eval_success=self.random_policy["success"])
-            runs.append(("random policy", [flat, replace(flat, step=self.curve[-1].step)]))
-        plot_curves(runs, self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}")
+        if self.config.method != "pebble":
+            name += f" + {self.config.method.upper()}"
+        plot_curves([(name, self.curve)], self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}",
+                    references=[("random policy", self.random_policy)] if self.random_policy else [])
 
     # -- checkpoints
     def checkpoint(self) -> None:
@@ -419,7 +419,7 @@ class Finetune:
     def session(self, running_return: float, running_steps: int) -> None:
         c = self.config
         n = min(c.queries, c.feedback - self.queries_used)
-        starts, lengths = self.buffer.episode_bounds()
+        _, lengths = self.buffer.episode_bounds()
         usable = np.flatnonzero(lengths >= self.H)[-c.query_window:]
         window = self.buffer.episodes(usable, "pebble-agent", self.metaworld)
         recent = self.train_returns[-10:]
@@ -450,9 +450,7 @@ class Finetune:
     def _training_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(obs (S, obs_dim), act (S, act_dim), start (N, 2), label (N, 2)) over every label: the online
         ones in the buffer, then (offline_labels='keep') the reward run's own after them."""
-        starts, _ = self.buffer.episode_bounds()
-        first = starts[self.store.seg_episode] + self.store.seg_start
-        start, label = first[self.store.pairs.seg], self.store.pairs.label
+        start, label = self.store.pair_starts(self.buffer), self.store.pairs.label
         obs, act = self.buffer.obs, self.buffer.transitions.act[:self.buffer.size]
         if self.offline is not None:
             o = self.offline
