@@ -121,7 +121,7 @@ def test_outer_gradient_flows_through_the_inner_step():
 
 def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
     pytest.importorskip("dm_control")
-    from eval.pebble import FinetuneConfig, finetune
+    from eval.pebble.finetune import FinetuneConfig, finetune
 
     config = FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=500,
                             interval=250, queries=10, feedback=40, segment_length=20, sac_hidden=(32, 32),
@@ -137,7 +137,7 @@ def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
 
 
 def test_bad_online_method_settings_are_refused():
-    from eval.pebble import FinetuneConfig
+    from eval.pebble.finetune import FinetuneConfig
     from prefdata.errors import PrefDataError
 
     with pytest.raises(PrefDataError, match="method"):

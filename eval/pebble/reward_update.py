@@ -112,8 +112,8 @@ class LearnedReward:
         pairs = LabelledPairs(np.asarray(start, np.int64), np.asarray(label, np.float32),
                               np.asarray(label, np.float32), np.arange(len(start), dtype=np.int64))
         device = torch.device("cpu")
-        trainer = Trainer(cfg, self.mixup, SegmentGather(obs, act, H, device), pairs, _empty_pairs(), self.ensemble,
-                          device)
+        gather = SegmentGather(np.concatenate([obs, act], axis=1), H, device)
+        trainer = Trainer(cfg, self.mixup, gather, pairs, _empty_pairs(), self.ensemble, device)
         if self.optimizer_state is not None:
             trainer.optimizer.load_state_dict(self.optimizer_state)
         plan = make_plan(cfg, len(pairs))
