@@ -8,7 +8,8 @@ official code's concatenation), or over the mixed pairs alone. The members' loss
 one Adam step updates every member.
 
 Random streams (spawned from the seed in this fixed order): validation split, initial weights,
-batch order, mixup draws. PEBBLE and MCP runs of one seed thus share split, init and batch order.
+batch order, mixup draws, SURF draws (crops, unlabelled pairs; reward_learning.surf_trainer). PEBBLE,
+MCP and SURF runs of one seed thus share split, init and batch order.
 Everything random in an epoch is drawn at its start, so a checkpoint at an epoch boundary (weights,
 Adam state, generator states) resumes to exactly the uninterrupted run.
 """
