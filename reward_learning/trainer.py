@@ -8,7 +8,8 @@ official code's concatenation), or over the mixed pairs alone. The members' loss
 one Adam step updates every member.
 
 Random streams (spawned from the seed in this fixed order): validation split, initial weights,
-batch order, mixup draws. PEBBLE and MCP runs of one seed thus share split, init and batch order.
+batch order, mixup draws, SURF draws (crops, unlabelled pairs; reward_learning.surf_trainer). PEBBLE,
+MCP and SURF runs of one seed thus share split, init and batch order.
 Everything random in an epoch is drawn at its start, so a checkpoint at an epoch boundary (weights,
 Adam state, generator states) resumes to exactly the uninterrupted run.
 """
@@ -19,7 +20,7 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -33,10 +34,12 @@ from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, re
 from reward_learning.losses import correct_and_counted, preference_prob, segment_logits, soft_cross_entropy
 from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
 from reward_learning.model import RewardEnsemble
+from reward_learning.surf import parse_surf
 from reward_learning import run as runs
 
 SCHEDULES = ("pebble", "mcp")
 ENSEMBLE_MODES = ("auto", "loop", "batched")
+METHODS = ("pebble", "surf")
 VAL_CHUNK = 512
 """Validation pairs per forward pass: bounds memory on large validation sets."""
 
@@ -65,6 +68,11 @@ class TrainConfig:
     mixup: str = "none"
     """'none' (PEBBLE) or an MCP spec such as 'beta=8' or 'beta=0.5,mode=mixed-only,lambda=per-pair'
     (see reward_learning.mixup); beta=auto takes 8 for DMControl, 0.5 for Meta-world."""
+    method: str = "pebble"
+    """'pebble': labelled pairs only (with --mixup: MCP); 'surf': SURF's pseudo-labelled unlabelled pairs
+    and temporal cropping on top (with --mixup: MCP + SURF); see reward_learning.surf and docs/methods.md."""
+    surf: str = "auto"
+    """SURF settings for --method surf: 'auto' (paper Table 3) or e.g. 'mu=4,tau=0.99,crop=45-55,weight=1'."""
     seed: int = 0
     """Master seed: same seed, data, threads and machine give identical weights."""
     threads: int = 1
@@ -105,6 +113,9 @@ class TrainConfig:
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         parse_mixup(self.mixup)
+        if self.method not in METHODS:
+            raise PrefDataError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        parse_surf(self.surf)
 
 
 @dataclass
@@ -294,7 +305,7 @@ class Trainer:
 
 
 def _streams(seed: int) -> dict[str, np.random.Generator]:
-    names = ("split", "init", "order", "mixup")
+    names = ("split", "init", "order", "mixup", "surf")
     return {n: np.random.default_rng(s) for n, s in zip(names, np.random.SeedSequence(seed).spawn(len(names)))}
 
 
@@ -312,6 +323,10 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
     data = _read_data(dataset_path, config, rngs["split"])
     plan = make_plan(config, len(data.train))
     info = runs.run_info(config, data.mixup, data.info, plan, len(data.train), len(data.val))
+    surf = None
+    if config.method == "surf":
+        surf = parse_surf(config.surf).resolve(str(data.info.get("env") or ""), data.info["segment_length"])
+        info["surf"] = {"spec": surf.to_spec(), **asdict(surf)}
     if runs.prepare_folder(out, info, resume=resume, force=force) == "done":
         return out
     with torch_settings(config.threads, device):
@@ -320,7 +335,13 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
         model.reset_parameters(gen)
         model.to(device)
         gather = SegmentGather(data.features, data.info["segment_length"], device)
-        trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device)
+        if surf is None:
+            trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device)
+        else:
+            from reward_learning.surf_trainer import SurfTrainer  # it subclasses Trainer: imported here
+
+            trainer = SurfTrainer(config, data.mixup, gather, data.train, data.val, model, device, surf,
+                                  data.pool_offsets, data.info["segment_length"])
         del data  # on cuda the host copies can go; on cpu the tensors share their memory
         state = State()
         if runs.has_checkpoint(out):
@@ -340,7 +361,9 @@ class RunData:
     features: np.ndarray
     mixup: MixupSpec
     info: dict
-    """Dataset identity for config.json: path, sha256, sizes, dims, domain, env_id, teacher."""
+    """Dataset identity for config.json: path, sha256, sizes, dims, domain, env, env_id, teacher."""
+    pool_offsets: np.ndarray
+    """(E + 1,) int64 episode offsets into ``features`` (SURF draws unlabelled segments inside episodes)."""
 
 
 def _read_data(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
@@ -361,8 +384,10 @@ def _read_checked(dataset_path: str | os.PathLike, config: TrainConfig, split_rn
         features = np.concatenate([ds.pool.obs, ds.pool.act], axis=1)
         info = {"path": str(ds.path.resolve()), "sha256": file_hash(ds.path), "n_pairs": len(ds),
                 "obs_dim": ds.obs_dim, "act_dim": ds.act_dim, "segment_length": ds.segment_length,
-                "domain": ds.attrs.get("domain"), "env_id": ds.attrs.get("env_id"), "teacher": ds.attrs.get("teacher")}
-    return RunData(train_pairs, val_pairs, features, mixup, info)
+                "domain": ds.attrs.get("domain"), "env": ds.attrs.get("env"), "env_id": ds.attrs.get("env_id"),
+                "teacher": ds.attrs.get("teacher")}
+        offsets = ds.pool.offsets
+    return RunData(train_pairs, val_pairs, features, mixup, info, offsets)
 
 
 def _run_epochs(trainer: Trainer, state: State, rngs: dict, out: Path, progress: bool) -> float:
