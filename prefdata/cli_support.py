@@ -74,21 +74,22 @@ def annotators_from_args(args: argparse.Namespace) -> list[Annotator]:
     return [Annotator(name=params.name, params=params)]
 
 
-def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+def number_type(cast: Callable, ok: Callable, requirement: str, noun: str = "a number") -> Callable:
+    """An argparse type: ``cast`` the text, then require ``ok(value)`` (described by ``requirement``)."""
+
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {noun}, got {text!r}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{requirement}, got {value}")
+        return value
+
+    return parse
 
 
-def nonneg_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+positive_int = number_type(int, lambda v: v >= 1, "must be >= 1", "a whole number")
+nonneg_int = number_type(int, lambda v: v >= 0, "must be >= 0", "a whole number")
+positive_float = number_type(float, lambda v: v > 0, "must be > 0")
+unit_float = number_type(float, lambda v: 0.0 <= v < 1.0, "must lie in [0, 1)")

@@ -10,7 +10,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Sequence
 
-from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
+from prefdata.cli_support import nonneg_int, positive_float, positive_int, print_json, run_cli, unit_float
 from reward_learning.trainer import TrainConfig, train
 
 
@@ -27,30 +27,10 @@ def _field_help(name: str) -> str:
     return ""
 
 
-def _unit_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"must lie in [0, 1), got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {value}")
-    return value
-
-
 _TYPES = {"hidden": positive_int, "layers": positive_int, "members": positive_int, "batch": positive_int,
           "epochs": positive_int, "threads": positive_int, "val_max_pairs": positive_int, "seed": nonneg_int,
-          "max_steps": positive_int, "lr": _positive_float, "early_stop_acc": _unit_float,
-          "val_fraction": _unit_float}
+          "max_steps": positive_int, "lr": positive_float, "early_stop_acc": unit_float,
+          "val_fraction": unit_float}
 _CHOICES = {"schedule": ("pebble", "mcp"), "ensemble": ("auto", "loop", "batched"), "method": ("pebble", "surf")}
 
 
