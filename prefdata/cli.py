@@ -93,7 +93,8 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="prefdata", description=__doc__.splitlines()[0],
+    parser = argparse.ArgumentParser(prog="prefdata", description="Offline preference datasets for preference-based RL: "
+                                     "generate, inspect, relabel, import, export and label them by hand.",
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"prefdata {__version__}")
     sub = parser.add_subparsers(metavar="COMMAND")
