@@ -15,9 +15,8 @@ from typing import Sequence
 from prefdata import __version__
 from prefdata.cli_support import (add_teacher_args, annotators_from_args, nonneg_int, positive_int,
                                   print_json, run_cli)
-from prefdata.errors import PrefDataError
 
-COMMAND_MODULES: list[str] = ["prefdata.importers.cli", "prefdata.train_policy", "prefdata.annotate.commands"]
+COMMAND_MODULES: list[str] = ["prefdata.importers.cli", "prefdata.annotate.commands", "prefdata.train_policy"]
 
 
 def default_output(env: str, teacher: str, n: int, seed: int) -> Path:
@@ -94,7 +93,8 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="prefdata", description=__doc__.splitlines()[0],
+    parser = argparse.ArgumentParser(prog="prefdata", description="Offline preference datasets for preference-based RL: "
+                                     "generate, inspect, relabel, import, export and label them by hand.",
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"prefdata {__version__}")
     sub = parser.add_subparsers(metavar="COMMAND")
