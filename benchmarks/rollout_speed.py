@@ -1,11 +1,11 @@
 """Rollout speed: our collector (numpy policy, action noise, physics recording) against the raw
-simulator stepped with precomputed random actions, on the same env in one process; then the
+simulator replaying the same actions from the same seeds, on the same env in one process; then the
 end-to-end wall time of ``prefdata generate --env walker --n 1000 --teacher mistake``.
 
     python benchmarks/rollout_speed.py [--envs walker,cheetah,quadruped,door-open] [--repeats 3]
                                        [--skip-generate] [--json]
 
-Runs are interleaved (raw, ours, raw, ours, ...) and medians reported: the machine is shared.
+Runs are interleaved (ours, raw, ours, raw, ...) and medians reported: the machine is shared.
 """
 
 from __future__ import annotations
@@ -28,27 +28,25 @@ from prefdata.policy import load_snapshot  # noqa: E402
 from prefdata.rollouts import collect, random_behaviour, snapshot_behaviour, zoo_snapshots  # noqa: E402
 
 
-def raw_rate(env, episodes: int) -> float:
-    """Steps/s of the bare simulator: dm_control's env.step or Meta-world's unwrapped step."""
-    T = env.spec.episode_length
-    actions = np.random.default_rng(0).uniform(-1, 1, (T, env.act_dim))
+def raw_rate(env, episodes) -> float:
+    """Steps/s of the bare simulator (dm_control's env.step or Meta-world's unwrapped step) replaying
+    the actions our collector recorded from the same seeds, so both follow the same physics."""
     inner = env._env
+    actions = [episodes.act[a:b].astype(np.float64 if env.spec.domain == "dmc" else np.float32)
+               for a, b in zip(episodes.offsets[:-1], episodes.offsets[1:])]
     start = time.perf_counter()
-    for e in range(episodes):
-        env.reset(e)
-        if env.spec.domain == "dmc":
-            for a in actions:
-                inner.step(a)
-        else:
-            for a in actions.astype(np.float32):
-                inner.step(a)
-    return episodes * T / (time.perf_counter() - start)
+    for seed, acts in zip(episodes.source_seed, actions):
+        env.reset(int(seed))
+        for a in acts:
+            inner.step(a)
+    return episodes.n_steps / (time.perf_counter() - start)
 
 
-def ours_rate(env, behaviour, episodes: int) -> float:
+def ours(env, behaviour, n: int):
+    """Steps/s of our collector (numpy policy, noise, physics recording) and the episodes it made."""
     start = time.perf_counter()
-    collect(env, [behaviour], episodes, seed=0)
-    return episodes * env.spec.episode_length / (time.perf_counter() - start)
+    episodes = collect(env, [behaviour], n, seed=0)
+    return episodes.n_steps / (time.perf_counter() - start), episodes
 
 
 def rollout_table(envs: list[str], repeats: int) -> list[dict]:
@@ -59,11 +57,12 @@ def rollout_table(envs: list[str], repeats: int) -> list[dict]:
         behaviour = (snapshot_behaviour(load_snapshot(snaps[-1]), noise=0.1) if snaps
                      else random_behaviour(env.act_dim))
         episodes = 2 if env.spec.domain == "dmc" else 4
-        raw, ours = [], []
+        raw, mine = [], []
         for _ in range(repeats):
-            raw.append(raw_rate(env, episodes))
-            ours.append(ours_rate(env, behaviour, episodes))
-        r, o = float(np.median(raw)), float(np.median(ours))
+            rate, made = ours(env, behaviour, episodes)
+            mine.append(rate)
+            raw.append(raw_rate(env, made))
+        r, o = float(np.median(raw)), float(np.median(mine))
         rows.append({"env": env.spec.name, "policy": behaviour.label, "raw_steps_per_s": round(r),
                      "ours_steps_per_s": round(o), "ratio": round(o / r, 3)})
     return rows
