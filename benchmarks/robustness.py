@@ -41,7 +41,6 @@ import numpy as np  # noqa: E402
 BETA = {"walker": 8.0, "cheetah": 8.0, "quadruped": 8.0, "synthetic": 8.0}
 """MCP's beta per env (paper section 4): 8 for DMControl, 0.5 for every Meta-world task."""
 METAWORLD_BETA = 0.5
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass
@@ -412,7 +411,7 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
               f"workers {sorted({s.get('workers') for s in sessions})}.",
               f"- Machine: {platform.machine()}, {os.cpu_count()} logical CPUs shared with other work, "
               f"Python {platform.python_version()}."]
-    notes = ROOT / "benchmarks" / "robustness_notes.md"
+    notes = Path(cfg.out) / "notes.md"  # hand-written reading of the numbers, kept beside the results
     if notes.exists():
         lines += ["", notes.read_text().strip()]
     report.parent.mkdir(parents=True, exist_ok=True)
