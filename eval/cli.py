@@ -79,15 +79,9 @@ def evaluate_runs(runs: Sequence[str], config, progress: bool) -> list[dict[str,
     """Evaluate each run on the dataset it was trained on (the path recorded in the run)."""
     from tqdm import tqdm
 
-    from eval.evaluation import evaluate, load_run
+    from eval.evaluation import evaluate
 
-    results = []
-    for run in tqdm(runs, desc="evaluating runs", disable=not progress):
-        dataset = (getattr(load_run(run), "dataset", None) or {}).get("path")
-        if not dataset or not Path(dataset).is_file():
-            raise PrefDataError(f"{run}: its training dataset {dataset!r} is not there to evaluate on")
-        results.append(evaluate(run, dataset, config))
-    return results
+    return [evaluate(run, None, config) for run in tqdm(runs, desc="evaluating runs", disable=not progress)]
 
 
 def write_compare_plots(comparison: dict[str, Any], out_dir: Path, force: bool,

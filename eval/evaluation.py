@@ -172,10 +172,16 @@ def method_name(mixup: dict[str, Any]) -> str:
     return ",".join(parts)
 
 
-def evaluate(run_dir: str | os.PathLike, dataset_path: str | os.PathLike,
+def evaluate(run_dir: str | os.PathLike, dataset_path: str | os.PathLike | None = None,
              config: EvalConfig = EvalConfig()) -> dict[str, Any]:
-    """Evaluate the run in ``run_dir`` on the held-out part of the dataset at ``dataset_path``."""
+    """Evaluate the run in ``run_dir`` on the held-out part of the dataset at ``dataset_path``
+    (default: the dataset the run was trained on, by the path in its config.json)."""
     model = load_run(run_dir)
+    if dataset_path is None:
+        dataset_path = (getattr(model, "dataset", None) or {}).get("path")
+        if not dataset_path or not Path(dataset_path).is_file():
+            raise PrefDataError(f"{run_dir}: its training dataset {dataset_path!r} is not there to evaluate on; "
+                                "pass the dataset explicitly")
     with PreferenceDataset(dataset_path) as ds:
         result = evaluate_model(model, ds, config)
         sha = file_hash(ds.path)

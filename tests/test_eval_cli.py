@@ -1,6 +1,7 @@
 """reward-eval and reward-eval compare on tiny real runs trained on synthetic data."""
 
 import json
+import shutil
 
 import pytest
 
@@ -84,3 +85,13 @@ def test_bad_input_is_a_clear_error(runs, tmp_path, capsys):
     assert "held-out" in capsys.readouterr().err
     assert main(["compare"]) == 2
     assert "give run folders" in capsys.readouterr().err
+    moved = tmp_path / "moved-run"
+    shutil.copytree(run_dirs[0], moved)
+    info = json.loads((moved / "config.json").read_text())
+    info["dataset"]["path"] = str(tmp_path / "gone.h5")
+    (moved / "config.json").write_text(json.dumps(info))
+    assert main(["compare", str(moved)]) == 2
+    assert "not there to evaluate on" in capsys.readouterr().err
+    (tmp_path / "bad.jsonl").write_text("{not json\n")
+    assert main(["compare", "--results", str(tmp_path / "bad.jsonl")]) == 2
+    assert "not a JSON line" in capsys.readouterr().err
