@@ -8,7 +8,8 @@ official code's concatenation), or over the mixed pairs alone. The members' loss
 one Adam step updates every member.
 
 Random streams (spawned from the seed in this fixed order): validation split, initial weights,
-batch order, mixup draws. PEBBLE and MCP runs of one seed thus share split, init and batch order.
+batch order, mixup draws, SURF draws (crops, unlabelled pairs; reward_learning.surf_trainer). PEBBLE,
+MCP and SURF runs of one seed thus share split, init and batch order.
 Everything random in an epoch is drawn at its start, so a checkpoint at an epoch boundary (weights,
 Adam state, generator states) resumes to exactly the uninterrupted run.
 """
@@ -33,10 +34,12 @@ from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, re
 from reward_learning.losses import correct_and_counted, preference_prob, segment_logits, soft_cross_entropy
 from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
 from reward_learning.model import RewardEnsemble
+from reward_learning.surf import parse_surf
 from reward_learning import run as runs
 
 SCHEDULES = ("pebble", "mcp")
 ENSEMBLE_MODES = ("auto", "loop", "batched")
+METHODS = ("pebble", "surf")
 VAL_CHUNK = 512
 """Validation pairs per forward pass: bounds memory on large validation sets."""
 
@@ -65,6 +68,11 @@ class TrainConfig:
     mixup: str = "none"
     """'none' (PEBBLE) or an MCP spec such as 'beta=8' or 'beta=0.5,mode=mixed-only,lambda=per-pair'
     (see reward_learning.mixup); beta=auto takes 8 for DMControl, 0.5 for Meta-world."""
+    method: str = "pebble"
+    """'pebble': labelled pairs only (with --mixup: MCP); 'surf': SURF's pseudo-labelled unlabelled pairs
+    and temporal cropping on top (with --mixup: MCP + SURF); see reward_learning.surf and docs/methods.md."""
+    surf: str = "auto"
+    """SURF settings for --method surf: 'auto' (paper Table 3) or e.g. 'mu=4,tau=0.99,crop=45-55,weight=1'."""
     seed: int = 0
     """Master seed: same seed, data, threads and machine give identical weights."""
     threads: int = 1
@@ -105,6 +113,9 @@ class TrainConfig:
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         parse_mixup(self.mixup)
+        if self.method not in METHODS:
+            raise PrefDataError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        parse_surf(self.surf)
 
 
 @dataclass
@@ -215,7 +226,7 @@ class Trainer:
             loss.backward()
             stats = torch.stack([loss.detach(), correct.sum(), counted.sum()])
         else:
-            stats = torch.zeros(3)
+            stats = torch.zeros(3, device=self.device)
             for m in range(self.config.members):
                 loss_m, correct, counted = self._member_loss(
                     self.gather(start[m]), y[m], None if lam is None else lam[m],
@@ -240,7 +251,7 @@ class Trainer:
         for k in range(steps):
             idx = order[:, k * cfg.batch:k * cfg.batch + sizes[k]]
             lam, perm = (None, None) if mixing is None else mixing[k]
-            stats += self.step(idx, lam, perm).to(self.device)
+            stats += self.step(idx, lam, perm)
             if bar is not None:
                 bar.update(1)
         loss, correct, counted = stats.tolist()
@@ -285,16 +296,16 @@ class Trainer:
         oracle = torch.from_numpy(self.val.oracle).to(self.device)
         loss = soft_cross_entropy(logits, label).mean()
         p = preference_prob(logits).mean(0)  # ensemble-mean P(second preferred), (N,)
-        mean_logits = torch.stack([torch.zeros_like(p), torch.logit(p.clamp(1e-7, 1 - 1e-7))], dim=-1)
+        scores = torch.stack([1 - p, p], dim=-1)
         out = {"val_loss": float(loss)}
         for name, target in (("val_acc", label), ("val_oracle_acc", oracle)):
-            correct, counted = correct_and_counted(mean_logits, target)
+            correct, counted = correct_and_counted(scores, target)
             out[name] = float(correct / counted) if counted > 0 else None
         return out
 
 
 def _streams(seed: int) -> dict[str, np.random.Generator]:
-    names = ("split", "init", "order", "mixup")
+    names = ("split", "init", "order", "mixup", "surf")
     return {n: np.random.default_rng(s) for n, s in zip(names, np.random.SeedSequence(seed).spawn(len(names)))}
 
 
@@ -307,38 +318,76 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
     Until ``summary.json`` exists the folder is incomplete, and ``load`` refuses it.
     """
     out = Path(out_dir)
-    mixup_spec = parse_mixup(config.mixup)
     device = resolve_device(config.device)
-    with load_dataset(dataset_path) as ds:
-        sha = file_hash(ds.path)
-        mixup = mixup_spec.resolve(str(ds.attrs.get("domain", "")))
-        pairs = read_pairs(ds, config.annotators)
-        rngs = _streams(config.seed)
-        train_pairs, val_pairs = split_validation(pairs, config.val_fraction, config.val_max_pairs, rngs["split"])
-        pool = ds.pool
-        dataset_info = {"path": str(ds.path.resolve()), "sha256": sha, "n_pairs": len(ds),
-                        "obs_dim": ds.obs_dim, "act_dim": ds.act_dim, "segment_length": ds.segment_length,
-                        "domain": ds.attrs.get("domain"), "env_id": ds.attrs.get("env_id"),
-                        "teacher": ds.attrs.get("teacher")}
-        H = ds.segment_length
-    plan = make_plan(config, len(train_pairs))
-    info = runs.run_info(config, mixup, dataset_info, plan, len(train_pairs), len(val_pairs))
+    rngs = _streams(config.seed)
+    data = _read_data(dataset_path, config, rngs["split"])
+    plan = make_plan(config, len(data.train))
+    info = runs.run_info(config, data.mixup, data.info, plan, len(data.train), len(data.val))
+    surf = None
+    if config.method == "surf":
+        surf = parse_surf(config.surf).resolve(str(data.info.get("env") or ""), data.info["segment_length"])
+        info["surf"] = {"spec": surf.to_spec(), **asdict(surf)}
     if runs.prepare_folder(out, info, resume=resume, force=force) == "done":
         return out
     with torch_settings(config.threads, device):
         gen = torch.Generator().manual_seed(int(rngs["init"].integers(2**63)))
-        model = RewardEnsemble(ds.obs_dim + ds.act_dim, config.hidden, config.layers, config.members)
+        model = RewardEnsemble(data.features.shape[1], config.hidden, config.layers, config.members)
         model.reset_parameters(gen)
         model.to(device)
-        gather = SegmentGather(pool.obs, pool.act, H, device)
-        del pool
-        trainer = Trainer(config, mixup, gather, train_pairs, val_pairs, model, device)
+        gather = SegmentGather(data.features, data.info["segment_length"], device)
+        if surf is None:
+            trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device)
+        else:
+            from reward_learning.surf_trainer import SurfTrainer  # it subclasses Trainer: imported here
+
+            trainer = SurfTrainer(config, data.mixup, gather, data.train, data.val, model, device, surf,
+                                  data.pool_offsets, data.info["segment_length"])
+        del data  # on cuda the host copies can go; on cpu the tensors share their memory
         state = State()
         if runs.has_checkpoint(out):
             runs.restore_checkpoint(out, trainer, state, rngs)
         seconds = _run_epochs(trainer, state, rngs, out, progress)
         runs.finish(out, model, state, seconds)
     return out
+
+
+@dataclass
+class RunData:
+    """What training needs of the dataset; the dataset object itself (and its cached tables) is
+    released once this is built. features: (S, obs_dim + act_dim) float32 pool steps."""
+
+    train: LabelledPairs
+    val: LabelledPairs
+    features: np.ndarray
+    mixup: MixupSpec
+    info: dict
+    """Dataset identity for config.json: path, sha256, sizes, dims, domain, env, env_id, teacher."""
+    pool_offsets: np.ndarray
+    """(E + 1,) int64 episode offsets into ``features`` (SURF draws unlabelled segments inside episodes)."""
+
+
+def _read_data(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
+    """Read and check the dataset; errors about its contents name the file."""
+    try:
+        return _read_checked(dataset_path, config, split_rng)
+    except PrefDataError as e:
+        if str(e).startswith(str(dataset_path)):
+            raise
+        raise PrefDataError(f"{dataset_path}: {e}") from None
+
+
+def _read_checked(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
+    with load_dataset(dataset_path) as ds:
+        mixup = parse_mixup(config.mixup).resolve(str(ds.attrs.get("domain", "")))
+        pairs = read_pairs(ds, config.annotators)
+        train_pairs, val_pairs = split_validation(pairs, config.val_fraction, config.val_max_pairs, split_rng)
+        features = np.concatenate([ds.pool.obs, ds.pool.act], axis=1)
+        info = {"path": str(ds.path.resolve()), "sha256": file_hash(ds.path), "n_pairs": len(ds),
+                "obs_dim": ds.obs_dim, "act_dim": ds.act_dim, "segment_length": ds.segment_length,
+                "domain": ds.attrs.get("domain"), "env": ds.attrs.get("env"), "env_id": ds.attrs.get("env_id"),
+                "teacher": ds.attrs.get("teacher")}
+        offsets = ds.pool.offsets
+    return RunData(train_pairs, val_pairs, features, mixup, info, offsets)
 
 
 def _run_epochs(trainer: Trainer, state: State, rngs: dict, out: Path, progress: bool) -> float:
