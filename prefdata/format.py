@@ -14,7 +14,7 @@ Layout::
     /pairs/oracle_label (N, 2) float32
     /pairs/corrupted  (N,) bool
     /pairs/annotator  (N,) int32   index into the ``annotators`` attribute
-    /queries/seg      (Q, 2) int64 optional: queries for people to label (docs/format-annotation.md)
+    /queries/seg      (Q, 2) int64 optional: queries for people to label (docs/format.md, "Optional parts for labelling by hand")
 
 An episode store holds ``obs`` (S, obs_dim) float32, ``act`` (S, act_dim) float32, ``reward`` (S,)
 float32, ``offsets`` (E + 1,) int64, ``source_policy`` (E,) str, ``source_seed`` (E,) int64, and
