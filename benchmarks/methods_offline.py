@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import shlex
@@ -36,6 +35,8 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
+
+from eval.results_log import append_line, finished_cells, fmt, load_results  # noqa: E402
 
 METHODS = ("pebble", "mcp", "surf", "mcp+surf")
 """'pebble': --mixup none; 'mcp': --mixup beta=B; 'surf': --method surf; 'mcp+surf': both."""
@@ -140,18 +141,6 @@ def train_and_evaluate(cfg: GridConfig, env: str, seed: int, method: str) -> dic
     return result
 
 
-def finished_cells(path: Path) -> set[str]:
-    if not path.exists():
-        return set()
-    return {json.loads(line)["cell"] for line in path.read_text().splitlines() if line.strip()}
-
-
-def append_line(path: Path, record: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        f.write(json.dumps(record, default=float) + "\n")
-
-
 def run_grid(cfg: GridConfig, log) -> None:
     """Seed-major order, so that an interrupted grid holds complete seeds for every method."""
     done = finished_cells(cfg.results)
@@ -174,13 +163,6 @@ def run_grid(cfg: GridConfig, log) -> None:
 
 
 # ------------------------------------------------------------------------------------------ report
-
-def _fmt(x: float | None, digits: int = 3) -> str:
-    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
-
-
-def load_results(path: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def write_report(cfg: GridConfig, report: Path, sessions: list[dict]) -> None:
@@ -238,9 +220,9 @@ def write_report(cfg: GridConfig, report: Path, sessions: list[dict]) -> None:
                     d = p["metrics"][metric]
                     v = np.asarray(d["values"])
                     wins = int(np.sum(v > 0 if better == "higher" else v < 0))
-                    diff = f"{_fmt(d['mean'], 4)} | [{_fmt(d['ci_low'])}, {_fmt(d['ci_high'])}] | {wins}/{len(v)}"
-                lines.append(f"| {env} | {m} | {s['n']} | {_fmt(s['mean'])} ± {_fmt(s['std'])} | {_fmt(s['iqm'])} | "
-                             f"[{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}] | {diff} |")
+                    diff = f"{fmt(d['mean'], 4)} | [{fmt(d['ci_low'])}, {fmt(d['ci_high'])}] | {wins}/{len(v)}"
+                lines.append(f"| {env} | {m} | {s['n']} | {fmt(s['mean'])} ± {fmt(s['std'])} | {fmt(s['iqm'])} | "
+                             f"[{fmt(s['ci_low'])}, {fmt(s['ci_high'])}] | {diff} |")
         lines.append("")
     lines += ["## SURF's pseudo-labels and cost", "",
               "| env | method | pseudo-labelled share of unlabelled pairs (last epoch, mean) | train s (mean) |",
@@ -249,8 +231,8 @@ def write_report(cfg: GridConfig, report: Path, sessions: list[dict]) -> None:
         for m in methods:
             rs = [r for r in results if r["grid_env"] == env and r["method"] == m]
             rates = [r["pseudo_label_rate"] for r in rs if r.get("pseudo_label_rate") is not None]
-            lines.append(f"| {env} | {m} | {_fmt(float(np.mean(rates)) if rates else None, 2)} | "
-                         f"{_fmt(float(np.mean([r['train_seconds'] for r in rs])), 1)} |")
+            lines.append(f"| {env} | {m} | {fmt(float(np.mean(rates)) if rates else None, 2)} | "
+                         f"{fmt(float(np.mean([r['train_seconds'] for r in rs])), 1)} |")
     lines += ["", "## Findings (from the paired differences)", ""]
     for metric, better in (("spearman_episode", "higher"), ("accuracy_oracle", "higher"), ("ece", "lower")):
         for env in envs:
@@ -262,8 +244,8 @@ def write_report(cfg: GridConfig, report: Path, sessions: list[dict]) -> None:
                 good = s["ci_low"] > 0 if better == "higher" else s["ci_high"] < 0
                 bad = s["ci_high"] < 0 if better == "higher" else s["ci_low"] > 0
                 verdict = f"{m} better" if good else "PEBBLE better" if bad else "no clear difference"
-                lines.append(f"- {metric}, {env}, {m}: {verdict} ({m} − PEBBLE {_fmt(s['mean'], 4)}, 95% CI "
-                             f"[{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}], n = {s['n']})")
+                lines.append(f"- {metric}, {env}, {m}: {verdict} ({m} − PEBBLE {fmt(s['mean'], 4)}, 95% CI "
+                             f"[{fmt(s['ci_low'])}, {fmt(s['ci_high'])}], n = {s['n']})")
     total = sum(r["train_seconds"] + r["eval_seconds"] for r in results)
     lines += ["", "## Commands and wall time", "", "```"]
     lines += [s["command"] for s in sessions] or ["python benchmarks/methods_offline.py"]

@@ -38,6 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from eval.results_log import append_line, finished_cells, fmt, load_results  # noqa: E402
+
 BETA = {"walker": 8.0, "cheetah": 8.0, "quadruped": 8.0, "synthetic": 8.0}
 """MCP's beta per env (paper section 4): 8 for DMControl, 0.5 for every Meta-world task."""
 METAWORLD_BETA = 0.5
@@ -162,17 +164,6 @@ def _worker_init(threads: int) -> None:
 
 # ------------------------------------------------------------------------------------- scheduling
 
-def finished_cells(path: Path) -> set[str]:
-    if not path.exists():
-        return set()
-    return {json.loads(line)["cell"] for line in path.read_text().splitlines() if line.strip()}
-
-
-def append_line(path: Path, record: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        f.write(json.dumps(record, default=float) + "\n")
-
 
 def run_grid(cfg: GridConfig, workers: int, log) -> None:
     """Seed-major order, so that an interrupted grid holds complete seeds for every cell."""
@@ -221,16 +212,8 @@ REPORT_METRICS = ("spearman_episode", "accuracy_oracle", "ece", "ece_labels", "o
                   "accuracy_labels")
 
 
-def _fmt(x: float, digits: int = 3) -> str:
-    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
-
-
 def _ci(s: dict) -> str:
-    return f"[{_fmt(s['ci_low'])}, {_fmt(s['ci_high'])}]"
-
-
-def load_results(path: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return f"[{fmt(s['ci_low'])}, {fmt(s['ci_high'])}]"
 
 
 SUMMARY_METRICS = ("spearman_episode", "accuracy_oracle", "ece", "ece_labels")
@@ -304,7 +287,7 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
             if rs:
                 corrupted = np.mean([r.get("train_corrupted_fraction", math.nan) for r in rs])
                 agree = np.mean([r.get("accuracy_labels_true_reward") or math.nan for r in rs])
-                lines.append(f"| {env} | {eps:g} | {_fmt(corrupted)} | {_fmt(agree)} agree |")
+                lines.append(f"| {env} | {eps:g} | {fmt(corrupted)} | {fmt(agree)} agree |")
     lines.append("")
     for metric, title, better in (("spearman_episode", "Spearman of episode returns (held-out)", "higher"),
                                   ("accuracy_oracle", "Pair accuracy against oracle labels (fresh held-out pairs)", "higher"),
@@ -331,10 +314,10 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
                 if sp and sp["n"] and better != "closer to 0":
                     v = np.asarray(sp["values"])
                     wins = f"{int(np.sum(v > 0 if better == 'higher' else v < 0))}/{len(v)}"
-                cell = lambda s: (f"{_fmt(s['mean'])} ± {_fmt(s['std'])}", _fmt(s["iqm"]), _ci(s)) if s else ("–",) * 3
+                cell = lambda s: (f"{fmt(s['mean'])} ± {fmt(s['std'])}", fmt(s["iqm"]), _ci(s)) if s else ("–",) * 3
                 lines.append(f"| {env} | {eps:g} | {max(sa['n'] if sa else 0, sb['n'] if sb else 0)} | "
                              + " | ".join(cell(sa)) + " | " + " | ".join(cell(sb)) + " | "
-                             + (f"{_fmt(sp['mean'], 4)} | {_ci(sp)} | {wins}" if sp else "– | – | –") + " |")
+                             + (f"{fmt(sp['mean'], 4)} | {_ci(sp)} | {wins}" if sp else "– | – | –") + " |")
         lines.append("")
     lines += ["## Summary: MCP − PEBBLE pooled over the corrupted settings (eps > 0)", "",
               "Paired differences of every (eps > 0, seed) cell of an env, and of all envs together; "
@@ -348,7 +331,7 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
             s = summarize(diffs, CompareConfig())
             n = s["n"]
             better = np.sum(np.asarray(diffs) > 0) if metric in HIGHER_BETTER else np.sum(np.asarray(diffs) < 0)
-            row += [_fmt(s["mean"], 4), _ci(s), f"{int(better)}/{len(diffs)}"]
+            row += [fmt(s["mean"], 4), _ci(s), f"{int(better)}/{len(diffs)}"]
         if n:
             lines.append(f"| {env} | {n} | " + " | ".join(row) + " |")
     lines += ["", "## Findings per setting (computed from the paired differences)", ""]
@@ -363,7 +346,7 @@ def write_report(cfg: GridConfig, report: Path, fig_dir: Path, sessions: list[di
                 good = s["ci_low"] > 0 if better == "higher" else s["ci_high"] < 0
                 bad = s["ci_high"] < 0 if better == "higher" else s["ci_low"] > 0
                 verdict = "MCP better" if good else "PEBBLE better" if bad else "no clear difference"
-                lines.append(f"- {metric}, {env}, eps {eps:g}: {verdict} (MCP − PEBBLE {_fmt(s['mean'], 4)}, "
+                lines.append(f"- {metric}, {env}, eps {eps:g}: {verdict} (MCP − PEBBLE {fmt(s['mean'], 4)}, "
                              f"95% CI {_ci(s)}, n = {s['n']})")
     lines.append("")
     figures = []
