@@ -120,7 +120,6 @@ def test_outer_gradient_flows_through_the_inner_step():
 
 
 def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
-    pytest.importorskip("dm_control")
     from eval.pebble.finetune import FinetuneConfig, finetune
 
     config = FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=500,

@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("dm_control")
-
 import reward_learning
 from prefdata.errors import PrefDataError
 from prefdata.format import load as load_dataset
@@ -159,7 +157,6 @@ def test_curve_overlay_command(scratch_run, tmp_path):
 
 
 def test_metaworld_run_measures_success(tmp_path):
-    pytest.importorskip("metaworld")
     out = tmp_path / "door"
     summary = finetune(tiny_config(env="door-open", steps=1000, seed_steps=200, unsup_steps=200, interval=200,
                                    feedback=10, queries=5, eval_every=500, segment_length=None), out)

@@ -114,11 +114,8 @@ def test_existing_folders_are_not_overwritten(data, tmp_path):
         rl.load(tmp_path / "absent")
 
 
+@pytest.mark.skipif(__import__("torch").cuda.is_available(), reason="checks the error on machines without a GPU")
 def test_cuda_without_a_gpu(data, tmp_path):
-    import torch
-
-    if torch.cuda.is_available():
-        pytest.skip("a GPU is present")
     with pytest.raises(PrefDataError, match="no CUDA"):
         rl.train(data, rl.TrainConfig(**TINY, device="cuda"), tmp_path / "run")
 

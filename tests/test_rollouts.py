@@ -202,7 +202,7 @@ def test_reward_model_with_other_dims_is_refused(tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_entropy_queries_with_a_real_reward_run(tmp_path):
     """Integration with the reward_learning package (runs where that package is installed)."""
-    reward_cli = pytest.importorskip("reward_learning.cli")
+    import reward_learning.cli as reward_cli
     base = dict(annotators=_annotators("oracle"), n_pool_episodes=5, n_heldout=1)
     generate(resolve("synthetic"), GenerateConfig(n_pairs=100, **base), tmp_path / "train.h5")
     assert reward_cli.main([str(tmp_path / "train.h5"), "--out", str(tmp_path / "rm"), "--hidden", "16",

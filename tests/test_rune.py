@@ -63,7 +63,6 @@ def test_agreeing_members_give_no_bonus():
 
 
 def test_a_short_online_run_adds_the_decaying_bonus_to_every_learned_reward_update(tmp_path, monkeypatch):
-    pytest.importorskip("dm_control")
     ft = importlib.import_module("eval.pebble.finetune")  # the module, whatever the package re-exports
 
     seen = []

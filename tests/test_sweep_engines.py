@@ -78,7 +78,7 @@ def test_two_local_workers_give_the_same_table(grid_file, local_one):
 
 
 def test_ray_gives_the_same_table(grid_file, local_one, monkeypatch):
-    ray = pytest.importorskip("ray", reason="the ray extra is not installed: pip install -e '.[ray]'")
+    import ray  # the test extra installs it: this test never skips
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
