@@ -34,8 +34,9 @@ KEEP_FRACTIONS = (0.25, 0.5, 0.75)
 NOTES = {
     "cheetah": "Started with --steps 100000 --checkpoint-every 10000, stopped at step 10000 and resumed "
                "with the command below (the machine was slower than planned).",
-    "quadruped": "Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
-                 "120000 steps with the command below, as it had not clearly beaten the random policy.",
+    "quadruped": "A first run (64x64, batch 128, 120k steps) did not clearly beat the random policy (best 270 "
+                 "+- 201 against 204 +- 240); it was replaced by this 128x128 run, trained to 200000 steps and "
+                 "then resumed to 360000 with the command below.",
     "sweep-into": "Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
                   "80000 steps with the command below, as it had not clearly beaten the random policy.",
 }

@@ -15,13 +15,14 @@ train walker 120000 --checkpoint-every 10000
 train cheetah 60000
 train door-open 40000
 SMALLER=(--hidden 64,64 --batch-size 128)
-train quadruped 40000 "${SMALLER[@]}"
 train window-open 40000 "${SMALLER[@]}"
 train door-unlock 40000 "${SMALLER[@]}"
 train button-press 40000 "${SMALLER[@]}"
 train drawer-open 40000 "${SMALLER[@]}"
 train sweep-into 40000 "${SMALLER[@]}"
-# quadruped had not clearly beaten the random policy at 40k steps: the same run resumed to 120k.
-train quadruped 120000 "${SMALLER[@]}"
+# quadruped at 64x64 (120k steps) had not clearly beaten the random policy: retrained at 128x128,
+# 200k steps first, then the same run resumed to 360k.
+train quadruped 200000
+train quadruped 360000
 # sweep-into had not clearly beaten the random policy at 40k steps either: resumed to 80k.
 train sweep-into 80000 "${SMALLER[@]}"
