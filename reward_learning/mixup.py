@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from prefdata.errors import PrefDataError
+from reward_learning.option_spec import key_values
 
 DOMAIN_BETA = {"dmc": 8.0, "metaworld": 0.5, "synthetic": 8.0}
 """Default beta per dataset domain (attrs['domain']): the paper's values; synthetic follows DMControl."""
@@ -76,12 +77,7 @@ def parse_mixup(spec: str) -> MixupSpec:
     if text == "mcp":
         return MixupSpec(enabled=True)
     fields: dict = {}
-    for item in text.split(","):
-        key, sep, value = (s.strip() for s in item.partition("="))
-        if not sep or not value:
-            raise PrefDataError(f"mixup: expected key=value in {spec!r}, got {item!r}")
-        if key in fields:
-            raise PrefDataError(f"mixup: {key!r} given twice in {spec!r}")
+    for key, value in key_values(text, "mixup"):
         if key == "beta":
             if value == "auto":
                 fields["beta"] = None

@@ -36,6 +36,7 @@ from prefdata.errors import PrefDataError
 from prefdata.generate import sample_segments
 from reward_learning.losses import correct_and_counted, soft_cross_entropy
 from reward_learning.mixup import MixupSpec, mix_pairs
+from reward_learning.option_spec import key_values
 
 TAU_DEFAULT = 0.99
 """Pseudo-label threshold of every task not in TAU_BY_ENV (Table 3: 'Others')."""
@@ -99,12 +100,7 @@ def parse_surf(spec: str) -> SurfSpec:
     if text == "auto":
         return SurfSpec()
     fields: dict = {}
-    for item in text.split(","):
-        key, sep, value = (s.strip() for s in item.partition("="))
-        if not sep or not value:
-            raise PrefDataError(f"surf: expected key=value in {spec!r}, got {item!r}")
-        if key in fields:
-            raise PrefDataError(f"surf: {key!r} given twice in {spec!r}")
+    for key, value in key_values(text, "surf"):
         try:
             if key == "mu":
                 fields["mu"] = int(value)
