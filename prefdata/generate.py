@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
+from typing import ClassVar, Sequence
 
 import numpy as np
 
@@ -24,6 +24,8 @@ from prefdata.teachers import Annotator, CrowdLabels, label_crowd
 @dataclass
 class GenerateConfig:
     """Everything that defines a generated dataset."""
+
+    needs_teacher: ClassVar[bool] = True
 
     n_pairs: int = 1000
     """Number of queries (pairs) to label; skipped ones are counted, not stored."""
@@ -56,7 +58,7 @@ class GenerateConfig:
             raise PrefDataError(f"held-out episodes must be >= 0, got {self.n_heldout}")
         if self.segment_length is not None and self.segment_length < 1:
             raise PrefDataError(f"segment length must be >= 1, got {self.segment_length}")
-        if not self.annotators:
+        if self.needs_teacher and not self.annotators:
             raise PrefDataError("need a teacher")
         if self.query != "uniform" and not self.reward_run:
             raise PrefDataError(f"query selection {self.query!r} needs a reward model: pass --reward-run RUN")
@@ -105,10 +107,24 @@ def teacher_name(annotators: Sequence[Annotator]) -> str:
     return annotators[0].name if len(annotators) == 1 else "crowd(" + ";".join(a.name for a in annotators) + ")"
 
 
-def generate(source: EpisodeSource, config: GenerateConfig, out: str | os.PathLike, force: bool = False,
-             progress: bool = False) -> Path:
-    """Collect episodes from ``source``, cut and label ``config.n_pairs`` pairs, write ``out``."""
-    out = check_writable(out, force)
+@dataclass
+class SampledQueries:
+    """The collected episodes and the sampled queries (segments 2i, 2i + 1) before any label.
+
+    seg_episode, seg_start: (2N,) int64; seeds: the per-stage seeds; selection: how queries were chosen.
+    """
+
+    pool: EpisodeSet
+    heldout: EpisodeSet | None
+    segment_length: int
+    seg_episode: np.ndarray
+    seg_start: np.ndarray
+    seeds: dict
+    selection: dict
+
+
+def sample_queries(source: EpisodeSource, config: GenerateConfig, progress: bool = False) -> SampledQueries:
+    """Collect the pool and held-out episodes from ``source`` and sample ``config.n_pairs`` queries."""
     H = config.segment_length or source.default_segment_length
     model = None
     if config.query != "uniform":
@@ -130,18 +146,35 @@ def generate(source: EpisodeSource, config: GenerateConfig, out: str | os.PathLi
         seg_episode, seg_start, selection = choose_segments(pool, config.n_pairs, H, np.random.default_rng(s_pairs),
                                                             config.query, model, config.candidates_factor)
         selection["reward_run"] = str(config.reward_run)
-    table, crowd, mean_return = label_segments(pool, seg_episode, seg_start, H, config.annotators,
-                                               source.episode_length, np.random.default_rng(s_teacher),
-                                               config.crowd_mode)
-    attrs = {
+    seeds = {"pool": s_pool, "heldout": s_heldout, "pairs": s_pairs, "teacher": s_teacher}
+    return SampledQueries(pool, heldout, H, seg_episode, seg_start, seeds, selection)
+
+
+def dataset_attrs(source: EpisodeSource, config: GenerateConfig, sampled: SampledQueries, teacher: str,
+                  annotators: list[dict], n_skipped: int, mean_return: float, command_default: str) -> dict:
+    """The attributes every generated dataset carries (see docs/format.md)."""
+    return {
         "env": source.name, "env_id": source.env_id, "domain": source.domain,
-        "obs_keys": list(source.obs_keys), "segment_length": H, "episode_length": source.episode_length,
-        "teacher": teacher_name(config.annotators), "annotators": annotator_attrs(config.annotators, crowd),
-        "crowd_mode": config.crowd_mode, "n_queries": config.n_pairs, "n_skipped": crowd.n_skipped,
+        "obs_keys": list(source.obs_keys), "segment_length": sampled.segment_length,
+        "episode_length": source.episode_length,
+        "teacher": teacher, "annotators": annotators,
+        "crowd_mode": config.crowd_mode, "n_queries": config.n_pairs, "n_skipped": n_skipped,
         "mean_return": mean_return, "mean_return_source": "mean true return of the pool's episodes",
-        "seed": config.seed,
-        "seeds": {"pool": s_pool, "heldout": s_heldout, "pairs": s_pairs, "teacher": s_teacher},
-        "query_selection": config.query, "query_selection_details": selection, "source": source.describe(),
-        "command": config.command or "prefdata.generate.generate (Python API)",
+        "seed": config.seed, "seeds": sampled.seeds,
+        "query_selection": config.query, "query_selection_details": sampled.selection, "source": source.describe(),
+        "command": config.command or command_default,
     }
-    return write_dataset(out, pool, heldout, seg_episode, seg_start, table, attrs, force=force)
+
+
+def generate(source: EpisodeSource, config: GenerateConfig, out: str | os.PathLike, force: bool = False,
+             progress: bool = False) -> Path:
+    """Collect episodes from ``source``, cut and label ``config.n_pairs`` pairs, write ``out``."""
+    out = check_writable(out, force)
+    q = sample_queries(source, config, progress)
+    table, crowd, mean_return = label_segments(q.pool, q.seg_episode, q.seg_start, q.segment_length,
+                                               config.annotators, source.episode_length,
+                                               np.random.default_rng(q.seeds["teacher"]), config.crowd_mode)
+    attrs = dataset_attrs(source, config, q, teacher_name(config.annotators),
+                          annotator_attrs(config.annotators, crowd), crowd.n_skipped, mean_return,
+                          "prefdata.generate.generate (Python API)")
+    return write_dataset(out, q.pool, q.heldout, q.seg_episode, q.seg_start, table, attrs, force=force)
