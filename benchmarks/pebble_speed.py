@@ -18,7 +18,7 @@ from prefdata.sac import ReplayBuffer, SACAgent, sac_preset
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
 
-from eval.pebble.reward_update import LearnedReward
+from eval.online.reward_update import LearnedReward
 
 
 def main() -> None:

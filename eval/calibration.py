@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.metrics import brier_score_loss, log_loss
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 DEFAULT_BINS = 10
 

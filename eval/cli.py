@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
-from prefdata.errors import PrefDataError
+from prefdata.common.cli import nonneg_int, positive_int, print_json, run_cli
+from prefdata.common.errors import PrefDataError
 
 _SUMMARY_KEYS = ("spearman_episode", "pearson_episode", "spearman_step", "accuracy_oracle", "accuracy_labels",
                  "accuracy_labels_true_reward", "ece", "nll", "brier", "ece_labels", "nll_labels", "brier_labels")

@@ -17,7 +17,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 METRICS = ("spearman_episode", "pearson_episode", "spearman_step", "accuracy_oracle", "accuracy_labels",
            "ece", "nll", "brier")

@@ -23,7 +23,7 @@ from eval.calibration import DEFAULT_BINS, probabilistic_scores, reliability
 from eval.metrics import pair_accuracy, return_correlations, step_spearman
 from eval.pairs import EvalPairs, heldout_pairs, require_heldout
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset, file_hash
 
 _PREDICT_ROWS = 65536  # rows per predict() call: bounds memory on 1000-step x 100-episode sets

@@ -12,7 +12,7 @@ import numpy as np
 from scipy import stats
 from sklearn.metrics import accuracy_score
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 
 def _correlation(fn, x: np.ndarray, y: np.ndarray) -> float:

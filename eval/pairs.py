@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
 from prefdata.generate import sample_segments
 from prefdata.teachers import Annotator, TeacherParams, label_crowd, oracle_labels

@@ -13,7 +13,7 @@ matplotlib.use("Agg")  # files only; never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from prefdata.atomic import atomic_path  # noqa: E402
+from prefdata.common.atomic import atomic_path  # noqa: E402
 
 
 def _save(fig, path: str | os.PathLike, force: bool) -> Path:

@@ -7,7 +7,7 @@ the simulator-free test environment; ``prefdata.generate`` the pipeline from epi
 
 __version__ = "0.1.0"
 
-from prefdata.errors import PrefDataError  # noqa: E402
+from prefdata.common.errors import PrefDataError  # noqa: E402
 from prefdata.format import PreferenceDataset  # noqa: E402
 from prefdata.importers import load  # noqa: E402  (ours directly, other projects' files converted)
 

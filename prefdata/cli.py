@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Sequence
 
 from prefdata import __version__
-from prefdata.cli_support import (add_teacher_args, annotators_from_args, nonneg_int, positive_int,
+from prefdata.common.cli import (add_teacher_args, annotators_from_args, nonneg_int, positive_int,
                                   print_json, run_cli)
 
 COMMAND_MODULES: list[str] = ["prefdata.importers.cli", "prefdata.annotate.commands", "prefdata.train_policy"]

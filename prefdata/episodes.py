@@ -11,7 +11,7 @@ from typing import Iterator, NamedTuple, Sequence
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 
 class Episode(NamedTuple):

@@ -33,9 +33,9 @@ from typing import Iterator
 import h5py
 import numpy as np
 
-from prefdata.atomic import atomic_path
+from prefdata.common.atomic import atomic_path
 from prefdata.episodes import Episode, EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 SCHEMA_VERSION = 1
 FORMAT_NAME = "prefdata"

@@ -13,9 +13,9 @@ from typing import ClassVar, Sequence
 
 import numpy as np
 
-from prefdata.atomic import check_writable
+from prefdata.common.atomic import check_writable
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, write_dataset
 from prefdata.sources import EpisodeSource
 from prefdata.teachers import Annotator, CrowdLabels, label_crowd

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 SNAPSHOT_FORMAT = "prefdata-actor-v1"
 

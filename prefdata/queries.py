@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 QUERY_METHODS = ("uniform", "disagreement", "entropy")
 

@@ -8,8 +8,8 @@ from typing import Sequence
 
 import numpy as np
 
-from prefdata.atomic import check_writable
-from prefdata.errors import PrefDataError
+from prefdata.common.atomic import check_writable
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset, write_dataset
 from prefdata.generate import annotator_attrs, label_segments, stream_seeds, teacher_name
 from prefdata.teachers import Annotator

@@ -23,7 +23,7 @@ import numpy as np
 
 from prefdata.envs import EnvSpec, env_spec, make_env
 from prefdata.episodes import Episode, EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.policy import NumpyPolicy, load_snapshot
 
 ActFn = Callable[[np.ndarray, np.random.Generator], np.ndarray]

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 
 @dataclass

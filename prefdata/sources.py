@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 
 class EpisodeSource(Protocol):

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 _REWARD_SEED = 20240601  # fixes the reward's random directions: part of the environment's definition
 

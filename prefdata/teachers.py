@@ -21,7 +21,7 @@ from typing import Sequence
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 RATIONAL = math.inf
 

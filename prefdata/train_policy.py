@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 if TYPE_CHECKING:  # prefdata.sac imports torch, which the other commands should not pay for
     from prefdata.sac import SACConfig
@@ -256,7 +256,7 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from prefdata.cli_support import nonneg_int, positive_int
+    from prefdata.common.cli import nonneg_int, positive_int
 
     p = sub.add_parser("train-policy", help="train SAC on a task's true reward and save snapshots",
                        description="Train SAC on an env's true reward, saving actor snapshots (with their "
@@ -282,7 +282,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from prefdata.cli_support import print_json
+    from prefdata.common.cli import print_json
     from prefdata.sac import sac_preset
 
     sac = sac_preset(args.sac)

@@ -7,7 +7,7 @@ import os
 import h5py
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import FORMAT_NAME, SCHEMA_VERSION, decode_attr
 
 REQUIRED_ATTRS = ("format", "schema_version", "package_version", "env", "env_id", "obs_keys", "obs_dim",

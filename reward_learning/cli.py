@@ -10,7 +10,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Sequence
 
-from prefdata.cli_support import nonneg_int, positive_float, positive_int, print_json, run_cli, unit_float
+from prefdata.common.cli import nonneg_int, positive_float, positive_int, print_json, run_cli, unit_float
 from reward_learning.trainer import TrainConfig, train
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from reward_learning.option_spec import key_values
 
 DOMAIN_BETA = {"dmc": 8.0, "metaworld": 0.5, "synthetic": 8.0}

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 
 def key_values(spec: str, what: str) -> list[tuple[str, str]]:

@@ -25,8 +25,8 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, safe_open, save_file
 
-from prefdata.atomic import atomic_path
-from prefdata.errors import PrefDataError
+from prefdata.common.atomic import atomic_path
+from prefdata.common.errors import PrefDataError
 from reward_learning.losses import preference_prob, segment_logits
 from reward_learning.model import RewardEnsemble
 

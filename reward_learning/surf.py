@@ -32,7 +32,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.generate import sample_segments
 from reward_learning.losses import correct_and_counted, soft_cross_entropy
 from reward_learning.mixup import MixupSpec, mix_pairs

@@ -27,7 +27,7 @@ from typing import Iterator
 import numpy as np
 import torch
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import file_hash
 from prefdata.format import load as load_dataset
 from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, read_pairs, split_validation

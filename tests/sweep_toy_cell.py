@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 import prefdata
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 _DEFAULTS = {"seed": 0, "steps": 20, "lr": 0.05, "mixup": "none"}
 FAIL = "SWEEP_TOY_FAIL_SEED"

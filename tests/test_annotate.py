@@ -15,7 +15,7 @@ from prefdata.annotate.collect import collect
 from prefdata.annotate.queries import PairsConfig, make_pairs
 from prefdata.annotate.server import AnnotateConfig, AnnotationSession, bind, create_app, parse_subset
 from prefdata.cli import main
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import file_hash, load
 from prefdata.generate import GenerateConfig, generate
 from prefdata.synthetic import SyntheticSource

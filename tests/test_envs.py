@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from prefdata.envs import ENVS, env_names, env_spec, make_env
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 DIMS = {"walker": (24, 6), "cheetah": (17, 6), "quadruped": (78, 12)}
 

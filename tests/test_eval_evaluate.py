@@ -5,7 +5,7 @@ import pytest
 
 from eval.evaluation import EvalConfig, evaluate_model
 from eval.pairs import heldout_pairs
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import load
 from prefdata.generate import GenerateConfig, generate
 from prefdata.synthetic import SyntheticSource, true_reward

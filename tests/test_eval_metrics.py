@@ -9,7 +9,7 @@ from sklearn.calibration import calibration_curve
 from eval.calibration import probabilistic_scores, reliability
 from eval.compare import CompareConfig, compare_results, iqm, summarize
 from eval.metrics import pair_accuracy, return_correlations, step_spearman
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.teachers import one_hot
 
 

@@ -7,7 +7,7 @@ import pytest
 
 import prefdata
 from prefdata.cli import main
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.importers import export_dataset, import_dataset
 
 

@@ -9,7 +9,7 @@ import pytest
 
 import prefdata
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, write_dataset
 from prefdata.synthetic import SyntheticSource, true_reward
 from prefdata.validate import validate

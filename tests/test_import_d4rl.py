@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import prefdata
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import file_hash
 from prefdata.importers import ImportConfig, import_dataset
 from prefdata.importers.cli import annotator_agreement

@@ -8,7 +8,7 @@ import pytest
 
 import prefdata
 from prefdata.cli import main
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from tests.import_builders import d4rl_arrays, dump, write_d4rl, write_pt, write_unirlhf
 
 

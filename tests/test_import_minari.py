@@ -9,7 +9,7 @@ import pytest
 
 import prefdata
 from prefdata.cli import main
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import file_hash
 from prefdata.importers import ImportConfig, TemporaryDataset, import_dataset, read
 from prefdata.sources import resolve

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import prefdata
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.importers import ImportConfig, detect, import_dataset
 from prefdata.importers.safe_pickle import safe_load, safe_loads
 from tests.import_builders import (CommandPayload, d4rl_arrays, dump, write_d4rl, write_imitation, write_ipl,

@@ -9,7 +9,7 @@ import torch
 from prefdata.sac import Batch, SACAgent, SACConfig
 from reward_learning.model import RewardEnsemble
 
-from eval.pebble.mrn import adam_step, meta_every, meta_update, outer_loss
+from eval.online.mrn import adam_step, meta_every, meta_update, outer_loss
 
 OBS, ACT = 4, 2
 
@@ -120,7 +120,7 @@ def test_outer_gradient_flows_through_the_inner_step():
 
 
 def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
-    from eval.pebble.finetune import FinetuneConfig, finetune
+    from eval.online.finetune import FinetuneConfig, finetune
 
     config = FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=500,
                             interval=250, queries=10, feedback=40, segment_length=20, sac_hidden=(32, 32),
@@ -136,8 +136,8 @@ def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
 
 
 def test_bad_online_method_settings_are_refused():
-    from eval.pebble.finetune import FinetuneConfig
-    from prefdata.errors import PrefDataError
+    from eval.online.finetune import FinetuneConfig
+    from prefdata.common.errors import PrefDataError
 
     with pytest.raises(PrefDataError, match="method"):
         FinetuneConfig(method="bogus")

@@ -6,13 +6,13 @@ import pytest
 import torch
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.teachers import Annotator, parse_teacher
 
-from eval.pebble.entropy import RunningMeanStd, StateEntropyReward, knn_distance
-from eval.pebble.feedback import run_session, select_queries
-from eval.pebble.online_labels import LabelStore
-from eval.pebble.replay import OnlineBuffer
+from eval.online.entropy import RunningMeanStd, StateEntropyReward, knn_distance
+from eval.online.feedback import run_session, select_queries
+from eval.online.labels import LabelStore
+from eval.online.replay import OnlineBuffer
 
 
 def test_knn_distance_on_points_of_a_line():
@@ -149,7 +149,7 @@ def test_label_store_points_pairs_into_the_buffer():
 
 
 def test_paper_preset_and_command_line_overrides():
-    from eval.pebble.cli import build_parser, config_from_args
+    from eval.online.cli import build_parser, config_from_args
 
     args = build_parser().parse_args(["--out", "x", "--preset", "paper", "--env", "quadruped", "--queries", "50"])
     c = config_from_args(args)
@@ -161,7 +161,7 @@ def test_paper_preset_and_command_line_overrides():
 
 
 def test_bad_settings_are_refused():
-    from eval.pebble.finetune import FinetuneConfig
+    from eval.online.finetune import FinetuneConfig
 
     with pytest.raises(PrefDataError, match="teacher"):
         FinetuneConfig(teacher="grumpy")

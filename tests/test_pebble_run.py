@@ -9,14 +9,14 @@ import pytest
 import torch
 
 import reward_learning
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import load as load_dataset
 from prefdata.validate import validate
 from reward_learning import TrainConfig
 
-from eval.pebble.finetune import FinetuneConfig, finetune
-from eval.pebble.cli import main
-from eval.pebble.curve import read_curve
+from eval.online.finetune import FinetuneConfig, finetune
+from eval.online.cli import main
+from eval.online.curve import read_curve
 
 pytestmark = pytest.mark.slow
 
@@ -149,7 +149,7 @@ def test_a_reward_run_of_other_dims_is_refused(tmp_path, capsys):
 
 
 def test_curve_overlay_command(scratch_run, tmp_path):
-    from eval.pebble.curve import main as curve_main
+    from eval.online.curve import main as curve_main
 
     out = tmp_path / "overlay.png"
     assert curve_main([f"{scratch_run}=PEBBLE", f"{scratch_run}=again", "--out", str(out)]) == 0

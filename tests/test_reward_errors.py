@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import reward_learning as rl
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, write_dataset
 from prefdata.synthetic import SyntheticSource
 from reward_learning import run as runs

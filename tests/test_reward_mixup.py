@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
 
 

@@ -7,7 +7,7 @@ import pytest
 from safetensors.numpy import load_file
 
 import reward_learning as rl
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.generate import GenerateConfig, generate
 from prefdata.synthetic import SyntheticSource, true_reward
 from prefdata.teachers import Annotator, parse_teacher

@@ -9,7 +9,7 @@ import pytest
 
 from prefdata.cli import main
 from prefdata.envs import ENVS, make_env
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import load
 from prefdata.generate import GenerateConfig, generate
 from prefdata.policy import save_snapshot

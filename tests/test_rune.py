@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.sac import Batch
 from reward_learning.model import RewardEnsemble
 
-from eval.pebble.rune import RuneSchedule, disagreement, with_bonus
+from eval.online.rune import RuneSchedule, disagreement, with_bonus
 
 
 def test_weight_decays_as_table_4_states():
@@ -63,7 +63,7 @@ def test_agreeing_members_give_no_bonus():
 
 
 def test_a_short_online_run_adds_the_decaying_bonus_to_every_learned_reward_update(tmp_path, monkeypatch):
-    ft = importlib.import_module("eval.pebble.finetune")  # the module, whatever the package re-exports
+    ft = importlib.import_module("eval.online.finetune")  # the module, whatever the package re-exports
 
     seen = []
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from prefdata.cli import main
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.policy import load_snapshot
 from prefdata.sac import SAC_PRESETS, ReplayBuffer, SACAgent, SACConfig, sac_preset
 from prefdata.train_policy import TrainPolicyConfig, train

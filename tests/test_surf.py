@@ -9,7 +9,7 @@ import torch
 from safetensors.torch import load_file
 
 import prefdata
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.generate import GenerateConfig, generate
 from prefdata.synthetic import SyntheticSource
 from prefdata.teachers import Annotator, parse_teacher

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from reward_learning.sweep import run_sweep
-from reward_learning.sweep_grid import read_grid
+from eval.sweep.run import run_sweep
+from eval.sweep.grid import read_grid
 
 GRID = """
 [sweep]

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.teachers import (PRESETS, Annotator, TeacherParams, adaptive_thresholds, label_crowd,
                                label_pairs, parse_teacher)
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from prefdata.annotate.collect import human_answers
 from prefdata.annotate.queries import dataset_queries, oracle_answers
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
 
 CODES = {"left": 0, "right": 1, "equal": 2}

@@ -26,7 +26,7 @@ from typing import Iterable
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 ANSWERS = ("left", "right", "equal", "skip")
 """What a person can say about a query: the first (left) or second (right) segment is better, they

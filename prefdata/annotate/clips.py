@@ -19,7 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from prefdata.annotate.render import FrameRenderer, Scene, frame_strip
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 _CLIP_VERSION = "1"
 

@@ -18,8 +18,8 @@ import numpy as np
 
 from prefdata.annotate.answers import LABELS, Answer, annotation_dir, annotator_logs, queries_fingerprint, read_log
 from prefdata.annotate.queries import dataset_queries, oracle_answers
-from prefdata.atomic import check_writable
-from prefdata.errors import PrefDataError
+from prefdata.common.atomic import check_writable
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, PreferenceDataset, write_dataset
 from prefdata.teachers import one_hot
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from prefdata.cli_support import add_teacher_args, annotators_from_args, nonneg_int, positive_int, print_json
-from prefdata.errors import PrefDataError
+from prefdata.common.cli import add_teacher_args, annotators_from_args, nonneg_int, positive_int, print_json
+from prefdata.common.errors import PrefDataError
 
 _INSTALL = "pip install 'prefdata[annotate]'"
 

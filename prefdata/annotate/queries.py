@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from prefdata.atomic import check_writable
+from prefdata.common.atomic import check_writable
 from prefdata.format import PairTable, PreferenceDataset, write_dataset
 from prefdata.generate import (GenerateConfig, annotator_attrs, dataset_attrs, label_segments, sample_queries,
                                teacher_name)

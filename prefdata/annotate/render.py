@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 

@@ -31,7 +31,7 @@ from prefdata.annotate.answers import ANSWERS, AnswerLog, annotation_dir, check_
 from prefdata.annotate.clips import ClipWorker
 from prefdata.annotate.queries import dataset_queries
 from prefdata.annotate.render import scene_for
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
 
 if TYPE_CHECKING:

@@ -16,7 +16,7 @@ from typing import Sequence
 
 import h5py
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import FORMAT_NAME, PreferenceDataset
 from prefdata.importers.d4rl import D4RLStorage
 from prefdata.importers.imitation import ImitationStorage
@@ -48,7 +48,7 @@ def read(fmt: str, sources: Sequence[str], config: ImportConfig | None = None) -
 def import_dataset(fmt: str, sources: Sequence[str], out: str | os.PathLike, config: ImportConfig | None = None,
                    force: bool = False) -> Path:
     """Read ``sources`` and write them atomically to ``out`` in our format."""
-    from prefdata.atomic import check_writable
+    from prefdata.common.atomic import check_writable
 
     check_writable(out, force)
     return read(fmt, sources, config).write(out, force=force)

@@ -6,7 +6,7 @@ import argparse
 
 import numpy as np
 
-from prefdata.cli_support import nonneg_int, positive_int, print_json
+from prefdata.common.cli import nonneg_int, positive_int, print_json
 
 
 def label_noise(ds) -> list[dict]:

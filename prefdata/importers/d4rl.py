@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable
 from prefdata.importers.interface import (ImportConfig, Imported, Storage, choose_heldout, imported_attrs,
                                           one_source, split_heldout)

@@ -16,7 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable
 from prefdata.importers.interface import (ImportConfig, Imported, Storage, human_annotator, imported_attrs,
                                           labels_from_p_second, one_source, oracle_and_corrupted,

@@ -19,7 +19,7 @@ import h5py
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable
 from prefdata.importers.d4rl import D4RLData, qlearning_indices
 from prefdata.importers.interface import (ImportConfig, Imported, choose_heldout, human_annotator,

@@ -16,7 +16,7 @@ from typing import ClassVar, Sequence
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, PreferenceDataset, write_dataset
 from prefdata.teachers import oracle_labels
 

@@ -16,8 +16,8 @@ from typing import Sequence
 
 import numpy as np
 
-from prefdata.atomic import atomic_path
-from prefdata.errors import PrefDataError
+from prefdata.common.atomic import atomic_path
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, PreferenceDataset
 from prefdata.importers.interface import (ImportConfig, Imported, Storage, human_annotator, imported_attrs,
                                           labels_from_p_second, segments_as_episodes)

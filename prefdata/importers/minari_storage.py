@@ -27,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from prefdata.episodes import Episode, EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
 from prefdata.importers.d4rl import episodes_only
 from prefdata.importers.interface import ImportConfig, Imported, Storage, one_source

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.importers.interface import DEFAULT_HELDOUT_FRACTION, take_episodes
 
 SPLIT_SEED = 0

@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.importers.d4rl import read_d4rl
 from prefdata.importers.indexed import LabelGroup, check_query_length, import_indexed, split_sources
 from prefdata.importers.interface import ImportConfig, Imported, Storage, labels_from_ints

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 
 class Fragment:

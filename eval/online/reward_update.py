@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import file_hash
 from reward_learning import run as runs
 from reward_learning.batches import LabelledPairs, SegmentGather

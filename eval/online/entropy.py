@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 
 def knn_distance(x: torch.Tensor, ref: torch.Tensor, k: int, chunk: int = 10000) -> torch.Tensor:

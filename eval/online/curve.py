@@ -10,8 +10,8 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Sequence
 
-from prefdata.atomic import atomic_path
-from prefdata.errors import PrefDataError
+from prefdata.common.atomic import atomic_path
+from prefdata.common.errors import PrefDataError
 
 
 @dataclass
@@ -106,13 +106,13 @@ def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m eval.pebble.curve RUN_DIR... --out FIG.png``: overlay the curves of finished runs."""
+    """``python -m eval.online.curve RUN_DIR... --out FIG.png``: overlay the curves of finished runs."""
     import argparse
     import json
 
-    from prefdata.cli_support import run_cli
+    from prefdata.common.cli import run_cli
 
-    p = argparse.ArgumentParser(prog="python -m eval.pebble.curve",
+    p = argparse.ArgumentParser(prog="python -m eval.online.curve",
                                 description="Overlay the learning curves of pebble-finetune run folders, with "
                                             "the random policy of the first as a dashed line.")
     p.add_argument("runs", nargs="+", metavar="RUN_DIR[=NAME]", help="run folders, optionally named")

@@ -15,10 +15,10 @@ import sys
 from dataclasses import fields
 from typing import Sequence
 
-from prefdata.cli_support import nonneg_int, positive_int, print_json, run_cli
+from prefdata.common.cli import nonneg_int, positive_int, print_json, run_cli
 
-from eval.pebble.feedback import QUERY_METHODS
-from eval.pebble.finetune import METHODS, PRESETS, FinetuneConfig, finetune, preset
+from eval.online.feedback import QUERY_METHODS
+from eval.online.finetune import METHODS, PRESETS, FinetuneConfig, finetune, preset
 
 
 def field_docs(cls) -> dict[str, str]:

@@ -13,7 +13,7 @@ import json
 import math
 from pathlib import Path
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 _FIXED = {"command": "reward-sweep", "threads": 1}
 """Set by the sweep, not by the grid: every cell computes on one thread (parallelism is the

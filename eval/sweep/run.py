@@ -29,12 +29,12 @@ from typing import Any, Iterator
 
 from tqdm import tqdm
 
-from prefdata.atomic import atomic_path
-from prefdata.errors import PrefDataError
-from reward_learning.sweep_data import dataset_path, ensure_dataset
-from reward_learning.sweep_engine import Outcome, open_engine
-from reward_learning.sweep_grid import Cell, DatasetSpec, Grid, load_cell_module
-from reward_learning.sweep_report import write_plots, write_tables
+from prefdata.common.atomic import atomic_path
+from prefdata.common.errors import PrefDataError
+from eval.sweep.data import dataset_path, ensure_dataset
+from eval.sweep.engine import Outcome, open_engine
+from eval.sweep.grid import Cell, DatasetSpec, Grid, load_cell_module
+from eval.sweep.report import write_plots, write_tables
 
 RESULT = "result.json"
 ERROR = "error.json"

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, Callable, Iterator, Sequence
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 ENGINES = ("local", "ray")
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")

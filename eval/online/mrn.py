@@ -22,9 +22,9 @@ import torch
 from torch.func import functional_call
 from torch.nn import functional as F
 
-from eval.pebble.online_labels import LabelStore
-from eval.pebble.replay import OnlineBuffer
-from eval.pebble.reward_update import LearnedReward
+from eval.online.labels import LabelStore
+from eval.online.replay import OnlineBuffer
+from eval.online.reward_update import LearnedReward
 from prefdata.sac import Batch, SACAgent
 from reward_learning.losses import soft_cross_entropy
 from reward_learning.model import RewardEnsemble

@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.sac import Batch, ReplayBuffer
 
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]

@@ -10,7 +10,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.teachers import Annotator, PRESETS, parse_teacher
 
 

@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 
 
 def check_writable(path: str | os.PathLike, force: bool) -> Path:

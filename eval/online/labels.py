@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, write_dataset
 from prefdata.teachers import Annotator
 
-from eval.pebble.feedback import SessionLabels
-from eval.pebble.replay import OnlineBuffer
+from eval.online.feedback import SessionLabels
+from eval.online.replay import OnlineBuffer
 
 
 class LabelStore:

@@ -2,16 +2,16 @@
 reward run or from scratch.
 
 The agent (``prefdata.sac``) learns ONLY from the learned reward, the ensemble mean of
-``eval.pebble.reward_update.LearnedReward``; the simulator's true reward and Meta-world's success
+``eval.online.reward_update.LearnedReward``; the simulator's true reward and Meta-world's success
 are stored beside each transition, shown to the simulated teacher and measured at evaluations.
 
 Schedule (B-Pref's ``train_PEBBLE.py``), steps counted from 0:
 1. ``seed_steps`` uniform-random actions, no updates;
 2. from scratch only: unsupervised pre-training until ``seed_steps + unsup_steps``, SAC on the k-NN
-   state-entropy reward (``eval.pebble.entropy``);
+   state-entropy reward (``eval.online.entropy``);
 3. feedback sessions, the first at ``seed_steps + unsup_steps`` from scratch or at ``seed_steps +
    interval`` from a reward run, then every ``interval`` steps while the ``feedback`` budget of
-   queries lasts: ``queries`` pairs from the recent episodes (``eval.pebble.feedback``), a reward
+   queries lasts: ``queries`` pairs from the recent episodes (``eval.online.feedback``), a reward
    update on all labels so far, a relabelling of the whole replay buffer; after the first session
    the critics are reset and ``reset_updates`` extra SAC updates follow, as PEBBLE does;
 4. one SAC update per step on the learned reward. ``baseline='sac'`` instead trains on the true
@@ -37,22 +37,22 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from prefdata.atomic import atomic_path
+from prefdata.common.atomic import atomic_path
 from prefdata.episodes import Episode, EpisodeSet
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.rollouts import Behaviour, random_behaviour, rollout
 from prefdata.teachers import Annotator, parse_teacher
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
 
-from eval.pebble.curve import CurvePoint, plot_curves, write_curve
-from eval.pebble.entropy import StateEntropyReward
-from eval.pebble.feedback import QUERY_METHODS, run_session
-from eval.pebble.online_labels import LabelStore
-from eval.pebble.replay import OnlineBuffer
-from eval.pebble.reward_update import LearnedReward, check_dims
-from eval.pebble.mrn import meta_every, online_meta_step
-from eval.pebble.rune import RuneSchedule, with_bonus
+from eval.online.curve import CurvePoint, plot_curves, write_curve
+from eval.online.entropy import StateEntropyReward
+from eval.online.feedback import QUERY_METHODS, run_session
+from eval.online.labels import LabelStore
+from eval.online.replay import OnlineBuffer
+from eval.online.reward_update import LearnedReward, check_dims
+from eval.online.mrn import meta_every, online_meta_step
+from eval.online.rune import RuneSchedule, with_bonus
 
 CHECKPOINT_VERSION = 1
 CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, SUMMARY, LOG = (
@@ -92,8 +92,8 @@ class FinetuneConfig:
     """Reward update: 'none' (PEBBLE) or an MCP spec, e.g. 'beta=8' (DMControl) or 'beta=0.5' (Meta-world)."""
     method: str = "pebble"
     """The agent's use of the learned reward: 'pebble' (the ensemble mean), 'rune' (plus the ensemble's
-    disagreement as an exploration bonus, eval.pebble.rune) or 'mrn' (plus Meta-Reward-Net's bi-level
-    reward updates, eval.pebble.mrn); see docs/methods.md."""
+    disagreement as an exploration bonus, eval.online.rune) or 'mrn' (plus Meta-Reward-Net's bi-level
+    reward updates, eval.online.mrn); see docs/methods.md."""
     rune_beta0: float = 0.05
     """RUNE: initial weight of the bonus (paper Table 4: 0.05)."""
     rune_rho: float = 1e-5
@@ -557,7 +557,7 @@ class Finetune:
             attrs = {"env": self.spec.name, "env_id": self.spec.env_id, "domain": self.spec.domain,
                      "obs_keys": list(self.env.obs_keys), "episode_length": self.T, "seed": c.seed,
                      "seeds": {"master": c.seed}, "source": {"kind": "pebble-finetune", "config": c.identity()},
-                     "query_selection": c.query, "command": c.command or "eval.pebble.finetune (Python API)"}
+                     "query_selection": c.query, "command": c.command or "eval.online.finetune (Python API)"}
             path = self.store.write(self.out / LABELS, self.buffer, heldout, self.annotator, attrs, self.metaworld,
                                     force=True)
             outputs["labels"] = LABELS

@@ -13,7 +13,7 @@ import tempfile
 from pathlib import Path
 
 from prefdata.teachers import Annotator, parse_teacher
-from reward_learning.sweep_grid import DatasetSpec, PoolRecipe, safe_name
+from eval.sweep.grid import DatasetSpec, PoolRecipe, safe_name
 
 
 def pool_path(cache: Path, pool: PoolRecipe) -> Path:

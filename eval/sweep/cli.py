@@ -12,7 +12,7 @@ import sys
 from dataclasses import dataclass
 from typing import Sequence
 
-from prefdata.cli_support import positive_int, print_json, run_cli
+from prefdata.common.cli import positive_int, print_json, run_cli
 
 
 @dataclass
@@ -33,7 +33,7 @@ class SweepArgs:
 
 
 def _summary(grid, records) -> dict:
-    from reward_learning.sweep import counts
+    from eval.sweep.run import counts
 
     return {"name": grid.name, "out": str(grid.out), "cells": len(grid.cells), **counts(records),
             "failed_cells": [{"label": r["label"], "stage": r.get("stage"), "error": r["error"]}
@@ -56,8 +56,8 @@ def _interrupt(signum, frame) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from reward_learning.sweep import run_sweep
-    from reward_learning.sweep_grid import read_grid
+    from eval.sweep.run import run_sweep
+    from eval.sweep.grid import read_grid
 
     opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json)
     grid = read_grid(opts.grid, out=opts.out)
@@ -76,9 +76,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from reward_learning.sweep import load_records
-    from reward_learning.sweep_grid import read_grid
-    from reward_learning.sweep_report import markdown, table
+    from eval.sweep.run import load_records
+    from eval.sweep.grid import read_grid
+    from eval.sweep.report import markdown, table
 
     grid = read_grid(args.grid, out=args.out)
     records = load_records(grid)

@@ -20,10 +20,10 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, Protocol
 
-from prefdata.errors import PrefDataError
+from prefdata.common.errors import PrefDataError
 from prefdata.teachers import parse_teacher
 
-DEFAULT_CELL = "reward_learning.sweep_cell"
+DEFAULT_CELL = "eval.sweep.cell"
 DATA_AXES = ("teacher", "data_seed")
 """Axes that change the dataset, not the cell function's config."""
 _RECIPE_KEYS = {"name", "env", "env_options", "n", "segment_length", "episodes", "heldout"}
