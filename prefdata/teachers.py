@@ -22,6 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.spec import parse_spec
 
 RATIONAL = math.inf
 
@@ -74,39 +75,25 @@ _FIELDS = ("beta", "gamma", "eps_mistake", "eps_skip", "eps_equal")
 def parse_teacher(spec: str) -> TeacherParams:
     """Parse ``"mistake"``, ``"beta=1,gamma=0.9,eps_mistake=0.2"`` or ``"mistake,eps_mistake=0.2"``
     (a preset with overrides). Unknown names and keys raise PrefDataError."""
-    if not isinstance(spec, str) or not spec.strip():
-        raise PrefDataError("teacher: empty teacher spec; use a preset name "
-                            f"({', '.join(PRESETS)}) or key=value pairs")
+    parsed = parse_spec(spec, "teacher", f"a preset name ({', '.join(PRESETS)}) or key=value pairs",
+                        name_word="preset")
     base: dict = asdict(PRESETS["oracle"])
-    name = None
-    overrides = []
-    for part in [p.strip() for p in spec.split(",") if p.strip()]:
-        if "=" not in part:
-            key = _ALIASES.get(part, part)
-            if key not in PRESETS:
-                raise PrefDataError(
-                    f"teacher: unknown teacher {part!r}; presets are {', '.join(PRESETS)}, "
-                    f"or give key=value pairs from {', '.join(_FIELDS)}")
-            if name is not None:
-                raise PrefDataError(f"teacher: more than one preset in {spec!r}")
-            name = key
-            base = asdict(PRESETS[key])
-            continue
-        key, _, value = part.partition("=")
-        key = key.strip()
+    if parsed.name is not None:
+        key = _ALIASES.get(parsed.name, parsed.name)
+        if key not in PRESETS:
+            raise PrefDataError(
+                f"teacher: unknown teacher {parsed.name!r}; presets are {', '.join(PRESETS)}, "
+                f"or give key=value pairs from {', '.join(_FIELDS)}")
+        base = asdict(PRESETS[key])
+    for key, value in parsed.options.items():
         if key not in _FIELDS:
             raise PrefDataError(f"teacher: unknown parameter {key!r} in {spec!r}; known: {', '.join(_FIELDS)}")
         try:
-            number = RATIONAL if value.strip().lower() in ("inf", "rational") else float(value)
+            base[key] = RATIONAL if value.lower() in ("inf", "rational") else float(value)
         except ValueError:
             raise PrefDataError(f"teacher: {key} must be a number, got {value!r}") from None
-        overrides.append((key, number))
-    for key, number in overrides:
-        base[key] = number
-    if overrides:
+    if parsed.options:
         base["name"] = spec.replace(" ", "")
-    elif name is not None:
-        base["name"] = name
     return TeacherParams(**base)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from prefdata.common.errors import PrefDataError
-from reward_learning.option_spec import key_values
+from prefdata.common.spec import parse_spec, unknown_option
 
 DOMAIN_BETA = {"dmc": 8.0, "metaworld": 0.5, "synthetic": 8.0}
 """Default beta per dataset domain (attrs['domain']): the paper's values; synthetic follows DMControl."""
@@ -67,17 +67,18 @@ class MixupSpec:
 
 
 def parse_mixup(spec: str) -> MixupSpec:
-    """Parse ``"none"``, ``"mcp"``, ``"beta=8"`` or ``"beta=8,mode=mixed-only,lambda=per-pair"``.
-    Unknown keys or values raise PrefDataError."""
-    if not isinstance(spec, str) or not spec.strip():
-        raise PrefDataError("mixup: empty spec; use 'none' or e.g. 'beta=8'")
-    text = spec.strip().lower()
-    if text == "none":
+    """Parse ``"none"``, ``"mcp"``, ``"beta=8"`` or ``"beta=8,mode=mixed-only,lambda=per-pair"``
+    (``mcp,KEY=VALUE`` is beta=auto with overrides). Unknown keys or values raise PrefDataError."""
+    parsed = parse_spec(spec.lower() if isinstance(spec, str) else spec, "mixup", "'none' or 'beta=8'")
+    if parsed.name not in (None, "none", "mcp"):
+        raise PrefDataError(f"mixup: unknown setting {parsed.name!r} in {spec!r}; use 'none', 'mcp' or key=value "
+                            "items (beta, mode, lambda)")
+    if parsed.name == "none":
+        if parsed.options:
+            raise PrefDataError(f"mixup: 'none' takes no options, got {spec!r}")
         return MixupSpec()
-    if text == "mcp":
-        return MixupSpec(enabled=True)
     fields: dict = {}
-    for key, value in key_values(text, "mixup"):
+    for key, value in parsed.options.items():
         if key == "beta":
             if value == "auto":
                 fields["beta"] = None
@@ -91,8 +92,8 @@ def parse_mixup(spec: str) -> MixupSpec:
         elif key == "lambda":
             fields["lam"] = value
         else:
-            raise PrefDataError(f"mixup: unknown option {key!r} in {spec!r} (known: beta, mode, lambda)")
-    if "beta" not in fields:
+            raise unknown_option("mixup", key, spec, ("beta", "mode", "lambda"))
+    if "beta" not in fields and parsed.name != "mcp":
         raise PrefDataError(f"mixup: {spec!r} names no beta; use e.g. 'beta=8' or 'beta=auto'")
     return MixupSpec(enabled=True, **fields)
 

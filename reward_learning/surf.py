@@ -36,7 +36,7 @@ from prefdata.common.errors import PrefDataError
 from prefdata.generate import sample_segments
 from reward_learning.losses import correct_and_counted, soft_cross_entropy
 from reward_learning.mixup import MixupSpec, mix_pairs
-from reward_learning.option_spec import key_values
+from prefdata.common.spec import parse_spec, unknown_option
 
 TAU_DEFAULT = 0.99
 """Pseudo-label threshold of every task not in TAU_BY_ENV (Table 3: 'Others')."""
@@ -94,13 +94,20 @@ class SurfSpec:
 
 def parse_surf(spec: str) -> SurfSpec:
     """Parse ``"auto"`` or e.g. ``"mu=4,tau=0.99,crop=45-55,weight=1"``; unknown keys raise PrefDataError."""
-    if not isinstance(spec, str) or not spec.strip():
-        raise PrefDataError("surf: empty spec; use 'auto' or e.g. 'mu=4,tau=0.99'")
-    text = spec.strip().lower()
-    if text == "auto":
-        return SurfSpec()
+    parsed = parse_spec(spec.lower() if isinstance(spec, str) else spec, "surf", "'auto' or 'mu=4,tau=0.99'")
+    if parsed.name not in (None, "auto"):
+        raise PrefDataError(f"surf: unknown setting {parsed.name!r} in {spec!r}; use 'auto' or key=value items "
+                            f"({', '.join(SURF_KEYS)})")
+    return surf_from_options(parsed.options, spec)
+
+
+SURF_KEYS = ("mu", "tau", "crop", "weight")
+
+
+def surf_from_options(options: dict[str, str], spec: str) -> SurfSpec:
+    """A SurfSpec from parsed key=value items (``--surf`` or ``--method surf,...``); ``spec`` is quoted in errors."""
     fields: dict = {}
-    for key, value in key_values(text, "surf"):
+    for key, value in options.items():
         try:
             if key == "mu":
                 fields["mu"] = int(value)
@@ -117,7 +124,7 @@ def parse_surf(spec: str) -> SurfSpec:
                         raise ValueError
                     fields["crop"] = (int(lo), int(hi))
             else:
-                raise PrefDataError(f"surf: unknown option {key!r} in {spec!r} (known: mu, tau, crop, weight)")
+                raise unknown_option("surf", key, spec, SURF_KEYS)
         except ValueError:
             raise PrefDataError(f"surf: bad value {value!r} for {key!r} in {spec!r}") from None
     return SurfSpec(**fields)
