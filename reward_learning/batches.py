@@ -23,19 +23,32 @@ class LabelledPairs:
 
     start: (N, 2) int64 flat pool step of each segment's first step; label, oracle: (N, 2) float32
     label distributions ([:, 1] = P(second preferred)); group: (N,) int64 id of the (ordered)
-    segment pair, so that every label of one pair falls on the same side of the validation split.
+    segment pair, so that every label of one pair falls on the same side of the validation split;
+    corrupted: (N,) bool, the simulated teacher changed the label, or None where that is unknown
+    (imported and human labels).
     """
 
     start: np.ndarray
     label: np.ndarray
     oracle: np.ndarray
     group: np.ndarray
+    corrupted: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.start)
 
     def subset(self, idx: np.ndarray) -> "LabelledPairs":
-        return LabelledPairs(self.start[idx], self.label[idx], self.oracle[idx], self.group[idx])
+        return LabelledPairs(self.start[idx], self.label[idx], self.oracle[idx], self.group[idx],
+                             None if self.corrupted is None else self.corrupted[idx])
+
+
+def corrupted_known(attrs: dict) -> bool:
+    """Whether the dataset's ``corrupted`` flags say which labels a simulated teacher changed: true for
+    ``prefdata generate`` data (every annotator a B-Pref teacher), false for imports and human labels,
+    whose flags are at best disagreement with a true return."""
+    entries = attrs.get("annotators") or []
+    return ("imported_from" not in attrs and isinstance(entries, list) and bool(entries)
+            and all(isinstance(a, dict) and "eps_mistake" in (a.get("params") or {}) for a in entries))
 
 
 def annotator_names(attrs: dict) -> list[str]:
@@ -60,7 +73,8 @@ def read_pairs(ds: PreferenceDataset, annotators: str = "all") -> LabelledPairs:
     seg_start = ds.pool.segment_steps(episode, start, 1)[:, 0]  # (M,) first flat step of each segment
     key = table.seg[:, 0] * np.int64(len(episode)) + table.seg[:, 1]
     _, group = np.unique(key, return_inverse=True)
-    pairs = LabelledPairs(seg_start[table.seg], table.label, table.oracle_label, group.astype(np.int64))
+    pairs = LabelledPairs(seg_start[table.seg], table.label, table.oracle_label, group.astype(np.int64),
+                          table.corrupted if corrupted_known(ds.attrs) else None)
     if annotators == "all":
         return pairs
     if annotators == "majority":

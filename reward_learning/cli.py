@@ -29,9 +29,9 @@ def _field_help(name: str) -> str:
 
 _TYPES = {"hidden": positive_int, "layers": positive_int, "members": positive_int, "batch": positive_int,
           "epochs": positive_int, "threads": positive_int, "val_max_pairs": positive_int, "seed": nonneg_int,
-          "max_steps": positive_int, "lr": positive_float, "early_stop_acc": unit_float,
+          "max_steps": positive_int, "save_every": nonneg_int, "lr": positive_float, "early_stop_acc": unit_float,
           "val_fraction": unit_float}
-_CHOICES = {"schedule": ("pebble", "mcp"), "ensemble": ("auto", "loop", "batched"), "method": ("pebble", "surf")}
+_CHOICES = {"schedule": ("pebble", "mcp"), "ensemble": ("auto", "loop", "batched")}
 
 
 def build_parser() -> argparse.ArgumentParser:

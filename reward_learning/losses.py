@@ -11,10 +11,15 @@ def segment_logits(step_reward: torch.Tensor) -> torch.Tensor:
     return step_reward.sum(-1)
 
 
+def pair_cross_entropy(logits: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
+    """Per pair -sum_k y_k log softmax(logits)_k, so an equal label (0.5, 0.5) trains towards equal
+    sums. logits, label: (..., N, 2) -> (..., N)."""
+    return -(label * F.log_softmax(logits, dim=-1)).sum(-1)
+
+
 def soft_cross_entropy(logits: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
-    """Mean over pairs of -sum_k y_k log softmax(logits)_k, so an equal label (0.5, 0.5) trains
-    towards equal sums. logits, label: (..., N, 2) -> (...,)."""
-    return -(label * F.log_softmax(logits, dim=-1)).sum(-1).mean(-1)
+    """Mean over pairs of ``pair_cross_entropy``. logits, label: (..., N, 2) -> (...,)."""
+    return pair_cross_entropy(logits, label).mean(-1)
 
 
 def correct_and_counted(scores: torch.Tensor, label: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

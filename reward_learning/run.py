@@ -5,6 +5,7 @@ Layout of ``runs/NAME/``::
     config.json              resolved config, mixup, schedule, dataset identity (path, sha256), versions, command
     metrics.jsonl            one JSON line per epoch: train loss/acc, val loss/acc, val accuracy vs oracle labels
     checkpoint.safetensors   weights, Adam state, batch-order state; generator states in its metadata
+    snapshots/epoch-NNNN.safetensors   weights after epoch NNNN (``--save-every K``)
     weights.safetensors      final weights (written when the run finishes)
     summary.json             written last: the run is complete once it exists
     INCOMPLETE               present while the run is unfinished (killed runs keep it)
@@ -36,6 +37,7 @@ if TYPE_CHECKING:
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.safetensors"
 WEIGHTS, SUMMARY, INCOMPLETE = "weights.safetensors", "summary.json", "INCOMPLETE"
+SNAPSHOTS = "snapshots"
 META_KEY = "reward_learning"
 PREDICT_CHUNK = 65536
 """Rows per forward pass in ``predict``: bounds memory whatever the input size."""
@@ -191,18 +193,33 @@ def restore_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict
     saved = meta["state"]
     state.epoch, state.step = int(saved["epoch"]), int(saved["step"])
     state.stopped, state.last_metrics = saved["stopped"], saved["last_metrics"]
+    state.method_state = saved.get("method_state", {})
     for name, s in meta["rng"].items():
         rngs[name].bit_generator.state = s
     lines = (out / METRICS).read_text().splitlines()[:state.epoch]
     (out / METRICS).write_text("".join(line + "\n" for line in lines))
 
 
-def finish(out: Path, model: RewardEnsemble, state: "State", seconds: float) -> None:
-    """Final weights, then summary.json (the completion mark), then drop the INCOMPLETE marker."""
+def _save_weights(path: Path, model: RewardEnsemble) -> None:
     meta = {"format": "reward_learning.RewardEnsemble", "in_dim": model.in_dim, "hidden": model.hidden,
             "layers": model.layers, "members": model.members}
-    with atomic_path(out / WEIGHTS, force=True) as tmp:
+    with atomic_path(path, force=True) as tmp:
         save_file({k: _cpu(v) for k, v in model.state_dict().items()}, str(tmp), metadata=_one_key(meta))
+
+
+def snapshot_path(run_dir: Path, epoch: int) -> Path:
+    return run_dir / SNAPSHOTS / f"epoch-{epoch:04d}.safetensors"
+
+
+def save_snapshot(out: Path, model: RewardEnsemble, epoch: int) -> None:
+    """The weights after ``epoch`` (``--save-every``), in the final weights' format."""
+    (out / SNAPSHOTS).mkdir(exist_ok=True)
+    _save_weights(snapshot_path(out, epoch), model)
+
+
+def finish(out: Path, model: RewardEnsemble, state: "State", seconds: float) -> None:
+    """Final weights, then summary.json (the completion mark), then drop the INCOMPLETE marker."""
+    _save_weights(out / WEIGHTS, model)
     write_json(out / SUMMARY, {"done": True, "epochs": state.epoch, "steps": state.step, "stopped": state.stopped,
                                "final": state.last_metrics, "train_seconds": round(seconds, 3)})
     (out / INCOMPLETE).unlink(missing_ok=True)
@@ -223,6 +240,8 @@ class RewardModel:
         self.obs_dim: int = int(self.dataset["obs_dim"])
         self.act_dim: int = int(self.dataset["act_dim"])
         self.members: int = model.members
+        self.epoch: int | None = None
+        """The snapshot's epoch (``load(run, epoch=E)``), None for the final weights."""
 
     def __repr__(self) -> str:
         return (f"RewardModel({str(self.run_dir)!r}, members={self.members}, obs_dim={self.obs_dim}, "
@@ -272,8 +291,9 @@ class RewardModel:
         return self.preference_prob_members(obs0, act0, obs1, act1).mean(axis=0)
 
 
-def load(run_dir: str | os.PathLike) -> RewardModel:
-    """Open a finished run folder for inference (CPU)."""
+def load(run_dir: str | os.PathLike, epoch: int | None = None) -> RewardModel:
+    """Open a finished run folder for inference (CPU): its final weights, or with ``epoch`` the
+    snapshot kept after that epoch (``reward-train --save-every``)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise PrefDataError(f"{run_dir}: no such run folder")
@@ -285,10 +305,19 @@ def load(run_dir: str | os.PathLike) -> RewardModel:
     summary = _read_json(run_dir / SUMMARY)
     m = info["model"]
     model = RewardEnsemble(int(m["in_dim"]), int(m["hidden"]), int(m["layers"]), int(m["members"]))
+    path = run_dir / WEIGHTS
+    if epoch is not None:
+        path = snapshot_path(run_dir, epoch)
+        if not path.exists():
+            kept = sorted(int(p.stem.split("-")[1]) for p in (run_dir / SNAPSHOTS).glob("epoch-*.safetensors"))
+            raise PrefDataError(f"{run_dir}: no snapshot of epoch {epoch} (kept: "
+                                f"{', '.join(map(str, kept)) or 'none; train with --save-every K'})")
     try:
-        weights = load_file(str(run_dir / WEIGHTS))
+        weights = load_file(str(path))
         model.load_state_dict(weights)
     except Exception as e:  # a damaged or foreign weights file: safetensors / torch error types vary
-        raise PrefDataError(f"{run_dir / WEIGHTS}: cannot load the weights ({e})") from None
+        raise PrefDataError(f"{path}: cannot load the weights ({e})") from None
     model.eval()
-    return RewardModel(run_dir, info, summary, model)
+    loaded = RewardModel(run_dir, info, summary, model)
+    loaded.epoch = epoch
+    return loaded

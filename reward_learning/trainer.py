@@ -1,15 +1,18 @@
-"""Training a reward ensemble on a preference dataset: PEBBLE's update, optionally with MCP mixup.
+"""Training a reward ensemble on a preference dataset: PEBBLE's update, a method's changes to it
+(``--method``, reward_learning.methods), optionally with MCP mixup on top.
 
 One gradient step (paper Eq. 2 and 8): each member m takes its own batch of pairs, gathers both
 segments' steps, sums its per-step rewards into Bradley-Terry logits and takes the soft
 cross-entropy against the label distributions; with mixup, the member's batch is mixed with a
 shuffle of itself (mixup.py) and the loss is the mean over the original and mixed pairs (the
 official code's concatenation), or over the mixed pairs alone. The members' losses are summed and
-one Adam step updates every member.
+one Adam step updates every member. A method changes the targets, weights, per-pair loss or adds
+inputs and loss terms (``member_loss`` runs its hooks).
 
 Random streams (spawned from the seed in this fixed order): validation split, initial weights,
-batch order, mixup draws, SURF draws (crops, unlabelled pairs; reward_learning.surf_trainer). PEBBLE,
-MCP and SURF runs of one seed thus share split, init and batch order.
+batch order, mixup draws, SURF draws (crops, unlabelled pairs). PEBBLE, MCP and every method's runs
+of one seed thus share split, init and batch order. The other methods draw nothing: their choices
+(co-teaching's small-loss pairs, RIME's bounds) follow from the batch and the model.
 Everything random in an epoch is drawn at its start, so a checkpoint at an epoch boundary (weights,
 Adam state, generator states) resumes to exactly the uninterrupted run.
 """
@@ -20,7 +23,7 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -32,16 +35,18 @@ from prefdata.format import file_hash
 from prefdata.format import load as load_dataset
 from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, read_pairs, split_validation
 from reward_learning.losses import correct_and_counted, preference_prob, segment_logits, soft_cross_entropy
+from reward_learning.methods import parse_method
+from reward_learning.methods.base import Forward, Method
 from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
 from reward_learning.model import RewardEnsemble
-from reward_learning.surf import parse_surf
 from reward_learning import run as runs
 
 SCHEDULES = ("pebble", "mcp")
 ENSEMBLE_MODES = ("auto", "loop", "batched")
-METHODS = ("pebble", "surf")
 VAL_CHUNK = 512
 """Validation pairs per forward pass: bounds memory on large validation sets."""
+MEMO_MAX_PAIRS = 4096
+"""Training pairs the per-epoch memorisation metrics look at: bounds their cost on large datasets."""
 
 
 @dataclass
@@ -69,10 +74,13 @@ class TrainConfig:
     """'none' (PEBBLE) or an MCP spec such as 'beta=8' or 'beta=0.5,mode=mixed-only,lambda=per-pair'
     (see reward_learning.mixup); beta=auto takes 8 for DMControl, 0.5 for Meta-world."""
     method: str = "pebble"
-    """'pebble': labelled pairs only (with --mixup: MCP); 'surf': SURF's pseudo-labelled unlabelled pairs
-    and temporal cropping on top (with --mixup: MCP + SURF); see reward_learning.surf and docs/methods.md."""
+    """NAME[,key=value...]: 'pebble' (labelled pairs only; with --mixup: MCP), 'surf' (SURF; with --mixup:
+    MCP + SURF), or a robust learner: see docs/methods.md for every name, its settings and defaults."""
     surf: str = "auto"
     """SURF settings for --method surf: 'auto' (paper Table 3) or e.g. 'mu=4,tau=0.99,crop=45-55,weight=1'."""
+    save_every: int = 0
+    """Keep the weights every K epochs in snapshots/epoch-NNNN.safetensors (0: none); `reward-eval RUN
+    --epoch E` evaluates one."""
     seed: int = 0
     """Master seed: same seed, data, threads and machine give identical weights."""
     threads: int = 1
@@ -112,10 +120,10 @@ class TrainConfig:
             raise PrefDataError(f"ensemble must be one of {', '.join(ENSEMBLE_MODES)}, got {self.ensemble!r}")
         if self.device != "cpu" and not self.device.startswith("cuda"):
             raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
+        if self.save_every < 0:
+            raise PrefDataError(f"save_every must be >= 0, got {self.save_every}")
         parse_mixup(self.mixup)
-        if self.method not in METHODS:
-            raise PrefDataError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
-        parse_surf(self.surf)
+        parse_method(self.method, self.surf)
 
 
 @dataclass
@@ -151,6 +159,8 @@ class State:
     step: int = 0
     stopped: str = ""
     last_metrics: dict = field(default_factory=dict)
+    method_state: dict = field(default_factory=dict)
+    """The method's per-epoch state (reward_learning.methods.base.Method.start_epoch)."""
 
 
 @contextlib.contextmanager
@@ -175,62 +185,103 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
+def member_loss(method: Method, mixup_mode: str, forward: Forward, peer: Forward, idx: torch.Tensor,
+                x: torch.Tensor, y: torch.Tensor, lam: torch.Tensor | None, perm: torch.Tensor | None,
+                draws: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+    """One member's (or, batched, every member's) loss on its batch, the method's hooks in order.
+
+    idx: (..., b) training-pair indices; x: (..., b, 2, H, D); y: (..., b, 2); lam, perm: mixup's
+    (mixup.mix_pairs) or None; draws: the method's per-step draws for these members. Returns
+    (loss (...), logits (..., b, 2) of the original pairs on their full stored segments, detached).
+    """
+    b = y.shape[-2]
+    y = method.targets(idx, y)
+    w = method.weights(idx, x, y, peer)
+    if lam is not None:
+        x_mix, y_mix = mix_pairs(x, y, lam, perm)
+        w_mix = None if w is None else w * torch.gather(w, -1, perm)  # a mixed pair counts if both of its pairs do
+        if mixup_mode == "both":
+            x_in, y_in = torch.cat([x, x_mix], dim=-4), torch.cat([y, y_mix], dim=-2)
+            w_in = None if w is None else torch.cat([w, w_mix], dim=-1)
+        else:
+            x_in, y_in, w_in = x_mix, y_mix, w_mix
+    else:
+        x_in, y_in, w_in = x, y, w
+    extra = method.extra_inputs(draws)
+    n_in = x_in.shape[-4]
+    net_in = x_in if extra is None else torch.cat([x_in, extra], dim=-4)  # one pass for both
+    lead = net_in.shape[:-4]
+    r = forward(net_in.reshape(lead + (-1, net_in.shape[-1]))).reshape(net_in.shape[:-1])  # (..., n, 2, H)
+    r_l = r if extra is None else r[..., :n_in, :, :]
+    per_pair = method.pair_loss(method.logits(r_l, draws), y_in)
+    if w_in is None:
+        loss = per_pair.mean(-1)
+    else:
+        loss = (w_in * per_pair).sum(-1) / w_in.sum(-1).clamp_min(1.0)
+    if extra is not None:
+        loss = loss + method.extra_loss(r[..., n_in:, :, :], draws)
+    if lam is not None and mixup_mode == "mixed-only":
+        with torch.no_grad():
+            own = segment_logits(forward(x.reshape(lead + (-1, x.shape[-1]))).reshape(x.shape[:-1]))
+    else:
+        own = segment_logits(r_l[..., :b, :, :].detach())
+    return loss, own
+
+
+class Diverged(PrefDataError):
+    """Training produced a non-finite loss or weight."""
+
+
 class Trainer:
     """One run's training loop over prepared pairs (the part ``train`` drives)."""
 
     def __init__(self, config: TrainConfig, mixup: MixupSpec, gather: SegmentGather, train: LabelledPairs,
-                 val: LabelledPairs, model: RewardEnsemble, device: torch.device):
+                 val: LabelledPairs, model: RewardEnsemble, device: torch.device, method: Method | None = None):
         self.config, self.mixup, self.gather, self.model, self.device = config, mixup, gather, model, device
         self.batched = config.ensemble == "batched" or (config.ensemble == "auto" and device.type == "cuda")
+        self.segment_length = int(gather.offsets.numel())
+        self.train = train
         self.train_start = torch.from_numpy(train.start).to(device)
         self.train_label = torch.from_numpy(train.label).to(device)
+        self.train_corrupted = None if train.corrupted is None else torch.from_numpy(train.corrupted).to(device)
+        """(N,) bool, or None where the dataset does not know which labels were corrupted."""
         self.val = val
         self.optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
         self.order = BatchOrder(len(train), config.members, config.batch, config.schedule == "mcp")
         self.plan = make_plan(config, len(train))
+        self.rngs: dict[str, np.random.Generator] = {}
+        self.method_state: dict = {}
+        self.method = method if method is not None else parse_method(config.method, config.surf)
+        self.method.bind(self)
 
     # -- one step
-    def _member_loss(self, x: torch.Tensor, y: torch.Tensor, lam: torch.Tensor | None, perm: torch.Tensor | None,
-                     forward) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """x: (..., b, 2, H, D), y: (..., b, 2) -> loss (...), correct (...), counted (...)."""
-        b = y.shape[-2]
-        if lam is not None:
-            x_mix, y_mix = mix_pairs(x, y, lam, perm)
-            if self.mixup.mode == "both":
-                x_in, y_in = torch.cat([x, x_mix], dim=-4), torch.cat([y, y_mix], dim=-2)
-            else:
-                x_in, y_in = x_mix, y_mix
-        else:
-            x_in, y_in = x, y
-        lead = x_in.shape[:-4]
-        r = forward(x_in.reshape(lead + (-1, x_in.shape[-1]))).reshape(x_in.shape[:-1])
-        logits = segment_logits(r)
-        loss = soft_cross_entropy(logits, y_in)
-        if lam is not None and self.mixup.mode == "mixed-only":
-            with torch.no_grad():
-                r0 = forward(x.reshape(lead + (-1, x.shape[-1]))).reshape(x.shape[:-1])
-                own = segment_logits(r0)
-        else:
-            own = logits[..., :b, :].detach()
-        correct, counted = correct_and_counted(own, y)
-        return loss, correct, counted
+    def _peers(self, x: torch.Tensor) -> torch.Tensor:
+        """Member (m + 1) mod M's rewards on member m's rows, every m at once. x: (M, R, D) -> (M, R)."""
+        return self.model(x.roll(1, dims=0)).roll(-1, dims=0)
 
     def step(self, idx: torch.Tensor, lam: torch.Tensor | None, perm: torch.Tensor | None) -> torch.Tensor:
         """One Adam step. idx: (M, b) pair indices; lam: (M, 1 or b), perm: (M, b) or None.
         Returns (3,) tensor: summed member loss, correct, counted (no host sync)."""
+        members, b = self.config.members, idx.shape[1]
+        n_labelled = 2 * b if self.mixup.enabled and self.mixup.mode == "both" else b
+        draws = self.method.draw(members, b, n_labelled)
         start = self.train_start[idx]  # (M, b, 2)
         y = self.train_label[idx]  # (M, b, 2)
         if self.batched:
-            loss, correct, counted = self._member_loss(self.gather(start), y, lam, perm, self.model)
+            loss, own = member_loss(self.method, self.mixup.mode, self.model, self._peers, idx, self.gather(start), y,
+                                    lam, perm, draws)
+            correct, counted = correct_and_counted(own, y)
             loss = loss.sum()
             loss.backward()
             stats = torch.stack([loss.detach(), correct.sum(), counted.sum()])
         else:
             stats = torch.zeros(3, device=self.device)
-            for m in range(self.config.members):
-                loss_m, correct, counted = self._member_loss(
-                    self.gather(start[m]), y[m], None if lam is None else lam[m],
-                    None if perm is None else perm[m], lambda x, m=m: self.model.member(m, x))
+            for m in range(members):
+                loss_m, own = member_loss(
+                    self.method, self.mixup.mode, lambda x, m=m: self.model.member(m, x),
+                    lambda x, m=m: self.model.member((m + 1) % members, x), idx[m], self.gather(start[m]), y[m],
+                    None if lam is None else lam[m], None if perm is None else perm[m], tuple(d[m] for d in draws))
+                correct, counted = correct_and_counted(own, y[m])
                 loss_m.backward()
                 stats += torch.stack([loss_m.detach(), correct, counted])
         self.optimizer.step()
@@ -240,8 +291,11 @@ class Trainer:
     # -- one epoch
     def epoch(self, epoch: int, rngs: dict[str, np.random.Generator], first_step: int,
               bar) -> tuple[dict, int]:
-        """Train one epoch (or what is left of the step budget). Returns (metrics, steps taken)."""
+        """Train one epoch (or what is left of the step budget). Returns (metrics, steps taken).
+        Raises Diverged (nothing of the epoch kept) on a non-finite loss or weight."""
         cfg, plan = self.config, self.plan
+        self.rngs = rngs
+        self.method.start_epoch(epoch, self.method_state)
         steps = plan.steps_in(epoch)
         order = torch.from_numpy(self.order.epoch(plan.steps_per_epoch, rngs["order"])).to(self.device)
         sizes = [min(cfg.batch, order.shape[1] - k * cfg.batch) for k in range(plan.steps_per_epoch)]
@@ -255,11 +309,22 @@ class Trainer:
             if bar is not None:
                 bar.update(1)
         loss, correct, counted = stats.tolist()
+        self._check_finite(epoch, loss)
         metrics = {"epoch": epoch + 1, "step": first_step + steps,
                    "train_loss": loss / max(steps, 1) / cfg.members,
                    "train_acc": correct / counted if counted else None}
         metrics.update(self.validate())
+        metrics.update(self.memorisation())
+        self.method.end_epoch(metrics, self.method_state)
         return metrics, steps
+
+    def _check_finite(self, epoch: int, loss: float) -> None:
+        bad = "loss" if not math.isfinite(loss) else next(
+            (name for name, p in self.model.named_parameters() if not bool(torch.isfinite(p).all())), None)
+        if bad is not None:
+            what = "the training loss" if bad == "loss" else f"weight {bad}"
+            raise Diverged(f"training diverged in epoch {epoch + 1}: {what} is not finite (NaN or infinite); "
+                           f"lower --lr (now {self.config.lr:g})")
 
     def _draw_mixing(self, sizes: list[int], rng: np.random.Generator) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """All of an epoch's lambdas and shuffles, moved to the device at once: full batches in one
@@ -289,8 +354,10 @@ class Trainer:
         return torch.cat(chunks, dim=1)
 
     def validate(self) -> dict:
+        """Loss and accuracy on the validation pairs, against their labels and the oracle's, and
+        ``val_conf``: the mean confidence max(p, 1 - p) of the ensemble-mean P(second preferred)."""
         if len(self.val) == 0:
-            return {"val_loss": None, "val_acc": None, "val_oracle_acc": None}
+            return {"val_loss": None, "val_acc": None, "val_oracle_acc": None, "val_conf": None}
         logits = self.member_logits(self.val.start)
         label = torch.from_numpy(self.val.label).to(self.device)
         oracle = torch.from_numpy(self.val.oracle).to(self.device)
@@ -301,6 +368,27 @@ class Trainer:
         for name, target in (("val_acc", label), ("val_oracle_acc", oracle)):
             correct, counted = correct_and_counted(scores, target)
             out[name] = float(correct / counted) if counted > 0 else None
+        out["val_conf"] = float(torch.maximum(p, 1 - p).mean())
+        return out
+
+    def memorisation(self) -> dict:
+        """How far the ensemble fits the noise: on the (at most MEMO_MAX_PAIRS, evenly spaced)
+        training pairs with a strict label, ``memorized_frac`` is the share of corrupted ones where
+        the ensemble-mean prediction agrees with the given (corrupted) label, ``train_acc_clean``
+        the agreement on the uncorrupted ones. None where the dataset has no corrupted flags."""
+        if self.train_corrupted is None:
+            return {"memorized_frac": None, "train_acc_clean": None}
+        n = len(self.train)
+        rows = np.unique(np.linspace(0, n - 1, min(n, MEMO_MAX_PAIRS)).round().astype(np.int64))
+        p = preference_prob(self.member_logits(self.train.start[rows])).mean(0)
+        label = self.train_label[rows]
+        corrupted = self.train_corrupted[rows]
+        agree = (p > 0.5) == (label[:, 1] > label[:, 0])
+        strict = label[:, 1] != label[:, 0]
+        out = {}
+        for name, mask in (("memorized_frac", strict & corrupted), ("train_acc_clean", strict & ~corrupted)):
+            count = int(mask.sum())
+            out[name] = float((agree & mask).sum()) / count if count else None
         return out
 
 
@@ -323,10 +411,11 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
     data = _read_data(dataset_path, config, rngs["split"])
     plan = make_plan(config, len(data.train))
     info = runs.run_info(config, data.mixup, data.info, plan, len(data.train), len(data.val))
-    surf = None
-    if config.method == "surf":
-        surf = parse_surf(config.surf).resolve(str(data.info.get("env") or ""), data.info["segment_length"])
-        info["surf"] = {"spec": surf.to_spec(), **asdict(surf)}
+    method = parse_method(config.method, config.surf)
+    method.prepare(data.info, data.pool_offsets)
+    info["method"] = {"name": method.name, **method.settings()}
+    if method.name == "surf":
+        info["surf"] = method.settings()
     if runs.prepare_folder(out, info, resume=resume, force=force) == "done":
         return out
     with torch_settings(config.threads, device):
@@ -335,17 +424,12 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
         model.reset_parameters(gen)
         model.to(device)
         gather = SegmentGather(data.features, data.info["segment_length"], device)
-        if surf is None:
-            trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device)
-        else:
-            from reward_learning.surf_trainer import SurfTrainer  # it subclasses Trainer: imported here
-
-            trainer = SurfTrainer(config, data.mixup, gather, data.train, data.val, model, device, surf,
-                                  data.pool_offsets, data.info["segment_length"])
+        trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device, method)
         del data  # on cuda the host copies can go; on cpu the tensors share their memory
         state = State()
         if runs.has_checkpoint(out):
             runs.restore_checkpoint(out, trainer, state, rngs)
+        trainer.method_state = state.method_state
         seconds = _run_epochs(trainer, state, rngs, out, progress)
         runs.finish(out, model, state, seconds)
     return out
@@ -412,6 +496,8 @@ def _run_epochs(trainer: Trainer, state: State, rngs: dict, out: Path, progress:
                 state.stopped = f"step budget reached ({plan.total_steps} steps)"
             runs.append_metrics(out, metrics)
             runs.save_checkpoint(out, trainer, state, rngs)
+            if cfg.save_every and state.epoch % cfg.save_every == 0:
+                runs.save_snapshot(out, trainer.model, state.epoch)
             if state.stopped:
                 break
     finally:

@@ -2,6 +2,7 @@
 the labelled batch only, spec parsing, and a same-seed-twice training run."""
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,10 +15,10 @@ from prefdata.generate import GenerateConfig, generate
 from prefdata.synthetic import SyntheticSource
 from prefdata.teachers import Annotator, parse_teacher
 from reward_learning.cli import main as reward_train
+from reward_learning.methods.surf import (Surf, SurfSpec, crop_mask, draw_crops, draw_unlabelled, parse_surf,
+                                          pseudo_labels)
 from reward_learning.mixup import MixupSpec
-from reward_learning.surf import (SurfSpec, crop_mask, draw_crops, draw_unlabelled, parse_surf, pseudo_labels,
-                                  surf_loss)
-from reward_learning.trainer import TrainConfig, train
+from reward_learning.trainer import TrainConfig, member_loss, train
 
 
 def long_segment_dataset(path, H=40, n=120, seed=0):
@@ -31,6 +32,17 @@ def logits_for(prob_second):
     """Logits (N, 2) whose softmax gives P(second) = prob_second."""
     p = torch.tensor(prob_second, dtype=torch.float64)
     return torch.stack([torch.zeros_like(p), torch.log(p / (1 - p))], dim=-1)
+
+
+def surf_loss(forward, x, y, crops, xu, crops_u, spec, mixup, lam, perm):
+    """The trainer's loss of one member under --method surf, on given segments; returns (loss,
+    pseudo-labelled count)."""
+    method = Surf({}, "surf")
+    method.surf = spec
+    method.trainer = SimpleNamespace(gather=lambda segments: segments)  # the draws carry the segments themselves
+    idx = torch.zeros(y.shape[:-1], dtype=torch.int64)
+    loss, _ = member_loss(method, mixup.mode, forward, forward, idx, x, y, lam, perm, (crops, xu, crops_u))
+    return loss, method.pseudo[0]
 
 
 # ------------------------------------------------------------------------------------ pseudo-labels
@@ -62,13 +74,13 @@ def test_unconfident_unlabelled_pairs_add_no_loss():
     xu[:, 1] += 0.001  # nearly equal segments: P close to 0.5
     crops_u = torch.tensor([[3, 0, 3]] * 3)
     spec = SurfSpec(tau=0.99, crop=(3, H))
-    loss, *_, kept = surf_loss(forward, x, y, crops, xu, crops_u, spec, MixupSpec(), None, None)
+    loss, kept = surf_loss(forward, x, y, crops, xu, crops_u, spec, MixupSpec(), None, None)
     labelled_only = torch.nn.functional.softplus(-w * H) * 1.0  # -log sigmoid(w H) for each pair
-    assert kept.item() == 0
+    assert kept == 0
     assert torch.allclose(loss, labelled_only)
     xu[0, 1] = 2.0  # now confidently the second segment
-    loss2, *_, kept2 = surf_loss(forward, x, y, crops, xu, crops_u, spec, MixupSpec(), None, None)
-    assert kept2.item() == 1 and loss2.item() > loss.item()
+    loss2, kept2 = surf_loss(forward, x, y, crops, xu, crops_u, spec, MixupSpec(), None, None)
+    assert kept2 == 1 and loss2.item() > loss.item()
 
 
 # ------------------------------------------------------------------------------------------ cropping
@@ -194,8 +206,9 @@ def test_cli_rejects_bad_method_and_short_segments(tmp_path, capsys):
     assert reward_train([str(path), "--out", str(tmp_path / "r"), "--method", "surf"]) == 2
     assert "too short" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
-    with pytest.raises(SystemExit):
-        reward_train([str(path), "--out", str(tmp_path / "r"), "--method", "bogus"])
+    assert reward_train([str(path), "--out", str(tmp_path / "r"), "--method", "bogus"]) == 2
+    assert "unknown method 'bogus'" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
 
 
 class Killed(Exception):

@@ -1,4 +1,4 @@
-"""SURF: semi-supervised reward learning with temporal cropping (Park et al., 2022; MCP paper Table 3).
+"""``--method surf``: semi-supervised reward learning with temporal cropping (Park et al., 2022; MCP paper Table 3).
 
 Every gradient step each ensemble member, besides its labelled batch of ``B`` pairs, draws ``mu * B``
 unlabelled pairs uniformly from the dataset's pool (any two segments of the stored length, never
@@ -18,7 +18,7 @@ so one batch holds pairs of different lengths.
 With MCP (``--mixup``), the labelled batch is mixed first and the original plus mixed pairs are then
 cropped, as in the paper's MCP + SURF; unlabelled pairs are never mixed.
 
-Spec grammar (``--surf``): ``auto`` or comma-separated ``key=value`` with keys ``mu`` (int >= 1),
+Settings (``--method surf,KEY=VALUE,...``, or ``--surf``): ``auto`` or comma-separated ``key=value`` with keys ``mu`` (int >= 1),
 ``tau`` (float in (0.5, 1), or ``auto``: the per-env table below), ``crop`` (``LO-HI`` steps, or
 ``auto``: stored length minus 15 to minus 5, which is the paper's 60 -> [45, 55] and 35 -> [20, 30])
 and ``weight`` (float >= 0, the unlabelled loss weight).
@@ -26,7 +26,7 @@ and ``weight`` (float >= 0, the unlabelled loss weight).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -34,8 +34,8 @@ import torch
 
 from prefdata.common.errors import PrefDataError
 from prefdata.generate import sample_segments
-from reward_learning.losses import correct_and_counted, soft_cross_entropy
-from reward_learning.mixup import MixupSpec, mix_pairs
+from reward_learning.losses import soft_cross_entropy
+from reward_learning.methods.base import Method
 from prefdata.common.spec import parse_spec, unknown_option
 
 TAU_DEFAULT = 0.99
@@ -92,13 +92,18 @@ class SurfSpec:
         return f"mu={self.mu},tau={tau},crop={crop},weight={float(self.weight)!r}"
 
 
-def parse_surf(spec: str) -> SurfSpec:
-    """Parse ``"auto"`` or e.g. ``"mu=4,tau=0.99,crop=45-55,weight=1"``; unknown keys raise PrefDataError."""
+def surf_options(spec: str) -> dict[str, str]:
+    """The key=value items of a ``--surf`` spec (``auto``: none)."""
     parsed = parse_spec(spec.lower() if isinstance(spec, str) else spec, "surf", "'auto' or 'mu=4,tau=0.99'")
     if parsed.name not in (None, "auto"):
         raise PrefDataError(f"surf: unknown setting {parsed.name!r} in {spec!r}; use 'auto' or key=value items "
                             f"({', '.join(SURF_KEYS)})")
-    return surf_from_options(parsed.options, spec)
+    return parsed.options
+
+
+def parse_surf(spec: str) -> SurfSpec:
+    """Parse ``"auto"`` or e.g. ``"mu=4,tau=0.99,crop=45-55,weight=1"``; unknown keys raise PrefDataError."""
+    return surf_from_options(surf_options(spec), spec)
 
 
 SURF_KEYS = ("mu", "tau", "crop", "weight")
@@ -171,40 +176,53 @@ def pseudo_labels(logits: torch.Tensor, tau: float) -> tuple[torch.Tensor, torch
     return target, keep
 
 
-def surf_loss(forward, x: torch.Tensor, y: torch.Tensor, crops: torch.Tensor, xu: torch.Tensor,
-              crops_u: torch.Tensor, spec: SurfSpec, mixup: MixupSpec, lam: torch.Tensor | None,
-              perm: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """One member's (or every member's, batched) SURF loss.
+class Surf(Method):
+    """SURF's step: the labelled loss on cropped pairs plus ``weight`` times the loss of the
+    confidently pseudo-labelled unlabelled pairs. Its crops and unlabelled pairs are drawn from the
+    run's 'surf' stream as each step starts, so a resumed run repeats them exactly."""
 
-    forward: (..., R, D) rows -> (..., R) per-step rewards; x: (..., B, 2, H, D) labelled segments;
-    y: (..., B, 2) labels; crops: (..., B', 3) with B' = 2B for mixup mode 'both', else B;
-    xu: (..., U, 2, H, D) unlabelled segments; crops_u: (..., U, 3); lam, perm: mixup.mix_pairs's or None.
-    Returns (loss (...), correct (...), counted (...), pseudo-labelled count (...)); accuracy is
-    that of the full stored segments of the original labelled pairs.
-    """
-    b, H = y.shape[-2], x.shape[-2]
-    if lam is not None:
-        x_mix, y_mix = mix_pairs(x, y, lam, perm)
-        if mixup.mode == "both":
-            x_in, y_in = torch.cat([x, x_mix], dim=-4), torch.cat([y, y_mix], dim=-2)
-        else:
-            x_in, y_in = x_mix, y_mix
-    else:
-        x_in, y_in = x, y
-    # labelled pairs and unlabelled pairs go through the network in one pass
-    n_in = x_in.shape[-4]
-    both = torch.cat([x_in, xu], dim=-4)
-    lead = both.shape[:-4]
-    r = forward(both.reshape(lead + (-1, both.shape[-1]))).reshape(both.shape[:-1])  # (..., n_in + U, 2, H)
-    r_l, r_u = r[..., :n_in, :, :], r[..., n_in:, :, :]
-    loss = soft_cross_entropy((r_l * crop_mask(crops, H)).sum(-1), y_in)
-    target, keep = pseudo_labels(r_u.sum(-1), spec.tau)
-    loss = loss + spec.weight * soft_cross_entropy((r_u * crop_mask(crops_u, H)).sum(-1), target)
-    if lam is not None and mixup.mode == "mixed-only":
-        with torch.no_grad():
-            own = forward(x.reshape(lead + (-1, x.shape[-1]))).reshape(x.shape[:-1]).sum(-1)
-    else:
-        own = r_l[..., :b, :, :].detach().sum(-1)
-    correct, counted = correct_and_counted(own, y)
-    return loss, correct, counted, keep.sum(-1).float()
+    name = "surf"
+    keys = SURF_KEYS
 
+    def __init__(self, options: dict[str, str], spec: str):
+        super().__init__(options, spec)
+        self.surf = surf_from_options(options, spec)
+        self.rng: np.random.Generator | None = None
+        self.pool_offsets = np.zeros(1, np.int64)
+        self.pseudo = np.zeros(2)
+        """(pseudo-labelled, unlabelled) pairs seen this epoch, summed over members."""
+
+    def prepare(self, dataset: dict, pool_offsets: np.ndarray) -> None:
+        self.surf = self.surf.resolve(str(dataset.get("env") or ""), int(dataset["segment_length"]))
+        self.pool_offsets = np.asarray(pool_offsets)
+
+    def settings(self) -> dict:
+        return {"spec": self.surf.to_spec(), **asdict(self.surf)}
+
+    def start_epoch(self, epoch: int, state: dict) -> None:
+        self.rng, self.pseudo = self.trainer.rngs["surf"], np.zeros(2)
+
+    def end_epoch(self, metrics: dict, state: dict) -> None:
+        metrics["pseudo_label_rate"] = float(self.pseudo[0] / self.pseudo[1]) if self.pseudo[1] else None
+
+    def draw(self, members: int, batch: int, n_labelled: int) -> tuple[torch.Tensor, ...]:
+        """crops (M, B', 3), unlabelled starts (M, U, 2), their crops (M, U, 3)."""
+        H, crop, n_u = self.trainer.segment_length, self.surf.crop, self.surf.mu * batch
+        crops = draw_crops(self.rng, members * n_labelled, H, crop).reshape(members, n_labelled, 3)
+        starts = draw_unlabelled(self.rng, self.pool_offsets, members * n_u, H).reshape(members, n_u, 2)
+        crops_u = draw_crops(self.rng, members * n_u, H, crop).reshape(members, n_u, 3)
+        self.pseudo[1] += members * n_u
+        return tuple(torch.from_numpy(a).to(self.trainer.device) for a in (crops, starts, crops_u))
+
+    def extra_inputs(self, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        return self.trainer.gather(draws[1])
+
+    def logits(self, r: torch.Tensor, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        return (r * crop_mask(draws[0], r.shape[-1])).sum(-1)
+
+    def extra_loss(self, r_u: torch.Tensor, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """Pseudo-labels from the full stored segments, the loss on their crops; the mean runs over
+        ALL unlabelled pairs, the unconfident ones counting zero."""
+        target, keep = pseudo_labels(r_u.sum(-1), self.surf.tau)
+        self.pseudo[0] += float(keep.sum())
+        return self.surf.weight * soft_cross_entropy((r_u * crop_mask(draws[2], r_u.shape[-1])).sum(-1), target)

@@ -1,0 +1,30 @@
+"""Reward-learning methods behind one interface (``reward_learning.methods.base.Method``), selected by
+``reward-train DATA --method NAME[,key=value...]`` and composable with ``--mixup`` (MCP on top of any
+of them). Each is one module; docs/methods.md lists them with their papers and defaults."""
+
+from __future__ import annotations
+
+from prefdata.common.errors import PrefDataError
+from prefdata.common.spec import parse_spec
+from reward_learning.methods.base import Method
+from reward_learning.methods.surf import Surf, surf_options
+
+METHODS: dict[str, type[Method]] = {cls.name: cls for cls in (Method, Surf)}
+"""Every method by its ``--method`` name."""
+
+
+def parse_method(spec: str, surf: str = "auto") -> Method:
+    """A fresh method from ``NAME[,key=value...]`` (lower-cased). ``surf``: the ``--surf`` spec, SURF's
+    settings when ``--method surf`` gives none of its own."""
+    text = spec.lower() if isinstance(spec, str) else spec
+    parsed = parse_spec(text, "method", "'pebble' or 'gce,q=0.7'", name_word="method name")
+    if parsed.name not in METHODS:
+        what = f"unknown method {parsed.name!r}" if parsed.name else f"{spec!r} names no method"
+        raise PrefDataError(f"method: {what}; known: {', '.join(METHODS)} (e.g. 'gce,q=0.7')")
+    options = parsed.options
+    if parsed.name == Surf.name:
+        from_flag = surf_options(surf)
+        if options and from_flag:
+            raise PrefDataError(f"method: SURF settings given twice (--method {spec} and --surf {surf}); give them once")
+        options = options or from_flag
+    return METHODS[parsed.name](options, text)

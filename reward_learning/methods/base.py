@@ -1,0 +1,124 @@
+"""The method interface, and PEBBLE's update as its plain instance.
+
+A method changes what one gradient step does to a batch, at five seams, each a hook with PEBBLE's
+behaviour as the default: the targets (label smoothing, RIME's flips), per-pair weights or a
+selection (co-teaching, RIME), the per-pair loss (GCE, SCE, forward correction), extra inputs and
+loss terms (SURF's unlabelled pairs and crops), and per-epoch state (RIME's bounds, co-teaching's
+kept share, the noise rate of forward,eps=auto). ``reward_learning.trainer.member_loss`` runs the
+hooks in that order, with MCP mixup (``--mixup``) applied to the batch after the targets and weights,
+so MCP composes with every method.
+
+Shapes: ``...`` is () for one member (the trainer's loop mode) or (M,) for all members (batched).
+x: (..., B, 2, H, D) both segments' features; y: (..., B, 2) label distributions; idx: (..., B)
+int64 indices into the training pairs; logits: (..., N, 2).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Callable
+
+import torch
+
+from prefdata.common.errors import PrefDataError
+from prefdata.common.spec import unknown_option
+from reward_learning.losses import pair_cross_entropy, segment_logits
+
+if TYPE_CHECKING:
+    from reward_learning.trainer import Trainer
+
+Forward = Callable[[torch.Tensor], torch.Tensor]
+"""(..., R, D) rows -> (..., R) per-step rewards of the member(s) being trained (or of their peers)."""
+
+
+class Method:
+    """PEBBLE: soft cross-entropy of the Bradley-Terry segment sums against the given labels."""
+
+    name = "pebble"
+    keys: tuple[str, ...] = ()
+    """The ``key=value`` options the method takes."""
+    selects = False
+    """True for methods that leave pairs out or flip labels: their epochs report kept_frac,
+    flipped_frac, filter_precision and filter_recall."""
+
+    def __init__(self, options: dict[str, str], spec: str):
+        for key in options:
+            if key not in self.keys:
+                raise unknown_option(f"method {self.name}", key, spec, self.keys)
+        self.spec = spec
+
+    # -- settings
+    def settings(self) -> dict:
+        """The resolved settings, for config.json."""
+        return {}
+
+    def prepare(self, dataset: dict, pool_offsets) -> None:
+        """Resolve dataset-dependent settings. dataset: config.json's dataset identity (env,
+        segment_length, ...); pool_offsets: (E + 1,) episode offsets of the trainer's step store."""
+
+    def bind(self, trainer: "Trainer") -> None:
+        """Called once the trainer exists (its pairs, model and validation split are there)."""
+        self.trainer = trainer
+
+    # -- per-epoch state
+    def start_epoch(self, epoch: int, state: dict) -> None:
+        """Before an epoch's first step. ``state`` is JSON-able, saved in every checkpoint, so a
+        resumed run continues from the same method state."""
+
+    def end_epoch(self, metrics: dict, state: dict) -> None:
+        """After the epoch's validation: add the method's keys to ``metrics``, update ``state``."""
+
+    # -- one step
+    def draw(self, members: int, batch: int, n_labelled: int) -> tuple[torch.Tensor, ...]:
+        """The step's random parts, each (members, ...) on the device (SURF's crops and unlabelled
+        pairs); ``n_labelled`` is the labelled rows per member after mixup."""
+        return ()
+
+    def targets(self, idx: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """The label distributions trained towards. -> (..., B, 2)."""
+        return y
+
+    def weights(self, idx: torch.Tensor, x: torch.Tensor, y: torch.Tensor, peer: Forward) -> torch.Tensor | None:
+        """Per-pair weights (..., B), 0 leaving a pair out; None: every pair counts once."""
+        return None
+
+    def extra_inputs(self, draws: tuple[torch.Tensor, ...]) -> torch.Tensor | None:
+        """Segments that go through the network with the batch: (..., U, 2, H, D), or None."""
+        return None
+
+    def logits(self, r: torch.Tensor, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """Training logits from per-step rewards r: (..., N, 2, H) -> (..., N, 2)."""
+        return segment_logits(r)
+
+    def pair_loss(self, logits: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """Per-pair loss (..., N)."""
+        return pair_cross_entropy(logits, y)
+
+    def extra_loss(self, r_extra: torch.Tensor, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        """The loss term of the extra inputs' per-step rewards (..., U, 2, H) -> (...)."""
+        raise NotImplementedError
+
+
+def number(value: str, key: str, method: str, low: float, high: float, low_open: bool = False,
+           high_open: bool = False) -> float:
+    """A float option in [low, high] (an end excluded where *_open), or a one-line error."""
+    try:
+        v = float(value)
+    except ValueError:
+        raise PrefDataError(f"method {method}: {key} must be a number, got {value!r}") from None
+    below = v <= low if low_open else v < low
+    above = v >= high if high_open else v > high
+    if not (v == v) or below or above:
+        interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+        raise PrefDataError(f"method {method}: {key} must lie in {interval}, got {value!r}")
+    return v
+
+
+def integer(value: str, key: str, method: str, low: int) -> int:
+    """An integer option >= low, or a one-line error."""
+    try:
+        v = int(value)
+    except ValueError:
+        raise PrefDataError(f"method {method}: {key} must be an integer, got {value!r}") from None
+    if v < low:
+        raise PrefDataError(f"method {method}: {key} must be >= {low}, got {value!r}")
+    return v
