@@ -7,9 +7,15 @@ from __future__ import annotations
 from prefdata.common.errors import PrefDataError
 from prefdata.common.spec import parse_spec
 from reward_learning.methods.base import Method
+from reward_learning.methods.coteach import Coteach
+from reward_learning.methods.forward import Forward
+from reward_learning.methods.gce import Gce
+from reward_learning.methods.rime import Rime
+from reward_learning.methods.sce import Sce
+from reward_learning.methods.smooth import Smooth
 from reward_learning.methods.surf import Surf, surf_options
 
-METHODS: dict[str, type[Method]] = {cls.name: cls for cls in (Method, Surf)}
+METHODS: dict[str, type[Method]] = {cls.name: cls for cls in (Method, Surf, Smooth, Gce, Sce, Forward, Coteach, Rime)}
 """Every method by its ``--method`` name."""
 
 

@@ -1,0 +1,34 @@
+"""``--method sce,alpha=A,beta=B``: symmetric cross-entropy (Wang et al., ICCV 2019):
+alpha * CE(y, p) + beta * RCE, the reverse cross-entropy RCE = -sum_k p_k log y_k with log 0 taken
+as A = -4 (the paper's clipping), so a confidently contradicted label costs at most 4 beta."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from reward_learning.losses import pair_cross_entropy
+from reward_learning.methods.base import Method, number
+
+LOG_ZERO = -4.0
+"""The paper's A: log 0 in the reverse cross-entropy."""
+
+
+class Sce(Method):
+    name = "sce"
+    keys = ("alpha", "beta")
+
+    def __init__(self, options: dict[str, str], spec: str):
+        super().__init__(options, spec)
+        # the paper's CIFAR-10 setting (alpha 0.1, beta 1): its closest to a two-outcome problem
+        self.alpha = number(options.get("alpha", "0.1"), "alpha", self.name, 0.0, math.inf, high_open=True)
+        self.beta = number(options.get("beta", "1.0"), "beta", self.name, 0.0, math.inf, high_open=True)
+
+    def settings(self) -> dict:
+        return {"alpha": self.alpha, "beta": self.beta, "log_zero": LOG_ZERO}
+
+    def pair_loss(self, logits: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        p = torch.softmax(logits, dim=-1)
+        reverse = -(p * torch.log(y).clamp_min(LOG_ZERO)).sum(-1)
+        return self.alpha * pair_cross_entropy(logits, y) + self.beta * reverse
