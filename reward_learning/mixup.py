@@ -9,7 +9,16 @@ per pair instead (a variant beyond the paper).
 Spec grammar (``--mixup``): ``none``; or comma-separated ``key=value`` with keys
 ``beta`` (a float > 0, or ``auto``: 8 for DMControl, 0.5 for Meta-world, paper appendix D.3),
 ``mode`` (``both``: loss on original plus mixed pairs, Eq. 8; ``mixed-only``: the appendix D.5
-ablation) and ``lambda`` (``per-batch``, Algorithm 1; ``per-pair``). ``mcp`` is ``beta=auto``.
+ablation), ``lambda`` (``per-batch``, Algorithm 1; ``per-pair``) and ``adapt`` (``none``; ``calibration``:
+the adaptive beta below). ``mcp`` is ``beta=auto``; ``mcp,KEY=VALUE`` overrides it.
+
+Adaptive beta (``adapt=calibration``, beyond the paper, which names an adaptive beta as future work):
+before each epoch after the first, beta is multiplied by the previous epoch's overconfidence ratio on
+the validation split, (val_conf - 0.5) / (val_acc - 0.5), clipped to [1/2, 2] per epoch and to
+[beta / 64, 64 beta] overall. MCP's purpose is calibrated confidence, and the ensemble fitting noisy
+labels shows first as confidence running ahead of its accuracy on held-out labels: more mixing
+(larger beta: lambda nearer 0.5, targets nearer (0.5, 0.5)) then damps it, less mixing lets an
+underconfident model sharpen. It needs only the validation labels, no noise-rate estimate.
 """
 
 from __future__ import annotations
@@ -26,6 +35,9 @@ DOMAIN_BETA = {"dmc": 8.0, "metaworld": 0.5, "synthetic": 8.0}
 """Default beta per dataset domain (attrs['domain']): the paper's values; synthetic follows DMControl."""
 MODES = ("both", "mixed-only")
 LAMBDAS = ("per-batch", "per-pair")
+ADAPTS = ("none", "calibration")
+ADAPT_STEP, ADAPT_RANGE = 2.0, 64.0
+"""adapt=calibration: the most beta changes in one epoch, and overall (factors either way)."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +53,8 @@ class MixupSpec:
     the two batches concatenated and averaged); 'mixed-only': the mixed batch alone."""
     lam: str = "per-batch"
     """'per-batch': one lambda per step and member (Algorithm 1); 'per-pair': one per pair."""
+    adapt: str = "none"
+    """'none': beta fixed; 'calibration': beta follows the validation overconfidence (module docstring)."""
 
     def __post_init__(self) -> None:
         if self.beta is not None and not (np.isfinite(self.beta) and self.beta > 0):
@@ -49,6 +63,8 @@ class MixupSpec:
             raise PrefDataError(f"mixup: mode must be one of {', '.join(MODES)}, got {self.mode!r}")
         if self.lam not in LAMBDAS:
             raise PrefDataError(f"mixup: lambda must be one of {', '.join(LAMBDAS)}, got {self.lam!r}")
+        if self.adapt not in ADAPTS:
+            raise PrefDataError(f"mixup: adapt must be one of {', '.join(ADAPTS)}, got {self.adapt!r}")
 
     def resolve(self, domain: str) -> "MixupSpec":
         """Fix ``beta`` from the dataset's domain when it was left to ``auto``."""
@@ -63,7 +79,16 @@ class MixupSpec:
         if not self.enabled:
             return "none"
         beta = "auto" if self.beta is None else repr(float(self.beta))
-        return f"beta={beta},mode={self.mode},lambda={self.lam}"
+        adapt = "" if self.adapt == "none" else f",adapt={self.adapt}"
+        return f"beta={beta},mode={self.mode},lambda={self.lam}{adapt}"
+
+    def adapted_beta(self, beta: float, val_conf: float | None, val_acc: float | None) -> float:
+        """adapt=calibration's next beta after an epoch with these validation scores (unchanged
+        without them, or where accuracy is at chance and the ratio means nothing)."""
+        if val_conf is None or val_acc is None or val_acc <= 0.5:
+            return beta
+        ratio = min(max((val_conf - 0.5) / (val_acc - 0.5), 1 / ADAPT_STEP), ADAPT_STEP)
+        return min(max(beta * ratio, self.beta / ADAPT_RANGE), self.beta * ADAPT_RANGE)
 
 
 def parse_mixup(spec: str) -> MixupSpec:
@@ -91,8 +116,10 @@ def parse_mixup(spec: str) -> MixupSpec:
             fields["mode"] = value
         elif key == "lambda":
             fields["lam"] = value
+        elif key == "adapt":
+            fields["adapt"] = value
         else:
-            raise unknown_option("mixup", key, spec, ("beta", "mode", "lambda"))
+            raise unknown_option("mixup", key, spec, ("beta", "mode", "lambda", "adapt"))
     if "beta" not in fields and parsed.name != "mcp":
         raise PrefDataError(f"mixup: {spec!r} names no beta; use e.g. 'beta=8' or 'beta=auto'")
     return MixupSpec(enabled=True, **fields)

@@ -23,7 +23,7 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterator
 
@@ -253,6 +253,9 @@ class Trainer:
         self.method_state: dict = {}
         self.method = method if method is not None else parse_method(config.method, config.surf)
         self.method.bind(self)
+        if mixup.adapt != "none" and len(val) == 0:
+            raise PrefDataError("mixup: adapt=calibration follows the validation split, and there is none; "
+                                "give --val-fraction > 0")
 
     # -- one step
     def _peers(self, x: torch.Tensor) -> torch.Tensor:
@@ -299,7 +302,10 @@ class Trainer:
         steps = plan.steps_in(epoch)
         order = torch.from_numpy(self.order.epoch(plan.steps_per_epoch, rngs["order"])).to(self.device)
         sizes = [min(cfg.batch, order.shape[1] - k * cfg.batch) for k in range(plan.steps_per_epoch)]
-        mixing = self._draw_mixing(sizes, rngs["mixup"]) if self.mixup.enabled else None
+        mixup = self.mixup
+        if mixup.adapt != "none":
+            mixup = replace(mixup, beta=self.method_state.setdefault("mixup_beta", mixup.beta))
+        mixing = self._draw_mixing(mixup, sizes, rngs["mixup"]) if mixup.enabled else None
         stats = torch.zeros(3, device=self.device)
         steps = min(steps, plan.total_steps - first_step)
         for k in range(steps):
@@ -316,6 +322,9 @@ class Trainer:
         metrics.update(self.validate())
         metrics.update(self.memorisation())
         self.method.end_epoch(metrics, self.method_state)
+        if mixup.adapt != "none":
+            metrics["mixup_beta"] = mixup.beta
+            self.method_state["mixup_beta"] = self.mixup.adapted_beta(mixup.beta, metrics["val_conf"], metrics["val_acc"])
         return metrics, steps
 
     def _check_finite(self, epoch: int, loss: float) -> None:
@@ -326,14 +335,15 @@ class Trainer:
             raise Diverged(f"training diverged in epoch {epoch + 1}: {what} is not finite (NaN or infinite); "
                            f"lower --lr (now {self.config.lr:g})")
 
-    def _draw_mixing(self, sizes: list[int], rng: np.random.Generator) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    def _draw_mixing(self, mixup: MixupSpec, sizes: list[int],
+                     rng: np.random.Generator) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """All of an epoch's lambdas and shuffles, moved to the device at once: full batches in one
         draw, a short last batch (pebble schedule) in a second."""
         full = sum(1 for s in sizes if s == self.config.batch)
         out = []
         for count, size in ((full, self.config.batch), (len(sizes) - full, sizes[-1])):
             if count:
-                lam, perm = draw_mixing(self.mixup, rng, count, self.config.members, size)
+                lam, perm = draw_mixing(mixup, rng, count, self.config.members, size)
                 lam_t, perm_t = torch.from_numpy(lam).to(self.device), torch.from_numpy(perm).to(self.device)
                 out.extend((lam_t[k], perm_t[k]) for k in range(count))
         return out

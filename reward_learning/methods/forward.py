@@ -35,7 +35,7 @@ def estimate_flip_rate(p: torch.Tensor, label: torch.Tensor) -> float:
     p, y = p.double(), label.double()
     grid = EPS_GRID.to(p.device)[:, None]
     p_given = (1 - 2 * grid) * p + grid  # (G, N)
-    ll = (y[:, 1] * torch.log(p_given) + y[:, 0] * torch.log1p(-p_given)).mean(-1)
+    ll = (torch.xlogy(y[:, 1], p_given) + torch.xlogy(y[:, 0], 1 - p_given)).mean(-1)  # 0 log 0 = 0
     return float(EPS_GRID[int(ll.argmax())])
 
 
