@@ -15,7 +15,7 @@ from typing import Any, Sequence
 from prefdata.common.cli import nonneg_int, positive_int, print_json, run_cli
 from prefdata.common.errors import PrefDataError
 
-_SUMMARY_KEYS = ("spearman_episode", "pearson_episode", "spearman_step", "accuracy_oracle", "accuracy_labels",
+_SUMMARY_KEYS = ("spearman_episode", "pearson_episode", "spearman_step", "epic", "accuracy_oracle", "accuracy_labels",
                  "accuracy_labels_true_reward", "ece", "nll", "brier", "ece_labels", "nll_labels", "brier_labels")
 
 
@@ -48,7 +48,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from eval.evaluation import EvalConfig, evaluate
 
     config = EvalConfig(n_pairs=args.pairs, pair_seed=args.pair_seed, ece_bins=args.ece_bins)
-    result = evaluate(args.run, args.dataset, config)
+    result = evaluate(args.run, args.dataset, config, epoch=args.epoch)
     if args.plots:
         result["plots"] = [str(p) for p in write_run_plots(result, Path(args.plots), args.force)]
     if args.json:
@@ -148,6 +148,8 @@ def build_evaluate_parser() -> argparse.ArgumentParser:
         epilog="To compare runs over seeds: reward-eval compare RUN... (see reward-eval compare --help).")
     p.add_argument("run", help="a run folder written by reward-train")
     p.add_argument("--dataset", required=True, help="dataset with held-out episodes (normally the training one)")
+    p.add_argument("--epoch", type=positive_int, default=None,
+                   help="evaluate the weights kept after this epoch (reward-train --save-every) instead of the final ones")
     _common(p)
     p.set_defaults(func=cmd_evaluate)
     return p

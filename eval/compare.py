@@ -19,7 +19,7 @@ from scipy import stats
 
 from prefdata.common.errors import PrefDataError
 
-METRICS = ("spearman_episode", "pearson_episode", "spearman_step", "accuracy_oracle", "accuracy_labels",
+METRICS = ("spearman_episode", "pearson_episode", "spearman_step", "epic", "accuracy_oracle", "accuracy_labels",
            "ece", "nll", "brier")
 """The metrics aggregated by default (keys of an evaluation result)."""
 

@@ -8,6 +8,10 @@
   so that the gap (true reward minus model) is 0 for a perfect model even when labels are noisy.
 - Calibration of the model's P(second preferred) on those pairs against the oracle labels (``ece``,
   ``nll``, ``brier``; the ``*_labels`` variants use the teacher's labels). See ``eval.calibration``.
+- ``epic``: EPIC distance between the learned and the true reward over held-out transitions (see
+  ``eval.epic``). It queries the true reward at states and actions that never occurred together, so
+  it needs the environment's reward as a function (``TRUE_REWARDS``); elsewhere it is null, with
+  ``epic_note`` saying why.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from eval.calibration import DEFAULT_BINS, probabilistic_scores, reliability
+from eval.epic import epic_distance, state_action
 from eval.metrics import pair_accuracy, return_correlations, step_spearman
 from eval.pairs import EvalPairs, heldout_pairs, require_heldout
 from prefdata.episodes import EpisodeSet
@@ -27,6 +32,17 @@ from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset, file_hash
 
 _PREDICT_ROWS = 65536  # rows per predict() call: bounds memory on 1000-step x 100-episode sets
+
+
+def _synthetic_reward(obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+    from prefdata.synthetic import true_reward
+
+    return true_reward(obs, act)
+
+
+TRUE_REWARDS = {"synthetic": _synthetic_reward}
+"""The true reward as a function of (obs, act), by the dataset's env: what EPIC needs. The simulators'
+rewards are read off their physics and are known only on the stored steps."""
 
 
 class RewardModel(Protocol):
@@ -128,13 +144,22 @@ def evaluate_model(model: RewardModel, ds: PreferenceDataset, config: EvalConfig
         "pairs": "fresh pairs from the held-out episodes",
     }
     result.update(pair_scores(model, heldout, heldout_pairs(ds, config.n_pairs, config.pair_seed), config.ece_bins))
+    truth = TRUE_REWARDS.get(str(ds.attrs.get("env")))
+    if truth is None:
+        result.update(epic=None, epic_note=f"env {ds.attrs.get('env')!r} gives its true reward only on the stored "
+                                           "steps; EPIC needs it at any state and action")
+    else:
+        rng = np.random.default_rng(config.pair_seed)
+        result.update(epic=epic_distance(state_action(model.predict), state_action(truth), heldout, rng),
+                      epic_note="product of held-out state and action marginals, gamma 0.99")
     result["episodes"] = {"true_return": true_return.tolist(), "pred_return": pred_return.tolist()}
     result["eval_config"] = asdict(config)
     return result
 
 
-def load_run(run_dir: str | os.PathLike):
-    """The reward model of a run folder, with a clear error for a missing or broken run."""
+def load_run(run_dir: str | os.PathLike, epoch: int | None = None):
+    """The reward model of a run folder (its final weights, or the snapshot after ``epoch``), with a
+    clear error for a missing or broken run."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise PrefDataError(f"{run_dir}: no such run folder")
@@ -142,7 +167,7 @@ def load_run(run_dir: str | os.PathLike):
         raise PrefDataError(f"{run_dir}: not a reward-learning run (no config.json)")
     import reward_learning
 
-    return reward_learning.load(run_dir)
+    return reward_learning.load(run_dir, epoch)
 
 
 def run_identity(model) -> dict[str, Any]:
@@ -151,7 +176,12 @@ def run_identity(model) -> dict[str, Any]:
     config = dict(getattr(model, "config", {}) or {})
     dataset = dict(getattr(model, "dataset", {}) or {})
     mixup = info.get("mixup") or {"spec": config.get("mixup", "none")}
-    return {"method": method_name(mixup), "mixup": mixup.get("spec"), "seed": config.get("seed"),
+    method = method_name(mixup)
+    learner = str(config.get("method", "pebble"))
+    if learner != "pebble":  # the reward-learning method first, MCP's setting after it when on
+        method = learner if method == "none" else f"{learner}+{method}"
+    return {"method": method, "mixup": mixup.get("spec"), "seed": config.get("seed"),
+            "epoch": getattr(model, "epoch", None),
             "trained_on": dataset.get("path"), "trained_on_sha256": dataset.get("sha256"),
             "train_split": info.get("split"), "schedule": (info.get("schedule") or {}).get("kind"),
             "model": info.get("model")}
@@ -173,10 +203,11 @@ def method_name(mixup: dict[str, Any]) -> str:
 
 
 def evaluate(run_dir: str | os.PathLike, dataset_path: str | os.PathLike | None = None,
-             config: EvalConfig = EvalConfig()) -> dict[str, Any]:
+             config: EvalConfig = EvalConfig(), epoch: int | None = None) -> dict[str, Any]:
     """Evaluate the run in ``run_dir`` on the held-out part of the dataset at ``dataset_path``
-    (default: the dataset the run was trained on, by the path in its config.json)."""
-    model = load_run(run_dir)
+    (default: the dataset the run was trained on, by the path in its config.json); with ``epoch``,
+    the weights kept after that epoch (``reward-train --save-every``)."""
+    model = load_run(run_dir, epoch)
     if dataset_path is None:
         dataset_path = (getattr(model, "dataset", None) or {}).get("path")
         if not dataset_path or not Path(dataset_path).is_file():

@@ -238,3 +238,42 @@ def test_mixup_spec_takes_mcp_with_overrides_and_adaptive_beta():
     assert s.adapted_beta(8.0, 0.6, 0.8) == 8.0 / 2  # underconfident: ratio 1/3, clipped to 1/2
     assert s.adapted_beta(8.0 * 64, 0.9, 0.7) == 8.0 * 64  # never beyond 64x the given beta
     assert s.adapted_beta(8.0, 0.9, 0.5) == 8.0  # accuracy at chance: the ratio means nothing
+
+
+# ------------------------------------------------------------------ divergence, snapshots, reward-eval
+
+def test_a_diverging_run_stops_with_one_line_and_no_weights(tmp_path):
+    make_dataset(tmp_path / "d.h5", n=60)
+    proc = cli("d.h5", "--out", "run", "--lr", "1e30", "--hidden", "8", "--layers", "1", "--epochs", "5", "--json",
+               cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "diverged" in lines[0] and "--lr" in lines[0], proc.stderr
+    run = tmp_path / "run"
+    assert not (run / "weights.safetensors").exists() and not (run / "summary.json").exists()
+    assert (run / "INCOMPLETE").exists()
+    for line in (run / "metrics.jsonl").read_text().splitlines():  # only the epochs that stayed finite
+        assert math.isfinite(json.loads(line)["train_loss"])
+
+
+@pytest.mark.slow
+def test_snapshots_every_k_epochs_and_reward_eval_of_one(tmp_path):
+    make_dataset(tmp_path / "d.h5", n=60)
+    proc = cli("d.h5", "--out", "run", "--hidden", "8", "--layers", "1", "--epochs", "5", "--schedule", "mcp", "--batch", "16",
+               "--save-every", "2", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    snaps = sorted(p.name for p in (tmp_path / "run" / "snapshots").iterdir())
+    assert snaps == ["epoch-0002.safetensors", "epoch-0004.safetensors"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parents[1]), os.environ.get("PYTHONPATH", "")]))
+
+    def reward_eval(*extra):
+        return subprocess.run([sys.executable, "-m", "eval.cli", "run", "--dataset", "d.h5", "--pairs", "200",
+                               "--json", *extra], cwd=tmp_path, env=env, capture_output=True, text=True)
+
+    final_, second = reward_eval(), reward_eval("--epoch", "2")
+    assert final_.returncode == 0 and second.returncode == 0, final_.stderr + second.stderr
+    a, b = json.loads(final_.stdout), json.loads(second.stdout)
+    assert a["epoch"] is None and b["epoch"] == 2
+    assert 0.0 <= a["epic"] <= 1.0 and 0.0 <= b["epic"] <= 1.0 and a["epic"] != b["epic"]
+    missing = reward_eval("--epoch", "3")
+    assert missing.returncode == 2 and "no snapshot of epoch 3 (kept: 2, 4)" in missing.stderr
