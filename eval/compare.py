@@ -4,7 +4,11 @@ Per group and metric: mean, sample standard deviation, interquartile mean (scipy
 with 25% cut at each end, as rliable computes it) and a 95% confidence interval of the mean and of
 the IQM from ``scipy.stats.bootstrap`` (percentile method, 10 000 resamples, a generator seeded
 with ``CompareConfig.bootstrap_seed``, so the intervals are reproducible). Paired differences:
-each method minus the baseline on the same dataset file and training seed, aggregated the same way.
+each method minus the baseline on the same dataset file and training seed, aggregated the same way,
+with the Wilcoxon signed-rank p of the differences (``wilcoxon_p``). Across tasks (dataset groups),
+for each method run on every task the baseline was: IQM, probability of improvement over the
+baseline and their stratified bootstrap CIs (``eval.aggregate``, rliable's definitions) for each of
+``CompareConfig.aggregate_metrics``.
 """
 
 from __future__ import annotations
@@ -17,6 +21,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import stats
 
+from eval.aggregate import (LOWER_IS_BETTER, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci,
+                            wilcoxon_p)
 from prefdata.common.errors import PrefDataError
 
 METRICS = ("spearman_episode", "pearson_episode", "spearman_step", "epic", "accuracy_oracle", "accuracy_labels",
@@ -38,6 +44,10 @@ class CompareConfig:
     """Seed of the bootstrap's generator."""
     confidence: float = 0.95
     """Confidence level of the intervals."""
+    aggregate_metrics: tuple[str, ...] = ("spearman_episode", "accuracy_oracle", "ece", "epic")
+    """Metrics aggregated over tasks (IQM, probability of improvement)."""
+    aggregate_resamples: int = 2000
+    """Stratified bootstrap resamples of the across-task aggregates (each resample is a Python loop)."""
 
     def __post_init__(self) -> None:
         if not 0 < self.confidence < 1:
@@ -112,15 +122,62 @@ def compare_results(results: Sequence[dict[str, Any]], config: CompareConfig = C
         matched = [(r, base[_pair_key(r)]) for r in rs if _pair_key(r) in base]
         if not matched:
             continue
+        metrics = {}
+        for m in config.metrics:
+            diffs = [_diff(a.get(m), b.get(m)) for a, b in matched]
+            metrics[m] = {**summarize(diffs, config), "wilcoxon_p": wilcoxon_p(np.array(diffs))}
         paired.append({"dataset": data, "method": method, "baseline": config.baseline, "n_pairs": len(matched),
-                       "metrics": {m: summarize([_diff(a.get(m), b.get(m)) for a, b in matched], config)
-                                   for m in config.metrics}})
+                       "metrics": metrics})
     return {"n_runs": len(results), "metrics": list(config.metrics), "baseline": config.baseline,
             "aggregation": {"iqm": "scipy.stats.trim_mean(x, 0.25)",
                             "ci": f"scipy.stats.bootstrap, percentile, {config.n_resamples} resamples, "
                                   f"level {config.confidence}, seed {config.bootstrap_seed}",
-                            "std": "sample standard deviation (ddof=1)"},
-            "groups": groups, "paired": paired}
+                            "std": "sample standard deviation (ddof=1)",
+                            "wilcoxon_p": "scipy.stats.wilcoxon of the paired differences, two-sided",
+                            "across_tasks": f"eval.aggregate (rliable's IQM, probability of improvement), stratified "
+                                            f"bootstrap, {config.aggregate_resamples} resamples"},
+            "groups": groups, "paired": paired, "across_tasks": across_tasks(cells, config)}
+
+
+def across_tasks(cells: dict[tuple[str, str], list[dict]], config: CompareConfig) -> list[dict[str, Any]]:
+    """Per method run on every task the baseline was run on: IQM over tasks and the probability of
+    improvement over the baseline, each with a stratified bootstrap CI (rliable's definitions)."""
+    tasks = sorted({d for d, m in cells if m == config.baseline})
+    out = []
+    for method in sorted({m for _, m in cells}):
+        if not tasks or any((t, method) not in cells for t in tasks):
+            continue
+        entry: dict[str, Any] = {"method": method, "tasks": tasks, "metrics": {}}
+        for metric in config.aggregate_metrics:
+            x, y = (_task_scores(cells, tasks, m, metric) for m in (method, config.baseline))
+            if x is None or y is None:
+                entry["metrics"][metric] = None
+                continue
+            rng = np.random.default_rng(config.bootstrap_seed)
+            lower = metric in LOWER_IS_BETTER
+            n, level = config.aggregate_resamples, config.confidence
+            row = {"iqm": iqm_over_tasks(x), "iqm_ci": stratified_bootstrap_ci(iqm_over_tasks, [x], n, level, rng)}
+            if method != config.baseline:
+                def poi(a, b):
+                    return probability_of_improvement(a, b, lower)
+
+                row["prob_improvement"] = poi(x, y)
+                row["prob_improvement_ci"] = stratified_bootstrap_ci(poi, [x, y], n, level, rng)
+            entry["metrics"][metric] = row
+        out.append(entry)
+    return out
+
+
+def _task_scores(cells, tasks, method, metric) -> list[np.ndarray] | None:
+    """(runs,) finite scores per task, or None where a task has none."""
+    out = []
+    for t in tasks:
+        v = np.array([math.nan if r.get(metric) is None else float(r[metric]) for r in cells[(t, method)]])
+        v = v[np.isfinite(v)]
+        if len(v) == 0:
+            return None
+        out.append(v)
+    return out
 
 
 def _diff(a: Any, b: Any) -> float:
@@ -144,6 +201,20 @@ def format_table(comparison: dict[str, Any], metrics: Sequence[str] | None = Non
         for g in comparison["paired"]:
             cells = [_cell(g["metrics"][m]) for m in metrics]
             lines.append(f"{g['dataset']:<34} {g['method']:<10} {g['n_pairs']:>3}  " + "  ".join(f"{c:>28}" for c in cells))
+    if comparison.get("across_tasks"):
+        lines.append("")
+        lines.append(f"across tasks (IQM [stratified bootstrap CI]; P(better than {comparison['baseline']})):")
+        for entry in comparison["across_tasks"]:
+            cells = []
+            for m in metrics:
+                row = entry["metrics"].get(m)
+                if row is None:
+                    cells.append("-")
+                    continue
+                poi = f" P={row['prob_improvement']:.2f}" if "prob_improvement" in row else ""
+                cells.append(f"{row['iqm']:.3f} [{row['iqm_ci'][0]:.3f},{row['iqm_ci'][1]:.3f}]{poi}")
+            lines.append(f"{'(all)':<34} {entry['method']:<10} {len(entry['tasks']):>3}  "
+                         + "  ".join(f"{c:>28}" for c in cells))
     return "\n".join(lines)
 
 
