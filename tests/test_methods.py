@@ -277,3 +277,39 @@ def test_snapshots_every_k_epochs_and_reward_eval_of_one(tmp_path):
     assert 0.0 <= a["epic"] <= 1.0 and 0.0 <= b["epic"] <= 1.0 and a["epic"] != b["epic"]
     missing = reward_eval("--epoch", "3")
     assert missing.returncode == 2 and "no snapshot of epoch 3 (kept: 2, 4)" in missing.stderr
+
+
+# ------------------------------------------------------------------------ online reward updates
+
+@pytest.mark.parametrize("spec", sorted(set(METHODS) - {"forward"}) + ["forward,eps=0.2"])
+def test_every_method_drives_the_online_reward_update(spec):
+    """pebble-finetune's sessions run the trainer with the method; its state carries over sessions."""
+    from eval.online.reward_update import LearnedReward
+    from reward_learning.mixup import MixupSpec
+
+    rng = np.random.default_rng(0)
+    obs, act = rng.standard_normal((400, 3)).astype(np.float32), rng.standard_normal((400, 1)).astype(np.float32)
+    start = rng.integers(0, 400 - 20, size=(40, 2))
+    label = np.eye(2, dtype=np.float32)[rng.integers(2, size=40)]
+    surf = "mu=1,crop=5-15" if spec == "surf" else "auto"
+    config = TrainConfig(hidden=8, layers=1, epochs=2, batch=16, schedule="mcp", method=spec, surf=surf, val_fraction=0)
+    reward = LearnedReward.fresh(3, 1, config, MixupSpec(), np.random.SeedSequence(0))
+    before = {k: v.clone() for k, v in reward.ensemble.state_dict().items()}
+    for _ in range(2):
+        reward.update(obs, act, start, label, 20)
+    assert any(not torch.equal(before[k], v) for k, v in reward.ensemble.state_dict().items())
+    if spec in ("coteach", "rime"):
+        assert reward.method_state["epochs"] == sum(u["epochs"] for u in reward.updates)
+    assert reward.state_dict()["method_state"] == reward.method_state
+
+
+def test_pebble_finetune_takes_reward_method_and_refuses_what_needs_validation():
+    from eval.online.cli import build_parser
+    from eval.online.finetune import FinetuneConfig
+
+    args = build_parser().parse_args(["--env", "walker", "--reward-method", "rime,tau=0.01", "--out", "x"])
+    assert args.reward_method == "rime,tau=0.01"
+    with pytest.raises(PrefDataError, match="validation split"):
+        FinetuneConfig(env="walker", reward_method="forward,eps=auto")
+    with pytest.raises(PrefDataError, match="unknown method"):
+        FinetuneConfig(env="walker", reward_method="mrn")

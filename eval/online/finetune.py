@@ -42,6 +42,7 @@ from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.rollouts import Behaviour, random_behaviour, rollout
 from prefdata.teachers import Annotator, parse_teacher
+from reward_learning.methods import parse_method
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
 
@@ -90,6 +91,9 @@ class FinetuneConfig:
     """Unsupervised pre-training steps after the random ones, from scratch only (PEBBLE: 9000)."""
     mixup: str = "none"
     """Reward update: 'none' (PEBBLE) or an MCP spec, e.g. 'beta=8' (DMControl) or 'beta=0.5' (Meta-world)."""
+    reward_method: str = "pebble"
+    """The reward updates' learner, as reward-train --method: NAME[,key=value...] (pebble, smooth, gce, sce,
+    forward with a given eps, coteach, rime, surf; docs/methods.md). Its state carries over sessions."""
     method: str = "pebble"
     """The agent's use of the learned reward: 'pebble' (the ensemble mean), 'rune' (plus the ensemble's
     disagreement as an exploration bonus, eval.online.rune) or 'mrn' (plus Meta-Reward-Net's bi-level
@@ -179,7 +183,12 @@ class FinetuneConfig:
 
         env_spec(self.env)
         parse_teacher(self.teacher)
-        parse_mixup(self.mixup)
+        if parse_mixup(self.mixup).adapt != "none":
+            raise PrefDataError("mixup: adapt=calibration follows a validation split; the online reward updates "
+                                "train on every label and have none")
+        if parse_method(self.reward_method).needs_validation:
+            raise PrefDataError(f"reward_method {self.reward_method!r} reads a validation split; the online reward "
+                                "updates train on every label and have none (forward: give eps=E)")
         if self.method not in METHODS:
             raise PrefDataError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.method != "pebble" and self.baseline == "sac":
@@ -330,8 +339,8 @@ class Finetune:
         mixup = parse_mixup(c.mixup).resolve(self.spec.domain)
         schedule = c.reward_schedule or ("mcp" if mixup.enabled else "pebble")
         tc = TrainConfig(hidden=c.reward_hidden, layers=c.reward_layers, members=c.reward_members,
-                         epochs=c.reward_epochs, schedule=schedule, mixup=c.mixup, seed=c.seed, threads=c.threads,
-                         val_fraction=0.0)
+                         epochs=c.reward_epochs, schedule=schedule, mixup=c.mixup, method=c.reward_method,
+                         seed=c.seed, threads=c.threads, val_fraction=0.0)
         if c.reward is None:
             return LearnedReward.fresh(obs_dim, act_dim, tc, mixup, streams["reward_init"])
         reward = LearnedReward.from_run(c.reward, obs_dim, act_dim, c.env, tc, mixup, streams["reward_train"])

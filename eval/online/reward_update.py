@@ -5,6 +5,10 @@ Each session reuses ``reward_learning.trainer.Trainer`` (the same gradient step,
 ``reward-train``) and keeps one Adam optimiser across sessions, as PEBBLE keeps its reward
 optimiser for the whole run. The schedule is the trainer's: 'pebble' trains up to ``epochs``
 epochs and stops once training accuracy passes 0.97; 'mcp' runs ceil(epochs * n / batch) steps.
+The reward-learning method (``config.method``) is the trainer's too; its per-epoch state (RIME's
+running bounds, co-teaching's kept share) carries over sessions, as the online RIME keeps its
+statistics. SURF draws its unlabelled segments from the whole step store (replay buffer, then any
+offline steps) as from one episode, so a segment may straddle an episode end there.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from prefdata.common.errors import PrefDataError
 from prefdata.format import file_hash
 from reward_learning import run as runs
 from reward_learning.batches import LabelledPairs, SegmentGather
+from reward_learning.methods import parse_method
 from reward_learning.mixup import MixupSpec
 from reward_learning.model import RewardEnsemble
 from reward_learning.run import RewardModel
@@ -54,11 +59,14 @@ class LearnedReward:
             raise PrefDataError(f"reward model: input size {ensemble.in_dim} != obs_dim + act_dim = {obs_dim + act_dim}")
         self.config, self.mixup, self.base = config, mixup, base
         self.obs_dim, self.act_dim = obs_dim, act_dim
-        order, mix = seed_sequence.spawn(2)
-        self.rngs = {"order": np.random.default_rng(order), "mixup": np.random.default_rng(mix)}
+        # SURF's stream is spawned third, so the order and mixup streams are those of runs before it
+        order, mix, surf = seed_sequence.spawn(3)
+        self.rngs = {"order": np.random.default_rng(order), "mixup": np.random.default_rng(mix),
+                     "surf": np.random.default_rng(surf)}
         info = {"config": asdict(config), "dataset": {"obs_dim": obs_dim, "act_dim": act_dim}}
         self.model = RewardModel(Path("."), info, {}, ensemble)
         self.optimizer_state: dict | None = None
+        self.method_state: dict = {}
         self.updates: list[dict] = []
 
     @property
@@ -113,7 +121,12 @@ class LearnedReward:
                               np.asarray(label, np.float32), np.arange(len(start), dtype=np.int64))
         device = torch.device("cpu")
         gather = SegmentGather(np.concatenate([obs, act], axis=1), H, device)
-        trainer = Trainer(cfg, self.mixup, gather, pairs, _empty_pairs(), self.ensemble, device)
+        method = parse_method(cfg.method, cfg.surf)
+        # a fresh ensemble knows no env: SURF's tau=auto is then the default 0.99 (give tau= for cheetah)
+        env = ((self.base or {}).get("dataset") or {}).get("env") or ""
+        method.prepare({"env": env, "segment_length": H}, np.array([0, len(obs)], np.int64))
+        trainer = Trainer(cfg, self.mixup, gather, pairs, _empty_pairs(), self.ensemble, device, method)
+        trainer.method_state = self.method_state
         if self.optimizer_state is not None:
             trainer.optimizer.load_state_dict(self.optimizer_state)
         plan = make_plan(cfg, len(pairs))
@@ -138,7 +151,7 @@ class LearnedReward:
     def state_dict(self) -> dict:
         return {"ensemble": {k: v.clone() for k, v in self.ensemble.state_dict().items()},
                 "optimizer": self.optimizer_state, "rngs": {k: g.bit_generator.state for k, g in self.rngs.items()},
-                "updates": list(self.updates)}
+                "updates": list(self.updates), "method_state": dict(self.method_state)}
 
     def load_state_dict(self, state: dict) -> None:
         self.ensemble.load_state_dict(state["ensemble"])
@@ -146,6 +159,7 @@ class LearnedReward:
         for k, s in state["rngs"].items():
             self.rngs[k].bit_generator.state = s
         self.updates = list(state["updates"])
+        self.method_state = dict(state.get("method_state", {}))
 
     def save_run(self, out: str | os.PathLike, dataset_path: str | os.PathLike, dataset_attrs: dict,
                  command: str) -> Path:

@@ -39,6 +39,8 @@ class Method:
     selects = False
     """True for methods that leave pairs out or flip labels: their epochs report kept_frac,
     flipped_frac, filter_precision and filter_recall."""
+    needs_validation = False
+    """True where the method reads the validation split (pebble-finetune's updates have none)."""
 
     def __init__(self, options: dict[str, str], spec: str):
         for key in options:

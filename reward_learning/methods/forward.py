@@ -46,7 +46,7 @@ class Forward(Method):
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
         value = options.get("eps", "auto")
-        self.auto = value == "auto"
+        self.auto = self.needs_validation = value == "auto"
         # the paper estimates its transition matrix from the data; 'auto' is that, for one flip rate
         self.eps = 0.0 if self.auto else number(value, "eps", self.name, 0.0, 0.5, high_open=True)
 
@@ -55,7 +55,7 @@ class Forward(Method):
 
     def bind(self, trainer) -> None:
         super().bind(trainer)
-        if self.auto and len(trainer.val) == 0:
+        if self.needs_validation and len(trainer.val) == 0:
             raise PrefDataError("method forward: eps=auto estimates the noise rate on the validation split, and "
                                 "there is none; give --val-fraction > 0 or eps=E")
 
