@@ -313,3 +313,47 @@ def test_pebble_finetune_takes_reward_method_and_refuses_what_needs_validation()
         FinetuneConfig(env="walker", reward_method="forward,eps=auto")
     with pytest.raises(PrefDataError, match="unknown method"):
         FinetuneConfig(env="walker", reward_method="mrn")
+
+
+SWEEP = """
+[sweep]
+name = "methods"
+
+[[datasets]]
+env = "synthetic"
+n = 64
+episodes = 3
+heldout = 4
+segment_length = 8
+env_options = { obs_dim = 4, episode_length = 40 }
+
+[grid]
+teacher = ["mistake,eps_mistake=0.3"]
+method = ["pebble", "coteach,forget=0.3"]
+seed = [0]
+
+[train]
+hidden = 8
+layers = 1
+members = 2
+epochs = 2
+batch = 32
+
+[eval]
+n_pairs = 100
+"""
+
+
+@pytest.mark.slow
+def test_method_is_a_sweep_axis(tmp_path):
+    from eval.sweep.grid import read_grid
+    from eval.sweep.run import run_sweep
+
+    (tmp_path / "grid.toml").write_text(SWEEP)
+    grid = read_grid(tmp_path / "grid.toml", out=tmp_path / "out")
+    records = run_sweep(grid, engine="local", workers=1)
+    assert [r["status"] for r in records.values()] == ["done"] * 2
+    table = json.loads((grid.out / "table.json").read_text())
+    assert {g["method"] for g in table["compare"]["groups"]} == {"method=pebble", "method=coteach,forget=0.3"}
+    for row in table["rows"]:
+        assert 0 <= row["metrics"]["epic"] <= 1
