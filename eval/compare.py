@@ -158,7 +158,7 @@ def across_tasks(cells: dict[tuple[str, str], list[dict]], config: CompareConfig
             n, level = config.aggregate_resamples, config.confidence
             row = {"iqm": iqm_over_tasks(x), "iqm_ci": stratified_bootstrap_ci(iqm_over_tasks, [x], n, level, rng)}
             if method != config.baseline:
-                def poi(a, b):
+                def poi(a, b, lower=lower):
                     return probability_of_improvement(a, b, lower)
 
                 row["prob_improvement"] = poi(x, y)

@@ -23,3 +23,26 @@ def small_dataset(tmp_path):
 @pytest.fixture
 def rng():
     return np.random.default_rng(0)
+
+
+class Killed(Exception):
+    """Raised in place of a kill, right after a run's checkpoint."""
+
+
+def train_killed(path, config, out, epoch, monkeypatch) -> None:
+    """Start ``reward_learning.train`` and kill it right after the checkpoint of ``epoch``, leaving the
+    folder a killed run leaves."""
+    from reward_learning import run as runs
+    from reward_learning.trainer import train
+
+    save = runs.save_checkpoint
+
+    def save_then_die(out, trainer, state, rngs):
+        save(out, trainer, state, rngs)
+        if state.epoch == epoch:
+            raise Killed
+
+    with monkeypatch.context() as m:
+        m.setattr(runs, "save_checkpoint", save_then_die)
+        with pytest.raises(Killed):
+            train(path, config, out)

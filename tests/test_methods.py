@@ -18,12 +18,11 @@ import torch
 from prefdata.common.errors import PrefDataError
 from reward_learning.losses import pair_cross_entropy
 from reward_learning.methods import METHODS, parse_method
-from reward_learning.methods.coteach import Coteach
 from reward_learning.methods.forward import estimate_flip_rate
 from reward_learning.methods.rime import Rime
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig, train
-from tests.conftest import make_dataset
+from tests.conftest import make_dataset, train_killed
 
 Y = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
 LOGITS = torch.tensor([[2.0, -1.0], [0.3, 0.1], [-4.0, 5.0]])
@@ -205,27 +204,11 @@ def test_stateful_methods_train_twice_to_the_same_weights(spec, noisy, tmp_path)
     assert (a / "weights.safetensors").read_bytes() == (b / "weights.safetensors").read_bytes()
 
 
-class Killed(Exception):
-    pass
-
-
 def test_a_killed_rime_run_resumes_to_the_uninterrupted_result(noisy, tmp_path, monkeypatch):
     """RIME's running KL statistics and the adaptive beta live in the checkpoint."""
-    from reward_learning import run as runs
-
     config = TrainConfig(hidden=8, layers=1, batch=32, epochs=4, method="rime,decay=2", mixup="beta=8,adapt=calibration")
     full = (train(noisy, config, tmp_path / "full") / "weights.safetensors").read_bytes()
-    save = runs.save_checkpoint
-
-    def save_then_die(out, trainer, state, rngs):
-        save(out, trainer, state, rngs)
-        if state.epoch == 2:
-            raise Killed
-
-    monkeypatch.setattr(runs, "save_checkpoint", save_then_die)
-    with pytest.raises(Killed):
-        train(noisy, config, tmp_path / "killed")
-    monkeypatch.setattr(runs, "save_checkpoint", save)
+    train_killed(noisy, config, tmp_path / "killed", 2, monkeypatch)
     assert (train(noisy, config, tmp_path / "killed", resume=True) / "weights.safetensors").read_bytes() == full
 
 

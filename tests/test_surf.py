@@ -19,6 +19,7 @@ from reward_learning.methods.surf import (Surf, SurfSpec, crop_mask, draw_crops,
                                           pseudo_labels)
 from reward_learning.mixup import MixupSpec
 from reward_learning.trainer import TrainConfig, member_loss, train
+from tests.conftest import train_killed
 
 
 def long_segment_dataset(path, H=40, n=120, seed=0):
@@ -211,28 +212,12 @@ def test_cli_rejects_bad_method_and_short_segments(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
-class Killed(Exception):
-    pass
-
-
 def test_a_killed_surf_run_resumes_to_the_uninterrupted_result(tmp_path, monkeypatch):
     """The crops and unlabelled pairs come from the checkpointed 'surf' stream."""
-    from reward_learning import run as runs
-
     path = long_segment_dataset(tmp_path / "d.h5")
     config = TrainConfig(hidden=16, layers=2, batch=16, epochs=4, schedule="pebble", early_stop_acc=0.999,
                          method="surf", surf="mu=2,crop=25-35", seed=3)
     full = load_file(train(path, config, tmp_path / "full") / "weights.safetensors")
-    save = runs.save_checkpoint
-
-    def save_then_die(out, trainer, state, rngs):
-        save(out, trainer, state, rngs)
-        if state.epoch == 2:
-            raise Killed
-
-    monkeypatch.setattr(runs, "save_checkpoint", save_then_die)
-    with pytest.raises(Killed):
-        train(path, config, tmp_path / "killed")
-    monkeypatch.setattr(runs, "save_checkpoint", save)
+    train_killed(path, config, tmp_path / "killed", 2, monkeypatch)
     resumed = load_file(train(path, config, tmp_path / "killed", resume=True) / "weights.safetensors")
     assert all(torch.equal(full[k], resumed[k]) for k in full)

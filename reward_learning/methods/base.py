@@ -15,6 +15,7 @@ int64 indices into the training pairs; logits: (..., N, 2).
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Callable
 
 import torch
@@ -109,7 +110,7 @@ def number(value: str, key: str, method: str, low: float, high: float, low_open:
         raise PrefDataError(f"method {method}: {key} must be a number, got {value!r}") from None
     below = v <= low if low_open else v < low
     above = v >= high if high_open else v > high
-    if not (v == v) or below or above:
+    if math.isnan(v) or below or above:
         interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
         raise PrefDataError(f"method {method}: {key} must lie in {interval}, got {value!r}")
     return v
