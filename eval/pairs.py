@@ -19,6 +19,7 @@ from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
 from prefdata.generate import sample_segments
+from prefdata.features import visible_feature
 from prefdata.teachers import Annotator, TeacherParams, label_crowd, oracle_labels
 
 
@@ -77,13 +78,15 @@ def heldout_pairs(ds: PreferenceDataset, n_pairs: int, seed: int) -> EvalPairs:
     ties = R[:, 0] == R[:, 1]
     oracle = oracle_labels(r[:, 0], r[:, 1])
     oracle[ties] = 0.5
-    label, kept = _teacher_labels(ds, r, teacher_rng)
+    label, kept = _teacher_labels(ds, r, teacher_rng, heldout.obs[steps])
     return EvalPairs(steps=steps, oracle_label=oracle, label=label, label_kept=kept, n_ties=int(ties.sum()))
 
 
-def _teacher_labels(ds: PreferenceDataset, r: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray | None, np.ndarray]:
-    """Labels of the dataset's teacher on pairs with rewards r: (N, 2, H). With a crowd in 'all'
-    mode every annotator labels every pair and the labels are averaged per pair."""
+def _teacher_labels(ds: PreferenceDataset, r: np.ndarray, rng: np.random.Generator,
+                    obs: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """Labels of the dataset's teacher on pairs with rewards r: (N, 2, H) and observations
+    obs: (N, 2, H, obs_dim). With a crowd in 'all' mode every annotator labels every pair and the
+    labels are averaged per pair."""
     n = len(r)
     annotators = dataset_annotators(ds)
     if annotators is None:
@@ -92,8 +95,12 @@ def _teacher_labels(ds: PreferenceDataset, r: np.ndarray, rng: np.random.Generat
     episode_length = ds.attrs.get("episode_length")
     if mean_return is None or episode_length is None:
         raise PrefDataError(f"{ds.path}: the teacher's thresholds need the mean_return and episode_length attributes")
+    features = None
+    if any(a.params.noise == "biased" for a in annotators):
+        f = visible_feature(ds.attrs["obs_keys"], obs.reshape(-1, obs.shape[-1])).reshape(r.shape)
+        features = (f[:, 0], f[:, 1])
     crowd = label_crowd(r[:, 0], r[:, 1], annotators, float(mean_return), int(episode_length), rng,
-                        str(ds.attrs.get("crowd_mode", "split")))
+                        str(ds.attrs.get("crowd_mode", "split")), features)
     kept = np.zeros(n, dtype=bool)
     kept[crowd.pair] = True
     total = np.zeros((n, 2))

@@ -15,6 +15,7 @@ import numpy as np
 
 from prefdata.common.atomic import check_writable
 from prefdata.episodes import EpisodeSet
+from prefdata.features import visible_feature
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, write_dataset
 from prefdata.sources import EpisodeSource
@@ -84,14 +85,23 @@ def sample_segments(pool: EpisodeSet, n: int, H: int, rng: np.random.Generator) 
 
 def label_segments(pool: EpisodeSet, seg_episode: np.ndarray, seg_start: np.ndarray, H: int,
                    annotators: Sequence[Annotator], episode_length: int, rng: np.random.Generator,
-                   crowd_mode: str = "split", mean_return: float | None = None) -> tuple[PairTable, CrowdLabels, float]:
+                   crowd_mode: str = "split", mean_return: float | None = None,
+                   obs_keys: Sequence[str] | None = None) -> tuple[PairTable, CrowdLabels, float]:
     """Label pairs of segments (2i, 2i + 1). Thresholds use ``mean_return`` (default: the pool's
-    mean episode return). Returns the pair table, the raw crowd labels and the mean return used."""
+    mean episode return); ``obs_keys`` name the observations, for a ``biased`` annotator's feature.
+    Returns the pair table, the raw crowd labels and the mean return used."""
     steps = pool.segment_steps(seg_episode, seg_start, H)
     rewards = pool.reward[steps].reshape(-1, 2, H)
     if mean_return is None:
         mean_return = float(pool.returns().mean())
-    crowd = label_crowd(rewards[:, 0], rewards[:, 1], annotators, mean_return, episode_length, rng, crowd_mode)
+    features = None
+    if any(a.params.noise == "biased" for a in annotators):
+        if obs_keys is None:
+            raise PrefDataError("teacher: the biased teacher needs the observation keys of the pool")
+        per_step = visible_feature(obs_keys, pool.obs[steps.reshape(-1)]).reshape(-1, 2, H)
+        features = (per_step[:, 0], per_step[:, 1])
+    crowd = label_crowd(rewards[:, 0], rewards[:, 1], annotators, mean_return, episode_length, rng, crowd_mode,
+                        features)
     seg = np.stack([2 * crowd.pair, 2 * crowd.pair + 1], axis=1)
     table = PairTable(seg=seg, label=crowd.label, oracle_label=crowd.oracle_label,
                       corrupted=crowd.corrupted, annotator=crowd.annotator)
@@ -173,7 +183,8 @@ def generate(source: EpisodeSource, config: GenerateConfig, out: str | os.PathLi
     q = sample_queries(source, config, progress)
     table, crowd, mean_return = label_segments(q.pool, q.seg_episode, q.seg_start, q.segment_length,
                                                config.annotators, source.episode_length,
-                                               np.random.default_rng(q.seeds["teacher"]), config.crowd_mode)
+                                               np.random.default_rng(q.seeds["teacher"]), config.crowd_mode,
+                                               obs_keys=source.obs_keys)
     attrs = dataset_attrs(source, config, q, teacher_name(config.annotators),
                           annotator_attrs(config.annotators, crowd), crowd.n_skipped, mean_return,
                           "prefdata.generate.generate (Python API)")

@@ -43,7 +43,7 @@ def relabel(src: str | os.PathLike, out: str | os.PathLike, annotators: Sequence
         s_teacher = stream_seeds(seed)[3]
         table, crowd, mean_return = label_segments(pool, seg_episode, seg_start, H, annotators, T,
                                                    np.random.default_rng(s_teacher), crowd_mode,
-                                                   mean_return=mean_return)
+                                                   mean_return=mean_return, obs_keys=ds.attrs.get("obs_keys"))
         attrs = {k: v for k, v in ds.attrs.items()
                  if k not in ("format", "schema_version", "package_version", "obs_dim", "act_dim", "n_pairs",
                               "n_segments", "n_pool_episodes", "n_heldout_episodes")}

@@ -7,7 +7,16 @@ Order of operations (B-Pref ``get_label``; see docs/format.md and docs/teachers.
 4. rational label: second segment preferred when D0 < D1 (exact ties give the first);
 5. stochastic (finite beta): label ~ Bernoulli(sigmoid(beta * (D1 - D0)));
 6. mistake: each label flipped independently with probability eps_mistake;
-7. equal overrides everything: y = (0.5, 0.5).
+7. pair-dependent noise beyond B-Pref (``noise``: gap, biased, adversarial; rate eps_noise);
+8. equal overrides everything: y = (0.5, 0.5).
+
+The pair-dependent teachers (docs/teachers.md) corrupt the rational label where real annotators do:
+- ``gap``: flip probability p(d) = 0.5 * exp(-d / s) of the pair's true return gap d = |R0 - R1|, so a
+  pair of equal return is a coin toss and clear pairs are rarely flipped; the scale s is solved per
+  labelled set (bisection) so that the mean of p over its pairs equals eps_noise (eps_noise < 0.5);
+- ``biased``: with probability eps_noise a pair is judged by a visible feature of the segments
+  (``prefdata.features``) instead of the task reward;
+- ``adversarial``: the round(eps_noise * n) pairs with the largest true gaps are flipped (no draw).
 
 Thresholds are adaptive (paper Eq. 4): margin = mean_return * H / T, thres = eps * margin, with eps
 applied once (B-Pref squares it after its first session; the paper and MCP's code do not).
@@ -38,9 +47,14 @@ class TeacherParams:
     eps_skip: float = 0.0
     eps_equal: float = 0.0
     name: str = "custom"
+    noise: str = "none"
+    """Pair-dependent corruption after the B-Pref steps: 'none', 'gap', 'biased' or 'adversarial'."""
+    eps_noise: float = 0.0
+    """The rate of ``noise``: mean flip probability (gap), share judged by the feature (biased),
+    share flipped (adversarial)."""
 
     def __post_init__(self) -> None:
-        for key in ("eps_mistake", "eps_skip", "eps_equal"):
+        for key in ("eps_mistake", "eps_skip", "eps_equal", "eps_noise"):
             value = getattr(self, key)
             if not (0.0 <= value <= 1.0):
                 raise PrefDataError(f"teacher: {key} must lie in [0, 1], got {value}")
@@ -48,6 +62,10 @@ class TeacherParams:
             raise PrefDataError(f"teacher: gamma must lie in (0, 1], got {self.gamma}")
         if math.isnan(self.beta) or self.beta < 0:
             raise PrefDataError(f"teacher: beta must be > 0, or inf (or 0) for rational, got {self.beta}")
+        if self.noise not in NOISES:
+            raise PrefDataError(f"teacher: noise must be one of {', '.join(NOISES)}, got {self.noise!r}")
+        if self.noise == "gap" and self.eps_noise >= 0.5:
+            raise PrefDataError(f"teacher: gap's eps_noise must be below 0.5 (a coin toss), got {self.eps_noise}")
 
     @property
     def rational(self) -> bool:
@@ -56,7 +74,13 @@ class TeacherParams:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["beta"] = "inf" if self.rational else float(self.beta)
+        if self.noise == "none":
+            # B-Pref teachers keep the attributes they always had, so their files stay byte-identical.
+            del d["noise"], d["eps_noise"]
         return d
+
+
+NOISES = ("none", "gap", "biased", "adversarial")
 
 
 PRESETS: dict[str, TeacherParams] = {
@@ -66,14 +90,21 @@ PRESETS: dict[str, TeacherParams] = {
     "skip": TeacherParams(eps_skip=0.1, name="skip"),
     "myopic": TeacherParams(gamma=0.9, name="myopic"),
     "equal": TeacherParams(eps_equal=0.1, name="equal"),
+    "gap": TeacherParams(noise="gap", eps_noise=0.1, name="gap"),
+    "biased": TeacherParams(noise="biased", eps_noise=0.1, name="biased"),
+    "adversarial": TeacherParams(noise="adversarial", eps_noise=0.1, name="adversarial"),
 }
 _ALIASES = {"noisy": "stochastic"}
-_FIELDS = ("beta", "gamma", "eps_mistake", "eps_skip", "eps_equal")
+_FIELDS = ("beta", "gamma", "eps_mistake", "eps_skip", "eps_equal", "eps_noise", "eps")
+_RATE_OF = {"mistake": "eps_mistake", "skip": "eps_skip", "equal": "eps_equal", "gap": "eps_noise",
+            "biased": "eps_noise", "adversarial": "eps_noise"}
+"""``eps=E`` sets the rate of the preset it follows (``gap,eps=0.2`` is ``gap,eps_noise=0.2``)."""
 
 
 def parse_teacher(spec: str) -> TeacherParams:
     """Parse ``"mistake"``, ``"beta=1,gamma=0.9,eps_mistake=0.2"`` or ``"mistake,eps_mistake=0.2"``
-    (a preset with overrides). Unknown names and keys raise PrefDataError."""
+    (a preset with overrides; ``eps=E`` is the preset's own rate). Unknown names and keys raise
+    PrefDataError."""
     if not isinstance(spec, str) or not spec.strip():
         raise PrefDataError("teacher: empty teacher spec; use a preset name "
                             f"({', '.join(PRESETS)}) or key=value pairs")
@@ -100,6 +131,11 @@ def parse_teacher(spec: str) -> TeacherParams:
             number = RATIONAL if value.strip().lower() in ("inf", "rational") else float(value)
         except ValueError:
             raise PrefDataError(f"teacher: {key} must be a number, got {value!r}") from None
+        if key == "eps":
+            if name not in _RATE_OF:
+                raise PrefDataError(f"teacher: eps= needs a preset with a rate before it "
+                                    f"({', '.join(_RATE_OF)}), in {spec!r}")
+            key = _RATE_OF[name]
         overrides.append((key, number))
     for key, number in overrides:
         base[key] = number
@@ -174,9 +210,10 @@ def _sums(r: np.ndarray) -> np.ndarray:
 
 
 def label_pairs(r0: np.ndarray, r1: np.ndarray, params: TeacherParams, thresholds: Thresholds,
-                rng: np.random.Generator) -> Labels:
+                rng: np.random.Generator, features: tuple[np.ndarray, np.ndarray] | None = None) -> Labels:
     """Label pairs with one teacher. r0, r1: (N, H) true per-step rewards of the first and second
-    segments. Random draws come only from ``rng``: stochastic draws first, then mistake draws."""
+    segments; ``features``: (N, H) each, the visible per-step feature the ``biased`` teacher may judge
+    by. Random draws come only from ``rng``: stochastic draws, mistake draws, then noise draws."""
     r0 = np.asarray(r0, dtype=np.float64)
     r1 = np.asarray(r1, dtype=np.float64)
     if r0.shape != r1.shape or r0.ndim != 2:
@@ -188,6 +225,11 @@ def label_pairs(r0: np.ndarray, r1: np.ndarray, params: TeacherParams, threshold
     if thresholds.thres_skip > 0:
         kept = np.maximum(R0, R1) > thresholds.thres_skip
     r0, r1, R0, R1 = r0[kept], r1[kept], R0[kept], R1[kept]
+    if params.noise == "biased":
+        if features is None:
+            raise PrefDataError("teacher: the biased teacher needs a visible feature of the segments, "
+                                "and none is known for these observations (see prefdata.features)")
+        features = (np.asarray(features[0], np.float64)[kept], np.asarray(features[1], np.float64)[kept])
     equal = np.abs(R0 - R1) < thresholds.thres_equal
     H = r0.shape[1]
     weights = params.gamma ** np.arange(H - 1, -1, -1, dtype=np.float64)
@@ -199,10 +241,54 @@ def label_pairs(r0: np.ndarray, r1: np.ndarray, params: TeacherParams, threshold
         second = rng.random(len(D0)) < p_second
     if params.eps_mistake > 0:
         second = second ^ (rng.random(len(D0)) < params.eps_mistake)
+    second = _pair_noise(second, R0, R1, ~equal, params, rng, features)
     label = one_hot(second)
     label[equal] = 0.5
     return Labels(kept=kept, label=label, oracle_label=one_hot(R0 < R1),
                   corrupted=(~equal) & (second != rational_second), equal=equal)
+
+
+def gap_flip_prob(gap: np.ndarray, eps: float) -> np.ndarray:
+    """The ``gap`` teacher's flip probability of each pair, p = 0.5 * exp(-gap / s), with the scale s
+    chosen so that mean(p) == eps (to 1e-12 relative in s). gap: (N,) >= 0 true return gaps."""
+    gap = np.asarray(gap, dtype=np.float64)
+    if eps <= 0 or len(gap) == 0:
+        return np.zeros(len(gap))
+    if not np.any(gap > 0):
+        return np.full(len(gap), 0.5)  # only ties: every label is a coin toss whatever s is
+    def mean_p(log_s: float) -> float:
+        return float(np.mean(0.5 * np.exp(-gap / math.exp(log_s))))
+    # mean_p rises monotonically in s from (share of zero gaps)/2 to 0.5: bisect on log s.
+    lo, hi = math.log(gap[gap > 0].min()) - 40.0, math.log(gap.max()) + 40.0
+    if mean_p(lo) >= eps:
+        return 0.5 * np.exp(-gap / math.exp(lo))
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if mean_p(mid) < eps else (lo, mid)
+    return 0.5 * np.exp(-gap / math.exp(0.5 * (lo + hi)))
+
+
+def _pair_noise(second: np.ndarray, R0: np.ndarray, R1: np.ndarray, labelled: np.ndarray, params: TeacherParams,
+                rng: np.random.Generator, features: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """Apply the pair-dependent noise to the labels ``second`` of the ``labelled`` (non-equal) pairs."""
+    if params.noise == "none" or params.eps_noise <= 0:
+        return second
+    second = second.copy()
+    idx = np.flatnonzero(labelled)
+    gap = np.abs(R0[idx] - R1[idx])
+    if params.noise == "gap":
+        flip = rng.random(len(idx)) < gap_flip_prob(gap, params.eps_noise)
+        second[idx[flip]] ^= True
+    elif params.noise == "adversarial":
+        n_flip = int(round(params.eps_noise * len(idx)))
+        order = np.argsort(-gap, kind="stable")  # largest gaps first; ties keep pair order
+        second[idx[order[:n_flip]]] ^= True
+    else:
+        assert features is not None
+        judged = rng.random(len(idx)) < params.eps_noise
+        F0, F1 = features[0].sum(axis=1)[idx], features[1].sum(axis=1)[idx]
+        second[idx[judged]] = (F0 < F1)[judged]
+    return second
 
 
 @dataclass(frozen=True)
@@ -231,12 +317,14 @@ class CrowdLabels:
 
 
 def label_crowd(r0: np.ndarray, r1: np.ndarray, annotators: Sequence[Annotator], mean_return: float,
-                episode_length: int, rng: np.random.Generator, mode: str = "split") -> CrowdLabels:
+                episode_length: int, rng: np.random.Generator, mode: str = "split",
+                features: tuple[np.ndarray, np.ndarray] | None = None) -> CrowdLabels:
     """Label pairs with several annotators.
 
     mode ``split``: each pair goes to one annotator drawn uniformly (different pairs);
     mode ``all``: every annotator labels every pair (the paper's conflicting opinions).
-    A single annotator in either mode is the ordinary one-teacher case.
+    A single annotator in either mode is the ordinary one-teacher case. ``features``: (N, H) each, the
+    visible per-step feature of the two segments (needed by a ``biased`` annotator only).
     """
     if not annotators:
         raise PrefDataError("teacher: a crowd needs at least one annotator")
@@ -254,7 +342,8 @@ def label_crowd(r0: np.ndarray, r1: np.ndarray, annotators: Sequence[Annotator],
     for k, (annotator, idx) in enumerate(zip(annotators, assignment)):
         th = adaptive_thresholds(annotator.params, mean_return, H, episode_length)
         thresholds.append(th)
-        out = label_pairs(r0[idx], r1[idx], annotator.params, th, rng)
+        feats = None if features is None else (features[0][idx], features[1][idx])
+        out = label_pairs(r0[idx], r1[idx], annotator.params, th, rng, feats)
         skipped += out.n_skipped
         kept_idx = idx[out.kept]
         pieces.append((kept_idx, np.full(len(kept_idx), k, np.int32), out))

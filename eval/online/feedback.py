@@ -10,6 +10,7 @@ return (paper Eq. 4, eps applied once, see ``prefdata.teachers``).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Sequence
 
 import numpy as np
 
@@ -60,13 +61,14 @@ class SessionLabels:
 def run_session(window: EpisodeSet, window_index: np.ndarray, n_query: int, H: int, episode_length: int,
                 annotator: Annotator, mean_return: float, query_rng: np.random.Generator,
                 teacher_rng: np.random.Generator, model: PreferenceEnsemble | None, step: int,
-                method: str = "disagreement", init_factor: int = 10, mean_return_source: str = "") -> SessionLabels:
+                method: str = "disagreement", init_factor: int = 10, mean_return_source: str = "",
+                obs_keys: Sequence[str] | None = None) -> SessionLabels:
     """Select and label one session's queries. ``window`` holds the recent episodes (true rewards),
     ``window_index`` (E,) their indices among the buffer's episodes; ``mean_return`` (described by
     ``mean_return_source``) sets the teacher's adaptive thresholds."""
     episode, start = select_queries(window, n_query, H, query_rng, method, model, init_factor)
     table, crowd, _ = label_segments(window, episode, start, H, [annotator], episode_length, teacher_rng,
-                                     mean_return=mean_return)
+                                     mean_return=mean_return, obs_keys=obs_keys)
     return SessionLabels(seg_episode=np.asarray(window_index, np.int64)[episode], seg_start=start, pairs=table,
                          thresholds=replace(crowd.thresholds[0], mean_return_source=mean_return_source),
                          step=step)

@@ -431,7 +431,7 @@ class Finetune:
         uniform = c.from_scratch and self.n_sessions == 0
         labels = run_session(window, usable, n, self.H, self.T, self.annotator, mean_return, self.rng["query"],
                              self.rng["teacher"], None if uniform else self.reward, self.step, c.query,
-                             c.init_factor, MEAN_RETURN_SOURCE)
+                             c.init_factor, MEAN_RETURN_SOURCE, obs_keys=self.env.obs_keys)
         self.store.add(labels)
         self.queries_used += n
         update = {"n_pairs": 0, "stopped": "no answered query"}

@@ -53,7 +53,7 @@ def make_pairs(source: EpisodeSource, config: PairsConfig, out: str | os.PathLik
     if config.annotators:
         table, crowd, _ = label_segments(q.pool, q.seg_episode, q.seg_start, q.segment_length, config.annotators,
                                          source.episode_length, np.random.default_rng(q.seeds["teacher"]),
-                                         config.crowd_mode, mean_return)
+                                         config.crowd_mode, mean_return, obs_keys=source.obs_keys)
         teacher, annotators, n_skipped = teacher_name(config.annotators), annotator_attrs(config.annotators, crowd), crowd.n_skipped
     else:
         table, teacher, annotators, n_skipped = empty_table(), "none", [], 0
