@@ -20,14 +20,9 @@ import pytest
 
 
 def upstream_fixtures() -> Path:
-    """The real label files of other projects: <repo>/../shared/fixtures/upstream (or
-    $PREFDATA_SHARED/fixtures/upstream). A missing folder fails the test; it is never skipped."""
-    shared = Path(os.environ.get("PREFDATA_SHARED", Path(__file__).resolve().parents[1].parent / "shared"))
-    path = shared / "fixtures" / "upstream"
-    if not path.is_dir():
-        pytest.fail(f"upstream fixtures not found at {path}: the shared/ folder must sit beside the repository "
-                    "(or set PREFDATA_SHARED to it)")
-    return path
+    """The real label files of other projects, kept in tests/fixtures/upstream so that a fresh clone
+    tests its importers alone."""
+    return Path(__file__).resolve().parent / "fixtures" / "upstream"
 
 
 def d4rl_arrays(lengths, terminal_ends, obs_dim=2, act_dim=1, seed=0):

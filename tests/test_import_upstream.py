@@ -1,4 +1,4 @@
-"""The real label files of Uni-RLHF, Preference Transformer and IPL (shared/fixtures/upstream)."""
+"""The real label files of Uni-RLHF, Preference Transformer and IPL (tests/fixtures/upstream)."""
 
 from __future__ import annotations
 
