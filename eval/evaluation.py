@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -25,21 +25,10 @@ from eval.pairs import EvalPairs, heldout_pairs, require_heldout
 from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset, file_hash
+from prefdata.reward_model import RewardModelProtocol
+import reward_learning
 
 _PREDICT_ROWS = 65536  # rows per predict() call: bounds memory on 1000-step x 100-episode sets
-
-
-class RewardModel(Protocol):
-    """What evaluation needs of a learned reward (``reward_learning.load`` returns one)."""
-
-    obs_dim: int
-    act_dim: int
-
-    def predict(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
-        """(..., obs_dim), (..., act_dim) -> (...) per-step reward (ensemble mean)."""
-
-    def preference_prob(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray, act1: np.ndarray) -> np.ndarray:
-        """(N, H, dim) each -> (N,) P(second segment preferred)."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +52,7 @@ class EvalConfig:
             raise PrefDataError(f"evaluation: pair_seed must be >= 0, got {self.pair_seed}")
 
 
-def predict_steps(model: RewardModel, episodes: EpisodeSet) -> np.ndarray:
+def predict_steps(model: RewardModelProtocol, episodes: EpisodeSet) -> np.ndarray:
     """The model's reward on every step of ``episodes``: (S,) float64."""
     out = np.empty(episodes.n_steps, dtype=np.float64)
     for a in range(0, episodes.n_steps, _PREDICT_ROWS):
@@ -74,7 +63,7 @@ def predict_steps(model: RewardModel, episodes: EpisodeSet) -> np.ndarray:
     return out
 
 
-def pair_scores(model: RewardModel, episodes: EpisodeSet, pairs: EvalPairs, n_bins: int) -> dict[str, Any]:
+def pair_scores(model: RewardModelProtocol, episodes: EpisodeSet, pairs: EvalPairs, n_bins: int) -> dict[str, Any]:
     """Accuracy and calibration of the model on ``pairs`` (segments of ``episodes``)."""
     s0, s1 = pairs.steps[:, 0], pairs.steps[:, 1]
     p = np.asarray(model.preference_prob(episodes.obs[s0], episodes.act[s0], episodes.obs[s1], episodes.act[s1]),
@@ -110,7 +99,7 @@ def pair_scores(model: RewardModel, episodes: EpisodeSet, pairs: EvalPairs, n_bi
     return out
 
 
-def evaluate_model(model: RewardModel, ds: PreferenceDataset, config: EvalConfig = EvalConfig()) -> dict[str, Any]:
+def evaluate_model(model: RewardModelProtocol, ds: PreferenceDataset, config: EvalConfig = EvalConfig()) -> dict[str, Any]:
     """All metrics of ``model`` on the held-out part of ``ds`` (see the module docstring)."""
     if (model.obs_dim, model.act_dim) != (ds.obs_dim, ds.act_dim):
         raise PrefDataError(f"the reward model takes obs_dim={model.obs_dim}, act_dim={model.act_dim} but "
@@ -140,8 +129,6 @@ def load_run(run_dir: str | os.PathLike):
         raise PrefDataError(f"{run_dir}: no such run folder")
     if not (run_dir / "config.json").is_file():
         raise PrefDataError(f"{run_dir}: not a reward-learning run (no config.json)")
-    import reward_learning
-
     return reward_learning.load(run_dir)
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
-from prefdata.generate import sample_segments
+from prefdata.queries import sample_segments
 from prefdata.teachers import Annotator, TeacherParams, label_crowd, oracle_labels
 
 

@@ -5,10 +5,9 @@ Python API: ``prefdata.load(path)`` opens a dataset (``len(ds)``, ``ds.attrs``, 
 the simulator-free test environment; ``prefdata.generate`` the pipeline from episodes to a file.
 """
 
-__version__ = "0.1.0"
-
-from prefdata.common.errors import PrefDataError  # noqa: E402
-from prefdata.format import PreferenceDataset  # noqa: E402
-from prefdata.importers import load  # noqa: E402  (ours directly, other projects' files converted)
+from prefdata.common.errors import PrefDataError
+from prefdata.common.version import __version__
+from prefdata.format import PreferenceDataset
+from prefdata.importers import load  # ours directly, other projects' files converted
 
 __all__ = ["PrefDataError", "PreferenceDataset", "load", "__version__"]

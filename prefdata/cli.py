@@ -12,7 +12,8 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from prefdata import __version__
+from prefdata.common.version import __version__
+from prefdata.info import report_written
 from prefdata.common.cli import (add_teacher_args, annotators_from_args, nonneg_int, positive_int,
                                   print_json, run_cli)
 
@@ -38,25 +39,11 @@ def cmd_generate(args: argparse.Namespace) -> int:
     teacher = args.teacher if not args.annotator else "crowd"
     out = Path(args.out) if args.out else default_output(spec, teacher, args.n, args.seed)
     path = generate(source, config, out, force=args.force, progress=not args.json)
-    return _report(path, args.json)
-
-
-def _report(path: Path, as_json: bool) -> int:
-    from prefdata.format import load
-    from prefdata.info import format_summary, summarize
-
-    with load(path) as ds:
-        info = summarize(ds)
-    if as_json:
-        print_json(info)
-    else:
-        print(f"wrote {path}")
-        print(format_summary(info))
-    return 0
+    return report_written(path, args.json)
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from prefdata import load
+    from prefdata.importers import load
     from prefdata.info import format_summary, summarize
 
     with load(args.path) as ds:
@@ -89,7 +76,7 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 
     path = relabel(args.input, args.out, annotators_from_args(args), seed=args.seed, crowd_mode=args.crowd,
                    command=args.command_line, force=args.force)
-    return _report(path, args.json)
+    return report_written(path, args.json)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -33,6 +33,7 @@ from typing import Iterator
 import h5py
 import numpy as np
 
+from prefdata.common.version import __version__
 from prefdata.common.atomic import atomic_path
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
@@ -41,12 +42,6 @@ SCHEMA_VERSION = 1
 FORMAT_NAME = "prefdata"
 _CHUNK_ROWS = 4096
 _STR = h5py.string_dtype("utf-8")
-
-
-def package_version() -> str:
-    from prefdata import __version__
-
-    return __version__
 
 
 @dataclass
@@ -154,7 +149,7 @@ def write_dataset(path: str | os.PathLike, pool: EpisodeSet, heldout: EpisodeSet
     if heldout is not None and heldout.obs_dim != pool.obs_dim:
         raise PrefDataError(f"held-out episodes have obs dim {heldout.obs_dim}, pool has {pool.obs_dim}")
     full = {
-        "format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "package_version": package_version(),
+        "format": FORMAT_NAME, "schema_version": SCHEMA_VERSION, "package_version": __version__,
         "obs_dim": pool.obs_dim, "act_dim": pool.act_dim, "n_pairs": len(pairs),
         "n_segments": len(seg_episode), "n_pool_episodes": pool.n_episodes,
         "n_heldout_episodes": 0 if heldout is None else heldout.n_episodes,

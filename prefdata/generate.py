@@ -17,6 +17,8 @@ from prefdata.common.atomic import check_writable
 from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, write_dataset
+from prefdata.queries import choose_segments, sample_segments
+from prefdata.reward_model import load_reward_model
 from prefdata.sources import EpisodeSource
 from prefdata.teachers import Annotator, CrowdLabels, label_crowd
 
@@ -43,7 +45,7 @@ class GenerateConfig:
     query: str = "uniform"
     """Query selection: 'uniform', or 'disagreement' / 'entropy' given a reward model."""
     reward_run: str | None = None
-    """Reward-model run folder (``reward_learning.load``) that scores candidates for non-uniform queries."""
+    """Reward-model run folder (opened by ``prefdata.reward_model.load_reward_model``) that scores candidates for non-uniform queries."""
     candidates_factor: int = 10
     """Non-uniform queries pick N among ``candidates_factor * N`` uniform candidates (PEBBLE: 10)."""
     command: str = ""
@@ -69,17 +71,6 @@ def stream_seeds(seed: int, n: int = 4) -> list[int]:
     if seed < 0:
         raise PrefDataError(f"seed must be >= 0, got {seed}")
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
-
-
-def sample_segments(pool: EpisodeSet, n: int, H: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Uniform segments, as B-Pref: an episode uniformly among those at least H long, then a start
-    uniformly in [0, T_e - H]. Returns (episode, start): (n,) int64 each."""
-    long_enough = np.flatnonzero(pool.lengths >= H)
-    if len(long_enough) == 0:
-        raise PrefDataError(f"no episode in the pool is at least {H} steps long (the segment length)")
-    episode = long_enough[rng.integers(len(long_enough), size=n)]
-    start = rng.integers(0, pool.lengths[episode] - H + 1)
-    return episode.astype(np.int64), start.astype(np.int64)
 
 
 def label_segments(pool: EpisodeSet, seg_episode: np.ndarray, seg_start: np.ndarray, H: int,
@@ -128,8 +119,6 @@ def sample_queries(source: EpisodeSource, config: GenerateConfig, progress: bool
     H = config.segment_length or source.default_segment_length
     model = None
     if config.query != "uniform":
-        from prefdata.queries import load_reward_model
-
         model = load_reward_model(config.reward_run)
     s_pool, s_heldout, s_pairs, s_teacher = stream_seeds(config.seed)
     n_pool = config.n_pool_episodes or getattr(source, "default_pool_episodes", 20)
@@ -141,8 +130,6 @@ def sample_queries(source: EpisodeSource, config: GenerateConfig, progress: bool
     if model is None:
         seg_episode, seg_start = sample_segments(pool, 2 * config.n_pairs, H, np.random.default_rng(s_pairs))
     else:
-        from prefdata.queries import choose_segments
-
         seg_episode, seg_start, selection = choose_segments(pool, config.n_pairs, H, np.random.default_rng(s_pairs),
                                                             config.query, model, config.candidates_factor)
         selection["reward_run"] = str(config.reward_run)

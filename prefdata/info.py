@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from prefdata.format import PreferenceDataset
+from prefdata.common.cli import print_json
+from prefdata.format import PreferenceDataset, load
 
 
 def summarize(ds: PreferenceDataset) -> dict:
@@ -46,3 +49,15 @@ def summarize(ds: PreferenceDataset) -> dict:
 def format_summary(info: dict) -> str:
     width = max(len(k) for k in info)
     return "\n".join(f"{k:<{width}}  {v}" for k, v in info.items())
+
+
+def report_written(path: Path, as_json: bool) -> int:
+    """What a command that wrote a dataset prints: its summary (as JSON with ``as_json``). Returns 0."""
+    with load(path) as ds:
+        info = summarize(ds)
+    if as_json:
+        print_json(info)
+    else:
+        print(f"wrote {path}")
+        print(format_summary(info))
+    return 0

@@ -4,29 +4,32 @@ reward-model ensemble, keep the N with the highest score.
 - ``disagreement``: the standard deviation over ensemble members of P(second segment preferred).
 - ``entropy``: each member's entropy of its preference distribution, averaged over members.
 
-The model is anything with ``obs_dim``, ``act_dim`` and
+Uniform sampling (B-Pref) lives here too: it draws the candidates. The model is a
+``prefdata.reward_model.RewardModelProtocol``, of which the sampler uses ``obs_dim``, ``act_dim`` and
 ``preference_prob_members(obs0, act0, obs1, act1) -> (M, N)`` (obs: (N, H, obs_dim), act: (N, H, act_dim)),
 e.g. ``reward_learning.load(run_dir)``.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
-
 import numpy as np
 
 from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.reward_model import RewardModelProtocol
 
 QUERY_METHODS = ("uniform", "disagreement", "entropy")
 
 
-class PreferenceEnsemble(Protocol):
-    obs_dim: int
-    act_dim: int
-
-    def preference_prob_members(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray,
-                                act1: np.ndarray) -> np.ndarray: ...
+def sample_segments(pool: EpisodeSet, n: int, H: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform segments, as B-Pref: an episode uniformly among those at least H long, then a start
+    uniformly in [0, T_e - H]. Returns (episode, start): (n,) int64 each."""
+    long_enough = np.flatnonzero(pool.lengths >= H)
+    if len(long_enough) == 0:
+        raise PrefDataError(f"no episode in the pool is at least {H} steps long (the segment length)")
+    episode = long_enough[rng.integers(len(long_enough), size=n)]
+    start = rng.integers(0, pool.lengths[episode] - H + 1)
+    return episode.astype(np.int64), start.astype(np.int64)
 
 
 def disagreement_scores(probs: np.ndarray) -> np.ndarray:
@@ -61,27 +64,11 @@ def select_queries(method: str, probs: np.ndarray, n: int) -> np.ndarray:
     return np.argsort(-scores, kind="stable")[:n].astype(np.int64)
 
 
-def load_reward_model(run_dir: str) -> PreferenceEnsemble:
-    """``reward_learning.load(run_dir)``, with a clear error when that package or run is missing."""
-    try:
-        import reward_learning
-    except ImportError:
-        raise PrefDataError("query selection with a reward model needs the reward_learning package") from None
-    try:
-        return reward_learning.load(run_dir)
-    except PrefDataError as e:
-        raise PrefDataError(f"reward-model run {run_dir!r}: {e}") from None
-    except Exception as e:  # a foreign package's own errors, reported with the path
-        raise PrefDataError(f"cannot load reward-model run {run_dir!r}: {type(e).__name__}: {e}") from None
-
-
 def choose_segments(pool: EpisodeSet, n: int, H: int, rng: np.random.Generator, method: str,
-                    model: PreferenceEnsemble, factor: int = 10, chunk: int = 1024):
+                    model: RewardModelProtocol, factor: int = 10, chunk: int = 1024):
     """2n segments (pairs (2i, 2i + 1)) chosen among ``factor * n`` uniform candidate pairs.
 
     Returns (episode, start): (2n,) int64 each, and a dict describing the selection."""
-    from prefdata.generate import sample_segments
-
     if model.obs_dim != pool.obs_dim or model.act_dim != pool.act_dim:
         raise PrefDataError(f"the reward model takes obs_dim {model.obs_dim}, act_dim {model.act_dim}; "
                             f"the pool has {pool.obs_dim}, {pool.act_dim}")

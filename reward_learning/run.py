@@ -27,6 +27,7 @@ from safetensors.torch import load_file, safe_open, save_file
 
 from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
+from prefdata.common.version import __version__
 from reward_learning.losses import preference_prob, segment_logits
 from reward_learning.model import RewardEnsemble
 
@@ -39,12 +40,6 @@ WEIGHTS, SUMMARY, INCOMPLETE = "weights.safetensors", "summary.json", "INCOMPLET
 META_KEY = "reward_learning"
 PREDICT_CHUNK = 65536
 """Rows per forward pass in ``predict``: bounds memory whatever the input size."""
-
-
-def package_version() -> str:
-    from prefdata import __version__
-
-    return __version__
 
 
 def write_json(path: Path, obj) -> None:
@@ -68,7 +63,7 @@ def run_info(config: "TrainConfig", mixup: "MixupSpec", dataset: dict, plan: "Pl
                   "layers": config.layers, "members": config.members, "activation": "leaky_relu(0.01)",
                   "output": "tanh", "loss": "soft cross-entropy of Bradley-Terry segment sums"},
         "dataset": dataset,
-        "package_version": package_version(),
+        "package_version": __version__,
         "torch_version": torch.__version__,
         "command": config.command,
     }

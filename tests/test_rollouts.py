@@ -1,8 +1,6 @@
 """Pools from the simulators through ``prefdata generate``: every task, every teacher, determinism,
 query selection and bad input."""
 
-import sys
-import types
 
 import numpy as np
 import pytest
@@ -14,6 +12,7 @@ from prefdata.format import load
 from prefdata.generate import GenerateConfig, generate
 from prefdata.policy import save_snapshot
 from prefdata.queries import entropy_scores, select_queries
+from prefdata.reward_model import ENTRY_POINT_GROUP
 from prefdata.rollouts import SimulatorSource, collect, random_behaviour
 from prefdata.sources import known_envs, resolve
 from prefdata.teachers import PRESETS
@@ -161,10 +160,22 @@ class FakeEnsemble:
         return np.stack([0.5 + 0.45 * spread, 0.5 - 0.45 * spread, np.full_like(spread, 0.5)])
 
 
-def test_disagreement_queries_through_generate(tmp_path, monkeypatch):
-    module = types.ModuleType("reward_learning")
-    module.load = lambda run_dir: FakeEnsemble()
-    monkeypatch.setitem(sys.modules, "reward_learning", module)
+@pytest.fixture
+def fake_loader(tmp_path, monkeypatch):
+    """A package installed beside the test that registers a loader returning FakeEnsemble in the
+    entry-point group prefdata looks reward models up in (as reward_learning does)."""
+    site = tmp_path / "site"
+    info = site / "fake_reward_loader-0.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: fake-reward-loader\nVersion: 0\n")
+    (info / "entry_points.txt").write_text(
+        f"[{ENTRY_POINT_GROUP}]\nfake = fake_reward_loader:load\n")
+    (site / "fake_reward_loader.py").write_text("from tests.test_rollouts import FakeEnsemble\n\n\n"
+                                               "def load(run_dir):\n    return FakeEnsemble()\n")
+    monkeypatch.syspath_prepend(str(site))
+
+
+def test_disagreement_queries_through_generate(tmp_path, fake_loader):
     base = dict(n_pairs=30, annotators=_annotators("oracle"), n_pool_episodes=5, n_heldout=0)
     generate(resolve("synthetic"), GenerateConfig(**base), tmp_path / "u.h5")
     generate(resolve("synthetic"), GenerateConfig(query="disagreement", reward_run="fake", **base),
@@ -188,10 +199,7 @@ def test_non_uniform_query_needs_a_reward_run(tmp_path, capsys):
     assert not (tmp_path / "e.h5").exists()
 
 
-def test_reward_model_with_other_dims_is_refused(tmp_path, monkeypatch):
-    module = types.ModuleType("reward_learning")
-    module.load = lambda run_dir: FakeEnsemble()
-    monkeypatch.setitem(sys.modules, "reward_learning", module)
+def test_reward_model_with_other_dims_is_refused(tmp_path, fake_loader):
     config = GenerateConfig(n_pairs=5, annotators=_annotators("oracle"), n_pool_episodes=1, n_heldout=1,
                             query="entropy", reward_run="fake")
     with pytest.raises(PrefDataError, match="reward model takes obs_dim 8"):

@@ -15,15 +15,16 @@ import numpy as np
 
 from prefdata.episodes import EpisodeSet
 from prefdata.format import PairTable
-from prefdata.generate import label_segments, sample_segments
-from prefdata.queries import QUERY_METHODS, PreferenceEnsemble, choose_segments
+from prefdata.generate import label_segments
+from prefdata.queries import QUERY_METHODS, choose_segments, sample_segments
+from prefdata.reward_model import RewardModelProtocol
 from prefdata.teachers import Annotator, Thresholds
 
 __all__ = ["QUERY_METHODS", "SessionLabels", "run_session", "select_queries"]
 
 
 def select_queries(window: EpisodeSet, n_query: int, H: int, rng: np.random.Generator, method: str,
-                   model: PreferenceEnsemble | None, init_factor: int = 10) -> tuple[np.ndarray, np.ndarray]:
+                   model: RewardModelProtocol | None, init_factor: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """Segments of ``n_query`` pairs cut from ``window``; pair i is segments (2i, 2i + 1).
 
     ``method`` 'disagreement' or 'entropy' with a model: the ``n_query`` best-scored of
@@ -59,7 +60,7 @@ class SessionLabels:
 
 def run_session(window: EpisodeSet, window_index: np.ndarray, n_query: int, H: int, episode_length: int,
                 annotator: Annotator, mean_return: float, query_rng: np.random.Generator,
-                teacher_rng: np.random.Generator, model: PreferenceEnsemble | None, step: int,
+                teacher_rng: np.random.Generator, model: RewardModelProtocol | None, step: int,
                 method: str = "disagreement", init_factor: int = 10, mean_return_source: str = "") -> SessionLabels:
     """Select and label one session's queries. ``window`` holds the recent episodes (true rewards),
     ``window_index`` (E,) their indices among the buffer's episodes; ``mean_return`` (described by

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from prefdata.info import report_written
 from prefdata.common.cli import add_teacher_args, annotators_from_args, nonneg_int, positive_int, print_json
 from prefdata.common.errors import PrefDataError
 
@@ -20,7 +21,6 @@ def _need(module: str) -> None:
 
 def cmd_pairs(args: argparse.Namespace) -> int:
     from prefdata.annotate.queries import PairsConfig, make_pairs
-    from prefdata.cli import _report
     from prefdata.sources import resolve
 
     no_teacher = not args.annotator and args.teacher == "none"
@@ -29,7 +29,7 @@ def cmd_pairs(args: argparse.Namespace) -> int:
                          segment_length=args.segment_length, n_pool_episodes=args.episodes,
                          n_heldout=args.heldout, seed=args.seed, command=args.command_line)
     path = make_pairs(resolve(args.env), config, Path(args.out), force=args.force, progress=not args.json)
-    return _report(path, args.json)
+    return report_written(path, args.json)
 
 
 def cmd_annotate(args: argparse.Namespace) -> int:
@@ -53,10 +53,9 @@ def cmd_annotate(args: argparse.Namespace) -> int:
 
 def cmd_collect(args: argparse.Namespace) -> int:
     from prefdata.annotate.collect import collect
-    from prefdata.cli import _report
 
     path = collect(args.dataset, args.out, annotators=args.annotator, force=args.force, command=args.command_line)
-    return _report(path, args.json)
+    return report_written(path, args.json)
 
 
 def cmd_agreement(args: argparse.Namespace) -> int:

@@ -1,0 +1,147 @@
+"""The layering of docs/architecture.md, checked on the source: every import statement, at module
+level or inside a function, is an arrow; arrows between the three packages point down (``eval`` ->
+``reward_learning`` -> ``prefdata``, type-only imports included), and no modules import each other in
+a circle (type-only imports under ``if TYPE_CHECKING`` left out: they never run)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = {"prefdata": 0, "reward_learning": 1, "eval": 2}
+# Cycles still present, each with the change that removes it.
+ALLOWED_CYCLES: list[set[str]] = [
+    # Trainer dispatches SURF's epochs to SurfTrainer, a Trainer subclass; the method interface
+    # (reward_learning/methods/) replaces SurfTrainer and removes this cycle.
+    {"reward_learning.trainer", "reward_learning.surf_trainer"},
+]
+
+
+def module_files() -> dict[str, Path]:
+    files = {}
+    for package in LAYERS:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return files
+
+
+def type_only_lines(tree: ast.Module) -> set[int]:
+    """Lines of the statements under ``if TYPE_CHECKING:``."""
+    lines = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            lines.update(n.lineno for stmt in node.body for n in ast.walk(stmt) if hasattr(n, "lineno"))
+    return lines
+
+
+def imports_of(name: str, path: Path, modules: set[str], type_only: bool = True) -> list[tuple[str, int]]:
+    """(imported module, line) for every import statement anywhere in the file, resolved to the
+    project's modules (``from a import b`` names module ``a.b`` when that is a module)."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = []
+    tree = ast.parse(path.read_text(), str(path))
+    skip = set() if type_only else type_only_lines(tree)
+    for node in ast.walk(tree):
+        if getattr(node, "lineno", None) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parent = package.split(".")[:len(package.split(".")) - node.level + 1]
+                base = ".".join(parent + ([node.module] if node.module else []))
+            targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base for a in node.names]
+        else:
+            continue
+        for target in targets:
+            while target and target not in modules:
+                target = target.rpartition(".")[0]
+            if target and target != name:
+                found.append((target, node.lineno))
+    return found
+
+
+def import_graph(type_only: bool = True) -> dict[str, dict[str, int]]:
+    files = module_files()
+    return {name: dict(imports_of(name, path, set(files), type_only)) for name, path in files.items()}
+
+
+def cycles(graph: dict[str, dict[str, int]]) -> list[set[str]]:
+    """Strongly connected components of more than one module (Tarjan, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found = []
+    for root in graph:
+        if root in index:
+            continue
+        work = [(root, iter(graph[root]))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, edges = work[-1]
+            for nxt in edges:
+                if nxt not in index:
+                    index[nxt] = low[nxt] = len(index)
+                    stack.append(nxt)
+                    on_stack.add(nxt)
+                    work.append((nxt, iter(graph[nxt])))
+                    break
+                if nxt in on_stack:
+                    low[node] = min(low[node], index[nxt])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[node])
+                if low[node] == index[node]:
+                    component = set()
+                    while True:
+                        member = stack.pop()
+                        on_stack.discard(member)
+                        component.add(member)
+                        if member == node:
+                            break
+                    if len(component) > 1:
+                        found.append(component)
+    return found
+
+
+def test_arrows_between_packages_point_down():
+    upward = [f"{a} -> {b} (line {line})" for a, edges in import_graph().items() for b, line in edges.items()
+              if LAYERS[b.partition(".")[0]] > LAYERS[a.partition(".")[0]]]
+    assert upward == []
+
+
+def test_no_module_imports_its_own_top_package():
+    # The top package's __init__ re-exports its modules for users; a module of the package that
+    # imports it goes round in a circle through the re-exports.
+    inward = [f"{a} -> {b} (line {line})" for a, edges in import_graph().items() for b, line in edges.items()
+              if b in LAYERS and a.partition(".")[0] == b and a != b]
+    assert inward == []
+
+
+def test_no_module_cycles():
+    # With the inward imports above refused, the top packages' __init__ files only point out.
+    graph = {a: {b: line for b, line in edges.items() if b not in LAYERS}
+             for a, edges in import_graph(type_only=False).items() if a not in LAYERS}
+    found = cycles(graph)
+    assert [sorted(c) for c in found if c not in ALLOWED_CYCLES] == []
+    assert [sorted(c) for c in ALLOWED_CYCLES if c not in found] == [], "a fixed cycle is still listed as allowed"
+
+
+def test_the_checker_sees_function_level_and_relative_imports(tmp_path):
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    (package / "a.py").write_text("def f():\n    from . import b\n")
+    (package / "b.py").write_text("from pkg.a import f\n")
+    modules = {"pkg", "pkg.a", "pkg.b"}
+    graph = {name: dict(imports_of(name, package / f"{name.rpartition('.')[2]}.py", modules))
+             for name in ("pkg.a", "pkg.b")}
+    assert graph == {"pkg.a": {"pkg.b": 2}, "pkg.b": {"pkg.a": 1}}
+    assert cycles(graph) == [{"pkg.a", "pkg.b"}]
