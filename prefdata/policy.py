@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
 
 SNAPSHOT_FORMAT = "prefdata-actor-v1"
@@ -66,11 +67,9 @@ def save_snapshot(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: 
     from safetensors.numpy import save_file
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()}, str(tmp),
-              metadata={"format": SNAPSHOT_FORMAT, **{k: json.dumps(v) for k, v in meta.items()}})
-    os.replace(tmp, path)
+    with atomic_path(path, force=True) as tmp:
+        save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()}, str(tmp),
+                  metadata={"format": SNAPSHOT_FORMAT, **{k: json.dumps(v) for k, v in meta.items()}})
     return path
 
 

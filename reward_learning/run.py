@@ -4,29 +4,32 @@ Layout of ``runs/NAME/``::
 
     config.json              resolved config, mixup, schedule, dataset identity (path, sha256), versions, command
     metrics.jsonl            one JSON line per epoch: train loss/acc, val loss/acc, val accuracy vs oracle labels
-    checkpoint.safetensors   weights, Adam state, batch-order state; generator states in its metadata
+    checkpoint.safetensors   weights, Adam state, batch order and generator states (prefdata.common.checkpoint)
     weights.safetensors      final weights (written when the run finishes)
     summary.json             written last: the run is complete once it exists
     INCOMPLETE               present while the run is unfinished (killed runs keep it)
+    .prefdata-run            the marker: only such a folder is resumed or replaced (--force)
 
-Every file is replaced atomically (temp file and rename), so a kill leaves the last good version.
+The folder's mechanics (marker, INCOMPLETE, summary, atomic fsynced writes) are
+``prefdata.common.runfolder``'s; this module holds what is particular to reward training.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, safe_open, save_file
+from safetensors.torch import load_file, save_file
 
 from prefdata.common.atomic import atomic_path
+from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
+from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
 from prefdata.common.version import __version__
 from reward_learning.losses import preference_prob, segment_logits
 from reward_learning.model import RewardEnsemble
@@ -37,14 +40,14 @@ if TYPE_CHECKING:
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.safetensors"
 WEIGHTS, SUMMARY, INCOMPLETE = "weights.safetensors", "summary.json", "INCOMPLETE"
+KIND = "reward-train"
 META_KEY = "reward_learning"
 PREDICT_CHUNK = 65536
 """Rows per forward pass in ``predict``: bounds memory whatever the input size."""
 
 
-def write_json(path: Path, obj) -> None:
-    with atomic_path(path, force=True) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+def run_folder(out: Path) -> RunFolder:
+    return RunFolder(out, KIND, (CONFIG, METRICS, CHECKPOINT, WEIGHTS))
 
 
 def run_info(config: "TrainConfig", mixup: "MixupSpec", dataset: dict, plan: "Plan", n_train: int,
@@ -69,13 +72,6 @@ def run_info(config: "TrainConfig", mixup: "MixupSpec", dataset: dict, plan: "Pl
     }
 
 
-def _read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise PrefDataError(f"{path}: unreadable ({e})") from None
-
-
 def _check_same_run(out: Path, old: dict, new: dict) -> None:
     d_old, d_new = old.get("dataset", {}), new["dataset"]
     if (d_old.get("obs_dim"), d_old.get("act_dim")) != (d_new["obs_dim"], d_new["act_dim"]):
@@ -85,10 +81,7 @@ def _check_same_run(out: Path, old: dict, new: dict) -> None:
     if d_old.get("sha256") != d_new["sha256"]:
         raise PrefDataError(f"{out} was trained on another dataset ({d_old.get('path')}, sha256 "
                             f"{str(d_old.get('sha256'))[:12]}...); refusing to resume it on {d_new['path']}")
-    c_old, c_new = dict(old.get("config", {})), dict(new["config"])
-    c_old.pop("command", None)
-    c_new.pop("command", None)
-    diff = sorted(k for k in set(c_old) | set(c_new) if c_old.get(k) != c_new.get(k))
+    diff = settings_that_differ(old.get("config", {}), new["config"], may_change=("command",))
     if diff:
         raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); "
                             "resume with the same options or use another --out")
@@ -97,28 +90,17 @@ def _check_same_run(out: Path, old: dict, new: dict) -> None:
 def prepare_folder(out: Path, info: dict, resume: bool, force: bool) -> str:
     """Create or reopen the run folder. Returns 'fresh', 'resume' (a checkpoint or the folder of a
     run killed before its first epoch ended) or 'done' (a finished run, left untouched)."""
-    if out.exists() and not out.is_dir():
-        raise PrefDataError(f"{out} exists and is not a folder")
-    if out.exists() and any(out.iterdir()):
-        if resume:
-            if not (out / CONFIG).exists():
-                raise PrefDataError(f"{out} is not a run folder (no {CONFIG}); nothing to resume")
-            _check_same_run(out, _read_json(out / CONFIG), info)
-            if (out / SUMMARY).exists():
-                return "done"
-            if not (out / CHECKPOINT).exists():
-                (out / METRICS).write_text("")
-            return "resume"
-        if not force:
-            raise PrefDataError(f"{out} already exists; pass --resume to continue it or --force to replace it")
-        if not (out / CONFIG).exists():
-            raise PrefDataError(f"{out} is not a run folder (no {CONFIG}); refusing to delete it with --force")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / INCOMPLETE).write_text("training has not finished; `reward-train ... --resume` continues it\n")
-    write_json(out / CONFIG, info)
-    (out / METRICS).write_text("")
-    return "fresh"
+    folder = run_folder(out)
+    if folder.open(resume, force, "training has not finished; `reward-train ... --resume` continues it") == "fresh":
+        write_json(out / CONFIG, info)
+        (out / METRICS).write_text("")
+        return "fresh"
+    _check_same_run(out, read_json(out / CONFIG), info)
+    if folder.finished():
+        return "done"
+    if not (out / CHECKPOINT).exists():
+        (out / METRICS).write_text("")
+    return "resume"
 
 
 def append_metrics(out: Path, metrics: dict) -> None:
@@ -144,50 +126,34 @@ def _one_key(meta: dict) -> dict[str, str]:
 
 def save_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[str, np.random.Generator]) -> None:
     """Everything needed to continue at the next epoch boundary, in one atomically replaced file."""
-    tensors = {f"model.{k}": _cpu(v) for k, v in trainer.model.state_dict().items()}
-    opt = trainer.optimizer.state_dict()
-    steps = {}
-    for i, s in opt["state"].items():
-        tensors[f"adam.{i}.exp_avg"] = _cpu(s["exp_avg"])
-        tensors[f"adam.{i}.exp_avg_sq"] = _cpu(s["exp_avg_sq"])
-        steps[str(i)] = float(s["step"])
-    tensors["order.current"] = torch.from_numpy(np.ascontiguousarray(trainer.order.current))
-    meta = {"state": asdict(state), "rng": {k: g.bit_generator.state for k, g in rngs.items()},
-            "adam_groups": opt["param_groups"], "adam_steps": steps, "in_dim": trainer.model.in_dim}
-    with atomic_path(out / CHECKPOINT, force=True) as tmp:
-        save_file(tensors, str(tmp), metadata=_one_key(meta))
+    save_state(out / CHECKPOINT, {
+        "model": trainer.model.state_dict(), "optimizer": trainer.optimizer.state_dict(),
+        "order": trainer.order.current, "state": asdict(state), "in_dim": trainer.model.in_dim,
+        "rng": {k: g.bit_generator.state for k, g in rngs.items()}})
 
 
 def restore_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[str, np.random.Generator]) -> None:
     """Load a checkpoint into a freshly built trainer; cut metrics.jsonl back to its epochs."""
     path = out / CHECKPOINT
     try:
-        with safe_open(str(path), framework="pt") as f:
-            meta = json.loads(f.metadata()[META_KEY])
-        tensors = load_file(str(path))
-    except Exception as e:  # safetensors raises its own error types on damaged files
-        raise PrefDataError(f"{path}: unreadable checkpoint ({e}); start again without --resume") from None
+        saved = load_state(path)
+    except PrefDataError as e:
+        raise PrefDataError(f"{e}; start again without --resume") from None
     model = trainer.model
-    if int(meta.get("in_dim", -1)) != model.in_dim:
-        raise PrefDataError(f"{path}: checkpoint input size {meta.get('in_dim')} does not match the dataset's "
+    if int(saved.get("in_dim", -1)) != model.in_dim:
+        raise PrefDataError(f"{path}: checkpoint input size {saved.get('in_dim')} does not match the dataset's "
                             f"obs_dim + act_dim = {model.in_dim}")
-    weights = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-    own = model.state_dict()
+    weights, own = saved["model"], model.state_dict()
     if set(weights) != set(own) or any(weights[k].shape != own[k].shape for k in own):
         raise PrefDataError(f"{path}: checkpoint weight shapes do not match this run's model")
-    device = next(model.parameters()).device
-    model.load_state_dict({k: v.to(device) for k, v in weights.items()})
-    steps = meta["adam_steps"]
-    opt_state = {int(i): {"step": torch.tensor(steps[i], dtype=torch.float32),
-                          "exp_avg": tensors[f"adam.{i}.exp_avg"].to(device),
-                          "exp_avg_sq": tensors[f"adam.{i}.exp_avg_sq"].to(device)} for i in steps}
-    trainer.optimizer.load_state_dict({"state": opt_state, "param_groups": meta["adam_groups"]})
-    trainer.order.current = tensors["order.current"].numpy().copy()
-    saved = meta["state"]
-    state.epoch, state.step = int(saved["epoch"]), int(saved["step"])
-    state.stopped, state.last_metrics = saved["stopped"], saved["last_metrics"]
-    for name, s in meta["rng"].items():
-        rngs[name].bit_generator.state = s
+    model.load_state_dict(weights)
+    trainer.optimizer.load_state_dict(saved["optimizer"])
+    trainer.order.current = saved["order"]
+    s = saved["state"]
+    state.epoch, state.step = int(s["epoch"]), int(s["step"])
+    state.stopped, state.last_metrics = s["stopped"], s["last_metrics"]
+    for name, g in saved["rng"].items():
+        rngs[name].bit_generator.state = g
     lines = (out / METRICS).read_text().splitlines()[:state.epoch]
     (out / METRICS).write_text("".join(line + "\n" for line in lines))
 
@@ -198,9 +164,8 @@ def finish(out: Path, model: RewardEnsemble, state: "State", seconds: float) -> 
             "layers": model.layers, "members": model.members}
     with atomic_path(out / WEIGHTS, force=True) as tmp:
         save_file({k: _cpu(v) for k, v in model.state_dict().items()}, str(tmp), metadata=_one_key(meta))
-    write_json(out / SUMMARY, {"done": True, "epochs": state.epoch, "steps": state.step, "stopped": state.stopped,
-                               "final": state.last_metrics, "train_seconds": round(seconds, 3)})
-    (out / INCOMPLETE).unlink(missing_ok=True)
+    run_folder(out).finish({"done": True, "epochs": state.epoch, "steps": state.step, "stopped": state.stopped,
+                            "final": state.last_metrics, "train_seconds": round(seconds, 3)})
 
 
 class RewardModel:
@@ -276,8 +241,8 @@ def load(run_dir: str | os.PathLike) -> RewardModel:
         raise PrefDataError(f"{run_dir}: not a run folder (no {CONFIG})")
     if not (run_dir / SUMMARY).exists() or not (run_dir / WEIGHTS).exists():
         raise PrefDataError(f"{run_dir}: the run has not finished (no {SUMMARY}); resume it with --resume")
-    info = _read_json(run_dir / CONFIG)
-    summary = _read_json(run_dir / SUMMARY)
+    info = read_json(run_dir / CONFIG)
+    summary = read_json(run_dir / SUMMARY)
     m = info["model"]
     model = RewardEnsemble(int(m["in_dim"]), int(m["hidden"]), int(m["layers"]), int(m["members"]))
     try:

@@ -8,10 +8,9 @@ file at once (a cluster without a shared folder, say) both leave a complete, ide
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
+from prefdata.common.atomic import atomic_path
 from prefdata.teachers import Annotator, parse_teacher
 from eval.sweep.grid import DatasetSpec, PoolRecipe, safe_name
 
@@ -31,15 +30,9 @@ def _build(target: Path, write) -> Path:
     """Run ``write(tmp_path)`` and rename the result onto ``target``, unless it already exists."""
     if target.exists():
         return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    os.unlink(tmp)  # the writers refuse to overwrite; they get a fresh name in the same folder
-    try:
-        write(Path(tmp))
-        os.replace(tmp, target)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    with atomic_path(target, force=True) as tmp:
+        tmp.unlink()  # the writers refuse to overwrite; they get the fresh name in the same folder
+        write(tmp)
     return target
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import threading
 from pathlib import Path
 from typing import Sequence
@@ -19,6 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from prefdata.annotate.render import FrameRenderer, Scene, frame_strip
+from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
 
 _CLIP_VERSION = "1"
@@ -133,7 +133,5 @@ class ClipWorker:
 
     @staticmethod
     def _write(path: Path, data: bytes) -> None:
-        fd, tmp = tempfile.mkstemp(prefix=".clip.", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
+        with atomic_path(path, force=True) as tmp:
+            tmp.write_bytes(data)

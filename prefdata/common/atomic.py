@@ -1,7 +1,10 @@
-"""Atomic output files: write to a temporary file beside the target, rename on success.
+"""Atomic output files: write to a temporary file beside the target, fsync, rename on success.
 
-A failed or interrupted write leaves no partial file, and an existing target is only replaced
-with ``force=True``.
+A failed or interrupted write leaves no partial file at the target, and an existing target is only
+replaced with ``force=True``. The file gets the permissions any new file would get (0666 less the
+umask), not ``mkstemp``'s 0600. Temporaries are named ``.NAME.PID.*.tmp``; one whose process is
+gone (killed mid-write) is removed by the next write of the same target, while those of live
+processes (parallel sweep workers building one file) are left alone.
 """
 
 from __future__ import annotations
@@ -25,20 +28,68 @@ def check_writable(path: str | os.PathLike, force: bool) -> Path:
     return path
 
 
+def temporaries(path: Path) -> list[Path]:
+    """The temporary files of ``path`` that ``atomic_path`` makes (``.NAME.*.tmp`` beside it)."""
+    return sorted(path.parent.glob(f".{path.name}.*.tmp")) if path.parent.is_dir() else []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def stale_temporaries(path: Path) -> list[Path]:
+    """Temporaries of ``path`` whose writing process no longer runs (or that carry no process id)."""
+    stale = []
+    for tmp in temporaries(path):
+        pid = tmp.name[len(path.name) + 2:].split(".", 1)[0]
+        if not pid.isdigit() or not _alive(int(pid)):
+            stale.append(tmp)
+    return stale
+
+
+def _umask() -> int:
+    # os.umask can only be read by setting it; it is set straight back.
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def fsync_path(path: Path) -> None:
+    """Flush a file's (or a folder's entries') data to the disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
-    """Yield a temporary path in the target's folder; rename it onto ``path`` if the block succeeds.
+    """Yield a temporary path in the target's folder; once the block succeeds, give it the usual
+    permissions, fsync it and rename it onto ``path`` (then fsync the folder, so the rename lasts).
 
     The temporary file is removed if the block raises (including KeyboardInterrupt).
     """
     path = check_writable(path, force)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    for stale in stale_temporaries(path):
+        stale.unlink(missing_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        if tmp_path.is_file():
+            os.chmod(tmp_path, 0o666 & ~_umask())
+            fsync_path(tmp_path)
         os.replace(tmp_path, path)
+        fsync_path(path.parent)
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise

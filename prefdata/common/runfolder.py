@@ -1,0 +1,146 @@
+"""The run folder every long command writes (reward-train, train-policy, pebble-finetune, sweep cells).
+
+- Created with a marker file, ``.prefdata-run``: JSON naming the command (``kind``) and every file
+  and subfolder the command writes there. Only a folder carrying it is ever resumed or replaced, and
+  ``--force`` removes only the entries the marker lists (and their temporaries): a folder holding
+  anything else is refused with a message naming what is in the way, and nothing is deleted.
+- ``INCOMPLETE`` is present while the run is unfinished (a killed run keeps it); ``summary.json`` is
+  written last and marks a finished run.
+- The identity check on resume compares the stored config with the new one, except the settings a
+  resumed run may change (when to stop or save), and names the settings that differ.
+- Files are written by ``write_json`` and ``prefdata.common.checkpoint.save_state`` (pickle-free
+  safetensors): temporary file, fsync, rename, so a kill leaves the previous good version.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from prefdata.common.atomic import atomic_path, temporaries
+from prefdata.common.errors import PrefDataError
+
+MARKER, INCOMPLETE, SUMMARY = ".prefdata-run", "INCOMPLETE", "summary.json"
+
+
+def write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2, **dump_options: Any) -> None:
+    """Write ``obj`` as JSON, replacing ``path`` atomically."""
+    with atomic_path(path, force=True) as tmp:
+        tmp.write_text(json.dumps(obj, indent=indent, **dump_options) + "\n")
+
+
+def read_json(path: str | os.PathLike) -> Any:
+    """A JSON file a run wrote; a PrefDataError naming it when it is unreadable."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise PrefDataError(f"{path}: unreadable ({e})") from None
+
+
+def settings_that_differ(old: Mapping[str, Any], new: Mapping[str, Any], may_change: Iterable[str] = ()) -> list[str]:
+    """The keys whose values differ between two configs, leaving out those in ``may_change``."""
+    skip = set(may_change)
+    return sorted(k for k in set(old) | set(new) if k not in skip and old.get(k) != new.get(k))
+
+
+class RunFolder:
+    """The folder ``path`` of one run of command ``kind``, which writes the entries ``files`` there
+    (names of files and of subfolders that are run folders themselves); ``summary`` is the file
+    written last, when the run has finished."""
+
+    def __init__(self, path: str | os.PathLike, kind: str, files: Iterable[str], summary: str = SUMMARY):
+        self.path, self.kind, self.summary = Path(path), kind, summary
+        self.files = sorted(set(files) | {INCOMPLETE, summary})
+
+    def __truediv__(self, name: str) -> Path:
+        return self.path / name
+
+    def marker(self) -> dict | None:
+        """The marker's content, or None when the folder carries none."""
+        try:
+            marker = json.loads((self.path / MARKER).read_text())
+        except (OSError, json.JSONDecodeError):
+            return None
+        return marker if isinstance(marker, dict) else None
+
+    def is_ours(self) -> bool:
+        marker = self.marker()
+        return marker is not None and marker.get("kind") == self.kind
+
+    def is_empty(self) -> bool:
+        return not self.path.exists() or (self.path.is_dir() and not any(self.path.iterdir()))
+
+    def check_is_folder(self) -> None:
+        if self.path.exists() and not self.path.is_dir():
+            raise PrefDataError(f"{self.path} exists and is not a folder")
+
+    def check_resumable(self) -> None:
+        """Refuse a folder this command did not make."""
+        if not self.is_ours():
+            raise PrefDataError(f"{self.path} is not a run folder of {self.kind} (no {MARKER} marker); "
+                                "nothing to resume: choose another --out")
+
+    def _foreign_entries(self) -> list[str]:
+        """Entries ``remove`` would not delete: not listed in the marker, or a listed subfolder that
+        is not a run folder itself (or holds foreign entries)."""
+        marker = self.marker()
+        if marker is None:
+            return [f"no {MARKER} marker"]
+        listed = set(marker.get("files", []))
+        temps = {t.name for name in listed | {MARKER} for t in temporaries(self.path / name)}
+        foreign = []
+        for entry in sorted(self.path.iterdir()):
+            if entry.name == MARKER or entry.name in temps:
+                continue
+            if entry.name not in listed:
+                foreign.append(entry.name)
+            elif entry.is_dir() and not entry.is_symlink():
+                foreign += [f"{entry.name}/{name}" for name in RunFolder(entry, "", ())._foreign_entries()]
+        return foreign
+
+    def remove(self) -> None:
+        """Delete the run (for --force): only a folder carrying the marker, and only when every entry
+        is one the project wrote; otherwise a PrefDataError naming what is in the way."""
+        if not self.is_ours():
+            raise PrefDataError(f"{self.path} is not a run folder of {self.kind} (no {MARKER} marker); "
+                                "refusing to delete it with --force: choose another --out")
+        foreign = self._foreign_entries()
+        if foreign:
+            raise PrefDataError(f"{self.path} holds {', '.join(foreign)}, which {self.kind} did not write; "
+                                "refusing to delete it with --force: move it away or choose another --out")
+        shutil.rmtree(self.path)
+
+    def create(self, incomplete_note: str) -> None:
+        """A fresh run: the folder, its marker, the INCOMPLETE flag (with ``incomplete_note``: how to resume)."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_json(self.path / MARKER, {"kind": self.kind, "files": self.files})
+        self.mark_incomplete(incomplete_note)
+
+    def open(self, resume: bool, force: bool, incomplete_note: str) -> str:
+        """Create the run, or reopen it. Returns 'fresh' or 'existing' (``resume`` on a folder of
+        this command; the caller checks its identity). An existing run without ``resume`` needs
+        ``force``, which replaces it (see ``remove``)."""
+        self.check_is_folder()
+        if not self.is_empty():
+            if resume:
+                self.check_resumable()
+                return "existing"
+            if not force:
+                raise PrefDataError(f"{self.path} already exists; pass --resume to continue it or --force to replace it")
+            self.remove()
+        self.create(incomplete_note)
+        return "fresh"
+
+    def mark_incomplete(self, note: str) -> None:
+        (self.path / INCOMPLETE).write_text(note.rstrip("\n") + "\n")
+
+    def finished(self) -> bool:
+        return (self.path / self.summary).exists()
+
+    def finish(self, summary: Mapping[str, Any], **dump_options: Any) -> None:
+        """The summary file (the completion mark), then drop the INCOMPLETE flag."""
+        write_json(self.path / self.summary, dict(summary), **dump_options)
+        (self.path / INCOMPLETE).unlink(missing_ok=True)
