@@ -6,7 +6,9 @@ Run folder layout::
     DIR/train.log                  one line per evaluation and checkpoint
     DIR/snapshots.json             every snapshot: file, train step, eval return / success
     DIR/snapshots/ENV-stepN.safetensors   actor weights (see prefdata.policy)
-    DIR/checkpoint.pt              the full training state, rewritten at episode ends
+    DIR/checkpoint.safetensors     the full training state, rewritten at episode ends (pickle-free:
+                                   prefdata.common.checkpoint)
+    DIR/.prefdata-run, INCOMPLETE, summary.json   the run folder's marker and state (prefdata.common.runfolder)
 
 Resuming: the checkpoint holds actor, critics, targets, temperature, the three optimisers, the whole
 replay buffer, the numpy and torch RNG states and the episode counter. It is written only at episode
@@ -18,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,12 +27,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
+from prefdata.common.runfolder import SUMMARY, RunFolder, read_json, settings_that_differ, write_json
 
 if TYPE_CHECKING:  # prefdata.sac imports torch, which the other commands should not pay for
     from prefdata.sac import SACConfig
 
 CHECKPOINT_VERSION = 1
+KIND = "train-policy"
+NOTE = "training has not finished; rerun the same `prefdata train-policy` command to continue"
+CHECKPOINT, PICKLE_CHECKPOINT = "checkpoint.safetensors", "checkpoint.pt"
+FILES = ("config.json", "train.log", "snapshots.json", "snapshots", "random_baseline.json", CHECKPOINT,
+         PICKLE_CHECKPOINT)
 # Settings a resumed run may change: they decide when to stop or save, not what is learned.
 _MAY_CHANGE = {"steps", "pause_after", "checkpoint_every", "out"}
 
@@ -110,7 +118,12 @@ class Run:
     def __init__(self, config: TrainPolicyConfig):
         self.config = config
         self.dir = Path(config.out)
-        self.dir.mkdir(parents=True, exist_ok=True)
+        self.folder = RunFolder(self.dir, KIND, FILES)
+        self.folder.check_is_folder()
+        if self.folder.is_empty():
+            self.folder.create(NOTE)
+        else:
+            self.folder.check_resumable()
         self.log_path = self.dir / "train.log"
 
     def log(self, message: str) -> None:
@@ -118,31 +131,25 @@ class Run:
             f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {message}\n")
 
     def write_json(self, name: str, obj) -> None:
-        tmp = self.dir / (name + ".tmp")
-        tmp.write_text(json.dumps(obj, indent=2) + "\n")
-        os.replace(tmp, self.dir / name)
+        write_json(self.dir / name, obj)
 
     @property
     def checkpoint_path(self) -> Path:
-        return self.dir / "checkpoint.pt"
+        return self.dir / CHECKPOINT
 
     def save_checkpoint(self, state: dict) -> None:
-        import torch
-
-        tmp = self.dir / "checkpoint.pt.tmp"
-        torch.save(state, tmp)
-        os.replace(tmp, self.checkpoint_path)
+        save_state(self.checkpoint_path, state)
 
     def load_checkpoint(self) -> dict | None:
-        import torch
-
         if not self.checkpoint_path.exists():
+            if (self.dir / PICKLE_CHECKPOINT).exists():
+                raise PrefDataError(f"{self.dir / PICKLE_CHECKPOINT} is a pickle checkpoint of an older version, "
+                                    "which is never loaded (it could run code); start over in another --out")
             return None
         try:
-            state = torch.load(self.checkpoint_path, weights_only=False)
-        except Exception as e:  # torch raises many types for truncated or foreign files
-            raise PrefDataError(f"checkpoint {self.checkpoint_path} is broken ({type(e).__name__}: {e}); "
-                                "delete it to start the run over") from None
+            state = load_state(self.checkpoint_path)
+        except PrefDataError as e:
+            raise PrefDataError(f"{e}; delete it to start the run over") from None
         if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
             raise PrefDataError(f"checkpoint {self.checkpoint_path} is not a prefdata train-policy checkpoint")
         return state
@@ -164,9 +171,10 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
     run = Run(config)
     resolved = {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": config.sac.to_dict()}
     if (run.dir / "config.json").exists():
-        previous = json.loads((run.dir / "config.json").read_text())
-        if {k: v for k, v in previous.items() if k not in _MAY_CHANGE} != {k: v for k, v in resolved.items() if k not in _MAY_CHANGE}:
-            raise PrefDataError(f"{run.dir} holds a run with another configuration; use another --out")
+        diff = settings_that_differ(read_json(run.dir / "config.json"), resolved, _MAY_CHANGE)
+        if diff:
+            raise PrefDataError(f"{run.dir} holds a run with another configuration ({', '.join(diff)} differ); "
+                                "use another --out")
     run.write_json("config.json", resolved)
 
     agent = SACAgent(env.obs_dim, env.act_dim, config.sac, seed=config.seed)
@@ -211,7 +219,10 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
         run.log(f"snapshot step {step}: return {result['return_mean']:.1f} +- {result['return_std']:.1f} "
                 f"success {result['success_rate']:.2f}")
 
+    run.folder.mark_incomplete(NOTE)
+    (run.dir / SUMMARY).unlink(missing_ok=True)  # a finished run extended to more steps is unfinished again
     last_checkpoint = step
+    paused = False
     bar = tqdm(total=marks[-1], initial=step, disable=not progress, unit="step", desc=f"train {spec.name}")
     started = time.perf_counter()
     steps_at_start = step
@@ -250,8 +261,11 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
             run.log(f"checkpoint step {step} episode {episode}: train return {episode_return:.1f}, {rate:.1f} steps/s")
         if pause:
             run.log(f"paused at step {step}")
+            paused = True
             break
     bar.close()
+    if not paused:
+        run.folder.finish({"done": True, "steps": step, "episodes": episode, "snapshots": len(snapshots)})
     return run.dir
 
 

@@ -62,6 +62,13 @@ def is_error(problem: str) -> bool:
 def validate(path: str | os.PathLike) -> list[str]:
     """Every problem found in the file, as readable lines (warnings start with 'warning: ');
     the file is valid when none is an error."""
+    try:
+        return _problems(path)
+    except OSError as e:  # h5py finds a damaged chunk only when it reads it
+        return [f"{path}: damaged data, the file is corrupt or was cut short ({e})"]
+
+
+def _problems(path: str | os.PathLike) -> list[str]:
     problems: list[str] = []
     try:
         f = h5py.File(path, "r")

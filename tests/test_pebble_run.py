@@ -69,7 +69,7 @@ def test_short_run_writes_a_valid_curve_dataset_and_reward_run(scratch_run):
 
 
 def test_the_agent_trains_on_the_learned_reward_not_the_true_one(scratch_run):
-    state = torch.load(scratch_run / "checkpoint.pt", weights_only=False)
+    state = load_state(scratch_run / "checkpoint.safetensors")
     buf = state["buffer"]
     model = reward_learning.load(scratch_run / "reward")
     learned = model.predict(buf["transitions/obs"], buf["transitions/act"])
@@ -128,7 +128,7 @@ def test_from_a_reward_run_and_the_true_reward_baseline(scratch_run, tmp_path, c
     assert printed["queries"] == 0 and "labels" not in printed["outputs"] and not (base / "labels.h5").exists()
     curve = read_curve(base / "curve.csv")
     assert all(math.isnan(p.eval_learned_return) for p in curve)
-    state = torch.load(base / "checkpoint.pt", weights_only=False)
+    state = load_state(base / "checkpoint.safetensors")
     np.testing.assert_array_equal(state["buffer"]["transitions/reward"], state["buffer"]["true_reward"])
 
 

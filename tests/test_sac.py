@@ -9,6 +9,7 @@ import torch
 
 from prefdata.cli import main
 from prefdata.common.errors import PrefDataError
+from prefdata.common.runfolder import RunFolder
 from prefdata.policy import load_snapshot
 from prefdata.sac import SAC_PRESETS, ReplayBuffer, SACAgent, SACConfig, sac_preset
 from prefdata.train_policy import TrainPolicyConfig, train
@@ -106,14 +107,23 @@ def test_killed_and_resumed_run_equals_the_uninterrupted_one(tmp_path):
 
 def test_broken_checkpoint_is_a_clear_error(tmp_path, capsys):
     run = tmp_path / "run"
-    run.mkdir()
-    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
-    with pytest.raises(PrefDataError, match="checkpoint .* is broken"):
+    RunFolder(run, "train-policy", ["checkpoint.safetensors"]).create("unfinished")
+    (run / "checkpoint.safetensors").write_bytes(b"not a checkpoint")
+    with pytest.raises(PrefDataError, match="checkpoint.safetensors: unreadable checkpoint"):
         train(tiny_run(run))
+    (run / "config.json").unlink()  # the command line below runs other settings than tiny_run
     code = main(["train-policy", "--env", "cheetah", "--steps", "10", "--out", str(run)])
     assert code == 2
     err = capsys.readouterr().err
-    assert "broken" in err and "Traceback" not in err
+    assert "unreadable checkpoint" in err and "Traceback" not in err
+
+
+def test_a_folder_the_project_did_not_make_is_refused(tmp_path):
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep")
+    with pytest.raises(PrefDataError, match="not a run folder of train-policy"):
+        train(tiny_run(tmp_path / "mine"))
+    assert [p.name for p in (tmp_path / "mine").iterdir()] == ["notes.txt"]
 
 
 def test_resume_with_another_configuration_is_refused(tmp_path):

@@ -26,10 +26,8 @@ is a function of (seed, episode), so a killed and resumed run continues as the u
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import shutil
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -37,7 +35,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from prefdata.common.atomic import atomic_path
+from prefdata.common.checkpoint import load_state, save_state
+from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.rollouts import Behaviour, random_behaviour, rollout
@@ -56,7 +55,10 @@ from eval.online.rune import RuneSchedule, with_bonus
 
 CHECKPOINT_VERSION = 1
 CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, SUMMARY, LOG = (
-    "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.pt", "summary.json", "log.txt")
+    "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.safetensors", "summary.json", "log.txt")
+PICKLE_CHECKPOINT = "checkpoint.pt"
+"""Where versions before the pickle-free checkpoint kept theirs: never loaded, removed by --force."""
+KIND = "pebble-finetune"
 MEAN_RETURN_SOURCE = "mean true return of the agent's last 10 finished training episodes"
 _MAY_CHANGE = {"steps", "pause_after", "checkpoint_every", "command"}
 """Settings a resumed run may change: when to stop or save, not what is learned."""
@@ -345,8 +347,7 @@ class Finetune:
             f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} step {self.step}: {message}\n")
 
     def write_json(self, name: str, obj) -> None:
-        with atomic_path(self.out / name, force=True) as tmp:
-            tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n")
+        write_json(self.out / name, obj, default=str)
 
     def write_curve(self) -> None:
         write_curve(self.out / CURVE, self.curve)
@@ -370,16 +371,15 @@ class Finetune:
             "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
             "reward": None if self.reward is None else self.reward.state_dict(),
         }
-        with atomic_path(self.out / CHECKPOINT, force=True) as tmp:
-            torch.save(state, tmp)
+        save_state(self.out / CHECKPOINT, state)
         self.log("checkpoint")
 
     def restore(self) -> None:
         path = self.out / CHECKPOINT
         try:
-            state = torch.load(path, weights_only=False)
-        except Exception as e:  # torch raises many error types for truncated or foreign files
-            raise PrefDataError(f"{path} is broken ({type(e).__name__}: {e}); start over with --force") from None
+            state = load_state(path)
+        except PrefDataError as e:
+            raise PrefDataError(f"{e}; start over with --force") from None
         if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
             raise PrefDataError(f"{path} is not a pebble-finetune checkpoint")
         if state["identity"] != self.config.identity():
@@ -576,30 +576,30 @@ class Finetune:
             "random_policy": self.random_policy, "wall_s": round(self.wall_s(), 1),
             "started_from": self.reward.base if self.reward is not None else None, "outputs": outputs,
         }
-        self.write_json(SUMMARY, summary)
+        run_folder(self.out).finish(summary, default=str)
         return summary
+
+
+def run_folder(out: Path) -> RunFolder:
+    return RunFolder(out, KIND, (CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, PICKLE_CHECKPOINT, LOG))
 
 
 def _prepare(out: Path, config: FinetuneConfig, resume: bool, force: bool) -> bool:
     """Create or reopen the run folder; True when a checkpoint should be restored."""
-    if out.exists() and not out.is_dir():
-        raise PrefDataError(f"{out} exists and is not a folder")
-    if out.exists() and any(out.iterdir()):
-        if not (out / CONFIG).exists():
-            raise PrefDataError(f"{out} is not a pebble-finetune run folder (no {CONFIG}); choose another --out")
-        if resume:
-            old = json.loads((out / CONFIG).read_text())
-            diff = sorted(k for k, v in config.identity().items() if old.get("identity", {}).get(k) != v)
-            if diff:
-                raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); resume "
-                                    "with the same options or use another --out")
-            (out / SUMMARY).unlink(missing_ok=True)
-            return (out / CHECKPOINT).exists()
-        if not force:
-            raise PrefDataError(f"{out} already exists; pass --resume to continue it or --force to replace it")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    return False
+    folder = run_folder(out)
+    if folder.open(resume, force, "the run has not finished; `pebble-finetune ... --resume` continues it") == "fresh":
+        return False
+    if not (out / CHECKPOINT).exists() and (out / PICKLE_CHECKPOINT).exists():
+        raise PrefDataError(f"{out / PICKLE_CHECKPOINT} is a pickle checkpoint of an older version, which is "
+                            "never loaded (it could run code); start the run over with --force")
+    old = read_json(out / CONFIG) if (out / CONFIG).exists() else {}
+    diff = settings_that_differ(old.get("identity", {}), config.identity())
+    if diff:
+        raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); resume "
+                            "with the same options or use another --out")
+    folder.mark_incomplete("the run has not finished; `pebble-finetune ... --resume` continues it")
+    (out / SUMMARY).unlink(missing_ok=True)
+    return (out / CHECKPOINT).exists()
 
 
 def finetune(config: FinetuneConfig, out: str | os.PathLike, resume: bool = False, force: bool = False,
