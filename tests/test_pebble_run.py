@@ -9,6 +9,7 @@ import pytest
 import torch
 
 import reward_learning
+from prefdata.common.checkpoint import load_state
 from prefdata.common.errors import PrefDataError
 from prefdata.format import load as load_dataset
 from prefdata.validate import validate
