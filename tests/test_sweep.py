@@ -93,6 +93,7 @@ def run_toy(tmp_path: Path, out: str, workers: int, seeds=(0, 1), teachers=TEACH
     return grid, records
 
 
+@pytest.mark.slow
 def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, capsys):
     path = toy_grid(tmp_path, seeds=(0, 1, 2))
     monkeypatch.setenv(sweep_toy_cell.FAIL, "1")
@@ -122,6 +123,7 @@ def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, c
     assert not (cell_dir(grid, failed[0]) / "error.json").exists()
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_fails_only_its_cell(tmp_path, monkeypatch):
     monkeypatch.setenv(sweep_toy_cell.CRASH, "0")
     grid, records = run_toy(tmp_path, "out", workers=2, seeds=(0, 1, 2), teachers=["oracle"])
@@ -130,6 +132,7 @@ def test_a_worker_that_dies_fails_only_its_cell(tmp_path, monkeypatch):
     assert "worker process died" in records[grid.cells[0].key]["error"]
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_without_redoing_finished_cells(tmp_path, capsys):
     path = toy_grid(tmp_path, seeds=(0, 1, 2))
     out = tmp_path / "out"

@@ -9,11 +9,11 @@ folder and the full evaluation ``work/eval.json``; the numeric metrics go to the
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.runfolder import write_json
 
 _FIXED = {"command": "reward-sweep", "threads": 1}
 """Set by the sweep, not by the grid: every cell computes on one thread (parallelism is the
@@ -66,7 +66,7 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
 
     run_dir = train(dataset, TrainConfig(**config["train"]), workdir / "run", resume=True)
     result = evaluate(run_dir, dataset, EvalConfig(**config["eval"]))
-    (workdir / "eval.json").write_text(json.dumps(result, indent=1, allow_nan=True) + "\n")
+    write_json(workdir / "eval.json", result, indent=1, allow_nan=True)
     metrics = {k: v for k, v in result.items() if _numeric(v) and k not in _IDENTITY}
     metrics.update({k: math.nan for k in METRICS if result.get(k, 0) is None})
     return metrics

@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
+from prefdata.common.runfolder import RunFolder, write_json as write_json_file
 from eval.sweep.data import dataset_path, ensure_dataset
 from eval.sweep.engine import Outcome, open_engine
 from eval.sweep.grid import Cell, DatasetSpec, Grid, load_cell_module
@@ -39,13 +40,18 @@ from eval.sweep.report import write_plots, write_tables
 RESULT = "result.json"
 ERROR = "error.json"
 CONFIG = "cell.json"
+WORK = "work"
 LOCK = ".lock"
 
 
 def write_json(path: Path, obj: Any) -> None:
     """Write ``obj`` as JSON atomically, replacing ``path``."""
-    with atomic_path(path, force=True) as tmp:
-        tmp.write_text(json.dumps(obj, indent=1, sort_keys=False, allow_nan=True) + "\n")
+    write_json_file(path, obj, indent=1, allow_nan=True)
+
+
+def cell_folder(path: Path) -> RunFolder:
+    """A cell's run folder: result.json is its summary, written last."""
+    return RunFolder(path, "sweep-cell", (CONFIG, WORK, ERROR), summary=RESULT)
 
 
 def read_json(path: Path) -> dict | None:
@@ -80,7 +86,7 @@ def execute_cell(task: CellTask) -> dict:
     module = load_cell_module(task.cell_module)
     out = Path(task.dir)
     dataset = ensure_dataset(Path(task.cache), task.cell.dataset)
-    workdir = out / "work"
+    workdir = out / WORK
     workdir.mkdir(parents=True, exist_ok=True)
     metrics = module.run(dataset, task.cell.config, workdir)
     bad = [k for k, v in metrics.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
@@ -88,7 +94,7 @@ def execute_cell(task: CellTask) -> dict:
         raise PrefDataError(f"cell function {task.cell_module}.run returned non-numeric metrics: {', '.join(bad)}")
     record = {**_describe(task.cell), "status": "done", "metrics": metrics, "dataset_file": str(dataset),
               "wall_s": round(time.perf_counter() - start, 3), "host": platform.node(), "pid": os.getpid()}
-    write_json(out / RESULT, record)
+    cell_folder(out).finish(record, indent=1, allow_nan=True)
     (out / ERROR).unlink(missing_ok=True)
     return record
 
@@ -208,9 +214,10 @@ def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool) 
     records = load_records(grid)
     todo = [c for c in grid.cells if records[c.key]["status"] != "done"]
     for cell in todo:
-        d = cell_dir(grid, cell)
-        d.mkdir(parents=True, exist_ok=True)
-        write_json(d / CONFIG, _describe(cell))
+        folder = cell_folder(cell_dir(grid, cell))
+        if not folder.is_ours():
+            folder.create("the cell has not finished; rerun `reward-sweep` to run it")
+        write_json(folder / CONFIG, _describe(cell))
     with open_engine(engine, workers) as run:
         groups = _dataset_groups(grid, todo)
         failed_data: set[str] = set()
@@ -235,7 +242,7 @@ def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool) 
             if outcome.ok:
                 records[cell.key] = outcome.value
                 if not (d / RESULT).exists():  # the worker's machine does not share this folder
-                    write_json(d / RESULT, outcome.value)
+                    cell_folder(d).finish(outcome.value, indent=1, allow_nan=True)
             else:
                 records[cell.key] = _failure(cell, outcome, "cell")
                 write_json(d / ERROR, records[cell.key])
