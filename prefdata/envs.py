@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -132,11 +132,12 @@ class MetaWorldSimulator:
 
             wrapped = gym.make("Meta-World/MT1", env_name=spec.env_id, seed=0)
         self.spec = spec
-        env = wrapped
+        # Meta-world's env, below gymnasium's wrappers, has attributes the Env type does not declare.
+        env: Any = wrapped
         while not hasattr(env, "tasks"):
             env = env.env
         self._tasks = list(env.tasks)
-        self._env = wrapped.unwrapped
+        self._env: Any = wrapped.unwrapped
         self.obs_dim = int(self._env.observation_space.shape[0])
         self.act_dim = int(self._env.action_space.shape[0])
         self.obs_keys = [f"metaworld[{self.obs_dim}]"]

@@ -193,7 +193,7 @@ def read_episode_store(group: h5py.Group) -> EpisodeSet:
     return EpisodeSet(
         obs=group["obs"][()], act=group["act"][()], reward=group["reward"][()],
         offsets=group["offsets"][()],
-        source_policy=[s.decode() if isinstance(s, bytes) else s for s in group["source_policy"][()]],
+        source_policy=np.array([s.decode() if isinstance(s, bytes) else s for s in group["source_policy"][()]]),
         source_seed=group["source_seed"][()],
         success=group["success"][()] if "success" in group else None,
         physics=group["physics"][()] if "physics" in group else None,

@@ -118,10 +118,10 @@ def sample_queries(source: EpisodeSource, config: GenerateConfig, progress: bool
     """Collect the pool and held-out episodes from ``source`` and sample ``config.n_pairs`` queries."""
     H = config.segment_length or source.default_segment_length
     model = None
-    if config.query != "uniform":
+    if config.query != "uniform" and config.reward_run is not None:  # __post_init__: never None here
         model = load_reward_model(config.reward_run)
     s_pool, s_heldout, s_pairs, s_teacher = stream_seeds(config.seed)
-    n_pool = config.n_pool_episodes or getattr(source, "default_pool_episodes", 20)
+    n_pool = config.n_pool_episodes or getattr(source, "default_pool_episodes", None) or 20
     pool = source.episodes(n_pool, s_pool, "pool", progress=progress)
     heldout = source.episodes(config.n_heldout, s_heldout, "heldout", progress=progress) if config.n_heldout else None
     if H > source.episode_length:

@@ -87,4 +87,4 @@ class SyntheticSource:
         return EpisodeSet(
             obs=obs.reshape(n * T, d), act=act.reshape(n * T, k), reward=reward.reshape(n * T),
             offsets=np.arange(n + 1, dtype=np.int64) * T,
-            source_policy=[f"synthetic-skill-{s:.3f}" for s in skills], source_seed=seeds)
+            source_policy=np.array([f"synthetic-skill-{s:.3f}" for s in skills]), source_seed=seeds)

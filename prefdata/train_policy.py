@@ -165,11 +165,13 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
     from prefdata.sac import ReplayBuffer, SACAgent
 
     torch.set_num_threads(1)
+    sac = config.sac
+    assert sac is not None  # __post_init__ fills it in
     env = make_env(config.env)
     spec = env.spec
     T = spec.episode_length
     run = Run(config)
-    resolved = {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": config.sac.to_dict()}
+    resolved = {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": sac.to_dict()}
     if (run.dir / "config.json").exists():
         diff = settings_that_differ(read_json(run.dir / "config.json"), resolved, _MAY_CHANGE)
         if diff:
@@ -177,7 +179,7 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
                                 "use another --out")
     run.write_json("config.json", resolved)
 
-    agent = SACAgent(env.obs_dim, env.act_dim, config.sac, seed=config.seed)
+    agent = SACAgent(env.obs_dim, env.act_dim, sac, seed=config.seed)
     buffer = ReplayBuffer(min(config.buffer_size, config.steps + T), env.obs_dim, env.act_dim)
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0]))
     marks = snapshot_steps(config, T)
@@ -202,17 +204,17 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
         a = agent.actor_arrays()
         layers = [(a[f"w{i}"], a[f"b{i}"]) for i in range(len(a) // 2)]
         return NumpyPolicy(f"{spec.name}-step{step}", layers, env.obs_dim, env.act_dim,
-                           config.sac.log_std_min, config.sac.log_std_max)
+                           sac.log_std_min, sac.log_std_max)
 
     def take_snapshot() -> None:
         policy = numpy_actor()
         result = evaluate(env, policy.act, config.eval_episodes, config.seed)
         name = f"{spec.name}-step{step}.safetensors"
         meta = {"env": spec.name, "env_id": spec.env_id, "obs_dim": env.obs_dim, "act_dim": env.act_dim,
-                "hidden": list(config.sac.hidden), "train_step": step, "seed": config.seed,
+                "hidden": list(sac.hidden), "train_step": step, "seed": config.seed,
                 "eval_return": result["return_mean"], "eval_return_std": result["return_std"],
                 "eval_success": result["success_rate"], "eval_episodes": result["episodes"],
-                "log_std_min": config.sac.log_std_min, "log_std_max": config.sac.log_std_max}
+                "log_std_min": sac.log_std_min, "log_std_max": sac.log_std_max}
         save_snapshot(run.dir / "snapshots" / name, agent.actor_arrays(), meta)
         snapshots.append({"file": f"snapshots/{name}", **meta})
         run.write_json("snapshots.json", snapshots)
@@ -243,7 +245,7 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
             episode_return += reward
             step += 1
             if step > config.random_steps:
-                agent.update(buffer.sample(config.sac.batch_size, rng))
+                agent.update(buffer.sample(sac.batch_size, rng))
             bar.update(1)
         episode += 1
         bar.set_postfix(ret=f"{episode_return:.0f}")

@@ -121,7 +121,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--force", action="store_true", help="overwrite --out")
 
     def cmd(args) -> int:
-        curves, references = [], []
+        curves: list[tuple[str, list[CurvePoint]]] = []
+        references: list[tuple[str, dict]] = []
         for item in args.runs:
             folder, _, name = item.partition("=")
             curves.append((name or Path(folder).name, read_curve(Path(folder) / "curve.csv")))

@@ -301,7 +301,10 @@ class Finetune:
                                 f"({self.H} steps) has been collected")
         obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
         sac = sac_preset(c.sac)
-        sac = replace(sac, **{k: v for k, v in (("hidden", c.sac_hidden), ("batch_size", c.sac_batch)) if v})
+        if c.sac_hidden:
+            sac = replace(sac, hidden=c.sac_hidden)
+        if c.sac_batch:
+            sac = replace(sac, batch_size=c.sac_batch)
         self.sac_config = sac
         names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "critic")
         streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
@@ -337,9 +340,16 @@ class Finetune:
         if c.reward is None:
             return LearnedReward.fresh(obs_dim, act_dim, tc, mixup, streams["reward_init"])
         reward = LearnedReward.from_run(c.reward, obs_dim, act_dim, c.env, tc, mixup, streams["reward_train"])
-        if c.offline_labels == "keep":
+        if c.offline_labels == "keep" and reward.base is not None:  # from_run always sets base
             self.offline = OfflineLabels(reward.base["dataset"]["path"], self.H)
         return reward
+
+    @property
+    def learned(self) -> LearnedReward:
+        """The learned reward, where the schedule guarantees one (every baseline but 'sac')."""
+        if self.reward is None:
+            raise AssertionError("the 'sac' baseline has no learned reward")
+        return self.reward
 
     # -- logging and files
     def log(self, message: str) -> None:
@@ -430,14 +440,14 @@ class Finetune:
         mean_return = float(np.mean(recent)) if recent else running_return * self.T / max(running_steps, 1)
         uniform = c.from_scratch and self.n_sessions == 0
         labels = run_session(window, usable, n, self.H, self.T, self.annotator, mean_return, self.rng["query"],
-                             self.rng["teacher"], None if uniform else self.reward, self.step, c.query,
+                             self.rng["teacher"], None if uniform else self.learned.model, self.step, c.query,
                              c.init_factor, MEAN_RETURN_SOURCE)
         self.store.add(labels)
         self.queries_used += n
         update = {"n_pairs": 0, "stopped": "no answered query"}
         if len(self.store):
-            update = self.reward.update(*self._training_pairs(), self.H)
-            self.buffer.relabel(self.reward.predict)
+            update = self.learned.update(*self._training_pairs(), self.H)
+            self.buffer.relabel(self.learned.predict)
         self.store.sessions[-1]["reward_update"] = update
         if self.n_sessions == 0 and c.reset_critic:
             # reset_critic draws fresh weights from torch's global generator: seed it so runs repeat.
@@ -466,7 +476,7 @@ class Finetune:
         c = self.config
         if c.method == "mrn" and self.meta_due():
             # seed kind 3 is MRN's meta-steps (1 and 2 are training and evaluation episodes)
-            loss = online_meta_step(self.agent, self.reward, self.buffer, self.store, c.queries,
+            loss = online_meta_step(self.agent, self.learned, self.buffer, self.store, c.queries,
                                     self.sac_config.batch_size, np.random.SeedSequence([c.seed, 3, self.step]))
             self.log(f"MRN meta-step: outer loss {loss:.4f}")
         batch = self.buffer.sample(self.sac_config.batch_size, self.rng["sample"])
@@ -474,7 +484,7 @@ class Finetune:
             intrinsic = self.entropy(batch.obs, torch.from_numpy(self.buffer.obs))
             batch = batch._replace(reward=intrinsic[:, None])
         elif c.method == "rune":
-            batch = with_bonus(batch, self.reward.ensemble, RuneSchedule(c.rune_beta0, c.rune_rho).weight(self.step))
+            batch = with_bonus(batch, self.learned.ensemble, RuneSchedule(c.rune_beta0, c.rune_rho).weight(self.step))
         self.agent.update(batch)
 
     def meta_due(self) -> bool:

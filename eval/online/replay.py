@@ -100,8 +100,8 @@ class OnlineBuffer:
         t = self.transitions
         return EpisodeSet(obs=t.obs[steps], act=t.act[steps], reward=self.true_reward[steps],
                           offsets=np.concatenate([[0], np.cumsum(lengths[index])]),
-                          source_policy=[f"{policy_name}-episode{e}" for e in index],
-                          source_seed=[self._seeds[e] for e in index],
+                          source_policy=np.array([f"{policy_name}-episode{e}" for e in index]),
+                          source_seed=np.array([self._seeds[e] for e in index], dtype=np.int64),
                           success=self.success[steps] if with_success else None)
 
     def arrays(self) -> dict[str, np.ndarray]:

@@ -118,7 +118,8 @@ class LearnedReward:
             trainer.optimizer.load_state_dict(self.optimizer_state)
         plan = make_plan(cfg, len(pairs))
         started = time.perf_counter()
-        step, metrics, stopped = 0, {}, f"step budget reached ({plan.total_steps} steps)"
+        metrics: dict = {}
+        step, stopped = 0, f"step budget reached ({plan.total_steps} steps)"
         self.ensemble.train()
         for epoch in range(plan.epochs):
             metrics, taken = trainer.epoch(epoch, self.rngs, step, None)

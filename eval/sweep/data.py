@@ -22,8 +22,9 @@ def pool_path(cache: Path, pool: PoolRecipe) -> Path:
 def dataset_path(cache: Path, spec: DatasetSpec) -> Path:
     """Where ``spec``'s file lives: the file itself for a path dataset without a teacher."""
     if spec.pool is None and spec.teacher is None:
+        assert spec.path is not None  # a spec names a pool or a path (grid.DatasetSpec)
         return Path(spec.path)
-    return cache / f"{safe_name(spec.name)}-{safe_name(spec.teacher)}-{spec.key[:16]}.h5"
+    return cache / f"{safe_name(spec.name)}-{safe_name(str(spec.teacher))}-{spec.key[:16]}.h5"
 
 
 def _build(target: Path, write) -> Path:
@@ -57,8 +58,8 @@ def ensure_dataset(cache: Path, spec: DatasetSpec) -> Path:
     target = dataset_path(cache, spec)
     if target.exists() or (spec.pool is None and spec.teacher is None):
         return target
-    base = ensure_pool(cache, spec.pool) if spec.pool is not None else Path(spec.path)
-    params = parse_teacher(spec.teacher)
+    base = ensure_pool(cache, spec.pool) if spec.pool is not None else Path(str(spec.path))
+    params = parse_teacher(str(spec.teacher))
 
     def write(tmp: Path) -> None:
         relabel(base, tmp, [Annotator(params.name, params)], seed=spec.seed,

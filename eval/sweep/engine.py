@@ -135,7 +135,7 @@ class LocalPool:
         that kills its worker on its own is failed."""
         queue = deque(range(len(args)))
         while queue:
-            suspects = deque()
+            suspects: deque[int] = deque()
             for i, outcome in self._batch(fn, args, queue, self.workers):
                 if outcome is None:
                     suspects.append(i)

@@ -243,7 +243,7 @@ def _dataset_entries(grid: Grid) -> list[tuple[str, dict]]:
             p = Path(entry["path"])
             if not p.is_file():
                 raise PrefDataError(f"grid: {where}: dataset file {p} does not exist")
-            info = {"path": str(p), "path_hash": file_hash(p)}
+            info: dict[str, Any] = {"path": str(p), "path_hash": file_hash(p)}
             name = str(entry.get("name", p.stem))
         else:
             _check_keys(where, entry, _RECIPE_KEYS)

@@ -127,7 +127,7 @@ def _dataset_groups(grid: Grid, cells: list[Cell]) -> list[tuple[str, list[Datas
         spec = cell.dataset
         if dataset_path(grid.cache, spec).exists():
             continue
-        base = spec.pool.key if spec.pool is not None else spec.path
+        base = spec.pool.key if spec.pool is not None else str(spec.path)
         groups.setdefault(base, {})[spec.key] = spec
     return [(str(grid.cache), list(specs.values())) for specs in groups.values()]
 

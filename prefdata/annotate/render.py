@@ -16,7 +16,7 @@ from __future__ import annotations
 import io
 import os
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -116,11 +116,12 @@ def _metaworld_model(env: str):
             made = gym.make("Meta-World/MT1", env_name=name, seed=0, disable_env_checker=True)
         except (ValueError, KeyError, gym.error.Error) as e:
             raise PrefDataError(f"{env!r} is not a Meta-world task the renderer can load ({e})") from None
-    wrapper = made
+    # Meta-world's env, below gymnasium's wrappers, has attributes the Env type does not declare.
+    wrapper: Any = made
     while not hasattr(wrapper, "tasks"):
         wrapper = wrapper.env
     tasks = list(wrapper.tasks)
-    task_env = made.unwrapped
+    task_env: Any = made.unwrapped
 
     def setup(seed: int) -> None:
         with warnings.catch_warnings():

@@ -58,7 +58,7 @@ class D4RLData:
         offsets = self.episode_offsets()
         n = len(offsets) - 1
         return EpisodeSet(obs=self.observations, act=self.actions, reward=self.rewards, offsets=offsets,
-                          source_policy=[f"d4rl:{self.path.name}"] * n, source_seed=np.full(n, -1, np.int64))
+                          source_policy=np.array([f"d4rl:{self.path.name}"] * n), source_seed=np.full(n, -1, np.int64))
 
 
 def is_d4rl_file(path: Path) -> bool:

@@ -133,7 +133,8 @@ def _append_fragments(pool: EpisodeSet, data: D4RLData, raw: np.ndarray, starts:
 
 def split_sources(sources: Sequence[str], fmt: str) -> tuple[str, list[Path]]:
     """Separate the one D4RL HDF5 file from the label files and folders among ``sources``."""
-    hdf5, labels = [], []
+    hdf5: list[Path] = []
+    labels: list[Path] = []
     for s in sources:
         path = Path(s)
         if not path.exists():

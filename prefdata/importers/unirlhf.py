@@ -79,6 +79,7 @@ def read_set(suffix: str, files: dict[str, Path]) -> tuple[LabelGroup, str, int]
                        index_files=(str(files["indices_1"]), str(files["indices_2"])),
                        start1=starts[0], start2=starts[1], label=label)
     m = _NAME.match(label_path.name)
+    assert m is not None  # the files were found by this pattern
     return group, m.group(3), int(m.group(4))
 
 
