@@ -6,6 +6,7 @@ a circle (type-only imports under ``if TYPE_CHECKING`` left out: they never run)
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -145,3 +146,11 @@ def test_the_checker_sees_function_level_and_relative_imports(tmp_path):
              for name in ("pkg.a", "pkg.b")}
     assert graph == {"pkg.a": {"pkg.b": 2}, "pkg.b": {"pkg.a": 1}}
     assert cycles(graph) == [{"pkg.a", "pkg.b"}]
+
+
+def test_the_architecture_document_lists_every_module():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    listed = set(re.findall(r"^- `((?:prefdata|reward_learning|eval)/[\w/]+\.py)`", text, flags=re.M))
+    present = {str(p.relative_to(ROOT)) for p in module_files().values()}
+    assert sorted(present - listed) == [], "modules missing from docs/architecture.md"
+    assert sorted(listed - present) == [], "docs/architecture.md lists modules that do not exist"
