@@ -26,6 +26,7 @@ from typing import Iterable
 
 import numpy as np
 
+from prefdata.common.atomic import fsync_path
 from prefdata.common.errors import PrefDataError
 
 ANSWERS = ("left", "right", "equal", "skip")
@@ -163,7 +164,7 @@ class AnswerLog:
             if not events:
                 self._append({"type": "header", "annotator": annotator, "dataset": dataset,
                               "fingerprint": fingerprint, "n_queries": self.n_queries, "created": _now()})
-                _fsync_dir(self.path.parent)
+                fsync_path(self.path.parent)
             elif events[0].get("type") != "header":
                 raise PrefDataError(f"{self.path}: not an answer log (no header line)")
             elif events[0].get("fingerprint") != fingerprint:
@@ -217,10 +218,3 @@ class AnswerLog:
         self.order.pop()
         return self.current.pop(query)
 
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
