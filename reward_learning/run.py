@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     from reward_learning.trainer import Plan, State, TrainConfig, Trainer
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.safetensors"
-WEIGHTS, SUMMARY, INCOMPLETE = "weights.safetensors", "summary.json", "INCOMPLETE"
+WEIGHTS, SUMMARY = "weights.safetensors", "summary.json"
 KIND = "reward-train"
 META_KEY = "reward_learning"
 PREDICT_CHUNK = 65536
