@@ -141,6 +141,7 @@ def test_subsets_split_the_queries():
 
 # ----------------------------------------------------------------------------------------- web app
 
+@pytest.mark.slow
 def test_two_annotators_at_once_keep_separate_answers(dataset):
     alice, bob = session(dataset, "alice"), session(dataset, "bob")
     try:
@@ -244,6 +245,7 @@ def test_physics_of_another_env_is_refused(dataset, layout, message, capsys):
 
 # ----------------------------------------------------------------------------------------- collect
 
+@pytest.mark.slow
 def test_collect_writes_one_row_per_answer_with_annotator_ids(dataset, tmp_path):
     alice, bob = session(dataset, "alice"), session(dataset, "bob")
     try:
@@ -313,6 +315,7 @@ def _fleiss_by_hand(answers: np.ndarray) -> float:
     return (P_i.mean() - (p_j ** 2).sum()) / (1 - (p_j ** 2).sum())
 
 
+@pytest.mark.slow
 def test_agreement_between_people_and_with_the_oracle(dataset, capsys):
     from sklearn.metrics import cohen_kappa_score
 
@@ -374,6 +377,7 @@ def test_agreement_without_any_labels_is_an_error(tmp_path):
         agreement(path)
 
 
+@pytest.mark.slow
 def test_metaworld_state_renders_the_scene_placed_by_the_episode_seed():
     from prefdata.annotate.render import FrameRenderer, scene_for
 

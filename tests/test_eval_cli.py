@@ -31,6 +31,7 @@ def runs(tmp_path_factory):
     return root, data, out
 
 
+@pytest.mark.slow
 def test_evaluate_cli_json_and_plots(runs, tmp_path, capsys):
     _, data, run_dirs = runs
     assert main([str(run_dirs[0]), "--dataset", str(data), "--json", "--pairs", "300",

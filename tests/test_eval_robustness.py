@@ -5,6 +5,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -16,6 +18,7 @@ def _module():
     return mod
 
 
+@pytest.mark.slow
 def test_tiny_grid_runs_resumes_and_reports(tmp_path):
     mod = _module()
     args = ["--envs", "synthetic", "--eps", "0,0.2", "--seeds", "2", "--n-pairs", "60", "--pool-episodes", "3",

@@ -119,6 +119,7 @@ def test_outer_gradient_flows_through_the_inner_step():
     assert sum(float(g.abs().sum()) for g in grads) > 0
 
 
+@pytest.mark.slow
 def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
     from eval.online.finetune import FinetuneConfig, finetune
 

@@ -40,6 +40,7 @@ def metrics(run_dir):
     return rows
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mixup,schedule", [("none", "pebble"), ("beta=8", "mcp")])
 def test_learns_true_preferences_through_20_percent_flipped_labels(noisy, tmp_path, mixup, schedule):
     config = rl.TrainConfig(hidden=64, epochs=30, mixup=mixup, schedule=schedule, val_fraction=0.2, seed=3)
@@ -58,6 +59,7 @@ def test_learns_true_preferences_through_20_percent_flipped_labels(noisy, tmp_pa
     assert np.corrcoef(est, true)[0, 1] > 0.6
 
 
+@pytest.mark.slow
 def test_same_seed_same_weights_other_seed_other_weights(noisy, tmp_path):
     config = rl.TrainConfig(**SMALL, mixup="beta=8,lambda=per-pair", seed=5)
     a = weights(rl.train(noisy, config, tmp_path / "a"))
@@ -74,6 +76,7 @@ class Killed(Exception):
     pass
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mixup,schedule", [("beta=8", "mcp"), ("none", "pebble")])
 def test_resume_after_a_kill_equals_uninterrupted(noisy, tmp_path, monkeypatch, mixup, schedule):
     config = rl.TrainConfig(**{**SMALL, "epochs": 5}, mixup=mixup, schedule=schedule, seed=1)

@@ -222,6 +222,7 @@ def test_entropy_queries_with_a_real_reward_run(tmp_path):
     assert validate(tmp_path / "e.h5") == []
 
 
+@pytest.mark.slow
 def test_shipped_zoo_snapshots_fit_their_tasks():
     import json
 

@@ -62,6 +62,7 @@ def test_agreeing_members_give_no_bonus():
     assert torch.allclose(with_bonus(batch, model, 0.05).reward, batch.reward)
 
 
+@pytest.mark.slow
 def test_a_short_online_run_adds_the_decaying_bonus_to_every_learned_reward_update(tmp_path, monkeypatch):
     ft = importlib.import_module("eval.online.finetune")  # the module, whatever the package re-exports
 

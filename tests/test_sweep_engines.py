@@ -54,6 +54,7 @@ def local_one(grid_file):
     return grid, run_sweep(grid, engine="local", workers=1)
 
 
+@pytest.mark.slow
 def test_real_cells_train_and_evaluate(local_one):
     grid, records = local_one
     assert [r["status"] for r in records.values()] == ["done"] * 4
@@ -70,6 +71,7 @@ def test_real_cells_train_and_evaluate(local_one):
         "compare_accuracy_oracle.png", "compare_ece.png", "compare_spearman_episode.png"]
 
 
+@pytest.mark.slow
 def test_two_local_workers_give_the_same_table(grid_file, local_one):
     grid = read_grid(grid_file, out=grid_file.parent / "local2")
     run_sweep(grid, engine="local", workers=2)
@@ -77,6 +79,7 @@ def test_two_local_workers_give_the_same_table(grid_file, local_one):
     assert (grid.out / "table.md").read_bytes() == (local_one[0].out / "table.md").read_bytes()
 
 
+@pytest.mark.slow
 def test_ray_gives_the_same_table(grid_file, local_one, monkeypatch):
     import ray  # the test extra installs it: this test never skips
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
