@@ -12,9 +12,9 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from prefdata import __version__
-from prefdata.common.cli import (add_teacher_args, annotators_from_args, nonneg_int, positive_int,
-                                  print_json, run_cli)
+from prefdata.common.cli import (add_teacher_args, annotators_from_args, example, nonneg_int, positive_int,
+                                  print_json, run_cli, seed_int)
+from prefdata.common.outputs import check_output_file
 
 COMMAND_MODULES: list[str] = ["prefdata.importers.cli", "prefdata.annotate.commands", "prefdata.train_policy"]
 
@@ -34,11 +34,24 @@ def cmd_generate(args: argparse.Namespace) -> int:
                             n_heldout=args.heldout, seed=args.seed, query=args.query, reward_run=args.reward_run,
                             command=args.command_line)
     spec = args.env or args.source
-    source = resolve(spec)
     teacher = args.teacher if not args.annotator else "crowd"
-    out = Path(args.out) if args.out else default_output(spec, teacher, args.n, args.seed)
+    out = check_output_file(args.out or default_output(spec, teacher, args.n, args.seed), args.force)
+    source = resolve(spec)
+    check_generation_fits(source, config)
     path = generate(source, config, out, force=args.force, progress=not args.json)
     return _report(path, args.json)
+
+
+def check_generation_fits(source, config) -> None:
+    """Refuse a generation whose episodes and pairs cannot fit in memory (prefdata.common.memory)."""
+    from prefdata.common.memory import check_memory, episodes_bytes, pairs_bytes
+
+    n_pool = config.n_pool_episodes or getattr(source, "default_pool_episodes", 20)
+    H = config.segment_length or source.default_segment_length
+    needed = (episodes_bytes(n_pool + config.n_heldout, source.episode_length, source.obs_dim, source.act_dim)
+              + pairs_bytes(config.n_pairs, H))
+    check_memory(needed, f"{n_pool} pool and {config.n_heldout} held-out episodes of {source.episode_length} "
+                 f"steps with {config.n_pairs} pairs", "ask for fewer with --n, --episodes or --heldout")
 
 
 def _report(path: Path, as_json: bool) -> int:
@@ -87,6 +100,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def cmd_relabel(args: argparse.Namespace) -> int:
     from prefdata.relabel import relabel
 
+    check_output_file(args.out, args.force)
     path = relabel(args.input, args.out, annotators_from_args(args), seed=args.seed, crowd_mode=args.crowd,
                    command=args.command_line, force=args.force)
     return _report(path, args.json)
@@ -96,7 +110,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prefdata", description="Offline preference datasets for preference-based RL: "
                                      "generate, inspect, relabel, import, export and label them by hand.",
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--version", action="version", version=f"prefdata {__version__}")
     sub = parser.add_subparsers(metavar="COMMAND")
 
     g = sub.add_parser("generate", help="collect episodes, cut segment pairs, label them, write a dataset",
@@ -120,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "by --reward-run (default: %(default)s)")
     g.add_argument("--reward-run", default=None, metavar="RUN",
                    help="reward-model run folder for --query disagreement/entropy")
-    g.add_argument("--seed", type=nonneg_int, default=0, help="master seed (default: %(default)s)")
+    g.add_argument("--seed", type=seed_int, default=0, help="master seed (default: %(default)s)")
     g.add_argument("--out", default=None, help="output file (default: datasets/ENV-TEACHER-nN-seedS.h5)")
     g.add_argument("--force", action="store_true", help="overwrite an existing output file")
     g.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -144,7 +157,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("input")
     add_teacher_args(r, default=None)
     r.add_argument("--out", required=True, help="output file")
-    r.add_argument("--seed", type=nonneg_int, default=0, help="seed of the teacher's draws (default: %(default)s)")
+    r.add_argument("--seed", type=seed_int, default=0, help="seed of the teacher's draws (default: %(default)s)")
     r.add_argument("--force", action="store_true", help="overwrite an existing output file")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     r.set_defaults(func=cmd_relabel)

@@ -194,6 +194,107 @@ def _check_segments(pool: EpisodeSet, episode: np.ndarray, start: np.ndarray, H:
 
 # ----------------------------------------------------------------------------------------- reading
 
+_STORE_NDIM = {"obs": 2, "act": 2, "reward": 1, "offsets": 1, "source_policy": 1, "source_seed": 1}
+_PAIRS = {"seg": ("iu", 2), "label": ("f", 2), "oracle_label": ("f", 2), "corrupted": ("b", 1),
+          "annotator": ("iu", 1)}
+_PARTS = {"pool": "the pool", "heldout": "the held-out episodes"}
+
+
+def _first_bad(mask: np.ndarray) -> int:
+    return int(np.flatnonzero(mask.reshape(len(mask), -1).any(axis=1))[0])
+
+
+def _store_problems(g: h5py.Group, part: str, obs_dim, act_dim) -> tuple[list[str], np.ndarray | None]:
+    """Shapes of one episode store and its offsets; returns the problems and the episode lengths."""
+    where = f"/{part} ({_PARTS[part]})"
+    missing = [k for k in _STORE_NDIM if k not in g]
+    if missing:
+        return [f"{where} has no {', '.join(missing)}"], None
+    wrong = [f"{where}: {k} should have {n} dimensions, has shape {g[k].shape}"
+             for k, n in _STORE_NDIM.items() if g[k].ndim != n]
+    if wrong:
+        return wrong, None
+    offsets = g["offsets"][()]
+    if offsets.dtype.kind not in "iu" or len(offsets) < 2 or offsets[0] != 0:
+        return [f"{where}: offsets must be integers starting at 0, one more than the episodes"], None
+    if np.any(np.diff(offsets) <= 0):
+        return [f"{where}: offsets must strictly increase; episode {_first_bad(np.diff(offsets) <= 0)} "
+                "has no steps or a negative length"], None
+    steps, n_episodes = int(offsets[-1]), len(offsets) - 1
+    problems = [f"{where}: {k} has {g[k].shape[0]} steps, the offsets say {steps}"
+                for k in ("obs", "act", "reward", "success", "physics") if k in g and g[k].shape[0] != steps]
+    problems += [f"{where}: {k} has {g[k].shape[0]} entries for {n_episodes} episodes"
+                 for k in ("source_policy", "source_seed") if g[k].shape[0] != n_episodes]
+    for key, dim, attr in (("obs", obs_dim, "obs_dim"), ("act", act_dim, "act_dim")):
+        if dim is not None and g[key].shape[1] != int(dim):
+            problems.append(f"{where}: {key} has {g[key].shape[1]} columns, the attribute {attr} says {dim}")
+    return problems, np.diff(offsets)
+
+
+def _index_problems(name: str, index: np.ndarray, size: int, of: str) -> list[str]:
+    if index.dtype.kind not in "iu":
+        return [f"{name} holds {index.dtype} values, not integer indices"]
+    bad = (index < 0) | (index >= size)
+    if len(index) and bad.any():
+        row = _first_bad(bad)
+        return [f"{name} row {row} is {index[row].tolist()}, outside the {size} {of}"]
+    return []
+
+
+def structure_problems(f: h5py.File, attrs: dict) -> list[str]:
+    """Every shape and index of a dataset checked against the others, vectorised and without reading
+    observations: episode offsets, obs/act widths against obs_dim/act_dim, segments inside their
+    episodes (start + segment_length included), pair and query segment indices, annotator indices,
+    numeric labels. Each problem names the part and the first bad row."""
+    problems: list[str] = []
+    lengths = None
+    for part in _PARTS:
+        if part in f:
+            found, part_lengths = _store_problems(f[part], part, attrs.get("obs_dim"), attrs.get("act_dim"))
+            problems += found
+            lengths = part_lengths if part == "pool" else lengths
+    if lengths is None:
+        return problems
+    g = f["segments"]
+    if any(k not in g for k in ("episode", "start")):
+        return problems + ["/segments needs episode and start"]
+    episode, start = g["episode"][()], g["start"][()]
+    if episode.ndim != 1 or episode.shape != start.shape:
+        return problems + [f"/segments: episode {episode.shape} and start {start.shape} must be (M,) each"]
+    found = _index_problems("/segments/episode", episode, len(lengths), "pool episodes")
+    if found or start.dtype.kind not in "iu":
+        return problems + found + (["/segments/start holds non-integer values"] if not found else [])
+    H = int(attrs["segment_length"])
+    past = (start < 0) | (start + H > lengths[episode])
+    if past.any():
+        row = _first_bad(past)
+        problems.append(f"/segments row {row}: a segment of {H} steps from step {start[row]} does not fit in "
+                        f"pool episode {episode[row]} ({lengths[episode[row]]} steps)")
+    p = f["pairs"]
+    missing = [k for k in _PAIRS if k not in p]
+    if missing:
+        return problems + [f"/pairs has no {', '.join(missing)}"]
+    n = p["seg"].shape[0]
+    for key, (kinds, ndim) in _PAIRS.items():
+        shape = p[key].shape
+        if shape[:1] != (n,) or (ndim == 2 and shape[1:] != (2,)) or len(shape) != ndim:
+            problems.append(f"/pairs/{key} has shape {shape}, expected ({n}{', 2' if ndim == 2 else ''})")
+        elif p[key].dtype.kind not in kinds:
+            problems.append(f"/pairs/{key} holds {p[key].dtype} values, expected "
+                            + {"f": "numbers", "b": "booleans", "iu": "integers"}[kinds])
+    if not problems:
+        problems += _index_problems("/pairs/seg", p["seg"][()], len(episode), "segments")
+        annotators = attrs.get("annotators")
+        if isinstance(annotators, list) and n:
+            problems += _index_problems("/pairs/annotator", p["annotator"][()], len(annotators),
+                                        "annotators of the attributes")
+    if "queries" in f:
+        q = f["queries"]["seg"][()] if "seg" in f["queries"] else np.zeros((0, 0))
+        problems += ([f"/queries/seg has shape {q.shape}, expected (Q, 2)"] if q.ndim != 2 or q.shape[1:] != (2,)
+                     else _index_problems("/queries/seg", q, len(episode), "segments"))
+    return problems
+
+
 def read_episode_store(group: h5py.Group) -> EpisodeSet:
     return EpisodeSet(
         obs=group["obs"][()], act=group["act"][()], reward=group["reward"][()],
@@ -215,6 +316,8 @@ class PreferenceDataset:
     """
 
     def __init__(self, path: str | os.PathLike):
+        if not str(path):
+            raise PrefDataError("no dataset path given (an empty string)")
         self.path = Path(path)
         if not self.path.exists():
             raise PrefDataError(f"{self.path}: no such file")
@@ -237,6 +340,11 @@ class PreferenceDataset:
                 if key not in self._file:
                     raise PrefDataError(f"{self.path}: missing group /{key}")
             self.segment_length = int(self.attrs["segment_length"])
+            problems = structure_problems(self._file, self.attrs)
+            if problems:
+                raise PrefDataError(f"{self.path}: {problems[0]}"
+                                    + (f" (and {len(problems) - 1} more: prefdata validate lists them)"
+                                       if len(problems) > 1 else ""))
             self.obs_dim = int(self.attrs["obs_dim"])
             self.act_dim = int(self.attrs["act_dim"])
         except PrefDataError:
@@ -262,6 +370,8 @@ class PreferenceDataset:
             self._file.close()
 
     def __len__(self) -> int:
+        if not self._file.id.valid:
+            raise PrefDataError(f"{self.path}: the dataset is closed; open it again with prefdata.load")
         return int(self._file["pairs/seg"].shape[0])
 
     def __repr__(self) -> str:
@@ -275,10 +385,19 @@ class PreferenceDataset:
         except (KeyError, OSError, ValueError) as e:
             raise PrefDataError(f"{self.path}: damaged dataset ({e})") from None
 
+    def _read_store(self, part: str) -> EpisodeSet:
+        try:
+            return self._read(lambda: read_episode_store(self._file[part]))
+        except PrefDataError as e:
+            message = str(e).removeprefix("episodes: ")
+            if message.startswith(str(self.path)):
+                raise
+            raise PrefDataError(f"{self.path}: /{part} ({_PARTS[part]}): {message}") from None
+
     @property
     def pool(self) -> EpisodeSet:
         if self._pool is None:
-            self._pool = self._read(lambda: read_episode_store(self._file["pool"]))
+            self._pool = self._read_store("pool")
         return self._pool
 
     @property
@@ -290,7 +409,7 @@ class PreferenceDataset:
         if not self.has_heldout:
             raise PrefDataError(f"{self.path}: this dataset has no held-out episodes")
         if self._heldout is None:
-            self._heldout = self._read(lambda: read_episode_store(self._file["heldout"]))
+            self._heldout = self._read_store("heldout")
         return self._heldout
 
     def heldout_episodes(self) -> Iterator[Episode]:
@@ -340,7 +459,12 @@ class PreferenceDataset:
         if idx is None:
             idx = slice(None)
         elif not isinstance(idx, slice):
-            idx = np.asarray(idx, dtype=np.int64)
+            given = np.asarray(idx)
+            if given.size and given.dtype.kind not in "iu" and not (given.dtype.kind == "b"
+                                                                    and given.shape == (len(t),)):
+                raise PrefDataError(f"pair_arrays: pair indices must be integers (or a slice), got {given.dtype} "
+                                    f"values such as {given.reshape(-1)[:1].tolist()}")
+            idx = np.flatnonzero(given) if given.dtype.kind == "b" else given.astype(np.int64)
             if idx.size and (idx.min() < -len(t) or idx.max() >= len(t)):
                 raise PrefDataError(f"pair index out of range for a dataset of {len(t)} pairs")
         seg = t.seg[idx]

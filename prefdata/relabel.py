@@ -31,6 +31,10 @@ def relabel(src: str | os.PathLike, out: str | os.PathLike, annotators: Sequence
     if Path(src).resolve() == Path(out).resolve():
         raise PrefDataError("relabel: the output must be a different file from the input")
     with PreferenceDataset(src) as ds:
+        if ds.attrs.get("has_true_reward") is False:
+            raise PrefDataError(f"{src}: the dataset has no true rewards (imported from "
+                                f"{ds.attrs.get('imported_from', 'another project')}), so a simulated teacher "
+                                "has nothing to judge the segments by")
         queries = query_segments(ds)
         episode, start = ds.segment_index
         H = ds.segment_length

@@ -10,54 +10,35 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Sequence
 
-from prefdata.common.cli import nonneg_int, positive_float, positive_int, print_json, run_cli, unit_float
-from reward_learning.trainer import TrainConfig, train
+from prefdata.common.cli import example, print_json, run_cli
+from prefdata.common.options import add_config_options, config_values, positive_float, unit_float
+from reward_learning.trainer import ENSEMBLE_MODES, METHODS, SCHEDULES, TrainConfig, train
 
 
-def _field_help(name: str) -> str:
-    """The docstring under a TrainConfig field, for --help (one source of truth)."""
-    import ast
-    import inspect
-
-    tree = ast.parse(inspect.getsource(TrainConfig))
-    body = tree.body[0].body
-    for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and node.target.id == name and isinstance(nxt, ast.Expr):
-            return " ".join(str(nxt.value.value).split())
-    return ""
-
-
-_TYPES = {"hidden": positive_int, "layers": positive_int, "members": positive_int, "batch": positive_int,
-          "epochs": positive_int, "threads": positive_int, "val_max_pairs": positive_int, "seed": nonneg_int,
-          "max_steps": positive_int, "lr": positive_float, "early_stop_acc": unit_float,
-          "val_fraction": unit_float}
-_CHOICES = {"schedule": ("pebble", "mcp"), "ensemble": ("auto", "loop", "batched"), "method": ("pebble", "surf")}
+_KINDS = {"lr": positive_float, "early_stop_acc": unit_float, "val_fraction": unit_float}
+_CHOICES = {"schedule": SCHEDULES, "ensemble": ENSEMBLE_MODES, "method": METHODS}
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="reward-train", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        prog="reward-train", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Train a reward-model ensemble on a prefdata preference dataset: PEBBLE's update "
                     "(--mixup none) or MCP (--mixup beta=8). Writes a run folder (config.json, "
-                    "metrics.jsonl, checkpoint, weights.safetensors, summary.json).")
+                    "metrics.jsonl, checkpoint, weights.safetensors, summary.json).",
+        epilog=example("reward-train datasets/walker-mistake.h5 --mixup beta=8 --seed 0 --out runs/walker-mcp"))
     p.add_argument("dataset", help="a prefdata HDF5 dataset")
-    p.add_argument("--out", required=True, help="run folder to write (e.g. runs/NAME)")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder to write (e.g. runs/NAME)")
     p.add_argument("--resume", action="store_true", help="continue a killed run from its last epoch checkpoint")
     p.add_argument("--force", action="store_true", help="replace an existing run folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    defaults = TrainConfig()
-    for f in fields(TrainConfig):
-        if f.name == "command":
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        p.add_argument(flag, dest=f.name, default=getattr(defaults, f.name), type=_TYPES.get(f.name, str),
-                       choices=_CHOICES.get(f.name), help=_field_help(f.name))
+    add_config_options(p, TrainConfig, kinds=_KINDS, choices=_CHOICES,
+                       metavars={"mixup": "SPEC", "surf": "SPEC", "device": "DEVICE", "annotators": "WHO"})
     p.set_defaults(func=cmd_train)
     return p
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    values = {f.name: getattr(args, f.name) for f in fields(TrainConfig) if f.name != "command"}
+    values = config_values(args, [f.name for f in fields(TrainConfig) if f.name != "command"])
     config = TrainConfig(**values, command=args.command_line)
     try:
         out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)

@@ -166,7 +166,7 @@ class FinetuneConfig:
         if self.baseline not in ("none", "sac"):
             raise PrefDataError(f"baseline must be 'none' or 'sac', got {self.baseline!r}")
         if self.baseline == "sac" and self.reward is not None:
-            raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward")
+            raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward-run")
         if self.query not in QUERY_METHODS:
             raise PrefDataError(f"query must be one of {', '.join(QUERY_METHODS)}, got {self.query!r}")
         if self.offline_labels not in ("drop", "keep"):

@@ -1,23 +1,50 @@
-"""What every command line of the project shares: error handling, JSON output, teacher options."""
+"""What every command line of the project shares: error handling, JSON output, teacher options,
+the version flag and the example that ends every --help."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
-from typing import Callable, Sequence
+import textwrap
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.options import (finite_float, nonneg_int, number_type, positive_float, positive_int,  # noqa: F401
+                                     seed_int, unit_float)
 from prefdata.teachers import Annotator, PRESETS, parse_teacher
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Fills each paragraph of a description or epilog on its own and keeps indented lines as
+    written: format lists stay aligned and the closing example stays one line a user can copy."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return "\n".join(indent + line if line[:1].isspace() or not line else
+                         textwrap.fill(line, width, initial_indent=indent, subsequent_indent=indent)
+                         for line in text.splitlines())
+
+
+def _parsers(parser: argparse.ArgumentParser) -> Iterator[argparse.ArgumentParser]:
+    yield parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                yield from _parsers(sub)
 
 
 def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
     """Parse, dispatch to ``args.func(args)``, and turn user errors into one line and exit code 2.
-    ``args.command_line`` is the command as typed, recorded in every output the command writes."""
+    ``args.command_line`` is the command as typed, recorded in every output the command writes.
+    Every command and subcommand gets ``--version`` and the same help layout here."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    for p in _parsers(parser):
+        p.formatter_class = HelpFormatter
+    add_version(parser)
     args = parser.parse_args(argv)
     args.command_line = shlex.join([parser.prog, *argv])
     func: Callable | None = getattr(args, "func", None)
@@ -29,9 +56,25 @@ def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) 
     except PrefDataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader went away (``prefdata info x | head``): what it wanted was printed. Point stdout
+        # at /dev/null so that the interpreter's final flush does not fail a second time.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("interrupted; no partial output was kept", file=sys.stderr)
         return 130
+
+
+def add_version(parser: argparse.ArgumentParser) -> None:
+    from prefdata import __version__
+
+    parser.add_argument("--version", action="version", version=f"{parser.prog.split()[0]} (prefdata) {__version__}")
+
+
+def example(command: str) -> str:
+    """The epilog that ends a command's --help: one command that runs as written."""
+    return f"example:\n  {command}"
 
 
 def _default(o):
@@ -50,10 +93,11 @@ def add_teacher_args(p: argparse.ArgumentParser, default: str | None = "oracle")
     p.add_argument("--teacher", default=default, metavar="SPEC",
                    help=f"simulated teacher: a preset ({', '.join(PRESETS)}), key=value pairs "
                         "(beta, gamma, eps_mistake, eps_skip, eps_equal), or a preset with overrides, "
-                        "e.g. 'mistake,eps_mistake=0.2' or 'beta=1,gamma=0.9' (default: %(default)s)")
-    p.add_argument("--annotator", action="append", default=None, metavar="[NAME=]SPEC",
+                        "e.g. 'mistake,eps_mistake=0.2' or 'beta=1,gamma=0.9'"
+                        + ("" if default is None else " (default: %(default)s)"))
+    p.add_argument("--annotator", action="append", default=None, metavar="[NAME:]SPEC",
                    help="add an annotator to a crowd (repeat); each is a teacher spec, optionally named "
-                        "as 'alice:mistake'. Overrides --teacher")
+                        "as 'alice:mistake'; names must differ. Overrides --teacher")
     p.add_argument("--crowd", choices=("split", "all"), default="split",
                    help="with several annotators: 'split' gives each pair to one annotator, "
                         "'all' has every annotator label every pair (default: %(default)s)")
@@ -66,30 +110,11 @@ def annotators_from_args(args: argparse.Namespace) -> list[Annotator]:
             name, sep, spec = item.partition(":")
             if not sep:
                 name, spec = f"annotator{k}-{item}", item
+            if any(a.name == name for a in out):
+                raise PrefDataError(f"--annotator: the name {name!r} is given twice; every annotator needs its own")
             out.append(Annotator(name=name, params=parse_teacher(spec)))
         return out
     if args.teacher is None:
         raise PrefDataError("no teacher given; use --teacher")
     params = parse_teacher(args.teacher)
     return [Annotator(name=params.name, params=params)]
-
-
-def number_type(cast: Callable, ok: Callable, requirement: str, noun: str = "a number") -> Callable:
-    """An argparse type: ``cast`` the text, then require ``ok(value)`` (described by ``requirement``)."""
-
-    def parse(text: str):
-        try:
-            value = cast(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {noun}, got {text!r}") from None
-        if not ok(value):
-            raise argparse.ArgumentTypeError(f"{requirement}, got {value}")
-        return value
-
-    return parse
-
-
-positive_int = number_type(int, lambda v: v >= 1, "must be >= 1", "a whole number")
-nonneg_int = number_type(int, lambda v: v >= 0, "must be >= 0", "a whole number")
-positive_float = number_type(float, lambda v: v > 0, "must be > 0")
-unit_float = number_type(float, lambda v: 0.0 <= v < 1.0, "must lie in [0, 1)")

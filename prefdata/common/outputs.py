@@ -1,0 +1,52 @@
+"""Can an output be written? Checked when a command starts, before any of its work, so that a
+typo in ``--out`` costs a second, not an hour of generation followed by an OSError."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from prefdata.common.errors import PrefDataError
+
+
+def _check_creatable(path: Path) -> None:
+    """The nearest existing folder above ``path`` is a folder this process may write in (missing
+    folders between it and ``path`` are created by the writers)."""
+    parent = path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise PrefDataError(f"cannot write {path}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise PrefDataError(f"cannot write {path}: no permission to write in the folder {parent}")
+
+
+def check_output_file(path: str | os.PathLike, force: bool, option: str = "--out") -> Path:
+    """``path`` can be written as a new file: not a folder, not an existing file unless ``force``."""
+    if not str(path):
+        raise PrefDataError(f"{option}: empty path")
+    path = Path(path)
+    if path.is_dir():
+        raise PrefDataError(f"{option} {path} is a directory; give a file path such as {path / 'out.h5'}")
+    if path.exists() and not force:
+        raise PrefDataError(f"{path} already exists; pass --force to overwrite it")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise PrefDataError(f"cannot overwrite {path}: no permission to write it")
+    _check_creatable(path)
+    return path
+
+
+def check_output_folder(path: str | os.PathLike, option: str = "--out") -> Path:
+    """``path`` can be a folder: an existing folder or one that can be created, never a file. What an
+    existing folder may hold is the writer's own question (resume, --force, its run marker)."""
+    if not str(path):
+        raise PrefDataError(f"{option}: empty path")
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise PrefDataError(f"{option} {path} is a file; it needs a folder")
+    if path.is_dir():
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise PrefDataError(f"cannot write in {path}: no permission")
+    else:
+        _check_creatable(path)
+    return path
