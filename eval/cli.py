@@ -12,8 +12,9 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from prefdata.common.cli import nonneg_int, positive_int, print_json, run_cli
+from prefdata.common.cli import example, positive_int, print_json, run_cli, seed_int
 from prefdata.common.errors import PrefDataError
+from prefdata.common.outputs import check_output_file, check_output_folder
 
 _SUMMARY_KEYS = ("spearman_episode", "pearson_episode", "spearman_step", "accuracy_oracle", "accuracy_labels",
                  "accuracy_labels_true_reward", "ece", "nll", "brier", "ece_labels", "nll_labels", "brier_labels")
@@ -35,19 +36,45 @@ def format_result(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+RUN_PLOTS = ("reliability.png", "returns.png")
+COMPARE_METRICS = ("spearman_episode", "accuracy_oracle", "ece")
+
+
+def check_plots(plots: str | None, names: Sequence[str], force: bool) -> None:
+    """Before any evaluation: --plots is a folder (or can be one) and its figures may be written."""
+    if plots is not None:
+        folder = check_output_folder(plots, option="--plots")
+        for name in names:
+            check_output_file(folder / name, force, option="--plots")
+
+
+def check_pairs_fit(dataset: str, n_pairs: int) -> None:
+    """Refuse --pairs that cannot fit: both segments' steps as int64 indices and float64 rewards, and
+    their observations and actions gathered as float32 twice (gather, then the model's input)."""
+    from prefdata.common.memory import check_memory
+    from prefdata.format import load
+
+    with load(dataset) as ds:
+        per_pair = 2 * ds.segment_length * (8 * (ds.obs_dim + ds.act_dim) + 16)
+    check_memory(n_pairs * per_pair, f"--pairs {n_pairs}", "ask for fewer --pairs")
+
+
 def write_run_plots(r: dict[str, Any], out_dir: Path, force: bool) -> list[Path]:
     from eval.plots import reliability_diagram, return_scatter
 
     name = f"{r['env']} {r['teacher']} / {r['method']} seed {r['seed']}"
-    return [reliability_diagram(r["reliability"], r["ece"], out_dir / "reliability.png", title=name, force=force),
+    reliability, returns = (out_dir / n for n in RUN_PLOTS)
+    return [reliability_diagram(r["reliability"], r["ece"], reliability, title=name, force=force),
             return_scatter(r["episodes"]["true_return"], r["episodes"]["pred_return"], r["spearman_episode"],
-                           out_dir / "returns.png", title=name, force=force)]
+                           returns, title=name, force=force)]
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from eval.evaluation import EvalConfig, evaluate
 
     config = EvalConfig(n_pairs=args.pairs, pair_seed=args.pair_seed, ece_bins=args.ece_bins)
+    check_plots(args.plots, RUN_PLOTS, args.force)
+    check_pairs_fit(args.dataset, args.pairs)
     result = evaluate(args.run, args.dataset, config)
     if args.plots:
         result["plots"] = [str(p) for p in write_run_plots(result, Path(args.plots), args.force)]
@@ -85,7 +112,7 @@ def evaluate_runs(runs: Sequence[str], config, progress: bool) -> list[dict[str,
 
 
 def write_compare_plots(comparison: dict[str, Any], out_dir: Path, force: bool,
-                        metrics: Sequence[str] = ("spearman_episode", "accuracy_oracle", "ece")) -> list[Path]:
+                        metrics: Sequence[str] = COMPARE_METRICS) -> list[Path]:
     import numpy as np
 
     from eval.plots import grouped_bars
@@ -112,16 +139,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     if not args.runs and not args.results:
         raise PrefDataError("compare: give run folders and/or --results FILE.jsonl")
+    check_plots(args.plots, [f"compare_{m}.png" for m in COMPARE_METRICS], args.force)
     results = [r for path in args.results for r in read_results(path)]
     config = EvalConfig(n_pairs=args.pairs, pair_seed=args.pair_seed, ece_bins=args.ece_bins)
     results += evaluate_runs(args.runs, config, progress=not args.json)
-    comparison = compare_results(results, CompareConfig(baseline=args.baseline, bootstrap_seed=args.bootstrap_seed))
+    methods = sorted({r.get("method") for r in results if r.get("method") is not None})
+    if args.baseline is not None and args.baseline not in methods:
+        raise PrefDataError(f"--baseline {args.baseline}: no run has this method; the methods are {', '.join(methods)}")
+    comparison = compare_results(results, CompareConfig(baseline=args.baseline or CompareConfig.baseline,
+                                                        bootstrap_seed=args.bootstrap_seed))
     if args.plots:
         comparison["plots"] = [str(p) for p in write_compare_plots(comparison, Path(args.plots), args.force)]
     if args.json:
         print_json(comparison)
     else:
-        print(format_table(comparison, ("spearman_episode", "accuracy_oracle", "ece")))
+        print(format_table(comparison, COMPARE_METRICS))
         for p in comparison.get("plots", []):
             print(f"wrote {p}")
     return 0
@@ -130,11 +162,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pairs", type=positive_int, default=2000,
                    help="fresh pairs cut from the held-out episodes for accuracy and calibration (default: %(default)s)")
-    p.add_argument("--pair-seed", type=nonneg_int, default=0,
+    p.add_argument("--pair-seed", type=seed_int, default=0,
                    help="seed of those pairs and of the teacher's draws on them (default: %(default)s)")
     p.add_argument("--ece-bins", type=positive_int, default=10,
                    help="equal-width confidence bins over [0.5, 1] for ECE (default: %(default)s)")
-    p.add_argument("--plots", metavar="DIR", default=None, help="write PNG figures into DIR")
+    p.add_argument("--plots", metavar="DIR", default=None, help="write PNG figures into DIR (a folder)")
     p.add_argument("--force", action="store_true", help="overwrite existing figures")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
@@ -145,7 +177,8 @@ def build_evaluate_parser() -> argparse.ArgumentParser:
         description="Evaluate a learned reward on the held-out episodes of a dataset: Spearman/Pearson of "
                     "episode returns, per-step Spearman, pair accuracy against oracle and teacher labels, "
                     "calibration (ECE, NLL, Brier).",
-        epilog="To compare runs over seeds: reward-eval compare RUN... (see reward-eval compare --help).")
+        epilog="To compare runs over seeds: reward-eval compare RUN... (see reward-eval compare --help).\n\n"
+               + example("reward-eval runs/walker-mcp --dataset datasets/walker-mistake.h5 --plots figures/walker-mcp"))
     p.add_argument("run", help="a run folder written by reward-train")
     p.add_argument("--dataset", required=True, help="dataset with held-out episodes (normally the training one)")
     _common(p)
@@ -158,12 +191,15 @@ def build_compare_parser() -> argparse.ArgumentParser:
         prog="reward-eval compare",
         description="Evaluate runs (each on the dataset it was trained on) and aggregate over seeds by method "
                     "and dataset (env and teacher): mean, std, IQM, 95% percentile-bootstrap CIs, and paired "
-                    "differences against the baseline method.")
+                    "differences against the baseline method.",
+        epilog=example("reward-eval compare runs/walker-pebble-s0 runs/walker-mcp-s0 --baseline none"))
     p.add_argument("runs", nargs="*", help="run folders written by reward-train")
     p.add_argument("--results", action="append", default=[], metavar="FILE.jsonl",
                    help="also read evaluation results, one JSON object a line (repeatable)")
-    p.add_argument("--baseline", default="none", help="method to pair the others against (default: %(default)s)")
-    p.add_argument("--bootstrap-seed", type=nonneg_int, default=0, help="seed of the bootstrap (default: %(default)s)")
+    p.add_argument("--baseline", default=None, metavar="METHOD",
+                   help="method to pair the others against; it must be among the runs' methods (default: none, "
+                        "the PEBBLE runs, where there are any)")
+    p.add_argument("--bootstrap-seed", type=seed_int, default=0, help="seed of the bootstrap (default: %(default)s)")
     _common(p)
     p.set_defaults(func=cmd_compare)
     return p

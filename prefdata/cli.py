@@ -114,7 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("generate", help="collect episodes, cut segment pairs, label them, write a dataset",
                        description="Collect a segment pool and held-out episodes from an env, sample pairs "
-                                   "uniformly, label them with a simulated teacher and write an HDF5 dataset.")
+                                   "uniformly, label them with a simulated teacher and write an HDF5 dataset.",
+                       epilog=example("prefdata generate --env walker --teacher mistake --n 1000 --out walker.h5"))
     where = g.add_mutually_exclusive_group(required=True)
     where.add_argument("--env", help="environment: synthetic, walker, cheetah, quadruped, window-open, "
                                                "door-unlock, button-press, door-open, drawer-open, sweep-into "
@@ -139,22 +140,25 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true", help="print the summary as JSON")
     g.set_defaults(func=cmd_generate)
 
-    i = sub.add_parser("info", help="summary of a dataset", description="Print a dataset's summary.")
-    i.add_argument("path")
+    i = sub.add_parser("info", help="summary of a dataset", description="Print a dataset's summary.",
+                       epilog=example("prefdata info walker.h5 --json"))
+    i.add_argument("path", help="a prefdata dataset file")
     i.add_argument("--json", action="store_true", help="print as JSON")
     i.add_argument("--attrs", action="store_true", help="include every file attribute")
     i.set_defaults(func=cmd_info)
 
     v = sub.add_parser("validate", help="check a dataset and name every problem",
-                       description="Check a dataset file; exit 1 and list every problem if it is invalid.")
-    v.add_argument("path")
+                       description="Check a dataset file; exit 1 and list every problem if it is invalid.",
+                       epilog=example("prefdata validate walker.h5"))
+    v.add_argument("path", help="a prefdata dataset file")
     v.add_argument("--json", action="store_true", help="print as JSON")
     v.set_defaults(func=cmd_validate)
 
     r = sub.add_parser("relabel", help="label the same queries with another teacher",
                        description="Write a new dataset with the same pool and queries, labelled by another "
-                                   "teacher, so that corruptions can be compared on identical segments.")
-    r.add_argument("input")
+                                   "teacher, so that corruptions can be compared on identical segments.",
+                       epilog=example("prefdata relabel walker.h5 --teacher equal --out walker-equal.h5"))
+    r.add_argument("input", help="the dataset whose queries are labelled again (it needs true rewards)")
     add_teacher_args(r, default=None)
     r.add_argument("--out", required=True, help="output file")
     r.add_argument("--seed", type=seed_int, default=0, help="seed of the teacher's draws (default: %(default)s)")

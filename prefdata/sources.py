@@ -39,15 +39,20 @@ def known_envs() -> list[str]:
     return ["synthetic", *env_names()]
 
 
+def is_simulator(spec: str) -> bool:
+    """Whether ``spec`` names a simulator env (whose rollouts record physics, so they can be rendered)."""
+    from prefdata.envs import ENVS
+
+    return any(spec in (e.name, e.env_id) for e in ENVS.values())
+
+
 def resolve(spec: str, **options) -> EpisodeSource:
     """An episode source for an env name (``synthetic``, ``walker``, ...) or ``KIND:ARG``."""
     if spec == "synthetic":
         from prefdata.synthetic import SyntheticSource
 
         return SyntheticSource(**options)
-    from prefdata.envs import ENVS
-
-    if any(spec in (e.name, e.env_id) for e in ENVS.values()):
+    if is_simulator(spec):
         from prefdata.rollouts import SimulatorSource
 
         return SimulatorSource(spec, **options)

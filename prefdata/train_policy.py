@@ -45,7 +45,7 @@ class TrainPolicyConfig:
     steps: int = 50_000
     """Environment steps in total (one gradient update per step after ``random_steps``)."""
     out: str = "runs/policy"
-    """Run folder (created; an existing run there is resumed)."""
+    """Run folder (created; an existing run there is continued only with --resume)."""
     seed: int = 0
     """Seed of the weights, the exploration noise, the replay sampling and the episodes."""
     sac: SACConfig | None = None
@@ -61,7 +61,7 @@ class TrainPolicyConfig:
     checkpoint_every: int = 5000
     """Write the resumable checkpoint at the first episode end after every this many steps."""
     pause_after: int | None = None
-    """Stop (with a checkpoint, as a clean kill) after this many steps in this invocation; rerun to go on."""
+    """Stop (with a checkpoint, as a clean kill) after this many steps in this invocation; rerun with --resume to go on."""
 
     def __post_init__(self) -> None:
         from prefdata.sac import SACConfig
@@ -256,48 +256,49 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from prefdata.common.cli import nonneg_int, positive_int
+    from prefdata.common.cli import example, positive_int
+    from prefdata.common.options import add_config_options, nonneg_int, widths
 
     p = sub.add_parser("train-policy", help="train SAC on a task's true reward and save snapshots",
                        description="Train SAC on an env's true reward, saving actor snapshots (with their "
-                                   "evaluated return / success) at evenly spaced steps. Re-running the "
-                                   "same command resumes a killed run from its checkpoint.")
-    p.add_argument("--env", required=True, help="task (walker, cheetah, ..., door-open, ...; full ids accepted)")
-    p.add_argument("--steps", type=positive_int, default=50_000, help="environment steps (default: %(default)s)")
-    p.add_argument("--out", required=True, help="run folder; an existing run there is resumed")
-    p.add_argument("--seed", type=nonneg_int, default=0, help="seed (default: %(default)s)")
-    p.add_argument("--sac", default="cpu",
+                                   "evaluated return / success) at evenly spaced steps. A killed run continues "
+                                   "from its checkpoint with --resume.",
+                       epilog=example("prefdata train-policy --env walker --steps 50000 --out runs/policy-walker"))
+    names = add_config_options(p, TrainPolicyConfig, skip=("sac",), required=("env", "out"), order=("env", "out"),
+                               kinds={"random_steps": nonneg_int}, flags={"n_snapshots": "--snapshots"},
+                               metavars={"env": "ENV", "out": "DIR"})
+    p.add_argument("--sac", default="cpu", metavar="PRESET",
                    help="SAC preset: cpu (256x256, batch 256), small (128x128, batch 256; the zoo), or the "
                         "paper's Table 1 settings paper-dmc, paper-quadruped, paper-metaworld (default: %(default)s)")
-    p.add_argument("--hidden", default=None, help="override hidden sizes, e.g. 256,256")
-    p.add_argument("--batch-size", type=positive_int, default=None, help="override the batch size")
-    p.add_argument("--random-steps", type=nonneg_int, default=1000, help="random steps first (default: %(default)s)")
-    p.add_argument("--snapshots", type=positive_int, default=10, help="number of snapshots (default: %(default)s)")
-    p.add_argument("--eval-episodes", type=positive_int, default=5, help="eval episodes per snapshot (default: %(default)s)")
-    p.add_argument("--checkpoint-every", type=positive_int, default=5000, help="steps between checkpoints (default: %(default)s)")
-    p.add_argument("--pause-after", type=positive_int, default=None,
-                   help="stop after this many steps (checkpointed); rerun the command to continue")
+    p.add_argument("--sac-hidden", type=widths, default=None, metavar="W,W", help="override the preset's hidden "
+                   "layer widths, e.g. 256,256")
+    p.add_argument("--hidden", type=widths, dest="sac_hidden", help=argparse.SUPPRESS)
+    p.add_argument("--sac-batch", type=positive_int, default=None, metavar="N", help="override the preset's batch size")
+    p.add_argument("--batch-size", type=positive_int, dest="sac_batch", help=argparse.SUPPRESS)
+    p.add_argument("--resume", action="store_true", help="continue the run already in --out from its checkpoint")
     p.add_argument("--json", action="store_true", help="print the snapshot index as JSON at the end")
-    p.set_defaults(func=_cmd)
+    p.set_defaults(func=_cmd, config_fields=names)
 
 
 def _cmd(args: argparse.Namespace) -> int:
     from prefdata.common.cli import print_json
+    from prefdata.common.options import config_values
+    from prefdata.common.outputs import check_output_folder
     from prefdata.sac import sac_preset
 
+    out = check_output_folder(args.out)
+    if (out / "config.json").exists() and not args.resume:
+        raise PrefDataError(f"{out} already holds a train-policy run; pass --resume to continue it, or choose "
+                            "another --out")
+    if args.resume and not (out / "config.json").exists():
+        raise PrefDataError(f"--resume: {out} holds no train-policy run to continue")
     sac = sac_preset(args.sac)
-    if args.hidden:
-        try:
-            sac.hidden = tuple(int(h) for h in args.hidden.split(","))
-        except ValueError:
-            raise PrefDataError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
-    if args.batch_size:
-        sac.batch_size = args.batch_size
+    if args.sac_hidden:
+        sac.hidden = args.sac_hidden
+    if args.sac_batch:
+        sac.batch_size = args.sac_batch
     sac.__post_init__()
-    config = TrainPolicyConfig(env=args.env, steps=args.steps, out=args.out, seed=args.seed, sac=sac,
-                               random_steps=args.random_steps, n_snapshots=args.snapshots,
-                               eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
-                               pause_after=args.pause_after)
+    config = TrainPolicyConfig(**config_values(args, args.config_fields), sac=sac)
     run_dir = train(config, progress=not args.json)
     snapshots = json.loads((run_dir / "snapshots.json").read_text())
     if args.json:

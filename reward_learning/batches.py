@@ -62,10 +62,14 @@ def read_pairs(ds: PreferenceDataset, annotators: str = "all") -> LabelledPairs:
     _, group = np.unique(key, return_inverse=True)
     pairs = LabelledPairs(seg_start[table.seg], table.label, table.oracle_label, group.astype(np.int64))
     if annotators == "all":
-        return pairs
+        return _informative(pairs, ds)
     if annotators == "majority":
-        return majority_vote(pairs)
+        return _informative(majority_vote(pairs), ds)
     names = annotator_names(ds.attrs)
+    if names.count(annotators) > 1:
+        ids = [str(k) for k, name in enumerate(names) if name == annotators]
+        raise PrefDataError(f"annotators: {ds.path} has {len(ids)} annotators named {annotators!r} (ids "
+                            f"{', '.join(ids)}); choose one by its numeric id")
     if annotators in names:
         who = names.index(annotators)
     elif annotators.isdigit():
@@ -76,7 +80,15 @@ def read_pairs(ds: PreferenceDataset, annotators: str = "all") -> LabelledPairs:
     rows = np.flatnonzero(table.annotator == who)
     if len(rows) == 0:
         raise PrefDataError(f"annotators: annotator {annotators!r} gave no labels in {ds.path}")
-    return pairs.subset(rows)
+    return _informative(pairs.subset(rows), ds)
+
+
+def _informative(pairs: LabelledPairs, ds: PreferenceDataset) -> LabelledPairs:
+    """Refuse labels that are all 'equal' (0.5, 0.5): every reward function fits them equally well."""
+    if np.all(pairs.label[:, 1] == 0.5):
+        raise PrefDataError(f"{ds.path}: all {len(pairs)} labels chosen are 'equal' (0.5, 0.5), so there is "
+                            "nothing to learn a preference from")
+    return pairs
 
 
 def majority_vote(pairs: LabelledPairs) -> LabelledPairs:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Sequence
 
 from prefdata.common.cli import example, print_json, run_cli
+from prefdata.common.outputs import check_output_folder
 from prefdata.common.options import add_config_options, config_values, positive_float, unit_float
 from reward_learning.trainer import ENSEMBLE_MODES, METHODS, SCHEDULES, TrainConfig, train
 
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_train(args: argparse.Namespace) -> int:
     values = config_values(args, [f.name for f in fields(TrainConfig) if f.name != "command"])
     config = TrainConfig(**values, command=args.command_line)
+    check_output_folder(args.out)
     try:
         out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
     except KeyboardInterrupt:

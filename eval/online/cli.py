@@ -13,6 +13,7 @@ import sys
 from typing import Sequence
 
 from prefdata.common.cli import example, print_json, run_cli
+from prefdata.common.outputs import check_output_folder
 from prefdata.common.options import add_config_options, config_values, finite_float, nonneg_int
 
 from eval.online.feedback import QUERY_METHODS
@@ -63,6 +64,7 @@ def config_from_args(args: argparse.Namespace) -> FinetuneConfig:
 
 def cmd_finetune(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    check_output_folder(args.out)
     summary = finetune(config, args.out, resume=args.resume, force=args.force, progress=args.progress)
     if args.json:
         print_json(summary)

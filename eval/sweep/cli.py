@@ -12,7 +12,9 @@ import sys
 from dataclasses import dataclass
 from typing import Sequence
 
-from prefdata.common.cli import positive_int, print_json, run_cli
+from prefdata.common.cli import example, print_json, run_cli
+from prefdata.common.options import add_config_options
+from prefdata.common.outputs import check_output_folder
 
 
 @dataclass
@@ -61,6 +63,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json)
     grid = read_grid(opts.grid, out=opts.out)
+    check_output_folder(grid.out)
     signal.signal(signal.SIGTERM, _interrupt)  # a scheduler's stop request: leave as on Ctrl-C
     try:
         records = run_sweep(grid, engine=opts.engine, workers=opts.workers, progress=not opts.json)
@@ -97,31 +100,31 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("grid", metavar="GRID.toml", help="the grid file")
-    p.add_argument("--out", default=None, help="the sweep's folder (default: [sweep] out, else runs/sweeps/NAME)")
+    p.add_argument("--out", default=None, metavar="DIR", help="the sweep's folder (default: [sweep] out, else runs/sweeps/NAME)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
 def build_run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="reward-sweep", formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog="reward-sweep",
+        usage="%(prog)s [-h] [--version] GRID.toml [--engine {local,ray}] [--workers N] [--out DIR] [--json]\n"
+              "       %(prog)s status GRID.toml [--out DIR] [--json]",
         description="Run the cells of a grid (datasets x teachers x mixup settings x seeds x ...) that are "
                     "not done yet, each a reward-model training run and its evaluation, and write "
                     "results.jsonl, table.md, table.json and plots in the sweep's folder. Run it again "
                     "after a kill to resume.\n\n'reward-sweep status GRID.toml' shows progress and the "
-                    "table so far without running anything. Grid format: docs/sweeps.md.")
+                    "table so far without running anything. Grid format: docs/sweeps.md.",
+        epilog=example("reward-sweep datasets/grids/beta-grid-small.toml --workers 2"))
     _add_common(p)
-    p.add_argument("--engine", choices=("local", "ray"), default="local",
-                   help="local: single-thread worker processes here; ray: Ray tasks on the cluster in "
-                        "RAY_ADDRESS, or a local Ray instance when it is unset (default: %(default)s)")
-    p.add_argument("--workers", type=positive_int, default=None,
-                   help="cells at once (default: the usable CPUs; on Ray, as many as the cluster schedules)")
+    add_config_options(p, SweepArgs, skip=("grid", "out", "json"), choices={"engine": ("local", "ray")})
     p.set_defaults(func=cmd_run)
     return p
 
 
 def build_status_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="reward-sweep status",
-                                description="Show a sweep's cells (done, failed, pending) and its table so far.")
+                                description="Show a sweep's cells (done, failed, pending) and its table so far.",
+                                epilog=example("reward-sweep status datasets/grids/beta-grid-small.toml"))
     _add_common(p)
     p.set_defaults(func=cmd_status)
     return p

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+import sys
 
-from prefdata.common.cli import add_teacher_args, annotators_from_args, nonneg_int, positive_int, print_json
+from prefdata.common.cli import (add_teacher_args, annotators_from_args, example, nonneg_int, positive_int,
+                                 print_json, seed_int)
 from prefdata.common.errors import PrefDataError
+from prefdata.common.outputs import check_output_file
 
 _INSTALL = "pip install 'prefdata[annotate]'"
 
@@ -20,15 +22,21 @@ def _need(module: str) -> None:
 
 def cmd_pairs(args: argparse.Namespace) -> int:
     from prefdata.annotate.queries import PairsConfig, make_pairs
-    from prefdata.cli import _report
-    from prefdata.sources import resolve
+    from prefdata.cli import _report, check_generation_fits
+    from prefdata.sources import is_simulator, resolve
 
     no_teacher = not args.annotator and args.teacher == "none"
     annotators = [] if no_teacher else annotators_from_args(args)
     config = PairsConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
                          segment_length=args.segment_length, n_pool_episodes=args.episodes,
                          n_heldout=args.heldout, seed=args.seed, command=args.command_line)
-    path = make_pairs(resolve(args.env), config, Path(args.out), force=args.force, progress=not args.json)
+    if not is_simulator(args.env):
+        raise PrefDataError(f"--env {args.env}: its episodes record no physics, so `prefdata annotate` could not "
+                            "show them; use a simulator env (walker, cheetah, door-open, ...)")
+    out = check_output_file(args.out, args.force)
+    source = resolve(args.env)
+    check_generation_fits(source, config)
+    path = make_pairs(source, config, out, force=args.force, progress=not args.json)
     return _report(path, args.json)
 
 
@@ -43,7 +51,8 @@ def cmd_annotate(args: argparse.Namespace) -> int:
                             subset=args.subset, width=args.width, height=args.height, fps=args.fps,
                             ahead=args.ahead, swap_sides=args.swap_sides)
     if config.host not in ("127.0.0.1", "localhost", "::1"):
-        print(f"warning: listening on {config.host}: anyone who can reach it and has the URL can answer")
+        print(f"warning: listening on {config.host} over plain HTTP (not encrypted): anyone on the network can "
+              "read the page and, with the URL, answer", file=sys.stderr)
     try:
         serve(config)
     except KeyboardInterrupt:
@@ -55,7 +64,8 @@ def cmd_collect(args: argparse.Namespace) -> int:
     from prefdata.annotate.collect import collect
     from prefdata.cli import _report
 
-    path = collect(args.dataset, args.out, annotators=args.annotator, force=args.force, command=args.command_line)
+    path = collect(args.dataset, check_output_file(args.out, args.force), annotators=args.annotator,
+                   force=args.force, command=args.command_line)
     return _report(path, args.json)
 
 
@@ -72,7 +82,8 @@ def register(sub) -> None:
     p = sub.add_parser("pairs", help="make queries (segment pairs) for people to label",
                        description="Collect a segment pool from an env and sample pairs of segments as queries "
                                    "for `prefdata annotate`. With --teacher none they carry no labels; with a "
-                                   "simulated teacher its labels are stored beside them for comparison.")
+                                   "simulated teacher its labels are stored beside them for comparison.",
+                       epilog=example("prefdata pairs --env walker --n 100 --out q.h5"))
     p.add_argument("--env", required=True, help="a simulator environment whose rollouts record physics (walker, ...)")
     p.add_argument("--n", type=positive_int, default=100, help="number of queries (default: %(default)s)")
     add_teacher_args(p, default="none")
@@ -80,7 +91,7 @@ def register(sub) -> None:
                    help="steps per segment (default: 50 DMControl, 25 Meta-world)")
     p.add_argument("--episodes", type=positive_int, default=20, help="pool episodes (default: %(default)s)")
     p.add_argument("--heldout", type=nonneg_int, default=100, help="held-out episodes (default: %(default)s)")
-    p.add_argument("--seed", type=nonneg_int, default=0, help="master seed (default: %(default)s)")
+    p.add_argument("--seed", type=seed_int, default=0, help="master seed (default: %(default)s)")
     p.add_argument("--out", required=True, help="output file")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -90,7 +101,8 @@ def register(sub) -> None:
                        description="Serve a local web page showing each query's two segments as clips side by "
                                    "side; answer with the buttons or keys (left, right, equal, skip, undo). Every "
                                    "answer is saved at once to DATASET.annotations/NAME.jsonl; stopping and "
-                                   "starting again resumes where you stopped.")
+                                   "starting again resumes where you stopped.",
+                       epilog=example("prefdata annotate q.h5 --annotator alice"))
     a.add_argument("dataset", help="a dataset with physics in its pool (from `prefdata pairs` or `generate`)")
     a.add_argument("--annotator", required=True, metavar="NAME", help="your name (letters, digits, _ . -)")
     a.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
@@ -108,7 +120,8 @@ def register(sub) -> None:
 
     c = sub.add_parser("collect", help="turn people's answers into a labelled dataset",
                        description="Write a dataset of our format with one pair row per (query, annotator) "
-                                   "answer (skips left out), for reward-train --annotators.")
+                                   "answer (skips left out), for reward-train --annotators.",
+                       epilog=example("prefdata collect q.h5 --out labelled.h5"))
     c.add_argument("dataset", help="the dataset that was annotated")
     c.add_argument("--out", required=True, help="output file")
     c.add_argument("--annotator", action="append", default=None, metavar="NAME",
@@ -119,7 +132,8 @@ def register(sub) -> None:
 
     g = sub.add_parser("agreement", help="agreement between annotators and with the oracle",
                        description="Cohen's kappa between every two raters, Fleiss' kappa among the people, and "
-                                   "each rater and the people's majority against the oracle (true rewards).")
+                                   "each rater and the people's majority against the oracle (true rewards).",
+                       epilog=example("prefdata agreement labelled.h5"))
     g.add_argument("dataset", help="an annotated dataset, a collected one, or any labelled dataset")
     g.add_argument("--json", action="store_true", help="print as JSON")
     g.set_defaults(func=cmd_agreement)

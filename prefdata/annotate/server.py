@@ -99,7 +99,9 @@ class AnnotationSession:
 
     def __init__(self, config: AnnotateConfig):
         self.config = config
-        self.dataset_path = Path(config.dataset)
+        # Absolute from the start: the web framework resolves a relative file path against its own
+        # package folder, not the working directory the command was started in.
+        self.dataset_path = Path(config.dataset).resolve()
         with PreferenceDataset(self.dataset_path) as ds:
             self.queries = dataset_queries(ds)
             pool = ds.pool

@@ -4,12 +4,13 @@ the version flag and the example that ends every --help."""
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import shlex
 import sys
 import textwrap
-from typing import Callable, Iterator, Sequence
+from typing import Callable, Iterator, NoReturn, Sequence
 
 import numpy as np
 
@@ -37,6 +38,12 @@ def _parsers(parser: argparse.ArgumentParser) -> Iterator[argparse.ArgumentParse
                 yield from _parsers(sub)
 
 
+def _usage_error(parser: argparse.ArgumentParser, message: str) -> NoReturn:
+    """argparse's usage errors as one line (its default prints the whole usage first)."""
+    print(f"{parser.prog}: error: {message} (see {parser.prog} --help)", file=sys.stderr)
+    sys.exit(2)
+
+
 def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
     """Parse, dispatch to ``args.func(args)``, and turn user errors into one line and exit code 2.
     ``args.command_line`` is the command as typed, recorded in every output the command writes.
@@ -44,6 +51,7 @@ def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) 
     argv = sys.argv[1:] if argv is None else list(argv)
     for p in _parsers(parser):
         p.formatter_class = HelpFormatter
+        p.error = functools.partial(_usage_error, p)  # type: ignore[method-assign]
     add_version(parser)
     args = parser.parse_args(argv)
     args.command_line = shlex.join([parser.prog, *argv])
@@ -52,7 +60,9 @@ def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) 
         parser.print_help()
         return 2
     try:
-        return int(func(args) or 0)
+        code = int(func(args) or 0)
+        sys.stdout.flush()  # inside the try: a closed pipe shows up here, not at interpreter exit
+        return code
     except PrefDataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

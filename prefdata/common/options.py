@@ -12,6 +12,7 @@ import ast
 import dataclasses
 import inspect
 import math
+import sys
 import types
 import typing
 from typing import Any, Callable, Iterable, Mapping
@@ -85,6 +86,14 @@ def _parser_for(name: str, hint: Any) -> Callable:
     raise TypeError(f"no command-line type for field {name!r} annotated {hint!r}")
 
 
+def _hints(cls: type, names: list[str]) -> dict[str, Any]:
+    """The real annotations of fields ``names``, evaluated one by one in the dataclass's module (a
+    skipped field may name a type that module imports only for type checkers)."""
+    scope = vars(sys.modules[cls.__module__])
+    return {f.name: eval(f.type, scope) if isinstance(f.type, str) else f.type  # noqa: S307 (our own source)
+            for f in dataclasses.fields(cls) if f.name in names}
+
+
 def _metavar(flag: str, hint: Any) -> str:
     base = _base_type(hint)
     if base is int:
@@ -104,37 +113,39 @@ def add_config_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup
                        skip: Iterable[str] = ("command",), order: Iterable[str] = (),
                        kinds: Mapping[str, Callable] | None = None, choices: Mapping[str, Iterable[str]] | None = None,
                        flags: Mapping[str, str] | None = None, aliases: Mapping[str, str] | None = None,
-                       metavars: Mapping[str, str] | None = None,
+                       metavars: Mapping[str, str] | None = None, required: Iterable[str] = (),
                        unset: bool = False, default_label: str = "default") -> list[str]:
     """Add one option per field of dataclass ``cls`` to ``parser``; return the field names added.
 
     ``kinds``: a parser per field where the annotation alone is too loose (``nonneg_int``, ...);
     ``choices``: allowed values per field; ``metavars``: the placeholder shown; ``flags``: a flag other than ``--field-name``; ``aliases``: an
-    old spelling per field, accepted but not shown. ``order``: fields listed first in --help.
+    old spelling per field, accepted but not shown; ``required``: fields the command line must give
+    (whatever their dataclass default). ``order``: fields listed first in --help.
     ``unset``: every option defaults to None (the caller merges what was given over other settings,
     such as a preset) and the help names the dataclass default as ``(DEFAULT_LABEL: value)``.
     A ``bool`` field becomes ``--name`` / ``--no-name``. Required options and flags show no default.
     """
     kinds, choices, flags, aliases = dict(kinds or {}), dict(choices or {}), dict(flags or {}), dict(aliases or {})
     metavars = dict(metavars or {})
-    hints = typing.get_type_hints(cls)
     docs = field_docs(cls)
     names = [f.name for f in dataclasses.fields(cls) if f.name not in set(skip)]
+    hints = _hints(cls, names)
     first = [n for n in order if n in names]
     names = first + [n for n in names if n not in first]
     defaults = {f.name: f.default for f in dataclasses.fields(cls)}
     for name in names:
         flag = flags.get(name, "--" + name.replace("_", "-"))
         default = defaults[name]
-        shown = "" if default is None or default is dataclasses.MISSING else f" ({default_label}: {_shown(default)})"
+        shown = ("" if default is None or default is dataclasses.MISSING or name in required
+                 else f" ({default_label}: {_shown(default)})")
         help_text = docs.get(name, "") + ("" if hints[name] is bool and not unset else shown)
         base = dict(dest=name, help=help_text.replace("%", "%%"))
         if hints[name] is bool:
             spec = dict(action=argparse.BooleanOptionalAction, default=None if unset else default)
         else:
             spec = dict(type=kinds.get(name) or _parser_for(name, hints[name]), choices=choices.get(name),
-                        default=None if unset or default is dataclasses.MISSING else default,
-                        required=default is dataclasses.MISSING,
+                        default=None if unset or default is dataclasses.MISSING or name in required else default,
+                        required=default is dataclasses.MISSING or name in required,
                         metavar=None if name in choices else metavars.get(name) or _metavar(flag, hints[name]))
         parser.add_argument(flag, **base, **spec)
         if name in aliases:

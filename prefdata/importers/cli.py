@@ -6,7 +6,8 @@ import argparse
 
 import numpy as np
 
-from prefdata.common.cli import nonneg_int, positive_int, print_json
+from prefdata.common.cli import example, positive_int, print_json, seed_int
+from prefdata.common.outputs import check_output_file
 
 
 def label_noise(ds) -> list[dict]:
@@ -55,6 +56,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     config = ImportConfig(query_length=args.query_length, heldout_fraction=args.heldout_fraction, seed=args.seed,
                           reader=args.reader, max_episode_steps=args.max_episode_steps, command=args.command_line,
                           progress=not args.json)
+    check_output_file(args.out, args.force)
     path = import_dataset(args.format, args.sources, args.out, config, force=args.force)
     with load(path) as ds:
         info = summarize(ds)
@@ -80,6 +82,8 @@ def cmd_import(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from prefdata.importers import export_dataset
 
+    if args.format == "ipl":
+        check_output_file(args.out, args.force, option="OUT")
     out = export_dataset(args.dataset, args.format, args.out, force=args.force, progress=not args.json)
     if args.json:
         print_json({"dataset": args.dataset, "format": args.format, "out": out})
@@ -99,7 +103,8 @@ def register(sub) -> None:
         description="Read a dataset of another project and write it as a prefdata HDF5 file. Labels are kept as "
                     "given; where true rewards exist, oracle labels and the corrupted flag are computed.\n\n"
                     f"formats:\n{formats}\n\npt and uni-rlhf take their label files (or folder) AND the D4RL-format "
-                    ".hdf5 dataset they index into. Details: docs/importers.md")
+                    ".hdf5 dataset they index into. Details: docs/importers.md",
+        epilog=example("prefdata import ipl walker_prefs.npz --out walker-ipl.h5"))
     i.add_argument("format", choices=list(FORMATS), metavar="FORMAT", help=f"one of: {', '.join(FORMATS)}")
     i.add_argument("sources", nargs="+", metavar="SOURCE", help="files, folders or a Minari dataset id")
     i.add_argument("--out", required=True, help="output dataset file (.h5)")
@@ -110,7 +115,7 @@ def register(sub) -> None:
     i.add_argument("--heldout-fraction", type=float, default=DEFAULT_HELDOUT_FRACTION,
                    help="fraction of a D4RL / Minari source's episodes kept as held-out, among episodes no pair "
                         "touches (default: %(default)s)")
-    i.add_argument("--seed", type=nonneg_int, default=0, help="seed of the held-out choice (default: %(default)s)")
+    i.add_argument("--seed", type=seed_int, default=0, help="seed of the held-out choice (default: %(default)s)")
     i.add_argument("--reader", choices=("auto", "minari", "h5py"), default="auto",
                    help="Minari reader: the minari package or a plain h5py reader (default: %(default)s)")
     i.add_argument("--max-episode-steps", type=positive_int, default=None,
@@ -123,7 +128,8 @@ def register(sub) -> None:
         description="ipl: all pairs as one npz (obs_1, obs_2, action_1, action_2, label = P(second preferred)), "
                     "as IPL, CPL and WiseRL read it; OUT is a file. minari: the segment pool's episodes as a "
                     "Minari dataset; OUT is a dataset id, written under $MINARI_DATASETS_PATH "
-                    "(default ~/.minari/datasets).")
+                    "(default ~/.minari/datasets).",
+        epilog=example("prefdata export walker.h5 --format ipl walker.npz"))
     e.add_argument("dataset", help="a prefdata dataset file")
     e.add_argument("--format", required=True, choices=EXPORT_FORMATS)
     e.add_argument("out", metavar="OUT", help="npz path (ipl) or Minari dataset id (minari)")

@@ -14,6 +14,7 @@ import zipfile
 from pathlib import Path
 from typing import Sequence
 
+import h5py
 import numpy as np
 
 from prefdata.common.atomic import atomic_path
@@ -29,6 +30,11 @@ _Q = re.compile(r"_q(\d+)")
 def read_npz(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise PrefDataError(f"{path}: no such file")
+    if not zipfile.is_zipfile(path):
+        # np.load would call any non-zip file "pickled data", which misleads about text or HDF5 files.
+        kind = "an HDF5 file" if h5py.is_hdf5(path) else "not a zip archive"
+        raise PrefDataError(f"{path}: not an IPL npz file but {kind}; an IPL npz is a zip of obs_1, obs_2, "
+                            "action_1, action_2 and label arrays")
     try:
         with np.load(path, allow_pickle=False) as f:
             missing = [k for k in KEYS if k not in f.files]
@@ -39,6 +45,8 @@ def read_npz(path: Path) -> dict[str, np.ndarray]:
     except (OSError, ValueError, zipfile.BadZipFile) as e:
         raise PrefDataError(f"{path}: not a readable npz file ({e})") from None
     B = len(arrays["label"])
+    if B == 0:
+        raise PrefDataError(f"{path}: the file holds 0 pairs; there is nothing to import")
     for k in ("obs_1", "obs_2", "action_1", "action_2"):
         if arrays[k].ndim != 3 or arrays[k].shape[0] != B:
             raise PrefDataError(f"{path}: {k} must be (B, L, dim) with B = {B} labels, got {arrays[k].shape}")
