@@ -29,11 +29,13 @@ CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def start_server(dataset: Path, annotator: str) -> tuple[subprocess.Popen, str]:
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa"), "PYTHONPATH": str(ROOT)}
+ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa"), "PYTHONPATH": str(ROOT)}
+
+
+def start_server(dataset: Path | str, annotator: str, cwd: Path = ROOT, *options: str) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen([sys.executable, "-m", "prefdata.cli", "annotate", str(dataset), "--annotator", annotator,
-                             "--port", "0", "--fps", "10"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=env, cwd=ROOT)
+                             "--port", "0", *options], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=ENV, cwd=cwd)
     lines = []
     for line in proc.stdout:
         lines.append(line)
@@ -106,7 +108,7 @@ def test_label_pairs_in_chromium_with_clicks_keys_undo_and_restart(tmp_path, bro
     from prefdata.format import load
 
     dataset = walker_queries(tmp_path / "walker.h5", n_pairs=4, teacher="oracle")
-    proc, url = start_server(dataset, "alice")
+    proc, url = start_server(dataset, "alice", ROOT, "--fps", "10")
     try:
         browser.get(url)
         wait_for(browser, 0, 4)
@@ -142,7 +144,7 @@ def test_label_pairs_in_chromium_with_clicks_keys_undo_and_restart(tmp_path, bro
         kill(proc)
 
     # A killed server loses nothing and resumes at the first unanswered query.
-    proc, url = start_server(dataset, "alice")
+    proc, url = start_server(dataset, "alice", ROOT, "--fps", "10")
     try:
         browser.get(url)
         wait_for(browser, 3, 4)
@@ -163,3 +165,46 @@ def test_label_pairs_in_chromium_with_clicks_keys_undo_and_restart(tmp_path, bro
         assert t.seg.tolist() == queries[[0, 1, 3]].tolist()
         assert t.label.tolist() == [[1.0, 0.0], [0.0, 1.0], [1.0, 0.0]]
         assert ds.attrs["n_skipped"] == 1
+
+
+# Draws the clip onto a canvas in the page and reports its size and how many distinct colours it has.
+_LOAD_CLIP = """
+const [url, done] = arguments;
+const img = new Image();
+img.onload = () => {
+  const c = document.createElement("canvas");
+  c.width = img.naturalWidth; c.height = img.naturalHeight;
+  const g = c.getContext("2d");
+  g.drawImage(img, 0, 0);
+  const px = g.getImageData(0, 0, c.width, c.height).data;
+  const colours = new Set();
+  for (let i = 0; i < px.length; i += 4 * 97) colours.add(px[i] + "," + px[i + 1] + "," + px[i + 2]);
+  done({width: c.width, height: c.height, colours: colours.size});
+};
+img.onerror = () => done({error: "the clip did not load"});
+img.src = url;
+"""
+
+
+def test_readme_commands_with_a_relative_path_show_clips(tmp_path, browser):
+    """README: `prefdata pairs ...` then `prefdata annotate q.h5 --annotator alice`, run in a working
+    folder with relative paths (sizes cut down; --port 0 so that parallel runs do not collide)."""
+    made = subprocess.run([sys.executable, "-m", "prefdata.cli", "pairs", "--env", "walker", "--n", "2", "--episodes",
+                           "1", "--heldout", "0", "--teacher", "none", "--out", "q.h5"],
+                          capture_output=True, text=True, env=ENV, cwd=tmp_path)
+    assert made.returncode == 0, made.stderr
+    proc, url = start_server("q.h5", "alice", tmp_path)
+    try:
+        browser.get(url)
+        wait_for(browser, 0, 2)
+        clip = re.search(r'url\("?([^")]+)"?\)', browser.find_element("id", "left").value_of_css_property(
+            "background-image")).group(1)
+        with urllib.request.urlopen(clip, timeout=120) as r:
+            jpeg = r.read()
+        assert r.status == 200 and jpeg[:2] == b"\xff\xd8" and len(jpeg) > 1000
+        browser.set_script_timeout(120)
+        seen = browser.execute_async_script(_LOAD_CLIP, clip)
+        assert "error" not in seen and seen["width"] > 0 and seen["height"] > 0
+        assert seen["colours"] > 1, "the clip is a single colour"
+    finally:
+        kill(proc)
