@@ -35,7 +35,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
                             command=args.command_line)
     spec = args.env or args.source
     teacher = args.teacher if not args.annotator else "crowd"
-    out = check_output_file(args.out or default_output(spec, teacher, args.n, args.seed), args.force)
+    out = check_output_file(default_output(spec, teacher, args.n, args.seed) if args.out is None else args.out,
+                            args.force)
     source = resolve(spec)
     check_generation_fits(source, config)
     path = generate(source, config, out, force=args.force, progress=not args.json)
