@@ -108,7 +108,7 @@ def evaluate_runs(runs: Sequence[str], config, progress: bool) -> list[dict[str,
 
     from eval.evaluation import evaluate
 
-    return [evaluate(run, None, config) for run in tqdm(runs, desc="evaluating runs", disable=not progress)]
+    return [evaluate(run, None, config) for run in tqdm(runs, desc="evaluating runs", disable=not progress or not runs)]
 
 
 def write_compare_plots(comparison: dict[str, Any], out_dir: Path, force: bool,

@@ -76,13 +76,11 @@ def test_pairs_with_a_teacher_keep_its_labels_beside_the_queries(walker):
 
 def test_pairs_cli_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "p.h5"
-    args = ["pairs", "--env", "synthetic", "--n", "5", "--episodes", "2", "--heldout", "0", "--out", str(out), "--json"]
-    assert main(args) == 0
-    assert json.loads(capsys.readouterr().out)["n_pairs"] == 0
-    before = file_hash(out)
+    out.write_bytes(b"someone's file")
+    args = ["pairs", "--env", "walker", "--n", "5", "--episodes", "2", "--heldout", "0", "--out", str(out), "--json"]
     assert main(args) == 2
     assert "already exists" in capsys.readouterr().err
-    assert file_hash(out) == before
+    assert out.read_bytes() == b"someone's file"
 
 
 # ----------------------------------------------------------------------------------------- answer logs

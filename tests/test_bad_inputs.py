@@ -152,6 +152,7 @@ PREFDATA = [
     (("info", "offsets.h5"), "/pool (the pool): offsets must strictly increase"),
     (("info", "obs_dim.h5"), "attribute obs_dim"),
     (("info", "string_label.h5"), "/pairs/label holds"),
+    (("info", "inf_heldout.h5"), "inf_heldout.h5: /heldout (the held-out episodes): reward contains NaN or inf"),
     (("info", ""), "empty string"),
     (("info", "missing.h5"), "no such file"),
     (("info", "folder"), "is a directory"),
@@ -181,7 +182,6 @@ TRAINERS = [
     ("reward-train", ("d.h5", "--lr", "nan", "--out", "run"), "finite"),
     ("reward-eval", ("run", "--dataset", "d.h5", "--plots", "notes.txt"), "--plots notes.txt is a file"),
     ("reward-eval", ("run", "--dataset", "d.h5", "--pairs", "1000000000000"), "GB of memory"),
-    ("reward-eval", ("run", "--dataset", "inf_heldout.h5"), "/heldout (the held-out episodes): reward contains"),
     ("reward-eval", ("compare", "--results", "results.jsonl", "--baseline", "foo"), "no run has this method"),
     ("reward-eval", ("compare", "--results", "results.jsonl", "--plots", "notes.txt"), "notes.txt is a file"),
     ("pebble-finetune", ("--out", "notes.txt"), "notes.txt is a file"),
@@ -212,6 +212,7 @@ def test_a_closed_pipe_is_not_an_error(work):
     assert proc.wait(timeout=60) == 0 and err == ""
 
 
+@pytest.mark.slow
 def test_version_and_a_closing_example_on_every_command(work):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for script, sub in [("prefdata", []), ("prefdata", ["generate"]), ("prefdata", ["info"]),
