@@ -191,7 +191,7 @@ def test_readme_commands_with_a_relative_path_show_clips(tmp_path, browser):
     folder with relative paths (sizes cut down; --port 0 so that parallel runs do not collide)."""
     made = subprocess.run([sys.executable, "-m", "prefdata.cli", "pairs", "--env", "walker", "--n", "2", "--episodes",
                            "1", "--heldout", "0", "--teacher", "none", "--out", "q.h5"],
-                          capture_output=True, text=True, env=ENV, cwd=tmp_path)
+                          check=False, capture_output=True, text=True, env=ENV, cwd=tmp_path)
     assert made.returncode == 0, made.stderr
     proc, url = start_server("q.h5", "alice", tmp_path)
     try:

@@ -109,7 +109,7 @@ def refused(work: Path, script: str, *argv: str) -> str:
     """Run a bad command; check the refusal rules and return its one stderr line."""
     before = snapshot(work)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "osmesa", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(command(script) + list(argv), cwd=work, capture_output=True, text=True, env=env,
+    proc = subprocess.run(command(script) + list(argv), cwd=work, check=False, capture_output=True, text=True, env=env,
                           timeout=300)
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
@@ -197,7 +197,7 @@ def test_trainers_refuse(work, script, argv, needle):
 
 
 def test_validate_lists_a_string_typed_label_without_a_traceback(work):
-    proc = subprocess.run(command("prefdata") + ["validate", "string_label.h5"], cwd=work, capture_output=True,
+    proc = subprocess.run(command("prefdata") + ["validate", "string_label.h5"], cwd=work, check=False, capture_output=True,
                           text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert "/pairs/label holds" in proc.stderr
@@ -217,11 +217,11 @@ def test_version_and_a_closing_example_on_every_command(work):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for script, sub in [("prefdata", []), ("prefdata", ["generate"]), ("prefdata", ["info"]),
                         ("prefdata", ["annotate"]), ("prefdata", ["train-policy"])]:
-        out = subprocess.run(command(script) + sub + ["--help"], cwd=work, capture_output=True, text=True, env=env)
+        out = subprocess.run(command(script) + sub + ["--help"], cwd=work, check=False, capture_output=True, text=True, env=env)
         assert out.returncode == 0 and "(default: None)" not in out.stdout and "(default: False)" not in out.stdout
         if sub:
             assert out.stdout.rstrip().splitlines()[-2] == "example:", out.stdout
-    version = subprocess.run(command("prefdata") + ["--version"], capture_output=True, text=True, env=env)
+    version = subprocess.run(command("prefdata") + ["--version"], check=False, capture_output=True, text=True, env=env)
     assert version.returncode == 0 and "0." in version.stdout
 
 
@@ -230,11 +230,11 @@ def test_version_and_a_closing_example_on_every_command(work):
                                         ("reward-sweep", []), ("reward-sweep", ["status"]), ("pebble-finetune", [])])
 def test_torch_commands_have_version_and_example(work, script, sub):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    out = subprocess.run(command(script) + sub + ["--help"], cwd=work, capture_output=True, text=True, env=env)
+    out = subprocess.run(command(script) + sub + ["--help"], cwd=work, check=False, capture_output=True, text=True, env=env)
     assert out.returncode == 0 and "(default: None)" not in out.stdout and "(default: False)" not in out.stdout
     assert out.stdout.rstrip().splitlines()[-2] == "example:", out.stdout
     assert f"{script} " in out.stdout.rstrip().splitlines()[-1]
-    version = subprocess.run(command(script) + sub + ["--version"], capture_output=True, text=True, env=env)
+    version = subprocess.run(command(script) + sub + ["--version"], check=False, capture_output=True, text=True, env=env)
     assert version.returncode == 0 and "(prefdata) 0." in version.stdout
 
 

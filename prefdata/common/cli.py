@@ -115,7 +115,7 @@ def add_teacher_args(p: argparse.ArgumentParser, default: str | None = "oracle")
 
 def annotators_from_args(args: argparse.Namespace) -> list[Annotator]:
     if args.annotator:
-        out = []
+        out: list[Annotator] = []
         for k, item in enumerate(args.annotator):
             name, sep, spec = item.partition(":")
             if not sep:

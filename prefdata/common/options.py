@@ -23,7 +23,9 @@ SEED_MAX = 2**63 - 1
 
 def field_docs(cls: type) -> dict[str, str]:
     """The docstring under each field of dataclass ``cls``, by name, whitespace collapsed."""
-    body = ast.parse(inspect.getsource(cls)).body[0].body
+    definition = ast.parse(inspect.getsource(cls)).body[0]
+    assert isinstance(definition, ast.ClassDef)
+    body = definition.body
     return {node.target.id: " ".join(str(nxt.value.value).split())
             for node, nxt in zip(body, body[1:])
             if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
@@ -47,7 +49,7 @@ def number_type(cast: Callable, ok: Callable, requirement: str, noun: str = "a n
 
 positive_int = number_type(int, lambda v: v >= 1, "must be >= 1", "a whole number")
 nonneg_int = number_type(int, lambda v: v >= 0, "must be >= 0", "a whole number")
-seed_int = number_type(int, lambda v: 0 <= v <= SEED_MAX, f"a seed must lie in [0, 2**63 - 1]", "a whole number")
+seed_int = number_type(int, lambda v: 0 <= v <= SEED_MAX, "a seed must lie in [0, 2**63 - 1]", "a whole number")
 positive_float = number_type(float, lambda v: v > 0 and math.isfinite(v), "must be a finite number > 0")
 finite_float = number_type(float, math.isfinite, "must be a finite number")
 unit_float = number_type(float, lambda v: 0.0 <= v < 1.0, "must lie in [0, 1)")
@@ -90,7 +92,7 @@ def _hints(cls: type, names: list[str]) -> dict[str, Any]:
     """The real annotations of fields ``names``, evaluated one by one in the dataclass's module (a
     skipped field may name a type that module imports only for type checkers)."""
     scope = vars(sys.modules[cls.__module__])
-    return {f.name: eval(f.type, scope) if isinstance(f.type, str) else f.type  # noqa: S307 (our own source)
+    return {f.name: eval(f.type, scope) if isinstance(f.type, str) else f.type
             for f in dataclasses.fields(cls) if f.name in names}
 
 
@@ -139,7 +141,8 @@ def add_config_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup
         shown = ("" if default is None or default is dataclasses.MISSING or name in required
                  else f" ({default_label}: {_shown(default)})")
         help_text = docs.get(name, "") + ("" if hints[name] is bool and not unset else shown)
-        base = dict(dest=name, help=help_text.replace("%", "%%"))
+        base: dict[str, Any] = dict(dest=name, help=help_text.replace("%", "%%"))
+        spec: dict[str, Any]
         if hints[name] is bool:
             spec = dict(action=argparse.BooleanOptionalAction, default=None if unset else default)
         else:
