@@ -110,7 +110,8 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="prefdata", description="Offline preference datasets for preference-based RL: "
                                      "generate, inspect, relabel, import, export and label them by hand.",
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                                     epilog=example("prefdata generate --env walker --teacher mistake --n 1000 "
+                                                    "--out walker.h5"))
     sub = parser.add_subparsers(metavar="COMMAND")
 
     g = sub.add_parser("generate", help="collect episodes, cut segment pairs, label them, write a dataset",
