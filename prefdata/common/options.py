@@ -120,9 +120,10 @@ def add_config_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup
     """Add one option per field of dataclass ``cls`` to ``parser``; return the field names added.
 
     ``kinds``: a parser per field where the annotation alone is too loose (``nonneg_int``, ...);
-    ``choices``: allowed values per field; ``metavars``: the placeholder shown; ``flags``: a flag other than ``--field-name``; ``aliases``: an
-    old spelling per field, accepted but not shown; ``required``: fields the command line must give
-    (whatever their dataclass default). ``order``: fields listed first in --help.
+    ``choices``: allowed values per field; ``metavars``: the placeholder shown; ``flags``: a flag other
+    than ``--field-name``; ``aliases``: an old spelling per field, accepted but not shown; ``required``:
+    fields the command line must give (whatever their dataclass default); ``order``: fields listed
+    first in --help.
     ``unset``: every option defaults to None (the caller merges what was given over other settings,
     such as a preset) and the help names the dataclass default as ``(DEFAULT_LABEL: value)``.
     A ``bool`` field becomes ``--name`` / ``--no-name``. Required options and flags show no default.
@@ -134,7 +135,8 @@ def add_config_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup
     hints = _hints(cls, names)
     first = [n for n in order if n in names]
     names = first + [n for n in names if n not in first]
-    defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+    defaults = {f.name: f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+                for f in dataclasses.fields(cls)}
     for name in names:
         flag = flags.get(name, "--" + name.replace("_", "-"))
         default = defaults[name]
