@@ -415,3 +415,10 @@ def test_swapped_sides_store_answers_for_the_segments(dataset):
     assert {q: current[q].answer for q in range(6)} == {q: "right" if q in swapped else "left" for q in range(6)}
     events = [json.loads(line) for line in (annotation_dir(dataset) / "dora.jsonl").read_text().splitlines()[1:]]
     assert [e.get("shown_swapped", False) for e in events] == [q in swapped for q in range(6)]
+
+
+def test_only_loopback_hosts_go_without_the_plain_http_warning():
+    from prefdata.annotate.server import is_loopback
+
+    assert all(is_loopback(h) for h in ("127.0.0.1", "127.0.0.2", "::1", "localhost"))
+    assert not any(is_loopback(h) for h in ("0.0.0.0", "192.168.1.5", "example.org"))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from prefdata.common.cli import (add_teacher_args, annotators_from_args, example, nonneg_int, positive_int,
                                  print_json, seed_int)
@@ -50,9 +49,6 @@ def cmd_annotate(args: argparse.Namespace) -> int:
     config = AnnotateConfig(dataset=args.dataset, annotator=args.annotator, host=args.host, port=args.port,
                             subset=args.subset, width=args.width, height=args.height, fps=args.fps,
                             ahead=args.ahead, swap_sides=args.swap_sides)
-    if config.host not in ("127.0.0.1", "localhost", "::1"):
-        print(f"warning: listening on {config.host} over plain HTTP (not encrypted): anyone on the network can "
-              "read the page and, with the URL, answer", file=sys.stderr)
     try:
         serve(config)
     except KeyboardInterrupt:

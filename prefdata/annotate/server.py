@@ -15,6 +15,7 @@ from __future__ import annotations
 import errno
 import hashlib
 import hmac
+import ipaddress
 import logging
 import secrets
 import signal
@@ -291,6 +292,14 @@ def bind(host: str, port: int) -> socket.socket:
         raise PrefDataError(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
 
 
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is reachable from this machine only."""
+    try:
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 def serve(config: AnnotateConfig, announce: Callable[[str], None] = print) -> None:
     """Check everything, then serve until interrupted. Nothing is written before the port is bound."""
     from werkzeug.serving import make_server
@@ -302,6 +311,9 @@ def serve(config: AnnotateConfig, announce: Callable[[str], None] = print) -> No
         config.token = secrets.token_urlsafe(16)
     session = AnnotationSession(config)
     sock = bind(config.host, config.port)
+    if not is_loopback(config.host):
+        print(f"warning: listening on {config.host} over plain HTTP (not encrypted): anyone on the network can "
+              "read the page and, with the URL, answer", file=sys.stderr)
     try:
         session.open()
         server = make_server(config.host, sock.getsockname()[1], create_app(session), threaded=True,
