@@ -67,7 +67,8 @@ class Simulator(Protocol):
     """One seeded task instance.
 
     ``reset(seed) -> obs (obs_dim,) float32``; ``step(action (act_dim,)) -> (obs, reward, success)``;
-    ``physics_state() -> (P,) float64`` laid out as ``physics_layout`` describes.
+    ``physics_state() -> (P,) float64`` laid out as ``physics_layout`` describes;
+    ``physics_into(row (P,) float64)`` writes the same state into a row the caller owns.
     """
 
     spec: EnvSpec
@@ -75,12 +76,15 @@ class Simulator(Protocol):
     act_dim: int
     obs_keys: list[str]
     physics_layout: dict
+    physics_width: int
 
     def reset(self, seed: int) -> np.ndarray: ...
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool]: ...
 
     def physics_state(self) -> np.ndarray: ...
+
+    def physics_into(self, row: np.ndarray) -> None: ...
 
 
 class DMCSimulator:
@@ -102,9 +106,11 @@ class DMCSimulator:
         self.physics_layout = {"domain": "dmc", "env": spec.name, "env_id": spec.env_id,
                                "nq": int(model.nq), "nv": int(model.nv),
                                "columns": "qpos (nq) then qvel (nv)"}
+        self.physics_width = int(model.nq + model.nv)
 
     def _flat(self, observation) -> np.ndarray:
-        return np.concatenate([np.asarray(observation[k], dtype=np.float32).ravel() for k in self._keys])
+        # One cast after the concatenation instead of one per key: the same float32 values, less per-step work.
+        return np.concatenate([np.ravel(observation[k]) for k in self._keys]).astype(np.float32)
 
     def reset(self, seed: int) -> np.ndarray:
         # The task draws its initial state from task.random; re-seeding it in place is cheaper
@@ -117,8 +123,15 @@ class DMCSimulator:
         return self._flat(ts.observation), float(ts.reward or 0.0), False
 
     def physics_state(self) -> np.ndarray:
+        row = np.empty(self.physics_width, np.float64)
+        self.physics_into(row)
+        return row
+
+    def physics_into(self, row: np.ndarray) -> None:
         data = self._env.physics.data
-        return np.concatenate([data.qpos, data.qvel]).astype(np.float64)
+        nq = len(data.qpos)
+        row[:nq] = data.qpos
+        row[nq:] = data.qvel
 
 
 class MetaWorldSimulator:
@@ -148,6 +161,7 @@ class MetaWorldSimulator:
                                "setup": "Meta-world moves the task's objects in the model at reset: call "
                                         "prefdata.envs.make_env(env).reset(source_seed) of the step's episode "
                                         "before setting the state, then mj_forward"}
+        self.physics_width = int(model.nq + model.nv + 7 * model.nmocap)
 
     def reset(self, seed: int) -> np.ndarray:
         self._env.set_task(self._tasks[seed % len(self._tasks)])
@@ -159,8 +173,19 @@ class MetaWorldSimulator:
         return np.asarray(obs, dtype=np.float32), float(reward), bool(info["success"])
 
     def physics_state(self) -> np.ndarray:
+        row = np.empty(self.physics_width, np.float64)
+        self.physics_into(row)
+        return row
+
+    def physics_into(self, row: np.ndarray) -> None:
         data = self._env.data
-        return np.concatenate([data.qpos, data.qvel, data.mocap_pos.ravel(), data.mocap_quat.ravel()])
+        a = len(data.qpos)
+        b = a + len(data.qvel)
+        c = b + data.mocap_pos.size
+        row[:a] = data.qpos
+        row[a:b] = data.qvel
+        row[b:c] = data.mocap_pos.ravel()
+        row[c:] = data.mocap_quat.ravel()
 
     @property
     def unwrapped(self):

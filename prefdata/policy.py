@@ -39,26 +39,33 @@ class NumpyPolicy:
         # Transposed once so that the forward pass is x @ W + b on a row vector.
         self._layers = [(np.ascontiguousarray(w.T, dtype=np.float64), b.astype(np.float64)) for w, b in self.weights]
 
-    def distribution(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """obs (..., obs_dim) -> pre-tanh mean and std (..., act_dim)."""
+    def _head(self, obs: np.ndarray) -> np.ndarray:
+        """obs (..., obs_dim) -> the last layer's output (..., 2 * act_dim): mean, then raw log-std."""
         x = np.asarray(obs, dtype=np.float64)
         last = len(self._layers) - 1
         for i, (w, b) in enumerate(self._layers):
-            x = x @ w + b
+            x = x @ w
+            x += b
             if i < last:
                 np.maximum(x, 0.0, out=x)
+        return x
+
+    def distribution(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """obs (..., obs_dim) -> pre-tanh mean and std (..., act_dim)."""
+        x = self._head(obs)
         mean, log_std = x[..., :self.act_dim], x[..., self.act_dim:]
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (np.tanh(log_std) + 1)
         return mean, np.exp(log_std)
 
     def act(self, obs: np.ndarray, rng: np.random.Generator | None = None, stochastic: bool = False) -> np.ndarray:
         """obs (obs_dim,) -> action (act_dim,) float32 in [-1, 1]: tanh(mean), or a sample if stochastic."""
+        if not stochastic:
+            # The std is not needed for tanh(mean): two element-wise passes a step fewer.
+            return np.tanh(self._head(obs)[..., :self.act_dim]).astype(np.float32)
+        if rng is None:
+            raise PrefDataError("a stochastic policy needs an rng")
         mean, std = self.distribution(obs)
-        if stochastic:
-            if rng is None:
-                raise PrefDataError("a stochastic policy needs an rng")
-            mean = mean + std * rng.standard_normal(mean.shape)
-        return np.tanh(mean).astype(np.float32)
+        return np.tanh(mean + std * rng.standard_normal(mean.shape)).astype(np.float32)
 
 
 def save_snapshot(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: dict) -> Path:

@@ -78,9 +78,10 @@ def check_policy_fits(policy: NumpyPolicy, env) -> None:
         raise PrefDataError(f"policy {policy.name} was trained on {policy.meta['env']}, not {env.spec.name}")
 
 
-def rollout(env, behaviour: Behaviour, seed: int) -> Episode:
+def rollout(env, behaviour: Behaviour, seed: int, record_physics: bool = True) -> Episode:
     """One full episode. obs[t] is the observation the action act[t] was taken in, reward[t] and
-    success[t] what that step returned, physics[t] the state obs[t] was read from."""
+    success[t] what that step returned, physics[t] the state obs[t] was read from (None unless
+    ``record_physics``)."""
     T = env.spec.episode_length
     rng = np.random.default_rng(seed)
     obs = np.empty((T, env.obs_dim), np.float32)
@@ -88,21 +89,23 @@ def rollout(env, behaviour: Behaviour, seed: int) -> Episode:
     reward = np.empty(T, np.float32)
     success = np.empty(T, bool)
     o = env.reset(seed)
-    physics = np.empty((T, len(env.physics_state())), np.float64)
+    physics = np.empty((T, env.physics_width), np.float64) if record_physics else None
     for t in range(T):
         obs[t] = o
-        physics[t] = env.physics_state()
+        if physics is not None:
+            env.physics_into(physics[t])
         a = behaviour.act(o, rng)
         if behaviour.noise:
             a = a + behaviour.noise * rng.standard_normal(env.act_dim)
-        act[t] = np.clip(a, -1.0, 1.0)
+        # np.clip's dispatch costs more than the arithmetic on six numbers; the result is the same.
+        np.minimum(np.maximum(a, -1.0, out=act[t]), 1.0, out=act[t])
         o, reward[t], success[t] = env.step(act[t])
     return Episode(obs, act, reward, success if env.spec.domain == "metaworld" else None, physics,
                    behaviour.label, seed)
 
 
 def collect(env, behaviours: Sequence[Behaviour], n: int, seed: int, progress: bool = False,
-            desc: str = "episodes") -> EpisodeSet:
+            desc: str = "episodes", record_physics: bool = True) -> EpisodeSet:
     """``n`` episodes, episode ``i`` from behaviour ``i mod len(behaviours)`` with seed f(seed, i)."""
     from tqdm import tqdm
 
@@ -111,8 +114,8 @@ def collect(env, behaviours: Sequence[Behaviour], n: int, seed: int, progress: b
     episodes = []
     for i in tqdm(range(n), disable=not progress, desc=desc, unit="ep"):
         episode_seed = int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
-        episodes.append(rollout(env, behaviours[i % len(behaviours)], episode_seed))
-    return EpisodeSet.from_episodes(episodes, physics_layout=env.physics_layout)
+        episodes.append(rollout(env, behaviours[i % len(behaviours)], episode_seed, record_physics))
+    return EpisodeSet.from_episodes(episodes, physics_layout=env.physics_layout if record_physics else None)
 
 
 def zoo_dir() -> Path:
@@ -191,4 +194,7 @@ class SimulatorSource:
                 "assignment": "episode i uses behaviour i mod len(behaviours); seed = SeedSequence([seed, i])"}
 
     def episodes(self, n: int, seed: int, split: str = "pool", progress: bool = False) -> EpisodeSet:
-        return collect(self._sim, self.behaviours, n, seed, progress, desc=f"{self.name} {split}")
+        """Only the pool records physics: rendering (``prefdata annotate``) shows pool segments, and
+        no command reads the held-out episodes' physics (docs/format.md)."""
+        return collect(self._sim, self.behaviours, n, seed, progress, desc=f"{self.name} {split}",
+                       record_physics=split == "pool")

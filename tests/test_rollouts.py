@@ -43,6 +43,7 @@ def test_generate_on_every_task(name, tmp_path):
         assert ds.pool.n_steps == spec.episode_length and ds.heldout.n_episodes == 1
         assert ds.pool.physics.shape[1] == len(env.physics_state())
         assert ds.pool.physics_layout["env"] == name
+        assert ds.heldout.physics is None  # only the pool, which annotate renders, records physics
         assert (ds.pool.success is not None) == (spec.domain == "metaworld")
         obs = ds.pair_arrays()["obs"]
         assert obs.shape[1:] == (2, spec.default_segment_length, env.obs_dim)
