@@ -19,7 +19,7 @@ from prefdata.features import visible_feature
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, write_dataset
 from prefdata.sources import EpisodeSource
-from prefdata.teachers import Annotator, CrowdLabels, label_crowd
+from prefdata.teachers import Annotator, CrowdLabels, PairSums, crowd_gammas, label_crowd_sums, pair_sums
 
 
 @dataclass
@@ -72,15 +72,51 @@ def stream_seeds(seed: int, n: int = 4) -> list[int]:
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(n)]
 
 
+_CHUNK = 1 << 16
+"""Pairs (and segment draws) handled at once. A myopic teacher's discounted sums are BLAS dot products
+whose last bit can depend on a row's place in the call (and, before chunking, on the thread count);
+undiscounted sums (gamma = 1, every preset but myopic) are the same bits in any chunking."""
+
+
 def sample_segments(pool: EpisodeSet, n: int, H: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Uniform segments, as B-Pref: an episode uniformly among those at least H long, then a start
     uniformly in [0, T_e - H]. Returns (episode, start): (n,) int64 each."""
     long_enough = np.flatnonzero(pool.lengths >= H)
     if len(long_enough) == 0:
         raise PrefDataError(f"no episode in the pool is at least {H} steps long (the segment length)")
-    episode = long_enough[rng.integers(len(long_enough), size=n)]
-    start = rng.integers(0, pool.lengths[episode] - H + 1)
-    return episode.astype(np.int64), start.astype(np.int64)
+    episode = long_enough[rng.integers(len(long_enough), size=n)].astype(np.int64, copy=False)
+    start = np.empty(n, np.int64)
+    # Drawn a chunk at a time (the generator's stream is the same as in one call) so that 10M pairs
+    # hold no (2N,) temporaries beyond the result.
+    for a in range(0, n, _CHUNK):
+        start[a:a + _CHUNK] = rng.integers(0, pool.lengths[episode[a:a + _CHUNK]] - H + 1)
+    return episode, start
+
+
+def segment_sums(pool: EpisodeSet, seg_episode: np.ndarray, seg_start: np.ndarray, H: int, gammas: Sequence[float],
+                 obs_keys: Sequence[str] | None = None) -> PairSums:
+    """The teacher's sums of the pairs of segments (2i, 2i + 1), gathered ``_CHUNK`` pairs at a time:
+    memory is a few arrays of N floats, not the (N, 2, H) rewards. ``obs_keys``: also sum the visible
+    feature (for a biased teacher)."""
+    n = len(seg_episode) // 2
+    R0, R1 = np.empty(n), np.empty(n)
+    D = {g: (np.empty(n), np.empty(n)) for g in gammas}
+    F = (np.empty(n), np.empty(n)) if obs_keys is not None else None
+    for a in range(0, n, _CHUNK):
+        b = min(n, a + _CHUNK)
+        steps = pool.segment_steps(seg_episode[2 * a:2 * b], seg_start[2 * a:2 * b], H)
+        rewards = pool.reward[steps].reshape(-1, 2, H)
+        features = None
+        if obs_keys is not None:
+            per_step = visible_feature(obs_keys, pool.obs[steps.reshape(-1)]).reshape(-1, 2, H)
+            features = (per_step[:, 0], per_step[:, 1])
+        part = pair_sums(rewards[:, 0], rewards[:, 1], gammas, features)
+        R0[a:b], R1[a:b] = part.R0, part.R1
+        for g, (d0, d1) in part.D.items():
+            D[g][0][a:b], D[g][1][a:b] = d0, d1
+        if F is not None and part.F is not None:
+            F[0][a:b], F[1][a:b] = part.F
+    return PairSums(H, R0, R1, D, F)
 
 
 def label_segments(pool: EpisodeSet, seg_episode: np.ndarray, seg_start: np.ndarray, H: int,
@@ -90,18 +126,14 @@ def label_segments(pool: EpisodeSet, seg_episode: np.ndarray, seg_start: np.ndar
     """Label pairs of segments (2i, 2i + 1). Thresholds use ``mean_return`` (default: the pool's
     mean episode return); ``obs_keys`` name the observations, for a ``biased`` annotator's feature.
     Returns the pair table, the raw crowd labels and the mean return used."""
-    steps = pool.segment_steps(seg_episode, seg_start, H)
-    rewards = pool.reward[steps].reshape(-1, 2, H)
     if mean_return is None:
         mean_return = float(pool.returns().mean())
-    features = None
-    if any(a.params.noise == "biased" for a in annotators):
-        if obs_keys is None:
-            raise PrefDataError("teacher: the biased teacher needs the observation keys of the pool")
-        per_step = visible_feature(obs_keys, pool.obs[steps.reshape(-1)]).reshape(-1, 2, H)
-        features = (per_step[:, 0], per_step[:, 1])
-    crowd = label_crowd(rewards[:, 0], rewards[:, 1], annotators, mean_return, episode_length, rng, crowd_mode,
-                        features)
+    biased = any(a.params.noise == "biased" for a in annotators)
+    if biased and obs_keys is None:
+        raise PrefDataError("teacher: the biased teacher needs the observation keys of the pool")
+    sums = segment_sums(pool, seg_episode, seg_start, H, crowd_gammas(annotators), obs_keys if biased else None)
+    crowd = label_crowd_sums(sums, annotators, mean_return, episode_length, rng, crowd_mode)
+    del sums
     seg = np.stack([2 * crowd.pair, 2 * crowd.pair + 1], axis=1)
     table = PairTable(seg=seg, label=crowd.label, oracle_label=crowd.oracle_label,
                       corrupted=crowd.corrupted, annotator=crowd.annotator)

@@ -209,31 +209,68 @@ def _sums(r: np.ndarray) -> np.ndarray:
     return np.asarray(r, dtype=np.float64).sum(axis=1)
 
 
-def label_pairs(r0: np.ndarray, r1: np.ndarray, params: TeacherParams, thresholds: Thresholds,
-                rng: np.random.Generator, features: tuple[np.ndarray, np.ndarray] | None = None) -> Labels:
-    """Label pairs with one teacher. r0, r1: (N, H) true per-step rewards of the first and second
-    segments; ``features``: (N, H) each, the visible per-step feature the ``biased`` teacher may judge
-    by. Random draws come only from ``rng``: stochastic draws, mistake draws, then noise draws."""
+@dataclass
+class PairSums:
+    """What a teacher reads of N pairs, (N,) float64 each: ``R0``, ``R1`` the segments' undiscounted
+    true returns; ``D[gamma]`` = (D0, D1) their returns discounted by gamma**(H-1-t); ``F`` = (F0, F1)
+    the sums of the visible feature (None where no biased teacher needs it). ``H``: segment length.
+
+    Sums rather than (N, H) rewards let a caller fill them chunk by chunk, so labelling 10M pairs never
+    holds their per-step rewards at once."""
+
+    H: int
+    R0: np.ndarray
+    R1: np.ndarray
+    D: dict[float, tuple[np.ndarray, np.ndarray]]
+    F: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return len(self.R0)
+
+    def subset(self, idx: np.ndarray) -> "PairSums":
+        return PairSums(self.H, self.R0[idx], self.R1[idx], {g: (d0[idx], d1[idx]) for g, (d0, d1) in self.D.items()},
+                        None if self.F is None else (self.F[0][idx], self.F[1][idx]))
+
+
+def pair_sums(r0: np.ndarray, r1: np.ndarray, gammas: Sequence[float],
+              features: tuple[np.ndarray, np.ndarray] | None = None) -> PairSums:
+    """The sums of ``r0``, ``r1``: (N, H) true per-step rewards of the first and second segments, for
+    each discount in ``gammas``; ``features``: (N, H) each, the visible per-step feature, or None."""
     r0 = np.asarray(r0, dtype=np.float64)
     r1 = np.asarray(r1, dtype=np.float64)
     if r0.shape != r1.shape or r0.ndim != 2:
         raise PrefDataError(f"teacher: reward arrays must both be (N, H), got {r0.shape} and {r1.shape}")
     if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(r1))):
         raise PrefDataError("teacher: rewards contain NaN or infinite values")
-    R0, R1 = r0.sum(axis=1), r1.sum(axis=1)
-    kept = np.ones(len(R0), dtype=bool)
-    if thresholds.thres_skip > 0:
-        kept = np.maximum(R0, R1) > thresholds.thres_skip
-    r0, r1, R0, R1 = r0[kept], r1[kept], R0[kept], R1[kept]
-    if params.noise == "biased":
-        if features is None:
-            raise PrefDataError("teacher: the biased teacher needs a visible feature of the segments, "
-                                "and none is known for these observations (see prefdata.features)")
-        features = (np.asarray(features[0], np.float64)[kept], np.asarray(features[1], np.float64)[kept])
-    equal = np.abs(R0 - R1) < thresholds.thres_equal
     H = r0.shape[1]
-    weights = params.gamma ** np.arange(H - 1, -1, -1, dtype=np.float64)
-    D0, D1 = r0 @ weights, r1 @ weights
+    D = {}
+    for gamma in gammas:
+        weights = gamma ** np.arange(H - 1, -1, -1, dtype=np.float64)
+        D[gamma] = (r0 @ weights, r1 @ weights)
+    F = None if features is None else tuple(np.asarray(f, np.float64).sum(axis=1) for f in features)
+    return PairSums(H, r0.sum(axis=1), r1.sum(axis=1), D, F)  # type: ignore[arg-type]
+
+
+def label_pairs(r0: np.ndarray, r1: np.ndarray, params: TeacherParams, thresholds: Thresholds,
+                rng: np.random.Generator, features: tuple[np.ndarray, np.ndarray] | None = None) -> Labels:
+    """Label pairs with one teacher. r0, r1: (N, H) true per-step rewards of the first and second
+    segments; ``features``: (N, H) each, the visible per-step feature the ``biased`` teacher may judge
+    by. Random draws come only from ``rng``: stochastic draws, mistake draws, then noise draws."""
+    return label_sums(pair_sums(r0, r1, [params.gamma], features), params, thresholds, rng)
+
+
+def label_sums(sums: PairSums, params: TeacherParams, thresholds: Thresholds, rng: np.random.Generator) -> Labels:
+    """``label_pairs`` on the pairs' sums; ``sums.D`` must hold ``params.gamma``."""
+    kept = np.ones(len(sums), dtype=bool)
+    if thresholds.thres_skip > 0:
+        kept = np.maximum(sums.R0, sums.R1) > thresholds.thres_skip
+        sums = sums.subset(kept)  # without skips no copy: at 10M pairs each copy is 80 MB an array
+    if params.noise == "biased" and sums.F is None:
+        raise PrefDataError("teacher: the biased teacher needs a visible feature of the segments, "
+                            "and none is known for these observations (see prefdata.features)")
+    R0, R1 = sums.R0, sums.R1
+    equal = np.abs(R0 - R1) < thresholds.thres_equal
+    D0, D1 = sums.D[params.gamma]
     rational_second = D0 < D1
     second = rational_second
     if not params.rational:
@@ -241,7 +278,7 @@ def label_pairs(r0: np.ndarray, r1: np.ndarray, params: TeacherParams, threshold
         second = rng.random(len(D0)) < p_second
     if params.eps_mistake > 0:
         second = second ^ (rng.random(len(D0)) < params.eps_mistake)
-    second = _pair_noise(second, R0, R1, ~equal, params, rng, features)
+    second = _pair_noise(second, R0, R1, ~equal, params, rng, sums.F)
     label = one_hot(second)
     label[equal] = 0.5
     return Labels(kept=kept, label=label, oracle_label=one_hot(R0 < R1),
@@ -270,7 +307,8 @@ def gap_flip_prob(gap: np.ndarray, eps: float) -> np.ndarray:
 
 def _pair_noise(second: np.ndarray, R0: np.ndarray, R1: np.ndarray, labelled: np.ndarray, params: TeacherParams,
                 rng: np.random.Generator, features: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
-    """Apply the pair-dependent noise to the labels ``second`` of the ``labelled`` (non-equal) pairs."""
+    """``features``: (N,) each, the visible feature's sums over the two segments.
+    Apply the pair-dependent noise to the labels ``second`` of the ``labelled`` (non-equal) pairs."""
     if params.noise == "none" or params.eps_noise <= 0:
         return second
     second = second.copy()
@@ -286,7 +324,7 @@ def _pair_noise(second: np.ndarray, R0: np.ndarray, R1: np.ndarray, labelled: np
     else:
         assert features is not None
         judged = rng.random(len(idx)) < params.eps_noise
-        F0, F1 = features[0].sum(axis=1)[idx], features[1].sum(axis=1)[idx]
+        F0, F1 = features[0][idx], features[1][idx]
         second[idx[judged]] = (F0 < F1)[judged]
     return second
 
@@ -326,13 +364,30 @@ def label_crowd(r0: np.ndarray, r1: np.ndarray, annotators: Sequence[Annotator],
     A single annotator in either mode is the ordinary one-teacher case. ``features``: (N, H) each, the
     visible per-step feature of the two segments (needed by a ``biased`` annotator only).
     """
+    check_crowd(annotators, mode)
+    sums = pair_sums(r0, r1, crowd_gammas(annotators), features)
+    return label_crowd_sums(sums, annotators, mean_return, episode_length, rng, mode)
+
+
+def check_crowd(annotators: Sequence[Annotator], mode: str) -> None:
     if not annotators:
         raise PrefDataError("teacher: a crowd needs at least one annotator")
     if mode not in ("split", "all"):
         raise PrefDataError(f"teacher: crowd mode must be 'split' or 'all', got {mode!r}")
-    n, H = np.asarray(r0).shape
+
+
+def crowd_gammas(annotators: Sequence[Annotator]) -> list[float]:
+    """The distinct discounts a crowd's annotators apply (each needs its own discounted sums)."""
+    return sorted({a.params.gamma for a in annotators})
+
+
+def label_crowd_sums(sums: PairSums, annotators: Sequence[Annotator], mean_return: float, episode_length: int,
+                     rng: np.random.Generator, mode: str = "split") -> CrowdLabels:
+    """``label_crowd`` on the pairs' sums (``pair_sums`` for every gamma of ``crowd_gammas``)."""
+    check_crowd(annotators, mode)
+    n, H = len(sums), sums.H
     if len(annotators) == 1 or mode == "all":
-        assignment = [np.arange(n)] * len(annotators)
+        assignment = [None] * len(annotators)
     else:
         who = rng.integers(len(annotators), size=n)
         assignment = [np.flatnonzero(who == k) for k in range(len(annotators))]
@@ -342,11 +397,16 @@ def label_crowd(r0: np.ndarray, r1: np.ndarray, annotators: Sequence[Annotator],
     for k, (annotator, idx) in enumerate(zip(annotators, assignment)):
         th = adaptive_thresholds(annotator.params, mean_return, H, episode_length)
         thresholds.append(th)
-        feats = None if features is None else (features[0][idx], features[1][idx])
-        out = label_pairs(r0[idx], r1[idx], annotator.params, th, rng, feats)
+        out = label_sums(sums if idx is None else sums.subset(idx), annotator.params, th, rng)
         skipped += out.n_skipped
-        kept_idx = idx[out.kept]
+        kept_idx = np.flatnonzero(out.kept) if idx is None else idx[out.kept]
         pieces.append((kept_idx, np.full(len(kept_idx), k, np.int32), out))
+    if len(pieces) == 1:
+        # One annotator's rows are already in pair order: no sort, no reordered copies.
+        kept_idx, who_k, out = pieces[0]
+        return CrowdLabels(pair=kept_idx.astype(np.int64, copy=False), annotator=who_k, label=out.label,
+                           oracle_label=out.oracle_label, corrupted=out.corrupted, n_skipped=skipped,
+                           thresholds=thresholds)
     pair = np.concatenate([p[0] for p in pieces]).astype(np.int64)
     order = np.lexsort((np.concatenate([p[1] for p in pieces]), pair))
     return CrowdLabels(
