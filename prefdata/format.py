@@ -188,7 +188,9 @@ def _check_segments(pool: EpisodeSet, episode: np.ndarray, start: np.ndarray, H:
         return
     if episode.min() < 0 or episode.max() >= pool.n_episodes:
         raise PrefDataError("segments reference episodes outside the pool")
-    if start.min() < 0 or np.any(start + H > pool.lengths[episode]):
+    lengths, step = pool.lengths, 1 << 20  # by chunks: at 10M pairs one temporary over all segments is 160 MB
+    past_end = any(np.any(start[a:a + step] + H > lengths[episode[a:a + step]]) for a in range(0, len(episode), step))
+    if start.min() < 0 or past_end:
         raise PrefDataError(f"segments of length {H} run past the end of their episodes")
 
 

@@ -7,12 +7,25 @@ import numpy as np
 from prefdata.format import PreferenceDataset
 
 
+_CHUNK = 1 << 17
+
+
+def segment_returns(ds: PreferenceDataset) -> np.ndarray:
+    """(M,) float32 true return of every stored segment, gathered ``_CHUNK`` segments at a time so that
+    the (M, H) step indices of 20M segments (4 GB) never exist at once."""
+    n = len(ds.segment_index[0])
+    out = np.empty(n, np.float32)
+    for a in range(0, n, _CHUNK):
+        seg = np.arange(a, min(n, a + _CHUNK))
+        out[a:a + _CHUNK] = ds.pool.reward[ds.segment_steps(seg)].sum(axis=1)
+    return out
+
+
 def summarize(ds: PreferenceDataset) -> dict:
     t = ds.table
     equal = np.isclose(t.label[:, 1], 0.5)
     pool = ds.pool
-    seg_steps = ds.segment_steps(np.arange(len(ds.segment_index[0])))
-    seg_returns = pool.reward[seg_steps].sum(axis=1) if seg_steps.size else np.zeros(0)
+    seg_returns = segment_returns(ds)
     out = {
         "path": str(ds.path),
         "schema_version": ds.attrs.get("schema_version"),

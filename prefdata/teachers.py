@@ -251,6 +251,19 @@ def pair_sums(r0: np.ndarray, r1: np.ndarray, gammas: Sequence[float],
     return PairSums(H, r0.sum(axis=1), r1.sum(axis=1), D, F)  # type: ignore[arg-type]
 
 
+_DRAWS = 1 << 20
+
+
+def draws_below(rng: np.random.Generator, p: float | np.ndarray, n: int) -> np.ndarray:
+    """(n,) bool ``rng.random(n) < p``, drawn ``_DRAWS`` at a time: the generator gives the same stream
+    in pieces, and 10M pairs need no 80 MB array of uniforms. ``p``: a number or (n,) probabilities."""
+    out = np.empty(n, dtype=bool)
+    for a in range(0, n, _DRAWS):
+        b = min(n, a + _DRAWS)
+        np.less(rng.random(b - a), p if np.ndim(p) == 0 else p[a:b], out=out[a:b])
+    return out
+
+
 def label_pairs(r0: np.ndarray, r1: np.ndarray, params: TeacherParams, thresholds: Thresholds,
                 rng: np.random.Generator, features: tuple[np.ndarray, np.ndarray] | None = None) -> Labels:
     """Label pairs with one teacher. r0, r1: (N, H) true per-step rewards of the first and second
@@ -275,9 +288,9 @@ def label_sums(sums: PairSums, params: TeacherParams, thresholds: Thresholds, rn
     second = rational_second
     if not params.rational:
         p_second = 1.0 / (1.0 + np.exp(-params.beta * (D1 - D0)))
-        second = rng.random(len(D0)) < p_second
+        second = draws_below(rng, p_second, len(D0))
     if params.eps_mistake > 0:
-        second = second ^ (rng.random(len(D0)) < params.eps_mistake)
+        second = second ^ draws_below(rng, params.eps_mistake, len(D0))
     second = _pair_noise(second, R0, R1, ~equal, params, rng, sums.F)
     label = one_hot(second)
     label[equal] = 0.5
@@ -315,7 +328,7 @@ def _pair_noise(second: np.ndarray, R0: np.ndarray, R1: np.ndarray, labelled: np
     idx = np.flatnonzero(labelled)
     gap = np.abs(R0[idx] - R1[idx])
     if params.noise == "gap":
-        flip = rng.random(len(idx)) < gap_flip_prob(gap, params.eps_noise)
+        flip = draws_below(rng, gap_flip_prob(gap, params.eps_noise), len(idx))
         second[idx[flip]] ^= True
     elif params.noise == "adversarial":
         n_flip = int(round(params.eps_noise * len(idx)))
@@ -323,7 +336,7 @@ def _pair_noise(second: np.ndarray, R0: np.ndarray, R1: np.ndarray, labelled: np
         second[idx[order[:n_flip]]] ^= True
     else:
         assert features is not None
-        judged = rng.random(len(idx)) < params.eps_noise
+        judged = draws_below(rng, params.eps_noise, len(idx))
         F0, F1 = features[0][idx], features[1][idx]
         second[idx[judged]] = (F0 < F1)[judged]
     return second

@@ -59,8 +59,14 @@ def read_pairs(ds: PreferenceDataset, annotators: str = "all") -> LabelledPairs:
     episode, start = ds.segment_index
     seg_start = ds.pool.segment_steps(episode, start, 1)[:, 0]  # (M,) first flat step of each segment
     key = table.seg[:, 0] * np.int64(len(episode)) + table.seg[:, 1]
-    _, group = np.unique(key, return_inverse=True)
-    pairs = LabelledPairs(seg_start[table.seg], table.label, table.oracle_label, group.astype(np.int64))
+    if np.all(key[1:] > key[:-1]):
+        # Generated files store each pair once in order: np.unique's inverse is then 0..N-1, and
+        # skipping its sort saves about 400 MB of temporaries at 10M pairs.
+        group = np.arange(len(key), dtype=np.int64)
+    else:
+        group = np.unique(key, return_inverse=True)[1].astype(np.int64)
+    del key
+    pairs = LabelledPairs(seg_start[table.seg], table.label, table.oracle_label, group)
     if annotators == "all":
         return pairs
     if annotators == "majority":
@@ -140,12 +146,19 @@ class BatchOrder:
         """The next epoch's pair indices, (members, L): batch k is ``[:, k * batch:(k + 1) * batch]``.
         L = n for 'pebble' (``steps`` must be ceil(n / batch)); L = steps * batch for 'mcp'."""
         if not self.full_batches:
-            return np.stack([rng.permutation(self.n) for _ in range(self.members)])
+            return self._permutations(rng)
         need = steps * self.batch
         parts, have = [self.current], self.current.shape[1]
         while have < need:
-            parts.append(np.stack([rng.permutation(self.n) for _ in range(self.members)]))
+            parts.append(self._permutations(rng))
             have += self.n
         stream = np.concatenate(parts, axis=1)
         self.current = stream[:, need:]
         return stream[:, :need]
+
+    def _permutations(self, rng: np.random.Generator) -> np.ndarray:
+        """(members, n): one fresh permutation per member, filled in place (np.stack would hold two copies)."""
+        out = np.empty((self.members, self.n), dtype=np.int64)
+        for m in range(self.members):
+            out[m] = rng.permutation(self.n)
+        return out

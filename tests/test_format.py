@@ -221,3 +221,17 @@ def test_missing_heldout_is_a_warning_not_an_error(tmp_path):
     assert not [p for p in problems if is_error(p)]
     with prefdata.load(path) as ds, pytest.raises(PrefDataError, match="no held-out"):
         ds.heldout
+
+
+@pytest.mark.parametrize("teacher", ["mistake", "beta=1,eps_mistake=0.2,eps_skip=0.1,eps_equal=0.1", "gap"])
+def test_chunked_generation_gives_the_same_file_as_one_piece(tmp_path, monkeypatch, teacher):
+    """Segment draws, teacher sums and random draws are made in chunks to bound memory; chunks of a
+    few pairs must give the bytes of one chunk over all pairs."""
+    import prefdata.generate
+    import prefdata.teachers
+
+    make_dataset(tmp_path / "whole.h5", teacher=teacher, n=300)
+    monkeypatch.setattr(prefdata.generate, "_CHUNK", 7)
+    monkeypatch.setattr(prefdata.teachers, "_DRAWS", 5)
+    make_dataset(tmp_path / "chunked.h5", teacher=teacher, n=300)
+    assert filecmp.cmp(tmp_path / "whole.h5", tmp_path / "chunked.h5", shallow=False)
