@@ -128,6 +128,16 @@ def reference_arrays(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 # ------------------------------------------------------------------------------ measurements
 
+def device_name(device: str) -> str:
+    """The card (CUDA) or the CPU model (/proc/cpuinfo) that ran the measurement."""
+    if device.startswith("cuda"):
+        return torch.cuda.get_device_name(torch.device(device))
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return "unknown CPU"
+
+
 def sync(device: str) -> None:
     if device.startswith("cuda"):
         torch.cuda.synchronize()
@@ -203,6 +213,8 @@ def cmd_speed(args) -> None:
                             "ref_pct_sgemm_cpu": round(100 * flops / rc / 1e9 / cpu_rate, 1),
                             "ours_pct_sgemm_cpu": round(100 * flops / oc / 1e9 / cpu_rate, 1)})
             print(json.dumps(results[-1]), flush=True)
+            print(f"{device_name(args.device)}, {threads} thread(s), mixup {mixup}: member loop {1e3 * r:.1f} ms, "
+                  f"ours {1e3 * o:.1f} ms a step: ratio {r / o:.2f}x", flush=True)
     print(f"load average at the end: {os.getloadavg()}")
     print("ours = whole reward_learning.train() calls (dataset open, hashing, checkpoints, weights)")
 

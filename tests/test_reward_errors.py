@@ -120,6 +120,25 @@ def test_cuda_without_a_gpu(data, tmp_path):
         rl.train(data, rl.TrainConfig(**TINY, device="cuda"), tmp_path / "run")
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="needs a CUDA GPU")
+def test_cuda_run_agrees_with_the_cpu_run(data, tmp_path):
+    """On a GPU machine: reward-train --device cuda trains, and its model predicts what the CPU run's
+    does to float rounding (same pairs, batches and random draws; other kernels)."""
+    import subprocess
+    import sys
+
+    shutil.copy(data, tmp_path / "data.h5")
+    for device in ("cpu", "cuda"):
+        subprocess.run([sys.executable, "-m", "reward_learning.cli", "data.h5", "--out", device, "--device", device,
+                        "--hidden", "16", "--layers", "1", "--epochs", "2", "--batch", "32"],
+                       cwd=tmp_path, check=True, capture_output=True)
+    pool = SyntheticSource(episode_length=60).episodes(2, seed=5)
+    cpu, cuda = (rl.load(tmp_path / d).predict(pool.obs, pool.act) for d in ("cpu", "cuda"))
+    assert np.abs(cpu).max() > 0
+    np.testing.assert_allclose(cuda, cpu, rtol=1e-4, atol=1e-5)
+
+
 def test_cli_trains_and_a_finished_run_resumes_as_a_no_op(data, tmp_path, capsys):
     import json
 
