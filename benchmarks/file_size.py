@@ -27,7 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from prefdata.format import file_hash, load  # noqa: E402
+from prefdata.format import file_hash, load
 
 
 def generate(root: Path, out: Path, episodes: int, heldout: int) -> float:
@@ -37,7 +37,7 @@ def generate(root: Path, out: Path, episodes: int, heldout: int) -> float:
            "mistake", "--episodes", str(episodes), "--heldout", str(heldout), "--out", out.name]
     out.parent.mkdir()
     start = time.perf_counter()
-    result = subprocess.run(cmd, cwd=out.parent, env=env, capture_output=True, text=True)
+    result = subprocess.run(cmd, cwd=out.parent, env=env, capture_output=True, text=True, check=False)
     if result.returncode != 0:
         raise SystemExit(f"generate with {root} failed: {result.stderr.strip()}")
     return time.perf_counter() - start

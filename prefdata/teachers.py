@@ -257,10 +257,11 @@ _DRAWS = 1 << 20
 def draws_below(rng: np.random.Generator, p: float | np.ndarray, n: int) -> np.ndarray:
     """(n,) bool ``rng.random(n) < p``, drawn ``_DRAWS`` at a time: the generator gives the same stream
     in pieces, and 10M pairs need no 80 MB array of uniforms. ``p``: a number or (n,) probabilities."""
+    p = np.asarray(p)
     out = np.empty(n, dtype=bool)
     for a in range(0, n, _DRAWS):
         b = min(n, a + _DRAWS)
-        np.less(rng.random(b - a), p if np.ndim(p) == 0 else p[a:b], out=out[a:b])
+        np.less(rng.random(b - a), p if p.ndim == 0 else p[a:b], out=out[a:b])
     return out
 
 
@@ -400,7 +401,7 @@ def label_crowd_sums(sums: PairSums, annotators: Sequence[Annotator], mean_retur
     check_crowd(annotators, mode)
     n, H = len(sums), sums.H
     if len(annotators) == 1 or mode == "all":
-        assignment = [None] * len(annotators)
+        assignment: list[np.ndarray | None] = [None] * len(annotators)
     else:
         who = rng.integers(len(annotators), size=n)
         assignment = [np.flatnonzero(who == k) for k in range(len(annotators))]
