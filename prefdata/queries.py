@@ -19,6 +19,8 @@ from prefdata.common.errors import PrefDataError
 from prefdata.reward_model import RewardModelProtocol
 
 QUERY_METHODS = ("uniform", "disagreement", "entropy")
+_DRAW_CHUNK = 1 << 16
+"""Segment starts drawn at once: the generator's stream is the same as in one call."""
 
 
 def sample_segments(pool: EpisodeSet, n: int, H: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -27,9 +29,13 @@ def sample_segments(pool: EpisodeSet, n: int, H: int, rng: np.random.Generator) 
     long_enough = np.flatnonzero(pool.lengths >= H)
     if len(long_enough) == 0:
         raise PrefDataError(f"no episode in the pool is at least {H} steps long (the segment length)")
-    episode = long_enough[rng.integers(len(long_enough), size=n)]
-    start = rng.integers(0, pool.lengths[episode] - H + 1)
-    return episode.astype(np.int64), start.astype(np.int64)
+    episode = long_enough[rng.integers(len(long_enough), size=n)].astype(np.int64, copy=False)
+    start = np.empty(n, np.int64)
+    # Drawn a chunk at a time (the generator's stream is the same as in one call) so that 10M pairs
+    # hold no (2N,) temporaries beyond the result.
+    for a in range(0, n, _DRAW_CHUNK):
+        start[a:a + _DRAW_CHUNK] = rng.integers(0, pool.lengths[episode[a:a + _DRAW_CHUNK]] - H + 1)
+    return episode, start
 
 
 def disagreement_scores(probs: np.ndarray) -> np.ndarray:
