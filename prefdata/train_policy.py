@@ -6,7 +6,9 @@ Run folder layout::
     DIR/train.log                  one line per evaluation and checkpoint
     DIR/snapshots.json             every snapshot: file, train step, eval return / success
     DIR/snapshots/ENV-stepN.safetensors   actor weights (see prefdata.policy)
-    DIR/checkpoint.pt              the full training state, rewritten at episode ends
+    DIR/checkpoint.safetensors     the full training state, rewritten at episode ends (pickle-free:
+                                   prefdata.common.checkpoint)
+    DIR/.prefdata-run, INCOMPLETE, summary.json   the run folder's marker and state (prefdata.common.runfolder)
 
 Resuming: the checkpoint holds actor, critics, targets, temperature, the three optimisers, the whole
 replay buffer, the numpy and torch RNG states and the episode counter. It is written only at episode
@@ -18,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -26,12 +27,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
+from prefdata.common.runfolder import SUMMARY, RunFolder, read_json, settings_that_differ, write_json
 
 if TYPE_CHECKING:  # prefdata.sac imports torch, which the other commands should not pay for
     from prefdata.sac import SACConfig
 
 CHECKPOINT_VERSION = 1
+KIND = "train-policy"
+NOTE = "training has not finished; rerun the same `prefdata train-policy` command to continue"
+CHECKPOINT, PICKLE_CHECKPOINT = "checkpoint.safetensors", "checkpoint.pt"
+FILES = ("config.json", "train.log", "snapshots.json", "snapshots", "random_baseline.json", CHECKPOINT,
+         PICKLE_CHECKPOINT)
 # Settings a resumed run may change: they decide when to stop or save, not what is learned.
 _MAY_CHANGE = {"steps", "pause_after", "checkpoint_every", "out"}
 
@@ -45,7 +53,7 @@ class TrainPolicyConfig:
     steps: int = 50_000
     """Environment steps in total (one gradient update per step after ``random_steps``)."""
     out: str = "runs/policy"
-    """Run folder (created; an existing run there is resumed)."""
+    """Run folder (created; an existing run there is continued only with --resume)."""
     seed: int = 0
     """Seed of the weights, the exploration noise, the replay sampling and the episodes."""
     sac: SACConfig | None = None
@@ -61,7 +69,7 @@ class TrainPolicyConfig:
     checkpoint_every: int = 5000
     """Write the resumable checkpoint at the first episode end after every this many steps."""
     pause_after: int | None = None
-    """Stop (with a checkpoint, as a clean kill) after this many steps in this invocation; rerun to go on."""
+    """Stop (with a checkpoint, as a clean kill) after this many steps in this invocation; rerun with --resume to go on."""
 
     def __post_init__(self) -> None:
         from prefdata.sac import SACConfig
@@ -110,7 +118,12 @@ class Run:
     def __init__(self, config: TrainPolicyConfig):
         self.config = config
         self.dir = Path(config.out)
-        self.dir.mkdir(parents=True, exist_ok=True)
+        self.folder = RunFolder(self.dir, KIND, FILES)
+        self.folder.check_is_folder()
+        if self.folder.is_empty():
+            self.folder.create(NOTE)
+        else:
+            self.folder.check_resumable()
         self.log_path = self.dir / "train.log"
 
     def log(self, message: str) -> None:
@@ -118,31 +131,25 @@ class Run:
             f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {message}\n")
 
     def write_json(self, name: str, obj) -> None:
-        tmp = self.dir / (name + ".tmp")
-        tmp.write_text(json.dumps(obj, indent=2) + "\n")
-        os.replace(tmp, self.dir / name)
+        write_json(self.dir / name, obj)
 
     @property
     def checkpoint_path(self) -> Path:
-        return self.dir / "checkpoint.pt"
+        return self.dir / CHECKPOINT
 
     def save_checkpoint(self, state: dict) -> None:
-        import torch
-
-        tmp = self.dir / "checkpoint.pt.tmp"
-        torch.save(state, tmp)
-        os.replace(tmp, self.checkpoint_path)
+        save_state(self.checkpoint_path, state)
 
     def load_checkpoint(self) -> dict | None:
-        import torch
-
         if not self.checkpoint_path.exists():
+            if (self.dir / PICKLE_CHECKPOINT).exists():
+                raise PrefDataError(f"{self.dir / PICKLE_CHECKPOINT} is a pickle checkpoint of an older version, "
+                                    "which is never loaded (it could run code); start over in another --out")
             return None
         try:
-            state = torch.load(self.checkpoint_path, weights_only=False)
-        except Exception as e:  # torch raises many types for truncated or foreign files
-            raise PrefDataError(f"checkpoint {self.checkpoint_path} is broken ({type(e).__name__}: {e}); "
-                                "delete it to start the run over") from None
+            state = load_state(self.checkpoint_path)
+        except PrefDataError as e:
+            raise PrefDataError(f"{e}; delete it to start the run over") from None
         if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
             raise PrefDataError(f"checkpoint {self.checkpoint_path} is not a prefdata train-policy checkpoint")
         return state
@@ -158,18 +165,21 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
     from prefdata.sac import ReplayBuffer, SACAgent
 
     torch.set_num_threads(1)
+    sac = config.sac
+    assert sac is not None  # __post_init__ fills it in
     env = make_env(config.env)
     spec = env.spec
     T = spec.episode_length
     run = Run(config)
-    resolved = {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": config.sac.to_dict()}
+    resolved = {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": sac.to_dict()}
     if (run.dir / "config.json").exists():
-        previous = json.loads((run.dir / "config.json").read_text())
-        if {k: v for k, v in previous.items() if k not in _MAY_CHANGE} != {k: v for k, v in resolved.items() if k not in _MAY_CHANGE}:
-            raise PrefDataError(f"{run.dir} holds a run with another configuration; use another --out")
+        diff = settings_that_differ(read_json(run.dir / "config.json"), resolved, _MAY_CHANGE)
+        if diff:
+            raise PrefDataError(f"{run.dir} holds a run with another configuration ({', '.join(diff)} differ); "
+                                "use another --out")
     run.write_json("config.json", resolved)
 
-    agent = SACAgent(env.obs_dim, env.act_dim, config.sac, seed=config.seed)
+    agent = SACAgent(env.obs_dim, env.act_dim, sac, seed=config.seed)
     buffer = ReplayBuffer(min(config.buffer_size, config.steps + T), env.obs_dim, env.act_dim)
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0]))
     marks = snapshot_steps(config, T)
@@ -194,24 +204,27 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
         a = agent.actor_arrays()
         layers = [(a[f"w{i}"], a[f"b{i}"]) for i in range(len(a) // 2)]
         return NumpyPolicy(f"{spec.name}-step{step}", layers, env.obs_dim, env.act_dim,
-                           config.sac.log_std_min, config.sac.log_std_max)
+                           sac.log_std_min, sac.log_std_max)
 
     def take_snapshot() -> None:
         policy = numpy_actor()
         result = evaluate(env, policy.act, config.eval_episodes, config.seed)
         name = f"{spec.name}-step{step}.safetensors"
         meta = {"env": spec.name, "env_id": spec.env_id, "obs_dim": env.obs_dim, "act_dim": env.act_dim,
-                "hidden": list(config.sac.hidden), "train_step": step, "seed": config.seed,
+                "hidden": list(sac.hidden), "train_step": step, "seed": config.seed,
                 "eval_return": result["return_mean"], "eval_return_std": result["return_std"],
                 "eval_success": result["success_rate"], "eval_episodes": result["episodes"],
-                "log_std_min": config.sac.log_std_min, "log_std_max": config.sac.log_std_max}
+                "log_std_min": sac.log_std_min, "log_std_max": sac.log_std_max}
         save_snapshot(run.dir / "snapshots" / name, agent.actor_arrays(), meta)
         snapshots.append({"file": f"snapshots/{name}", **meta})
         run.write_json("snapshots.json", snapshots)
         run.log(f"snapshot step {step}: return {result['return_mean']:.1f} +- {result['return_std']:.1f} "
                 f"success {result['success_rate']:.2f}")
 
+    run.folder.mark_incomplete(NOTE)
+    (run.dir / SUMMARY).unlink(missing_ok=True)  # a finished run extended to more steps is unfinished again
     last_checkpoint = step
+    paused = False
     bar = tqdm(total=marks[-1], initial=step, disable=not progress, unit="step", desc=f"train {spec.name}")
     started = time.perf_counter()
     steps_at_start = step
@@ -232,7 +245,7 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
             episode_return += reward
             step += 1
             if step > config.random_steps:
-                agent.update(buffer.sample(config.sac.batch_size, rng))
+                agent.update(buffer.sample(sac.batch_size, rng))
             bar.update(1)
         episode += 1
         bar.set_postfix(ret=f"{episode_return:.0f}")
@@ -250,54 +263,58 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
             run.log(f"checkpoint step {step} episode {episode}: train return {episode_return:.1f}, {rate:.1f} steps/s")
         if pause:
             run.log(f"paused at step {step}")
+            paused = True
             break
     bar.close()
+    if not paused:
+        run.folder.finish({"done": True, "steps": step, "episodes": episode, "snapshots": len(snapshots)})
     return run.dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from prefdata.common.cli import nonneg_int, positive_int
+    from prefdata.common.cli import example, positive_int
+    from prefdata.common.options import add_config_options, nonneg_int, widths
 
     p = sub.add_parser("train-policy", help="train SAC on a task's true reward and save snapshots",
                        description="Train SAC on an env's true reward, saving actor snapshots (with their "
-                                   "evaluated return / success) at evenly spaced steps. Re-running the "
-                                   "same command resumes a killed run from its checkpoint.")
-    p.add_argument("--env", required=True, help="task (walker, cheetah, ..., door-open, ...; full ids accepted)")
-    p.add_argument("--steps", type=positive_int, default=50_000, help="environment steps (default: %(default)s)")
-    p.add_argument("--out", required=True, help="run folder; an existing run there is resumed")
-    p.add_argument("--seed", type=nonneg_int, default=0, help="seed (default: %(default)s)")
-    p.add_argument("--sac", default="cpu",
+                                   "evaluated return / success) at evenly spaced steps. A killed run continues "
+                                   "from its checkpoint with --resume.",
+                       epilog=example("prefdata train-policy --env walker --steps 50000 --out runs/policy-walker"))
+    names = add_config_options(p, TrainPolicyConfig, skip=("sac",), required=("env", "out"), order=("env", "out"),
+                               kinds={"random_steps": nonneg_int}, flags={"n_snapshots": "--snapshots"},
+                               metavars={"env": "ENV", "out": "DIR"})
+    p.add_argument("--sac", default="cpu", metavar="PRESET",
                    help="SAC preset: cpu (256x256, batch 256), small (128x128, batch 256; the zoo), or the "
                         "paper's Table 1 settings paper-dmc, paper-quadruped, paper-metaworld (default: %(default)s)")
-    p.add_argument("--hidden", default=None, help="override hidden sizes, e.g. 256,256")
-    p.add_argument("--batch-size", type=positive_int, default=None, help="override the batch size")
-    p.add_argument("--random-steps", type=nonneg_int, default=1000, help="random steps first (default: %(default)s)")
-    p.add_argument("--snapshots", type=positive_int, default=10, help="number of snapshots (default: %(default)s)")
-    p.add_argument("--eval-episodes", type=positive_int, default=5, help="eval episodes per snapshot (default: %(default)s)")
-    p.add_argument("--checkpoint-every", type=positive_int, default=5000, help="steps between checkpoints (default: %(default)s)")
-    p.add_argument("--pause-after", type=positive_int, default=None,
-                   help="stop after this many steps (checkpointed); rerun the command to continue")
+    p.add_argument("--sac-hidden", type=widths, default=None, metavar="W,W", help="override the preset's hidden "
+                   "layer widths, e.g. 256,256")
+    p.add_argument("--hidden", type=widths, dest="sac_hidden", help=argparse.SUPPRESS)
+    p.add_argument("--sac-batch", type=positive_int, default=None, metavar="N", help="override the preset's batch size")
+    p.add_argument("--batch-size", type=positive_int, dest="sac_batch", help=argparse.SUPPRESS)
+    p.add_argument("--resume", action="store_true", help="continue the run already in --out from its checkpoint")
     p.add_argument("--json", action="store_true", help="print the snapshot index as JSON at the end")
-    p.set_defaults(func=_cmd)
+    p.set_defaults(func=_cmd, config_fields=names)
 
 
 def _cmd(args: argparse.Namespace) -> int:
     from prefdata.common.cli import print_json
+    from prefdata.common.options import config_values
+    from prefdata.common.outputs import check_output_folder
     from prefdata.sac import sac_preset
 
+    out = check_output_folder(args.out)
+    if (out / "config.json").exists() and not args.resume:
+        raise PrefDataError(f"{out} already holds a train-policy run; pass --resume to continue it, or choose "
+                            "another --out")
+    if args.resume and not (out / "config.json").exists():
+        raise PrefDataError(f"--resume: {out} holds no train-policy run to continue")
     sac = sac_preset(args.sac)
-    if args.hidden:
-        try:
-            sac.hidden = tuple(int(h) for h in args.hidden.split(","))
-        except ValueError:
-            raise PrefDataError(f"--hidden must be comma-separated integers, got {args.hidden!r}") from None
-    if args.batch_size:
-        sac.batch_size = args.batch_size
+    if args.sac_hidden:
+        sac.hidden = args.sac_hidden
+    if args.sac_batch:
+        sac.batch_size = args.sac_batch
     sac.__post_init__()
-    config = TrainPolicyConfig(env=args.env, steps=args.steps, out=args.out, seed=args.seed, sac=sac,
-                               random_steps=args.random_steps, n_snapshots=args.snapshots,
-                               eval_episodes=args.eval_episodes, checkpoint_every=args.checkpoint_every,
-                               pause_after=args.pause_after)
+    config = TrainPolicyConfig(**config_values(args, args.config_fields), sac=sac)
     run_dir = train(config, progress=not args.json)
     snapshots = json.loads((run_dir / "snapshots.json").read_text())
     if args.json:

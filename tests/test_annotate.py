@@ -76,13 +76,11 @@ def test_pairs_with_a_teacher_keep_its_labels_beside_the_queries(walker):
 
 def test_pairs_cli_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "p.h5"
-    args = ["pairs", "--env", "synthetic", "--n", "5", "--episodes", "2", "--heldout", "0", "--out", str(out), "--json"]
-    assert main(args) == 0
-    assert json.loads(capsys.readouterr().out)["n_pairs"] == 0
-    before = file_hash(out)
+    out.write_bytes(b"someone's file")
+    args = ["pairs", "--env", "walker", "--n", "5", "--episodes", "2", "--heldout", "0", "--out", str(out), "--json"]
     assert main(args) == 2
     assert "already exists" in capsys.readouterr().err
-    assert file_hash(out) == before
+    assert out.read_bytes() == b"someone's file"
 
 
 # ----------------------------------------------------------------------------------------- answer logs
@@ -141,6 +139,7 @@ def test_subsets_split_the_queries():
 
 # ----------------------------------------------------------------------------------------- web app
 
+@pytest.mark.slow
 def test_two_annotators_at_once_keep_separate_answers(dataset):
     alice, bob = session(dataset, "alice"), session(dataset, "bob")
     try:
@@ -244,6 +243,7 @@ def test_physics_of_another_env_is_refused(dataset, layout, message, capsys):
 
 # ----------------------------------------------------------------------------------------- collect
 
+@pytest.mark.slow
 def test_collect_writes_one_row_per_answer_with_annotator_ids(dataset, tmp_path):
     alice, bob = session(dataset, "alice"), session(dataset, "bob")
     try:
@@ -313,6 +313,7 @@ def _fleiss_by_hand(answers: np.ndarray) -> float:
     return (P_i.mean() - (p_j ** 2).sum()) / (1 - (p_j ** 2).sum())
 
 
+@pytest.mark.slow
 def test_agreement_between_people_and_with_the_oracle(dataset, capsys):
     from sklearn.metrics import cohen_kappa_score
 
@@ -374,6 +375,7 @@ def test_agreement_without_any_labels_is_an_error(tmp_path):
         agreement(path)
 
 
+@pytest.mark.slow
 def test_metaworld_state_renders_the_scene_placed_by_the_episode_seed():
     from prefdata.annotate.render import FrameRenderer, scene_for
 
@@ -417,3 +419,10 @@ def test_swapped_sides_store_answers_for_the_segments(dataset):
     assert {q: current[q].answer for q in range(6)} == {q: "right" if q in swapped else "left" for q in range(6)}
     events = [json.loads(line) for line in (annotation_dir(dataset) / "dora.jsonl").read_text().splitlines()[1:]]
     assert [e.get("shown_swapped", False) for e in events] == [q in swapped for q in range(6)]
+
+
+def test_only_loopback_hosts_go_without_the_plain_http_warning():
+    from prefdata.annotate.server import is_loopback
+
+    assert all(is_loopback(h) for h in ("127.0.0.1", "127.0.0.2", "::1", "localhost"))
+    assert not any(is_loopback(h) for h in ("0.0.0.0", "192.168.1.5", "example.org"))

@@ -26,10 +26,8 @@ is a function of (seed, episode), so a killed and resumed run continues as the u
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import shutil
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -37,7 +35,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from prefdata.common.atomic import atomic_path
+from prefdata.common.checkpoint import load_state, save_state
+from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.rollouts import Behaviour, random_behaviour, rollout
@@ -57,7 +56,10 @@ from eval.online.rune import RuneSchedule, with_bonus
 
 CHECKPOINT_VERSION = 1
 CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, SUMMARY, LOG = (
-    "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.pt", "summary.json", "log.txt")
+    "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.safetensors", "summary.json", "log.txt")
+PICKLE_CHECKPOINT = "checkpoint.pt"
+"""Where versions before the pickle-free checkpoint kept theirs: never loaded, removed by --force."""
+KIND = "pebble-finetune"
 MEAN_RETURN_SOURCE = "mean true return of the agent's last 10 finished training episodes"
 _MAY_CHANGE = {"steps", "pause_after", "checkpoint_every", "command"}
 """Settings a resumed run may change: when to stop or save, not what is learned."""
@@ -170,7 +172,7 @@ class FinetuneConfig:
         if self.baseline not in ("none", "sac"):
             raise PrefDataError(f"baseline must be 'none' or 'sac', got {self.baseline!r}")
         if self.baseline == "sac" and self.reward is not None:
-            raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward")
+            raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward-run")
         if self.query not in QUERY_METHODS:
             raise PrefDataError(f"query must be one of {', '.join(QUERY_METHODS)}, got {self.query!r}")
         if self.offline_labels not in ("drop", "keep"):
@@ -308,7 +310,10 @@ class Finetune:
                                 f"({self.H} steps) has been collected")
         obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
         sac = sac_preset(c.sac)
-        sac = replace(sac, **{k: v for k, v in (("hidden", c.sac_hidden), ("batch_size", c.sac_batch)) if v})
+        if c.sac_hidden:
+            sac = replace(sac, hidden=c.sac_hidden)
+        if c.sac_batch:
+            sac = replace(sac, batch_size=c.sac_batch)
         self.sac_config = sac
         names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "critic")
         streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
@@ -344,9 +349,16 @@ class Finetune:
         if c.reward is None:
             return LearnedReward.fresh(obs_dim, act_dim, tc, mixup, streams["reward_init"])
         reward = LearnedReward.from_run(c.reward, obs_dim, act_dim, c.env, tc, mixup, streams["reward_train"])
-        if c.offline_labels == "keep":
+        if c.offline_labels == "keep" and reward.base is not None:  # from_run always sets base
             self.offline = OfflineLabels(reward.base["dataset"]["path"], self.H)
         return reward
+
+    @property
+    def learned(self) -> LearnedReward:
+        """The learned reward, where the schedule guarantees one (every baseline but 'sac')."""
+        if self.reward is None:
+            raise AssertionError("the 'sac' baseline has no learned reward")
+        return self.reward
 
     # -- logging and files
     def log(self, message: str) -> None:
@@ -354,8 +366,7 @@ class Finetune:
             f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} step {self.step}: {message}\n")
 
     def write_json(self, name: str, obj) -> None:
-        with atomic_path(self.out / name, force=True) as tmp:
-            tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n")
+        write_json(self.out / name, obj, default=str)
 
     def write_curve(self) -> None:
         write_curve(self.out / CURVE, self.curve)
@@ -379,16 +390,15 @@ class Finetune:
             "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
             "reward": None if self.reward is None else self.reward.state_dict(),
         }
-        with atomic_path(self.out / CHECKPOINT, force=True) as tmp:
-            torch.save(state, tmp)
+        save_state(self.out / CHECKPOINT, state)
         self.log("checkpoint")
 
     def restore(self) -> None:
         path = self.out / CHECKPOINT
         try:
-            state = torch.load(path, weights_only=False)
-        except Exception as e:  # torch raises many error types for truncated or foreign files
-            raise PrefDataError(f"{path} is broken ({type(e).__name__}: {e}); start over with --force") from None
+            state = load_state(path)
+        except PrefDataError as e:
+            raise PrefDataError(f"{e}; start over with --force") from None
         if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
             raise PrefDataError(f"{path} is not a pebble-finetune checkpoint")
         if state["identity"] != self.config.identity():
@@ -439,14 +449,14 @@ class Finetune:
         mean_return = float(np.mean(recent)) if recent else running_return * self.T / max(running_steps, 1)
         uniform = c.from_scratch and self.n_sessions == 0
         labels = run_session(window, usable, n, self.H, self.T, self.annotator, mean_return, self.rng["query"],
-                             self.rng["teacher"], None if uniform else self.reward, self.step, c.query,
+                             self.rng["teacher"], None if uniform else self.learned.model, self.step, c.query,
                              c.init_factor, MEAN_RETURN_SOURCE, obs_keys=self.env.obs_keys)
         self.store.add(labels)
         self.queries_used += n
         update = {"n_pairs": 0, "stopped": "no answered query"}
         if len(self.store):
-            update = self.reward.update(*self._training_pairs(), self.H)
-            self.buffer.relabel(self.reward.predict)
+            update = self.learned.update(*self._training_pairs(), self.H)
+            self.buffer.relabel(self.learned.predict)
         self.store.sessions[-1]["reward_update"] = update
         if self.n_sessions == 0 and c.reset_critic:
             # reset_critic draws fresh weights from torch's global generator: seed it so runs repeat.
@@ -475,7 +485,7 @@ class Finetune:
         c = self.config
         if c.method == "mrn" and self.meta_due():
             # seed kind 3 is MRN's meta-steps (1 and 2 are training and evaluation episodes)
-            loss = online_meta_step(self.agent, self.reward, self.buffer, self.store, c.queries,
+            loss = online_meta_step(self.agent, self.learned, self.buffer, self.store, c.queries,
                                     self.sac_config.batch_size, np.random.SeedSequence([c.seed, 3, self.step]))
             self.log(f"MRN meta-step: outer loss {loss:.4f}")
         batch = self.buffer.sample(self.sac_config.batch_size, self.rng["sample"])
@@ -483,7 +493,7 @@ class Finetune:
             intrinsic = self.entropy(batch.obs, torch.from_numpy(self.buffer.obs))
             batch = batch._replace(reward=intrinsic[:, None])
         elif c.method == "rune":
-            batch = with_bonus(batch, self.reward.ensemble, RuneSchedule(c.rune_beta0, c.rune_rho).weight(self.step))
+            batch = with_bonus(batch, self.learned.ensemble, RuneSchedule(c.rune_beta0, c.rune_rho).weight(self.step))
         self.agent.update(batch)
 
     def meta_due(self) -> bool:
@@ -585,30 +595,30 @@ class Finetune:
             "random_policy": self.random_policy, "wall_s": round(self.wall_s(), 1),
             "started_from": self.reward.base if self.reward is not None else None, "outputs": outputs,
         }
-        self.write_json(SUMMARY, summary)
+        run_folder(self.out).finish(summary, default=str)
         return summary
+
+
+def run_folder(out: Path) -> RunFolder:
+    return RunFolder(out, KIND, (CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, PICKLE_CHECKPOINT, LOG))
 
 
 def _prepare(out: Path, config: FinetuneConfig, resume: bool, force: bool) -> bool:
     """Create or reopen the run folder; True when a checkpoint should be restored."""
-    if out.exists() and not out.is_dir():
-        raise PrefDataError(f"{out} exists and is not a folder")
-    if out.exists() and any(out.iterdir()):
-        if not (out / CONFIG).exists():
-            raise PrefDataError(f"{out} is not a pebble-finetune run folder (no {CONFIG}); choose another --out")
-        if resume:
-            old = json.loads((out / CONFIG).read_text())
-            diff = sorted(k for k, v in config.identity().items() if old.get("identity", {}).get(k) != v)
-            if diff:
-                raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); resume "
-                                    "with the same options or use another --out")
-            (out / SUMMARY).unlink(missing_ok=True)
-            return (out / CHECKPOINT).exists()
-        if not force:
-            raise PrefDataError(f"{out} already exists; pass --resume to continue it or --force to replace it")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    return False
+    folder = run_folder(out)
+    if folder.open(resume, force, "the run has not finished; `pebble-finetune ... --resume` continues it") == "fresh":
+        return False
+    if not (out / CHECKPOINT).exists() and (out / PICKLE_CHECKPOINT).exists():
+        raise PrefDataError(f"{out / PICKLE_CHECKPOINT} is a pickle checkpoint of an older version, which is "
+                            "never loaded (it could run code); start the run over with --force")
+    old = read_json(out / CONFIG) if (out / CONFIG).exists() else {}
+    diff = settings_that_differ(old.get("identity", {}), config.identity())
+    if diff:
+        raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); resume "
+                            "with the same options or use another --out")
+    folder.mark_incomplete("the run has not finished; `pebble-finetune ... --resume` continues it")
+    (out / SUMMARY).unlink(missing_ok=True)
+    return (out / CHECKPOINT).exists()
 
 
 def finetune(config: FinetuneConfig, out: str | os.PathLike, resume: bool = False, force: bool = False,

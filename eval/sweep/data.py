@@ -8,10 +8,9 @@ file at once (a cluster without a shared folder, say) both leave a complete, ide
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
+from prefdata.common.atomic import atomic_path
 from prefdata.teachers import Annotator, parse_teacher
 from eval.sweep.grid import DatasetSpec, PoolRecipe, safe_name
 
@@ -23,23 +22,18 @@ def pool_path(cache: Path, pool: PoolRecipe) -> Path:
 def dataset_path(cache: Path, spec: DatasetSpec) -> Path:
     """Where ``spec``'s file lives: the file itself for a path dataset without a teacher."""
     if spec.pool is None and spec.teacher is None:
+        assert spec.path is not None  # a spec names a pool or a path (grid.DatasetSpec)
         return Path(spec.path)
-    return cache / f"{safe_name(spec.name)}-{safe_name(spec.teacher)}-{spec.key[:16]}.h5"
+    return cache / f"{safe_name(spec.name)}-{safe_name(str(spec.teacher))}-{spec.key[:16]}.h5"
 
 
 def _build(target: Path, write) -> Path:
     """Run ``write(tmp_path)`` and rename the result onto ``target``, unless it already exists."""
     if target.exists():
         return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    os.close(fd)
-    os.unlink(tmp)  # the writers refuse to overwrite; they get a fresh name in the same folder
-    try:
-        write(Path(tmp))
-        os.replace(tmp, target)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    with atomic_path(target, force=True) as tmp:
+        tmp.unlink()  # the writers refuse to overwrite; they get the fresh name in the same folder
+        write(tmp)
     return target
 
 
@@ -64,8 +58,8 @@ def ensure_dataset(cache: Path, spec: DatasetSpec) -> Path:
     target = dataset_path(cache, spec)
     if target.exists() or (spec.pool is None and spec.teacher is None):
         return target
-    base = ensure_pool(cache, spec.pool) if spec.pool is not None else Path(spec.path)
-    params = parse_teacher(spec.teacher)
+    base = ensure_pool(cache, spec.pool) if spec.pool is not None else Path(str(spec.path))
+    params = parse_teacher(str(spec.teacher))
 
     def write(tmp: Path) -> None:
         relabel(base, tmp, [Annotator(params.name, params)], seed=spec.seed,
