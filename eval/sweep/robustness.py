@@ -1,0 +1,138 @@
+"""The robustness benchmark's cell: train one reward learner on one corrupted dataset, then judge it
+at three checkpoints (early, middle, final) and report how much of the corruption it memorised.
+
+A grid names learners on its ``learner`` axis as ``METHOD_SPEC[+MIXUP_SPEC]``: ``pebble`` (plain
+Bradley-Terry), ``mcp`` (PEBBLE + MCP mixup with the domain's beta, ``pebble+mcp``), ``gce,q=0.7``,
+``surf+mcp`` (MCP + SURF), ``pebble+beta=auto,lambda=per-pair`` and so on: any ``--method`` and
+``--mixup`` of ``reward-train``, so every learner of a grid shares the trainer, the data, the
+validation split, the initial weights and the batch order of its seed (paired comparisons).
+
+Returned metrics (flat numbers, for the sweep's results log):
+- the evaluation of the final weights (``eval.evaluate``: Spearman, accuracy and ECE against the
+  oracle and against the teacher's labels, NLL, EPIC where available) under their own names;
+- ``early_*`` and ``middle_*``: the same metrics for the snapshots after 1/4 and 1/2 of the epochs,
+  and ``best_*``: the best of the three checkpoints for each metric (an oracle's early stopping:
+  an upper bound a user without clean labels cannot pick);
+- ``spearman_q1`` .. ``spearman_q4``: Spearman within each quartile of the held-out true returns;
+- the final epoch's memorisation metrics of ``metrics.jsonl`` (``memorized_frac``,
+  ``train_acc_clean``, ``val_conf``, and ``kept_frac``, ``flipped_frac``, ``filter_precision``,
+  ``filter_recall`` for learners that select or flip pairs), and ``memorized_frac_at_01`` ..
+  ``memorized_frac_at_10``: memorised share after each tenth of training, for the curves.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from eval.evaluation import EvalConfig, evaluate_model
+from eval.sweep import cell as default_cell
+from prefdata.common.errors import PrefDataError
+from prefdata.format import PreferenceDataset
+
+CHECKPOINTS = (("early", 0.25), ("middle", 0.5))
+"""Snapshots judged besides the final weights, as fractions of the run's epochs."""
+JUDGED = ("spearman_episode", "spearman_step", "accuracy_oracle", "ece", "nll", "accuracy_labels",
+          "ece_labels", "nll_labels", "epic")
+"""Evaluation keys reported per checkpoint; lower is better for ece, nll and epic."""
+LOWER_IS_BETTER = ("ece", "nll", "ece_labels", "nll_labels", "epic")
+MEMORISATION = ("memorized_frac", "train_acc_clean", "val_conf", "val_oracle_acc", "kept_frac",
+                "flipped_frac", "filter_precision", "filter_recall")
+CURVE_POINTS = 10
+
+
+def split_learner(learner: str) -> tuple[str, str]:
+    """``"surf+mcp"`` -> ("surf", "mcp"); ``"mcp"`` -> ("pebble", "mcp"); ``"gce,q=0.7"`` -> ("gce,q=0.7", "none")."""
+    if not isinstance(learner, str) or not learner.strip():
+        raise PrefDataError(f"grid: a learner is a 'METHOD[+MIXUP]' string, got {learner!r}")
+    method, _, mixup = learner.strip().partition("+")
+    if method == "mcp" and not mixup:
+        return "pebble", "mcp"
+    return method, mixup or "none"
+
+
+def resolve(params: dict) -> dict:
+    """The default cell's config with the ``learner`` axis turned into TrainConfig's method and mixup."""
+    params = dict(params)
+    learner = params.pop("learner", None)
+    if learner is None:
+        raise PrefDataError("grid: the robustness cell needs a 'learner' axis (e.g. learner = [\"pebble\", \"mcp\"])")
+    if "method" in params or "mixup" in params:
+        raise PrefDataError("grid: give learners on the 'learner' axis, not 'method' or 'mixup'")
+    method, mixup = split_learner(learner)
+    config = default_cell.resolve({**params, "method": method, "mixup": mixup})
+    config["learner"] = learner
+    return config
+
+
+def _snapshot_every(dataset: Path, train: dict) -> tuple[int, int]:
+    """(save_every, epochs) such that the snapshots fall on the checkpoint fractions of the run."""
+    from reward_learning.trainer import TrainConfig, make_plan
+
+    with PreferenceDataset(dataset) as ds:
+        n_pairs = len(np.unique(np.sort(ds.pairs.seg, axis=1), axis=0))
+    n_train = n_pairs - int(round(train["val_fraction"] * n_pairs))
+    epochs = make_plan(TrainConfig(**train), max(n_train, 1)).epochs
+    return max(1, int(round(epochs * CHECKPOINTS[0][1]))), epochs
+
+
+def _quartile_spearman(result: dict) -> dict[str, float]:
+    true = np.asarray(result["episodes"]["true_return"], dtype=float)
+    pred = np.asarray(result["episodes"]["pred_return"], dtype=float)
+    edges = np.quantile(true, [0.25, 0.5, 0.75])
+    which = np.searchsorted(edges, true, side="right")
+    out = {}
+    for q in range(4):
+        sel = which == q
+        rho = stats.spearmanr(true[sel], pred[sel]).statistic if sel.sum() >= 3 else math.nan
+        out[f"spearman_q{q + 1}"] = float(rho)
+    return out
+
+
+def _metric(result: dict, key: str) -> float:
+    value = result.get(key)
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+
+
+def _memorisation(run_dir: Path) -> dict[str, float]:
+    lines = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    final = lines[-1]
+    out = {k: _metric(final, k) for k in MEMORISATION}
+    for i in range(1, CURVE_POINTS + 1):
+        line = lines[min(len(lines), math.ceil(i * len(lines) / CURVE_POINTS)) - 1]
+        out[f"memorized_frac_at_{i:02d}"] = _metric(line, "memorized_frac")
+    return out
+
+
+def run(dataset: Path, config: dict, workdir: Path) -> dict:
+    """Train (resuming a killed attempt), judge the three checkpoints, return the flat metrics."""
+    import reward_learning
+    from reward_learning.trainer import TrainConfig, train
+
+    every, epochs = _snapshot_every(dataset, config["train"])
+    train_config = TrainConfig(**{**config["train"], "save_every": every})
+    run_dir = train(dataset, train_config, workdir / "run", resume=True)
+    evaluation = EvalConfig(**config["eval"])
+    judged: dict[str, dict] = {}
+    with PreferenceDataset(dataset) as ds:
+        for name, fraction in CHECKPOINTS:
+            epoch = every * max(1, int(round(fraction / CHECKPOINTS[0][1])))
+            judged[name] = evaluate_model(reward_learning.load(run_dir, epoch=min(epoch, epochs)), ds, evaluation)
+        final = evaluate_model(reward_learning.load(run_dir), ds, evaluation)
+    (workdir / "eval.json").write_text(json.dumps(final, indent=1, allow_nan=True) + "\n")
+    metrics = {k: _metric(final, k) for k in JUDGED}
+    for name, result in judged.items():
+        metrics.update({f"{name}_{k}": _metric(result, k) for k in JUDGED})
+    for k in JUDGED:
+        values = [metrics[k]] + [metrics[f"{name}_{k}"] for name, _ in CHECKPOINTS]
+        finite = [v for v in values if math.isfinite(v)]
+        pick = min if k in LOWER_IS_BETTER else max
+        metrics[f"best_{k}"] = pick(finite) if finite else math.nan
+    metrics.update(_quartile_spearman(final))
+    metrics.update(_memorisation(run_dir))
+    metrics["epochs"] = float(epochs)
+    return metrics

@@ -1,0 +1,362 @@
+"""The robustness benchmark's report: sweep results logs in, ``docs/results.md`` and its figures out.
+
+    python -m eval.sweep.robustness_report LOG.jsonl [LOG.jsonl ...] --out docs/results.md \
+        --figures docs/figures/robustness [--notes datasets/grids/robustness-notes.md]
+
+Statistics (all over paired seeds: the same dataset, split, initial weights and batch order):
+- per cell (task x teacher) and learner: the mean of learner minus PEBBLE, its 95% percentile
+  bootstrap CI over seeds (10 000 resamples, seed 0) and the two-sided Wilcoxon signed-rank p; the
+  p-values are also Holm-adjusted over every comparison of a table (stated beside it), since a table
+  makes tens of comparisons at once;
+- over cells: the IQM of the learner-minus-PEBBLE differences and the probability of improvement
+  P(learner > PEBBLE) (ties count half), each with a 95% stratified bootstrap CI that resamples
+  seeds within each cell (rliable's definitions; cells that share a seed are not pooled as if
+  independent: each cell is its own stratum).
+Nothing here knows which learner should win; the notes file holds the reading, written after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections import defaultdict
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from scipy import stats
+
+from eval.compare import iqm
+from eval.results_log import fmt, load_results
+from prefdata.common.atomic import atomic_path
+from prefdata.common.cli import run_cli
+from prefdata.common.errors import PrefDataError
+
+BASELINE = "pebble"
+METRICS = (("spearman_episode", "Spearman of held-out episode returns", True),
+           ("accuracy_oracle", "pair accuracy against the oracle (fresh held-out pairs)", True),
+           ("epic", "EPIC distance to the true reward", False),
+           ("ece", "ECE against the oracle", False),
+           ("ece_labels", "ECE against the teacher's own labels", False),
+           ("nll", "NLL against the oracle", False))
+"""(key, title, higher is better)."""
+RESAMPLES = 10000
+
+
+def matched_smoothing(beta: float, p_differ: float = 0.5) -> float:
+    """The label-smoothing alpha whose targets (1 - alpha, alpha) have the mean entropy of MCP's.
+
+    MCP's loss averages the original pairs (one-hot targets, entropy 0) and the mixed pairs; a mixed
+    pair's target is one-hot when both partners carry the same label and (lambda, 1 - lambda) when
+    they differ (probability ``p_differ``, 0.5 for balanced labels), lambda ~ Beta(beta, beta). So the
+    mean target entropy is 0.5 * p_differ * E[H(lambda)], and alpha solves H(alpha) = that.
+    beta 8 gives 0.039, beta 0.5 gives 0.020."""
+    from scipy import integrate, optimize
+
+    def h(x: float) -> float:
+        return 0.0 if x <= 0 or x >= 1 else -(x * math.log(x) + (1 - x) * math.log(1 - x))
+
+    mean_h = integrate.quad(lambda lam: h(lam) * stats.beta.pdf(lam, beta, beta), 0, 1)[0]
+    target = 0.5 * p_differ * mean_h
+    return float(optimize.brentq(lambda a: h(a) - target, 1e-12, 0.5))
+
+
+def done_records(paths: Sequence[Path]) -> list[dict]:
+    """The finished cells of the logs, flattened: env, teacher, learner, seed, metrics, wall_s."""
+    out = []
+    for path in paths:
+        if not path.exists():
+            raise PrefDataError(f"{path}: no such results log")
+        for r in load_results(path):
+            if r.get("status") != "done":
+                continue
+            axes = r["axes"]
+            out.append({"grid": path.parent.name, "env": r["dataset"].get("env") or r["dataset"].get("name"),
+                        "n": r["dataset"].get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
+                        "seed": int(axes["seed"]), "wall_s": float(r.get("wall_s", math.nan)), **r["metrics"]})
+    return out
+
+
+def paired(records: list[dict], metric: str) -> dict[tuple, dict[str, dict[int, float]]]:
+    """{(env, n, teacher): {learner: {seed: value}}} for one metric (NaN values dropped)."""
+    table: dict[tuple, dict[str, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
+    for r in records:
+        value = r.get(metric)
+        if isinstance(value, (int, float)) and math.isfinite(value):
+            table[(r["env"], r["n"], r["teacher"])][r["learner"]][r["seed"]] = float(value)
+    return table
+
+
+def difference(by_learner: dict[str, dict[int, float]], learner: str) -> np.ndarray:
+    """Learner minus PEBBLE on the seeds both have, in seed order."""
+    a, b = by_learner.get(learner, {}), by_learner.get(BASELINE, {})
+    seeds = sorted(set(a) & set(b))
+    return np.array([a[s] - b[s] for s in seeds])
+
+
+def bootstrap_ci(d: np.ndarray, rng: np.random.Generator) -> tuple[float, float]:
+    if len(d) < 2:
+        return math.nan, math.nan
+    means = d[rng.integers(len(d), size=(RESAMPLES, len(d)))].mean(axis=1)
+    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+
+
+def wilcoxon_p(d: np.ndarray) -> float:
+    if len(d) < 2 or np.all(d == 0):
+        return math.nan
+    return float(stats.wilcoxon(d).pvalue)
+
+
+def holm(p: Sequence[float]) -> list[float]:
+    """Holm-Bonferroni adjusted p-values (NaN stays NaN)."""
+    p = np.asarray(p, dtype=float)
+    ok = np.flatnonzero(np.isfinite(p))
+    adjusted = np.full(len(p), math.nan)
+    order = ok[np.argsort(p[ok])]
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(order) - rank) * p[i]))
+        adjusted[i] = running
+    return adjusted.tolist()
+
+
+def stratified(cells: list[np.ndarray], statistic, rng: np.random.Generator) -> tuple[float, float, float]:
+    """statistic over the pooled per-cell arrays, with a 95% CI that resamples within each cell."""
+    cells = [c for c in cells if len(c)]
+    if not cells:
+        return math.nan, math.nan, math.nan
+    point = statistic(cells)
+    draws = [statistic([c[rng.integers(len(c), size=len(c))] for c in cells]) for _ in range(2000)]
+    return float(point), float(np.quantile(draws, 0.025)), float(np.quantile(draws, 0.975))
+
+
+def _iqm_of(cells: list[np.ndarray]) -> float:
+    return float(iqm(np.concatenate(cells)))
+
+
+def _prob_improvement(cells: list[np.ndarray]) -> float:
+    pooled = np.concatenate(cells)
+    return float(np.mean((pooled > 0) + 0.5 * (pooled == 0)))
+
+
+def _learners(records: list[dict]) -> list[str]:
+    seen: list[str] = []
+    for r in records:
+        if r["learner"] not in seen:
+            seen.append(r["learner"])
+    return [BASELINE] + [x for x in seen if x != BASELINE] if BASELINE in seen else seen
+
+
+def metric_section(records: list[dict], metric: str, title: str, higher: bool, rng: np.random.Generator) -> str:
+    table = paired(records, metric)
+    learners = [x for x in _learners(records) if x != BASELINE]
+    rows, pvals = [], []
+    for cell, by_learner in table.items():
+        base = list(by_learner.get(BASELINE, {}).values())
+        row = [f"{cell[0]}", f"{cell[1]}", f"{cell[2]}", f"{fmt(np.mean(base) if base else math.nan)}"]
+        for learner in learners:
+            d = difference(by_learner, learner)
+            lo, hi = bootstrap_ci(d, rng)
+            p = wilcoxon_p(d)
+            pvals.append(p)
+            row.append((d.mean() if len(d) else math.nan, lo, hi, p, len(d)))
+        rows.append(row)
+    adjusted = iter(holm(pvals))
+    better = "higher" if higher else "lower"
+    lines = [f"### {title} ({better} is better)", "",
+             "Each learner minus PEBBLE, paired by seed: mean [95% bootstrap CI] (Wilcoxon p; Holm-adjusted "
+             f"over the {len(pvals)} comparisons of this table); n seeds per cell in the last column.", "",
+             "| env | labels | teacher | PEBBLE | " + " | ".join(learners) + " | n |",
+             "|---" * (5 + len(learners)) + "|"]
+    for row in rows:
+        cells, n = [], 0
+        for mean, lo, hi, p, count in row[4:]:
+            adj = next(adjusted)
+            mark = "**" if math.isfinite(adj) and adj < 0.05 else ""
+            cells.append(f"{mark}{fmt(mean)}{mark} [{fmt(lo)}, {fmt(hi)}] (p {fmt(p, 3)}; {fmt(adj, 2)})")
+            n = max(n, count)
+        lines.append("| " + " | ".join(row[:4] + cells) + f" | {n} |")
+    lines += ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
+    lines += aggregate_lines(table, learners, higher, rng)
+    return "\n".join(lines)
+
+
+def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.random.Generator) -> list[str]:
+    sign = 1.0 if higher else -1.0
+    out = ["Over all cells with corrupted labels (teacher other than oracle), each cell a stratum: IQM of "
+           "the improvement over PEBBLE (sign flipped for lower-is-better metrics, so positive is better) and "
+           "the probability that the learner beats PEBBLE on a paired seed, 95% stratified bootstrap CIs.", "",
+           "| learner | cells | IQM improvement [95% CI] | P(improvement) [95% CI] |", "|---|---|---|---|"]
+    for learner in learners:
+        cells = [sign * difference(by, learner) for key, by in table.items() if key[2] != "oracle"]
+        cells = [c for c in cells if len(c)]
+        i = stratified(cells, _iqm_of, rng)
+        p = stratified(cells, _prob_improvement, rng)
+        out.append(f"| {learner} | {len(cells)} | {fmt(i[0], 4)} [{fmt(i[1], 4)}, {fmt(i[2], 4)}] | "
+                   f"{fmt(p[0], 2)} [{fmt(p[1], 2)}, {fmt(p[2], 2)}] |")
+    return out + [""]
+
+
+def memorisation_section(records: list[dict]) -> str:
+    table = paired(records, "memorized_frac")
+    learners = _learners(records)
+    lines = ["### Memorisation: share of corrupted training labels the ensemble agrees with, final epoch", "",
+             "Mean over seeds (minimum over seeds in brackets). The regime check: PEBBLE's final memorized_frac "
+             "should be at least 0.5 in every corrupted cell.", "",
+             "| env | labels | teacher | " + " | ".join(learners) + " |", "|---" * (3 + len(learners)) + "|"]
+    for cell, by in table.items():
+        vals = []
+        for learner in learners:
+            v = list(by.get(learner, {}).values())
+            vals.append(f"{fmt(np.mean(v) if v else math.nan, 2)} [{fmt(min(v) if v else math.nan, 2)}]")
+        lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def checkpoint_section(records: list[dict], metric: str = "spearman_episode") -> str:
+    learners = _learners(records)
+    cells: dict[tuple, dict[str, list[tuple[float, float, float]]]] = defaultdict(lambda: defaultdict(list))
+    for r in records:
+        values = tuple(float(r.get(k, math.nan)) for k in (f"early_{metric}", f"middle_{metric}", metric))
+        cells[(r["env"], r["n"], r["teacher"])][r["learner"]].append(values)
+    lines = [f"### Early, middle and final checkpoints ({metric}, mean over seeds)", "",
+             "Early and middle: the snapshots after 1/4 and 1/2 of the epochs. A fall from early to final is "
+             "the cost of fitting the corrupted labels.", "",
+             "| env | labels | teacher | " + " | ".join(learners) + " |", "|---" * (3 + len(learners)) + "|"]
+    for cell, by in cells.items():
+        vals = []
+        for learner in learners:
+            v = np.array(by.get(learner, [(math.nan,) * 3]))
+            e, m, f = np.nanmean(v, axis=0) if np.isfinite(v).any() else (math.nan,) * 3
+            vals.append(f"{fmt(e)} / {fmt(m)} / {fmt(f)}")
+        lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def cost_section(records: list[dict]) -> str:
+    by_grid: dict[str, list[float]] = defaultdict(list)
+    for r in records:
+        by_grid[r["grid"]].append(r["wall_s"])
+    lines = ["### Cells run and their wall time", "", "| grid | cells done | total wall time (h) | median cell (s) |",
+             "|---|---|---|---|"]
+    for grid, walls in by_grid.items():
+        lines.append(f"| {grid} | {len(walls)} | {sum(walls) / 3600:.2f} | {np.median(walls):.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_memorisation(records: list[dict], out: Path) -> list[Path]:
+    """memorized_frac against training progress, one panel per (env, teacher) with corrupted labels."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    learners = _learners(records)
+    cells = sorted({(r["env"], r["n"], r["teacher"]) for r in records if r["teacher"] != "oracle"})
+    if not cells:
+        return []
+    cols = min(4, len(cells))
+    rows = math.ceil(len(cells) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False, sharey=True)
+    x = np.arange(1, 11) / 10
+    for ax, cell in zip(axes.flat, cells):
+        for learner in learners:
+            curves = np.array([[r.get(f"memorized_frac_at_{i:02d}", math.nan) for i in range(1, 11)]
+                               for r in records if (r["env"], r["n"], r["teacher"]) == cell and r["learner"] == learner],
+                              dtype=float)
+            if len(curves) and np.isfinite(curves).any():
+                ax.plot(x, np.nanmean(curves, axis=0), marker=".", label=learner)
+        ax.set_title(f"{cell[0]}, {cell[1]} labels, {cell[2]}", fontsize=9)
+        ax.set_xlabel("fraction of training")
+        ax.set_ylim(0, 1)
+    for ax in axes.flat[len(cells):]:
+        ax.axis("off")
+    axes[0, 0].set_ylabel("memorized_frac")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    path = out / "memorized_frac.png"
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+def plot_differences(records: list[dict], out: Path, metric: str = "spearman_episode") -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = paired(records, metric)
+    learners = [x for x in _learners(records) if x != BASELINE]
+    cells = list(table)
+    if not cells or not learners:
+        return []
+    rng = np.random.default_rng(0)
+    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(cells)), 4))
+    width = 0.8 / len(learners)
+    for j, learner in enumerate(learners):
+        means, los, his = [], [], []
+        for cell in cells:
+            d = difference(table[cell], learner)
+            lo, hi = bootstrap_ci(d, rng)
+            m = d.mean() if len(d) else math.nan
+            means.append(m)
+            los.append(m - lo if math.isfinite(lo) else 0)
+            his.append(hi - m if math.isfinite(hi) else 0)
+        ax.bar(np.arange(len(cells)) + j * width, means, width, yerr=[los, his], capsize=2, label=learner)
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xticks(np.arange(len(cells)) + 0.4 - width / 2)
+    ax.set_xticklabels([f"{c[0]}\n{c[2]}" for c in cells], fontsize=7)
+    ax.set_ylabel(f"{metric}: learner - PEBBLE")
+    ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    path = out / f"paired_{metric}.png"
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | None, command: str) -> Path:
+    records = done_records(logs)
+    if not records:
+        raise PrefDataError("robustness report: no finished cells in " + ", ".join(map(str, logs)))
+    figures.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    pictures = plot_memorisation(records, figures) + plot_differences(records, figures)
+    parts = ["# Robustness of reward learners to corrupted preferences, offline", "",
+             f"Written by `{command}` from {', '.join(f'`{p}`' for p in logs)} ({len(records)} finished cells). "
+             "Every number is measured; regenerate with the same command.", ""]
+    if notes is not None:
+        parts += [notes.read_text().rstrip(), ""]
+    parts += ["## Tables", "", cost_section(records), memorisation_section(records)]
+    for key, title, higher in METRICS:
+        if any(math.isfinite(float(r.get(key, math.nan))) for r in records):
+            parts.append(metric_section(records, key, title, higher, rng))
+    parts.append(checkpoint_section(records))
+    parts += ["## Figures", ""] + [f"![{p.stem}]({os.path.relpath(p, out.parent)})" for p in pictures]
+    with atomic_path(out) as tmp:
+        Path(tmp).write_text("\n".join(parts) + "\n")
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m eval.sweep.robustness_report", description=__doc__.split("\n")[0])
+    parser.add_argument("logs", nargs="+", type=Path, help="results.jsonl of robustness sweeps")
+    parser.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the report (default: docs/results.md)")
+    parser.add_argument("--figures", type=Path, default=Path("docs/figures/robustness"), help="folder of the figures")
+    parser.add_argument("--notes", type=Path, default=None, help="markdown placed before the tables (the reading)")
+
+    def run(args: argparse.Namespace) -> int:
+        write_report(args.logs, args.out, args.figures, args.notes, args.command_line)
+        print(args.out)
+        return 0
+
+    parser.set_defaults(func=run)
+    return run_cli(parser, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
