@@ -71,12 +71,15 @@ def resolve(params: dict) -> dict:
 
 def _snapshot_every(dataset: Path, train: dict) -> tuple[int, int]:
     """(save_every, epochs) such that the snapshots fall on the checkpoint fractions of the run."""
+    from reward_learning.batches import read_pairs, split_validation
     from reward_learning.trainer import TrainConfig, make_plan
 
+    config = TrainConfig(**train)
     with PreferenceDataset(dataset) as ds:
-        n_pairs = len(np.unique(np.sort(ds.pairs.seg, axis=1), axis=0))
-    n_train = n_pairs - int(round(train["val_fraction"] * n_pairs))
-    epochs = make_plan(TrainConfig(**train), max(n_train, 1)).epochs
+        pairs = read_pairs(ds, config.annotators)
+    # The split's size does not depend on its generator, only on the fraction and the pair count.
+    n_train = len(split_validation(pairs, config.val_fraction, config.val_max_pairs, np.random.default_rng(0))[0])
+    epochs = make_plan(config, n_train).epochs
     return max(1, int(round(epochs * CHECKPOINTS[0][1]))), epochs
 
 
