@@ -1,0 +1,103 @@
+"""The robustness benchmark's cell and report on a tiny synthetic grid, run as a user runs them."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from eval.sweep.robustness import split_learner
+from eval.sweep.robustness_report import holm, matched_smoothing, stratified, _prob_improvement
+
+GRID = """
+[sweep]
+name = "tiny"
+out = "out"
+cell = "eval.sweep.robustness"
+
+[[datasets]]
+env = "synthetic"
+n = 60
+episodes = 4
+heldout = 8
+
+[grid]
+teacher = ["mistake,eps=0.3", "gap,eps=0.2"]
+learner = ["pebble", "mcp", "gce"]
+seed = [0, 1]
+data_seed = ["seed"]
+
+[train]
+hidden = 8
+layers = 2
+schedule = "mcp"
+epochs = 16
+
+[eval]
+n_pairs = 100
+"""
+
+
+def test_learner_spelling():
+    assert split_learner("pebble") == ("pebble", "none")
+    assert split_learner("mcp") == ("pebble", "mcp")
+    assert split_learner("surf+mcp") == ("surf", "mcp")
+    assert split_learner("gce,q=0.7") == ("gce,q=0.7", "none")
+    assert split_learner("pebble+beta=auto,lambda=per-pair") == ("pebble", "beta=auto,lambda=per-pair")
+
+
+def test_matched_smoothing_solves_the_entropy_equation():
+    def h(x):
+        return -(x * math.log(x) + (1 - x) * math.log(1 - x))
+    a8, a05 = matched_smoothing(8.0), matched_smoothing(0.5)
+    assert a8 == pytest.approx(0.0393, abs=1e-4) and a05 == pytest.approx(0.0196, abs=1e-4)
+    # E[H(lambda)] for Beta(1, 1) is 1/2 nat exactly, so H(alpha) must be 0.5 * 0.5 * 0.5
+    assert h(matched_smoothing(1.0)) == pytest.approx(0.125, rel=1e-6)
+
+
+def test_holm_by_hand():
+    np.testing.assert_allclose(holm([0.01, 0.04, float("nan"), 0.03])[:2], [0.03, 0.06])
+    assert math.isnan(holm([0.01, 0.04, float("nan"), 0.03])[2])
+
+
+def test_stratified_bootstrap_keeps_cells_apart():
+    cells = [np.array([1.0, 1.0, 1.0]), np.array([-1.0, -1.0])]
+    point, lo, hi = stratified(cells, _prob_improvement, np.random.default_rng(0))
+    # within-cell resampling cannot change constant cells: the CI collapses on the point
+    assert point == lo == hi == pytest.approx(0.6)
+
+
+@pytest.mark.slow
+def test_tiny_grid_runs_and_reports(tmp_path):
+    (tmp_path / "grid.toml").write_text(GRID)
+    done = subprocess.run(["reward-sweep", "grid.toml", "--workers", "2"], cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    records = [json.loads(x) for x in (tmp_path / "out" / "results.jsonl").read_text().splitlines()]
+    assert len(records) == 12 and all(r["status"] == "done" for r in records)
+    m = records[0]["metrics"]
+    for key in ("spearman_episode", "early_spearman_episode", "middle_spearman_episode", "best_spearman_episode",
+                "memorized_frac", "memorized_frac_at_10", "spearman_q1", "ece_labels"):
+        assert key in m
+    assert m["best_spearman_episode"] >= max(m["spearman_episode"], m["early_spearman_episode"])
+    assert 0 <= m["memorized_frac"] <= 1
+    by = {(r["axes"]["teacher"], r["axes"]["learner"], r["axes"]["seed"]): r for r in records}
+    # paired seeds: learners of one seed and teacher train on the very same dataset file
+    assert by[("gap,eps=0.2", "pebble", 1)]["dataset_file"] == by[("gap,eps=0.2", "gce", 1)]["dataset_file"]
+    report = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "out/results.jsonl",
+                             "--out", "docs/results.md", "--figures", "docs/figures"], cwd=tmp_path,
+                            capture_output=True, text=True)
+    assert report.returncode == 0, report.stderr[-2000:]
+    text = (tmp_path / "docs" / "results.md").read_text()
+    assert "Memorisation" in text and "| synthetic | 60 | mistake,eps=0.3 |" in text
+    assert "(docs/figures" not in text and "](figures/memorized_frac.png)" in text
+    png = (tmp_path / "docs" / "figures" / "memorized_frac.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+
+
+def test_report_refuses_a_missing_log(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "nope.jsonl"], cwd=tmp_path,
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "nope.jsonl" in out.stderr
+    assert not any(tmp_path.iterdir())
