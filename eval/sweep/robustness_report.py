@@ -20,6 +20,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import shlex
+import sys
 from collections import defaultdict
 from pathlib import Path
 from typing import Sequence
@@ -71,9 +73,9 @@ def done_records(paths: Sequence[Path]) -> list[dict]:
         for r in load_results(path):
             if r.get("status") != "done":
                 continue
-            axes = r["axes"]
-            out.append({"grid": path.parent.name, "env": r["dataset"].get("env") or r["dataset"].get("name"),
-                        "n": r["dataset"].get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
+            axes, pool = r["axes"], r["dataset"].get("pool") or {}
+            out.append({"grid": path.parent.name, "env": pool.get("env") or r["dataset"].get("name"),
+                        "n": pool.get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
                         "seed": int(axes["seed"]), "wall_s": float(r.get("wall_s", math.nan)), **r["metrics"]})
     return out
 
@@ -350,7 +352,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--notes", type=Path, default=None, help="markdown placed before the tables (the reading)")
 
     def run(args: argparse.Namespace) -> int:
-        write_report(args.logs, args.out, args.figures, args.notes, args.command_line)
+        command = " ".join([parser.prog, shlex.join(sys.argv[1:] if argv is None else list(argv))])
+        write_report(args.logs, args.out, args.figures, args.notes, command)
         print(args.out)
         return 0
 
