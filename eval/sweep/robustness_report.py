@@ -1,7 +1,7 @@
 """The robustness benchmark's report: sweep results logs in, ``docs/results.md`` and its figures out.
 
     python -m eval.sweep.robustness_report LOG.jsonl [LOG.jsonl ...] --out docs/results.md \
-        --figures docs/figures/robustness [--notes datasets/grids/robustness-notes.md]
+        --figures docs/figures/robustness [--notes datasets/grids/robustness-notes.md] [--force]
 
 Statistics (all over paired seeds: the same dataset, split, initial weights and batch order):
 - per cell (task x teacher) and learner: the mean of learner minus PEBBLE, its 95% percentile
@@ -31,7 +31,7 @@ from scipy import stats
 
 from eval.compare import iqm
 from eval.results_log import fmt, load_results
-from prefdata.common.atomic import atomic_path
+from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import run_cli
 from prefdata.common.errors import PrefDataError
 
@@ -247,7 +247,10 @@ def cost_section(records: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_memorisation(records: list[dict], out: Path) -> list[Path]:
+FIGURES = ("memorized_frac.png", "paired_spearman_episode.png")
+
+
+def plot_memorisation(records: list[dict], out: Path, force: bool = False) -> list[Path]:
     """memorized_frac against training progress, one panel per (env, teacher) with corrupted labels."""
     import matplotlib
 
@@ -277,19 +280,20 @@ def plot_memorisation(records: list[dict], out: Path) -> list[Path]:
     axes[0, 0].set_ylabel("memorized_frac")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
-    path = out / "memorized_frac.png"
-    with atomic_path(path) as tmp:
+    path = out / FIGURES[0]
+    with atomic_path(path, force) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
     return [path]
 
 
-def plot_differences(records: list[dict], out: Path, metric: str = "spearman_episode") -> list[Path]:
+def plot_differences(records: list[dict], out: Path, force: bool = False) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    metric = "spearman_episode"
     table = paired(records, metric)
     learners = [x for x in _learners(records) if x != BASELINE]
     cells = list(table)
@@ -314,20 +318,25 @@ def plot_differences(records: list[dict], out: Path, metric: str = "spearman_epi
     ax.set_ylabel(f"{metric}: learner - PEBBLE")
     ax.legend(fontsize=7, ncol=3)
     fig.tight_layout()
-    path = out / f"paired_{metric}.png"
-    with atomic_path(path) as tmp:
+    path = out / FIGURES[1]
+    with atomic_path(path, force) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
     return [path]
 
 
-def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | None, command: str) -> Path:
+def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | None, command: str,
+                 force: bool = False) -> Path:
+    for target in [out] + [figures / name for name in FIGURES]:
+        check_writable(target, force)
+    if notes is not None and not notes.is_file():
+        raise PrefDataError(f"{notes}: no such notes file")
     records = done_records(logs)
     if not records:
         raise PrefDataError("robustness report: no finished cells in " + ", ".join(map(str, logs)))
     figures.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
-    pictures = plot_memorisation(records, figures) + plot_differences(records, figures)
+    pictures = plot_memorisation(records, figures, force) + plot_differences(records, figures, force)
     parts = ["# Robustness of reward learners to corrupted preferences, offline", "",
              f"Written by `{command}` from {', '.join(f'`{p}`' for p in logs)} ({len(records)} finished cells). "
              "Every number is measured; regenerate with the same command.", ""]
@@ -339,7 +348,7 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
             parts.append(metric_section(records, key, title, higher, rng))
     parts.append(checkpoint_section(records))
     parts += ["## Figures", ""] + [f"![{p.stem}]({os.path.relpath(p, out.parent)})" for p in pictures]
-    with atomic_path(out) as tmp:
+    with atomic_path(out, force) as tmp:
         Path(tmp).write_text("\n".join(parts) + "\n")
     return out
 
@@ -350,10 +359,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the report (default: docs/results.md)")
     parser.add_argument("--figures", type=Path, default=Path("docs/figures/robustness"), help="folder of the figures")
     parser.add_argument("--notes", type=Path, default=None, help="markdown placed before the tables (the reading)")
+    parser.add_argument("--force", action="store_true", help="replace an existing report and figures")
 
     def run(args: argparse.Namespace) -> int:
         command = " ".join([parser.prog, shlex.join(sys.argv[1:] if argv is None else list(argv))])
-        write_report(args.logs, args.out, args.figures, args.notes, command)
+        write_report(args.logs, args.out, args.figures, args.notes, command, args.force)
         print(args.out)
         return 0
 
