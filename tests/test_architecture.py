@@ -12,11 +12,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {"prefdata": 0, "reward_learning": 1, "eval": 2}
 # Cycles still present, each with the change that removes it.
-ALLOWED_CYCLES: list[set[str]] = [
-    # Trainer dispatches SURF's epochs to SurfTrainer, a Trainer subclass; the method interface
-    # (reward_learning/methods/) replaces SurfTrainer and removes this cycle.
-    {"reward_learning.trainer", "reward_learning.surf_trainer"},
-]
+ALLOWED_CYCLES: list[set[str]] = []
+"""None: the last one (trainer <-> surf_trainer) went with the method interface."""
 
 
 def module_files() -> dict[str, Path]:

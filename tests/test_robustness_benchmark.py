@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from eval.sweep.robustness import split_learner
-from eval.sweep.robustness_report import holm, matched_smoothing, stratified, _prob_improvement
+from eval.sweep.robustness_report import holm, matched_smoothing
 
 GRID = """
 [sweep]
@@ -60,13 +60,6 @@ def test_matched_smoothing_solves_the_entropy_equation():
 def test_holm_by_hand():
     np.testing.assert_allclose(holm([0.01, 0.04, float("nan"), 0.03])[:2], [0.03, 0.06])
     assert math.isnan(holm([0.01, 0.04, float("nan"), 0.03])[2])
-
-
-def test_stratified_bootstrap_keeps_cells_apart():
-    cells = [np.array([1.0, 1.0, 1.0]), np.array([-1.0, -1.0])]
-    point, lo, hi = stratified(cells, _prob_improvement, np.random.default_rng(0))
-    # within-cell resampling cannot change constant cells: the CI collapses on the point
-    assert point == lo == hi == pytest.approx(0.6)
 
 
 @pytest.mark.slow

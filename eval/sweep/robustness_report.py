@@ -9,8 +9,8 @@ Statistics (all over paired seeds: the same dataset, split, initial weights and 
   p-values are also Holm-adjusted over every comparison of a table (stated beside it), since a table
   makes tens of comparisons at once;
 - over cells: the IQM of the learner-minus-PEBBLE differences and the probability of improvement
-  P(learner > PEBBLE) (ties count half), each with a 95% stratified bootstrap CI that resamples
-  seeds within each cell (rliable's definitions; cells that share a seed are not pooled as if
+  P(learner > PEBBLE) (``eval.aggregate``, rliable's definitions), each with a 95% stratified
+  bootstrap CI that resamples seeds within each cell (cells that share a seed are not pooled as if
   independent: each cell is its own stratum).
 Nothing here knows which learner should win; the notes file holds the reading, written after.
 """
@@ -29,7 +29,7 @@ from typing import Sequence
 import numpy as np
 from scipy import stats
 
-from eval.compare import iqm
+from eval.aggregate import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from eval.results_log import fmt, load_results
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import run_cli
@@ -44,6 +44,7 @@ METRICS = (("spearman_episode", "Spearman of held-out episode returns", True),
            ("nll", "NLL against the oracle", False))
 """(key, title, higher is better)."""
 RESAMPLES = 10000
+STRATIFIED_RESAMPLES = 2000
 
 
 def matched_smoothing(beta: float, p_differ: float = 0.5) -> float:
@@ -104,15 +105,9 @@ def bootstrap_ci(d: np.ndarray, rng: np.random.Generator) -> tuple[float, float]
     return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
 
 
-def wilcoxon_p(d: np.ndarray) -> float:
-    if len(d) < 2 or np.all(d == 0):
-        return math.nan
-    return float(stats.wilcoxon(d).pvalue)
-
-
-def holm(p: Sequence[float]) -> list[float]:
+def holm(pvalues: Sequence[float]) -> list[float]:
     """Holm-Bonferroni adjusted p-values (NaN stays NaN)."""
-    p = np.asarray(p, dtype=float)
+    p = np.asarray(pvalues, dtype=float)
     ok = np.flatnonzero(np.isfinite(p))
     adjusted = np.full(len(p), math.nan)
     order = ok[np.argsort(p[ok])]
@@ -121,25 +116,6 @@ def holm(p: Sequence[float]) -> list[float]:
         running = max(running, min(1.0, (len(order) - rank) * p[i]))
         adjusted[i] = running
     return adjusted.tolist()
-
-
-def stratified(cells: list[np.ndarray], statistic, rng: np.random.Generator) -> tuple[float, float, float]:
-    """statistic over the pooled per-cell arrays, with a 95% CI that resamples within each cell."""
-    cells = [c for c in cells if len(c)]
-    if not cells:
-        return math.nan, math.nan, math.nan
-    point = statistic(cells)
-    draws = [statistic([c[rng.integers(len(c), size=len(c))] for c in cells]) for _ in range(2000)]
-    return float(point), float(np.quantile(draws, 0.025)), float(np.quantile(draws, 0.975))
-
-
-def _iqm_of(cells: list[np.ndarray]) -> float:
-    return float(iqm(np.concatenate(cells)))
-
-
-def _prob_improvement(cells: list[np.ndarray]) -> float:
-    pooled = np.concatenate(cells)
-    return float(np.mean((pooled > 0) + 0.5 * (pooled == 0)))
 
 
 def _learners(records: list[dict]) -> list[str]:
@@ -153,17 +129,19 @@ def _learners(records: list[dict]) -> list[str]:
 def metric_section(records: list[dict], metric: str, title: str, higher: bool, rng: np.random.Generator) -> str:
     table = paired(records, metric)
     learners = [x for x in _learners(records) if x != BASELINE]
-    rows, pvals = [], []
+    rows: list[tuple[list[str], list[tuple[float, float, float, float, int]]]] = []
+    pvals: list[float] = []
     for cell, by_learner in table.items():
         base = list(by_learner.get(BASELINE, {}).values())
-        row = [f"{cell[0]}", f"{cell[1]}", f"{cell[2]}", f"{fmt(np.mean(base) if base else math.nan)}"]
+        head = [f"{cell[0]}", f"{cell[1]}", f"{cell[2]}", fmt(float(np.mean(base)) if base else math.nan)]
+        stats_of = []
         for learner in learners:
             d = difference(by_learner, learner)
             lo, hi = bootstrap_ci(d, rng)
             p = wilcoxon_p(d)
             pvals.append(p)
-            row.append((d.mean() if len(d) else math.nan, lo, hi, p, len(d)))
-        rows.append(row)
+            stats_of.append((float(d.mean()) if len(d) else math.nan, lo, hi, p, len(d)))
+        rows.append((head, stats_of))
     adjusted = iter(holm(pvals))
     better = "higher" if higher else "lower"
     lines = [f"### {title} ({better} is better)", "",
@@ -171,32 +149,45 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
              f"over the {len(pvals)} comparisons of this table); n seeds per cell in the last column.", "",
              "| env | labels | teacher | PEBBLE | " + " | ".join(learners) + " | n |",
              "|---" * (5 + len(learners)) + "|"]
-    for row in rows:
+    for head, stats_of in rows:
         cells, n = [], 0
-        for mean, lo, hi, p, count in row[4:]:
+        for mean, lo, hi, p, count in stats_of:
             adj = next(adjusted)
             mark = "**" if math.isfinite(adj) and adj < 0.05 else ""
             cells.append(f"{mark}{fmt(mean)}{mark} [{fmt(lo)}, {fmt(hi)}] (p {fmt(p, 3)}; {fmt(adj, 2)})")
             n = max(n, count)
-        lines.append("| " + " | ".join(row[:4] + cells) + f" | {n} |")
+        lines.append("| " + " | ".join(head + cells) + f" | {n} |")
     lines += ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
     lines += aggregate_lines(table, learners, higher, rng)
     return "\n".join(lines)
 
 
 def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.random.Generator) -> list[str]:
+    """rliable's aggregates over the corrupted cells (each cell a task, resampled within itself)."""
     sign = 1.0 if higher else -1.0
-    out = ["Over all cells with corrupted labels (teacher other than oracle), each cell a stratum: IQM of "
-           "the improvement over PEBBLE (sign flipped for lower-is-better metrics, so positive is better) and "
-           "the probability that the learner beats PEBBLE on a paired seed, 95% stratified bootstrap CIs.", "",
+    out = ["Over all cells with corrupted labels (teacher other than oracle), each cell a stratum (eval.aggregate, "
+           "rliable's definitions): the IQM of the paired improvement over PEBBLE (sign flipped for lower-is-better "
+           "metrics, so positive is better) and the probability of improvement P(learner better than PEBBLE), "
+           f"95% stratified bootstrap CIs ({STRATIFIED_RESAMPLES} resamples).", "",
            "| learner | cells | IQM improvement [95% CI] | P(improvement) [95% CI] |", "|---|---|---|---|"]
+    keys = [key for key in table if key[2] != "oracle"]
     for learner in learners:
-        cells = [sign * difference(by, learner) for key, by in table.items() if key[2] != "oracle"]
-        cells = [c for c in cells if len(c)]
-        i = stratified(cells, _iqm_of, rng)
-        p = stratified(cells, _prob_improvement, rng)
-        out.append(f"| {learner} | {len(cells)} | {fmt(i[0], 4)} [{fmt(i[1], 4)}, {fmt(i[2], 4)}] | "
-                   f"{fmt(p[0], 2)} [{fmt(p[1], 2)}, {fmt(p[2], 2)}] |")
+        cells = [k for k in keys if learner in table[k] and BASELINE in table[k]]
+        diffs = [sign * difference(table[k], learner) for k in cells]
+        ours = [np.array(list(table[k][learner].values())) for k in cells]
+        base = [np.array(list(table[k][BASELINE].values())) for k in cells]
+        if not cells:
+            continue
+        i = iqm_over_tasks(diffs)
+        i_lo, i_hi = stratified_bootstrap_ci(iqm_over_tasks, [diffs], STRATIFIED_RESAMPLES, 0.95, rng)
+
+        def poi(x, y):
+            return probability_of_improvement(x, y, lower_is_better=not higher)
+
+        p = poi(ours, base)
+        p_lo, p_hi = stratified_bootstrap_ci(poi, [ours, base], STRATIFIED_RESAMPLES, 0.95, rng)
+        out.append(f"| {learner} | {len(cells)} | {fmt(i, 4)} [{fmt(i_lo, 4)}, {fmt(i_hi, 4)}] | "
+                   f"{fmt(p, 2)} [{fmt(p_lo, 2)}, {fmt(p_hi, 2)}] |")
     return out + [""]
 
 
@@ -211,14 +202,14 @@ def memorisation_section(records: list[dict]) -> str:
         vals = []
         for learner in learners:
             v = list(by.get(learner, {}).values())
-            vals.append(f"{fmt(np.mean(v) if v else math.nan, 2)} [{fmt(min(v) if v else math.nan, 2)}]")
+            vals.append(f"{fmt(float(np.mean(v)) if v else math.nan, 2)} [{fmt(min(v) if v else math.nan, 2)}]")
         lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | " + " | ".join(vals) + " |")
     return "\n".join(lines) + "\n"
 
 
 def checkpoint_section(records: list[dict], metric: str = "spearman_episode") -> str:
     learners = _learners(records)
-    cells: dict[tuple, dict[str, list[tuple[float, float, float]]]] = defaultdict(lambda: defaultdict(list))
+    cells: dict[tuple, dict[str, list[tuple[float, ...]]]] = defaultdict(lambda: defaultdict(list))
     for r in records:
         values = tuple(float(r.get(k, math.nan)) for k in (f"early_{metric}", f"middle_{metric}", metric))
         cells[(r["env"], r["n"], r["teacher"])][r["learner"]].append(values)

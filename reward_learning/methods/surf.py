@@ -149,7 +149,8 @@ def draw_unlabelled(rng: np.random.Generator, offsets: np.ndarray, n: int, segme
     """``n`` unlabelled pairs drawn uniformly from the pool (B-Pref's segment sampling).
     offsets: (E + 1,) the pool's episode offsets -> (n, 2) int64 flat first steps."""
     # sample_segments reads only the pool's episode lengths
-    episode, start = sample_segments(SimpleNamespace(lengths=np.diff(offsets)), 2 * n, segment_length, rng)
+    episode, start = sample_segments(SimpleNamespace(lengths=np.diff(offsets)), 2 * n, segment_length,  # type: ignore[arg-type]
+                                     rng)
     return (offsets[episode] + start).reshape(n, 2)
 
 
@@ -208,6 +209,7 @@ class Surf(Method):
     def draw(self, members: int, batch: int, n_labelled: int) -> tuple[torch.Tensor, ...]:
         """crops (M, B', 3), unlabelled starts (M, U, 2), their crops (M, U, 3)."""
         H, crop, n_u = self.trainer.segment_length, self.surf.crop, self.surf.mu * batch
+        assert self.rng is not None and crop is not None, "prepare() and start_epoch() come first"
         crops = draw_crops(self.rng, members * n_labelled, H, crop).reshape(members, n_labelled, 3)
         starts = draw_unlabelled(self.rng, self.pool_offsets, members * n_u, H).reshape(members, n_u, 2)
         crops_u = draw_crops(self.rng, members * n_u, H, crop).reshape(members, n_u, 3)
@@ -223,6 +225,7 @@ class Surf(Method):
     def extra_loss(self, r_u: torch.Tensor, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
         """Pseudo-labels from the full stored segments, the loss on their crops; the mean runs over
         ALL unlabelled pairs, the unconfident ones counting zero."""
+        assert self.surf.tau is not None, "prepare() resolves tau"
         target, keep = pseudo_labels(r_u.sum(-1), self.surf.tau)
         self.pseudo[0] += float(keep.sum())
         return self.surf.weight * soft_cross_entropy((r_u * crop_mask(draws[2], r_u.shape[-1])).sum(-1), target)
