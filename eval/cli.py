@@ -88,7 +88,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def read_results(path: str) -> list[dict[str, Any]]:
-    """Evaluation results stored one JSON object a line (as benchmarks/robustness.py writes them)."""
+    """Evaluation results stored one JSON object a line (e.g. docs/archive/round1/robustness/results.jsonl)."""
     p = Path(path)
     if not p.is_file():
         raise PrefDataError(f"{p}: no such results file")

@@ -262,14 +262,15 @@ def plot_memorisation(records: list[dict], out: Path, force: bool = False) -> li
                                for r in records if (r["env"], r["n"], r["teacher"]) == cell and r["learner"] == learner],
                               dtype=float)
             if len(curves) and np.isfinite(curves).any():
-                ax.plot(x, np.nanmean(curves, axis=0), marker=".", label=learner)
+                # one colour per learner across panels, so panels with fewer learners read the same
+                ax.plot(x, np.nanmean(curves, axis=0), marker=".", label=learner, color=f"C{learners.index(learner) % 10}")
         ax.set_title(f"{cell[0]}, {cell[1]} labels, {cell[2]}", fontsize=9)
         ax.set_xlabel("fraction of training")
         ax.set_ylim(0, 1)
+        ax.legend(fontsize=6)
     for ax in axes.flat[len(cells):]:
         ax.axis("off")
     axes[0, 0].set_ylabel("memorized_frac")
-    axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     path = out / FIGURES[0]
     with atomic_path(path, force) as tmp:
