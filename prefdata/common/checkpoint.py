@@ -5,7 +5,7 @@ Every tensor and array is a safetensors tensor; the rest of the tree (counters, 
 generators' states as plain integers, optimiser hyperparameters) is JSON in the file's metadata, with
 each tensor replaced by a reference to its key. Loading runs no code from the file: safetensors reads
 raw buffers and JSON reads data, so a checkpoint handed over by anyone is safe to open, unlike
-``torch.load(weights_only=False)``. One file, replaced atomically, so tensors and counters always match.
+a pickled torch checkpoint. One file, replaced atomically, so tensors and counters always match.
 """
 
 from __future__ import annotations
