@@ -191,20 +191,26 @@ def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.rand
     return out + [""]
 
 
+def learner_table(intro: list[str], learners: list[str], rows: dict[tuple, dict[str, str]]) -> str:
+    """A table with one row per (env, labels, teacher) cell and one column per learner; ``rows`` holds
+    each cell's text per learner, ``intro`` the heading lines above it."""
+    lines = intro + ["| env | labels | teacher | " + " | ".join(learners) + " |", "|---" * (3 + len(learners)) + "|"]
+    for cell, by in rows.items():
+        lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | " + " | ".join(by[x] for x in learners) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def memorisation_section(records: list[dict]) -> str:
-    table = paired(records, "memorized_frac")
     learners = _learners(records)
-    lines = ["### Memorisation: share of corrupted training labels the ensemble agrees with, final epoch", "",
-             "Mean over seeds (minimum over seeds in brackets). The regime check: PEBBLE's final memorized_frac "
-             "should be at least 0.5 in every corrupted cell.", "",
-             "| env | labels | teacher | " + " | ".join(learners) + " |", "|---" * (3 + len(learners)) + "|"]
-    for cell, by in table.items():
-        vals = []
+    rows: dict[tuple, dict[str, str]] = {}
+    for cell, by in paired(records, "memorized_frac").items():
+        rows[cell] = {}
         for learner in learners:
             v = list(by.get(learner, {}).values())
-            vals.append(f"{fmt(float(np.mean(v)) if v else math.nan, 2)} [{fmt(min(v) if v else math.nan, 2)}]")
-        lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | " + " | ".join(vals) + " |")
-    return "\n".join(lines) + "\n"
+            rows[cell][learner] = f"{fmt(float(np.mean(v)) if v else math.nan, 2)} [{fmt(min(v) if v else math.nan, 2)}]"
+    return learner_table(["### Memorisation: share of corrupted training labels the ensemble agrees with, final epoch", "",
+                          "Mean over seeds (minimum over seeds in brackets). The regime check: PEBBLE's final "
+                          "memorized_frac should be at least 0.5 in every corrupted cell.", ""], learners, rows)
 
 
 def checkpoint_section(records: list[dict], metric: str = "spearman_episode") -> str:
@@ -213,18 +219,16 @@ def checkpoint_section(records: list[dict], metric: str = "spearman_episode") ->
     for r in records:
         values = tuple(float(r.get(k, math.nan)) for k in (f"early_{metric}", f"middle_{metric}", metric))
         cells[(r["env"], r["n"], r["teacher"])][r["learner"]].append(values)
-    lines = [f"### Early, middle and final checkpoints ({metric}, mean over seeds)", "",
-             "Early and middle: the snapshots after 1/4 and 1/2 of the epochs. A fall from early to final is "
-             "the cost of fitting the corrupted labels.", "",
-             "| env | labels | teacher | " + " | ".join(learners) + " |", "|---" * (3 + len(learners)) + "|"]
+    rows: dict[tuple, dict[str, str]] = {}
     for cell, by in cells.items():
-        vals = []
+        rows[cell] = {}
         for learner in learners:
             v = np.array(by.get(learner, [(math.nan,) * 3]))
             e, m, f = np.nanmean(v, axis=0) if np.isfinite(v).any() else (math.nan,) * 3
-            vals.append(f"{fmt(e)} / {fmt(m)} / {fmt(f)}")
-        lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | " + " | ".join(vals) + " |")
-    return "\n".join(lines) + "\n"
+            rows[cell][learner] = f"{fmt(e)} / {fmt(m)} / {fmt(f)}"
+    return learner_table([f"### Early, middle and final checkpoints ({metric}, mean over seeds)", "",
+                          "Early and middle: the snapshots after 1/4 and 1/2 of the epochs. A fall from early to "
+                          "final is the cost of fitting the corrupted labels.", ""], learners, rows)
 
 
 def cost_section(records: list[dict]) -> str:
