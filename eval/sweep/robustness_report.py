@@ -32,7 +32,7 @@ from scipy import stats
 from eval.aggregate import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from eval.results_log import fmt, load_results
 from prefdata.common.atomic import atomic_path, check_writable
-from prefdata.common.cli import run_cli
+from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
 
 BASELINE = "pebble"
@@ -350,7 +350,10 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m eval.sweep.robustness_report", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m eval.sweep.robustness_report", description=__doc__.split("\n")[0],
+        epilog=example("python -m eval.sweep.robustness_report docs/results/robustness-walker/results.jsonl "
+                       "--out /tmp/results.md --figures /tmp/figures"))
     parser.add_argument("logs", nargs="+", type=Path, help="results.jsonl of robustness sweeps")
     parser.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the report (default: docs/results.md)")
     parser.add_argument("--figures", type=Path, default=Path("docs/figures/robustness"), help="folder of the figures")
