@@ -14,7 +14,8 @@ import numpy as np
 import torch
 
 from prefdata.envs import make_env
-from prefdata.sac import ReplayBuffer, SACAgent, sac_preset
+from prefdata.rl.agent import SACAgent, sac_preset
+from prefdata.rl.buffer import ReplayBuffer
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
 

@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 from prefdata.envs import env_names, env_spec  # noqa: E402
 from prefdata.generate import sample_segments  # noqa: E402
 from prefdata.rollouts import SimulatorSource, zoo_dir  # noqa: E402
-from prefdata.sac import SAC_PRESETS  # noqa: E402
+from prefdata.rl.agent import SAC_PRESETS  # noqa: E402
 
 RUNS = ROOT / "runs" / "zoo"
 ZOO = zoo_dir()

@@ -31,10 +31,11 @@ from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.common.runfolder import SUMMARY, RunFolder, read_json, settings_that_differ, write_json
 
-if TYPE_CHECKING:  # prefdata.sac imports torch, which the other commands should not pay for
-    from prefdata.sac import SACConfig
+if TYPE_CHECKING:  # prefdata.rl.agent imports torch, which the other commands should not pay for
+    from prefdata.rl.agent import SACConfig
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+"""2: the fast agent (prefdata.rl.agent: stacked critics, one optimiser for actor and temperature)."""
 KIND = "train-policy"
 NOTE = "training has not finished; rerun the same `prefdata train-policy` command to continue"
 CHECKPOINT, PICKLE_CHECKPOINT = "checkpoint.safetensors", "checkpoint.pt"
@@ -72,37 +73,12 @@ class TrainPolicyConfig:
     """Stop (with a checkpoint, as a clean kill) after this many steps in this invocation; rerun with --resume to go on."""
 
     def __post_init__(self) -> None:
-        from prefdata.sac import SACConfig
+        from prefdata.rl.agent import SACConfig
 
         if self.sac is None:
             self.sac = SACConfig()
         if self.steps < 1 or self.n_snapshots < 1 or self.eval_episodes < 1 or self.random_steps < 0:
             raise PrefDataError("train-policy: steps, snapshots and eval episodes must be >= 1")
-
-
-def eval_seed(seed: int, i: int) -> int:
-    """Simulator seed of evaluation episode ``i``: disjoint from the training episodes' stream."""
-    return int(np.random.SeedSequence([seed, 2, i]).generate_state(1)[0])
-
-
-def train_seed(seed: int, episode: int) -> int:
-    return int(np.random.SeedSequence([seed, 1, episode]).generate_state(1)[0])
-
-
-def evaluate(env, act, n: int, seed: int) -> dict:
-    """Mean true return and success rate of ``act(obs) -> action`` over ``n`` episodes."""
-    returns, successes = [], []
-    for i in range(n):
-        obs = env.reset(eval_seed(seed, i))
-        total, success = 0.0, False
-        for _ in range(env.spec.episode_length):
-            obs, r, s = env.step(act(obs))
-            total += r
-            success |= s
-        returns.append(total)
-        successes.append(success)
-    return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
-            "success_rate": float(np.mean(successes)), "episodes": n}
 
 
 def snapshot_steps(config: TrainPolicyConfig, episode_length: int) -> list[int]:
@@ -150,8 +126,12 @@ class Run:
             state = load_state(self.checkpoint_path)
         except PrefDataError as e:
             raise PrefDataError(f"{e}; delete it to start the run over") from None
-        if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+        if not isinstance(state, dict) or not isinstance(state.get("version"), int):
             raise PrefDataError(f"checkpoint {self.checkpoint_path} is not a prefdata train-policy checkpoint")
+        if state["version"] != CHECKPOINT_VERSION:
+            raise PrefDataError(f"checkpoint {self.checkpoint_path} was written by another version of prefdata "
+                                f"(checkpoint version {state['version']}, this one reads {CHECKPOINT_VERSION}); "
+                                "its snapshots stay usable; continue training in another --out")
         return state
 
 
@@ -162,7 +142,11 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
 
     from prefdata.envs import make_env
     from prefdata.policy import NumpyPolicy, save_snapshot
-    from prefdata.sac import ReplayBuffer, SACAgent
+    from prefdata.rl.agent import SACAgent
+    from prefdata.rl.buffer import ReplayBuffer
+    from prefdata.rl.evaluation import deterministic, evaluate
+    from prefdata.rl.loop import OffPolicyLoop
+    from prefdata.rollouts import random_behaviour
 
     torch.set_num_threads(1)
     sac = config.sac
@@ -181,9 +165,23 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
 
     agent = SACAgent(env.obs_dim, env.act_dim, sac, seed=config.seed)
     buffer = ReplayBuffer(min(config.buffer_size, config.steps + T), env.obs_dim, env.act_dim)
+    # One generator for the random actions and the replay sampling (its state is checkpointed).
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0]))
+
+    class Loop(OffPolicyLoop):
+        def act(self, obs):
+            return agent.act(obs)
+
+        def record(self, obs, act, reward, success, next_obs):
+            buffer.add(obs, act, reward, next_obs, False)
+            bar.update(1)
+
+        def update(self):
+            agent.update(buffer.sample(sac.batch_size, rng))
+
+    loop = Loop(env, config.seed, config.random_steps, rng)
     marks = snapshot_steps(config, T)
-    step, episode, snapshots = 0, 0, []
+    snapshots: list[dict] = []
     state = run.load_checkpoint()
     if state is not None:
         if state["obs_dim"] != env.obs_dim or state["act_dim"] != env.act_dim:
@@ -191,31 +189,28 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
         agent.load_state_dict(state["agent"])
         buffer.load_arrays(state["buffer"])
         rng.bit_generator.state = state["rng"]
-        step, episode, snapshots = state["step"], state["episode"], state["snapshots"]
-        run.log(f"resumed at step {step} (episode {episode})")
+        loop.step, loop.episode, snapshots = state["step"], state["episode"], state["snapshots"]
+        run.log(f"resumed at step {loop.step} (episode {loop.episode})")
     else:
-        baseline = evaluate(env, lambda o: rng.uniform(-1, 1, env.act_dim).astype(np.float32),
-                            config.eval_episodes, config.seed)
+        baseline, _ = evaluate(env, random_behaviour(env.act_dim), config.eval_episodes, config.seed)
         run.write_json("random_baseline.json", baseline)
         run.log(f"start {spec.env_id}: obs_dim {env.obs_dim} act_dim {env.act_dim}; random policy: "
                 f"return {baseline['return_mean']:.1f} success {baseline['success_rate']:.2f}")
 
-    def numpy_actor() -> NumpyPolicy:
-        a = agent.actor_arrays()
-        layers = [(a[f"w{i}"], a[f"b{i}"]) for i in range(len(a) // 2)]
-        return NumpyPolicy(f"{spec.name}-step{step}", layers, env.obs_dim, env.act_dim,
-                           sac.log_std_min, sac.log_std_max)
-
     def take_snapshot() -> None:
-        policy = numpy_actor()
-        result = evaluate(env, policy.act, config.eval_episodes, config.seed)
+        step = loop.step
+        arrays = agent.actor_arrays()
+        layers = [(arrays[f"w{i}"], arrays[f"b{i}"]) for i in range(len(arrays) // 2)]
+        policy = NumpyPolicy(f"{spec.name}-step{step}", layers, env.obs_dim, env.act_dim,
+                             sac.log_std_min, sac.log_std_max)
+        result, _ = evaluate(env, deterministic(policy.name, policy.act), config.eval_episodes, config.seed)
         name = f"{spec.name}-step{step}.safetensors"
         meta = {"env": spec.name, "env_id": spec.env_id, "obs_dim": env.obs_dim, "act_dim": env.act_dim,
                 "hidden": list(sac.hidden), "train_step": step, "seed": config.seed,
                 "eval_return": result["return_mean"], "eval_return_std": result["return_std"],
                 "eval_success": result["success_rate"], "eval_episodes": result["episodes"],
                 "log_std_min": sac.log_std_min, "log_std_max": sac.log_std_max}
-        save_snapshot(run.dir / "snapshots" / name, agent.actor_arrays(), meta)
+        save_snapshot(run.dir / "snapshots" / name, arrays, meta)
         snapshots.append({"file": f"snapshots/{name}", **meta})
         run.write_json("snapshots.json", snapshots)
         run.log(f"snapshot step {step}: return {result['return_mean']:.1f} +- {result['return_std']:.1f} "
@@ -223,31 +218,16 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
 
     run.folder.mark_incomplete(NOTE)
     (run.dir / SUMMARY).unlink(missing_ok=True)  # a finished run extended to more steps is unfinished again
-    last_checkpoint = step
+    last_checkpoint = loop.step
     paused = False
-    bar = tqdm(total=marks[-1], initial=step, disable=not progress, unit="step", desc=f"train {spec.name}")
+    bar = tqdm(total=marks[-1], initial=loop.step, disable=not progress, unit="step", desc=f"train {spec.name}")
     started = time.perf_counter()
-    steps_at_start = step
+    steps_at_start = loop.step
     if 0 in marks and not snapshots:
         take_snapshot()
-    while step < marks[-1]:
-        obs = env.reset(train_seed(config.seed, episode))
-        episode_return = 0.0
-        for _ in range(T):
-            if step < config.random_steps:
-                act = rng.uniform(-1, 1, env.act_dim).astype(np.float32)
-            else:
-                act = agent.act(obs)
-            next_obs, reward, _ = env.step(act)
-            # Episodes end only by the time limit, so every transition bootstraps (as B-Pref does).
-            buffer.add(obs, act, reward, next_obs, False)
-            obs = next_obs
-            episode_return += reward
-            step += 1
-            if step > config.random_steps:
-                agent.update(buffer.sample(sac.batch_size, rng))
-            bar.update(1)
-        episode += 1
+    while loop.step < marks[-1]:
+        episode_return, _ = loop.run_episode(marks[-1])
+        step = loop.step
         bar.set_postfix(ret=f"{episode_return:.0f}")
         # Snapshot before the checkpoint, so that a resumed run never evaluates the same step twice.
         if step in marks:
@@ -256,18 +236,20 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
         if step - last_checkpoint >= config.checkpoint_every or step >= marks[-1] or pause:
             run.save_checkpoint({"version": CHECKPOINT_VERSION, "env": spec.name, "obs_dim": env.obs_dim,
                                  "act_dim": env.act_dim, "agent": agent.state_dict(), "buffer": buffer.arrays(),
-                                 "rng": rng.bit_generator.state, "step": step, "episode": episode,
+                                 "rng": rng.bit_generator.state, "step": step, "episode": loop.episode,
                                  "snapshots": list(snapshots)})
             last_checkpoint = step
             rate = (step - steps_at_start) / (time.perf_counter() - started)
-            run.log(f"checkpoint step {step} episode {episode}: train return {episode_return:.1f}, {rate:.1f} steps/s")
+            metrics = ", ".join(f"{k} {v:.3g}" for k, v in agent.metrics().items())
+            run.log(f"checkpoint step {step} episode {loop.episode}: train return {episode_return:.1f}, "
+                    f"{rate:.1f} steps/s" + (f"; {metrics}" if metrics else ""))
         if pause:
             run.log(f"paused at step {step}")
             paused = True
             break
     bar.close()
     if not paused:
-        run.folder.finish({"done": True, "steps": step, "episodes": episode, "snapshots": len(snapshots)})
+        run.folder.finish({"done": True, "steps": loop.step, "episodes": loop.episode, "snapshots": len(snapshots)})
     return run.dir
 
 
@@ -300,7 +282,7 @@ def _cmd(args: argparse.Namespace) -> int:
     from prefdata.common.cli import print_json
     from prefdata.common.options import config_values
     from prefdata.common.outputs import check_output_folder
-    from prefdata.sac import sac_preset
+    from prefdata.rl.agent import sac_preset
 
     out = check_output_folder(args.out)
     if (out / "config.json").exists() and not args.resume:

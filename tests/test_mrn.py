@@ -6,7 +6,8 @@ import math
 import pytest
 import torch
 
-from prefdata.sac import Batch, SACAgent, SACConfig
+from prefdata.rl.agent import SACAgent, SACConfig
+from prefdata.rl.buffer import Batch
 from reward_learning.model import RewardEnsemble
 
 from eval.online.mrn import adam_step, meta_every, meta_update, outer_loss

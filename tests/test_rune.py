@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from prefdata.common.errors import PrefDataError
-from prefdata.sac import Batch
+from prefdata.rl.buffer import Batch
 from reward_learning.model import RewardEnsemble
 
 from eval.online.rune import RuneSchedule, disagreement, with_bonus

@@ -11,7 +11,8 @@ from prefdata.cli import main
 from prefdata.common.errors import PrefDataError
 from prefdata.common.runfolder import RunFolder
 from prefdata.policy import load_snapshot
-from prefdata.sac import SAC_PRESETS, ReplayBuffer, SACAgent, SACConfig, sac_preset
+from prefdata.rl.agent import SAC_PRESETS, SACAgent, SACConfig, sac_preset
+from prefdata.rl.buffer import ReplayBuffer
 from prefdata.train_policy import TrainPolicyConfig, train
 
 TINY = SACConfig(hidden=(16, 16), batch_size=16)
@@ -48,12 +49,86 @@ def test_same_seed_same_weights_and_updates_learn():
         before = [p.clone() for p in agent.critic.parameters()]
         rng = np.random.default_rng(0)
         for _ in range(20):
-            metrics = agent.update(buf.sample(16, rng))
-        assert set(metrics) >= {"critic_loss", "actor_loss", "alpha"}
+            agent.update(buf.sample(16, rng))
+        metrics = agent.metrics()
+        assert set(metrics) >= {"critic_loss", "actor_loss", "alpha", "entropy"}
+        assert all(math.isfinite(v) for v in metrics.values()) and agent.metrics() == {}
         assert any(not torch.equal(b, p) for b, p in zip(before, agent.critic.parameters()))
         weights.append(agent.actor_arrays())
     for k in weights[0]:
         np.testing.assert_array_equal(weights[0][k], weights[1][k])
+
+
+def test_agent_leaves_the_global_torch_generator_alone():
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    agent = SACAgent(5, 2, TINY, seed=0)
+    buf = filled_buffer()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        agent.update(buf.sample(16, rng))
+    agent.reset_critic(seed=7)
+    assert torch.equal(torch.rand(3), expected)
+
+
+def test_stacked_critics_are_two_independent_q_networks():
+    """Each slice of the stacked weights is one critic: the batched forward equals two plain MLPs."""
+    agent = SACAgent(5, 2, TINY, seed=2)
+    critic = agent.critic
+    obs, act = torch.randn(7, 5), torch.rand(7, 2) * 2 - 1
+    x = torch.cat([obs, act], -1)
+    for k, q in enumerate(critic(obs, act)):
+        h = x
+        for i in range(critic.n_layers):
+            h = h @ getattr(critic, f"weight{i}")[k] + getattr(critic, f"bias{i}")[k, 0]
+            h = h.relu() if i < critic.n_layers - 1 else h
+        torch.testing.assert_close(q, h)
+    # Different draws for the two networks (independent initialisation).
+    assert not torch.equal(critic.weight0[0], critic.weight0[1])
+
+
+def test_update_matches_the_reference_sac_losses():
+    """One update of the fast agent equals SAC written plainly (two critics, mse sums, separate
+    actor and temperature losses), from the same weights, batch and noise."""
+    import copy
+
+    agent = SACAgent(5, 2, TINY, seed=5)
+    ref = copy.deepcopy(agent)
+    batch = filled_buffer().sample(16, np.random.default_rng(1))
+    agent.update(batch)
+    c = ref.config
+    with torch.no_grad():
+        next_act, next_logp = ref.actor.sample(batch.next_obs, ref.generator)
+        t1, t2 = ref.critic_target(batch.next_obs, next_act)
+        target = batch.reward + batch.not_done * c.gamma * (torch.min(t1, t2) - ref.alpha * next_logp)
+    q1, q2 = ref.critic(batch.obs, batch.act)
+    critic_loss = torch.nn.functional.mse_loss(q1, target) + torch.nn.functional.mse_loss(q2, target)
+    opt = torch.optim.Adam(ref.critic.parameters(), lr=c.critic_lr)
+    opt.zero_grad()
+    critic_loss.backward()
+    opt.step()
+    act, logp = ref.actor.sample(batch.obs, ref.generator)
+    for p in ref.critic.parameters():
+        p.grad = None
+    a1, a2 = ref.critic(batch.obs, act)
+    actor_loss = (ref.alpha.detach() * logp - torch.min(a1, a2)).mean()
+    actor_opt = torch.optim.Adam(ref.actor.parameters(), lr=c.actor_lr)
+    actor_opt.zero_grad()
+    actor_loss.backward()
+    actor_opt.step()
+    alpha_loss = (ref.alpha * (-logp.detach() - ref.target_entropy)).mean()
+    alpha_opt = torch.optim.Adam([ref.log_alpha], lr=c.alpha_lr)
+    alpha_opt.zero_grad()
+    alpha_loss.backward()
+    alpha_opt.step()
+    with torch.no_grad():
+        for p, tp in zip(ref.critic.parameters(), ref.critic_target.parameters()):
+            tp.lerp_(p, c.tau)
+    for fast, plain in ((agent.critic, ref.critic), (agent.actor, ref.actor), (agent.critic_target, ref.critic_target)):
+        for a, b in zip(fast.parameters(), plain.parameters()):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(agent.log_alpha, ref.log_alpha)
 
 
 def test_numpy_policy_matches_the_torch_actor(tmp_path):

@@ -77,7 +77,7 @@ def cmd_finetune(args: argparse.Namespace) -> int:
     print(f"{summary['env_id']}: {summary['steps']} steps, {summary['queries']} queries "
           f"({summary['labels']} answered) in {summary['wall_s']:.0f} s")
     print(f"final eval return {summary['final_eval_return']:.1f} (best {summary['best_eval_return']:.1f}; "
-          f"random policy {rand['return']:.1f})" + ("" if math.isnan(success) else f", success {success:.2f}"))
+          f"random policy {rand['return_mean']:.1f})" + ("" if math.isnan(success) else f", success {success:.2f}"))
     print(f"outputs in {args.out}: " + ", ".join(summary["outputs"].values()))
     return 0
 

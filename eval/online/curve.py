@@ -70,6 +70,14 @@ def read_curve(path: str | os.PathLike) -> list[CurvePoint]:
     return out
 
 
+def _reference(value: dict, success: bool) -> float:
+    """A reference line's value from an evaluation's statistics (``prefdata.rl.evaluation`` keys, or
+    the ``return`` / ``success`` keys of run folders written before them)."""
+    if success:
+        return float(value.get("success_rate", value.get("success", math.nan)))
+    return float(value.get("return_mean", value.get("return", math.nan)))
+
+
 def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.PathLike, title: str = "",
                 references: Sequence[tuple[str, dict]] = (), force: bool = True) -> Path:
     """One line per (name, curve), and a dashed line per (name, {"return": R, "success": S})
@@ -92,7 +100,7 @@ def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.
             ax.plot(x, y, marker="o", ms=3, label=name)
             ax.fill_between(x, [a - b for a, b in zip(y, s)], [a + b for a, b in zip(y, s)], alpha=0.2)
     for k, (name, value) in enumerate(references):
-        ax.axhline(value["success" if success else "return"], linestyle="--", color=f"C{len(runs) + k}", label=name)
+        ax.axhline(_reference(value, success), linestyle="--", color=f"C{len(runs) + k}", label=name)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("success rate" if success else "true return (evaluation)")
     ax.set_title(title)

@@ -1,7 +1,7 @@
 """``pebble-finetune``: online preference-based RL (PEBBLE, optionally with MCP), from an offline
 reward run or from scratch.
 
-The agent (``prefdata.sac``) learns ONLY from the learned reward, the ensemble mean of
+The agent (``prefdata.rl.agent``) learns ONLY from the learned reward, the ensemble mean of
 ``eval.online.reward_update.LearnedReward``; the simulator's true reward and Meta-world's success
 are stored beside each transition, shown to the simulated teacher and measured at evaluations.
 
@@ -39,7 +39,9 @@ from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
-from prefdata.rollouts import Behaviour, random_behaviour, rollout
+from prefdata.rl.evaluation import deterministic, evaluate
+from prefdata.rl.loop import OffPolicyLoop
+from prefdata.rollouts import random_behaviour
 from prefdata.teachers import Annotator, parse_teacher
 from reward_learning.methods import parse_method
 from reward_learning.mixup import parse_mixup
@@ -54,7 +56,8 @@ from eval.online.reward_update import LearnedReward, check_dims
 from eval.online.mrn import meta_every, online_meta_step
 from eval.online.rune import RuneSchedule, with_bonus
 
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+"""2: the fast agent of prefdata.rl.agent (other state layout) and evaluation keys return_mean / success_rate."""
 CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, SUMMARY, LOG = (
     "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.safetensors", "summary.json", "log.txt")
 PICKLE_CHECKPOINT = "checkpoint.pt"
@@ -123,7 +126,7 @@ class FinetuneConfig:
     """With a reward run: 'drop' fine-tunes it on the online labels only; 'keep' retrains on the run's
     own dataset plus the online labels at every session (slower per session)."""
     sac: str = "small"
-    """SAC preset of prefdata.sac (small, cpu, paper-dmc, paper-quadruped, paper-metaworld)."""
+    """SAC preset of prefdata.rl.agent (small, cpu, paper-dmc, paper-quadruped, paper-metaworld)."""
     sac_hidden: tuple[int, ...] | None = None
     """Override the preset's hidden layer widths."""
     sac_batch: int | None = None
@@ -250,24 +253,6 @@ def _seed_of(ss: np.random.SeedSequence) -> int:
     return int(ss.generate_state(1)[0])
 
 
-def episode_seed(seed: int, kind: int, i: int) -> int:
-    """Simulator seed of training (kind 1) or evaluation (kind 2) episode ``i``."""
-    return int(np.random.SeedSequence([seed, kind, i]).generate_state(1)[0])
-
-
-def evaluate(env, behaviour: Behaviour, n: int, seed: int, reward: LearnedReward | None) -> tuple[dict, Episode]:
-    """Run ``behaviour`` for ``n`` episodes with the evaluation seeds. Returns the mean and std of the
-    true return, the success rate (any successful step), the mean learned return (NaN without a
-    reward model) and the first episode (for the held-out set)."""
-    episodes = [rollout(env, behaviour, episode_seed(seed, 2, i)) for i in range(n)]
-    returns = [float(e.reward.sum(dtype=np.float64)) for e in episodes]
-    success = [bool(e.success is not None and e.success.any()) for e in episodes]
-    learned = [float(reward.predict(e.obs, e.act).sum()) if reward is not None else math.nan for e in episodes]
-    stats = {"return": float(np.mean(returns)), "return_std": float(np.std(returns)),
-             "success": float(np.mean(success)), "learned_return": float(np.mean(learned))}
-    return stats, episodes[0]
-
-
 class OfflineLabels:
     """A reward run's own dataset, to retrain on beside the online labels ('keep').
     obs: (S, obs_dim), act: (S, act_dim) its pool; start: (N, 2) flat pool steps; label: (N, 2)."""
@@ -289,12 +274,13 @@ class OfflineLabels:
 
 # ---------------------------------------------------------------------------------------- the run
 
-class Finetune:
-    """One run's live state; ``run()`` steps it to ``config.steps``."""
+class Finetune(OffPolicyLoop):
+    """One run's live state; ``run()`` steps it to ``config.steps`` on the shared environment loop
+    (``prefdata.rl.loop``)."""
 
     def __init__(self, config: FinetuneConfig, out: Path, progress: bool):
         from prefdata.envs import make_env
-        from prefdata.sac import SACAgent, sac_preset
+        from prefdata.rl.agent import SACAgent, sac_preset
 
         self.config, self.out, self.progress = config, out, progress
         c = config
@@ -319,6 +305,7 @@ class Finetune:
         streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
         self.rng = {k: np.random.default_rng(streams[k]) for k in ("act", "sample", "query", "teacher")}
         self.critic_seed = _seed_of(streams["critic"])
+        super().__init__(self.env, c.seed, c.seed_steps, self.rng["act"])
         self.agent = SACAgent(obs_dim, act_dim, sac, seed=c.seed)
         self.buffer = OnlineBuffer(c.steps + self.T, obs_dim, act_dim)
         params = parse_teacher(c.teacher)
@@ -329,7 +316,8 @@ class Finetune:
         self.offline: OfflineLabels | None = None
         if c.baseline == "none":
             self.reward = self._make_reward(obs_dim, act_dim, streams)
-        self.step = self.episode = self.queries_used = self.n_sessions = 0
+        self.queries_used = self.n_sessions = 0
+        self._bar = None
         self.next_session = c.first_session()
         self.curve: list[CurvePoint] = []
         self.train_returns: list[float] = []
@@ -424,18 +412,19 @@ class Finetune:
     # -- the three things that happen between steps
     def evaluate(self) -> None:
         c = self.config
-        agent = Behaviour(f"pebble-agent-step{self.step}", lambda o, rng: self.agent.act(o, deterministic=True))
-        stats, first = evaluate(self.eval_env, agent, c.eval_episodes, c.seed, self.reward)
-        self.heldout.append(first)
+        agent = deterministic(f"pebble-agent-step{self.step}", lambda o: self.agent.act(o, deterministic=True))
+        stats, episodes = evaluate(self.eval_env, agent, c.eval_episodes, c.seed,
+                                   None if self.reward is None else self.reward.predict, record_physics=True)
+        self.heldout.append(episodes[0])
         recent = self.train_returns[-10:]
         self.curve.append(CurvePoint(
             step=self.step, episodes=self.episode, queries=self.queries_used, labels=len(self.store),
-            eval_return=stats["return"], eval_return_std=stats["return_std"],
-            eval_success=stats["success"] if self.metaworld else math.nan,
+            eval_return=stats["return_mean"], eval_return_std=stats["return_std"],
+            eval_success=stats["success_rate"] if self.metaworld else math.nan,
             eval_learned_return=stats["learned_return"], train_return=float(np.mean(recent)) if recent else math.nan,
             wall_s=round(self.wall_s(), 1)))
         self.write_curve()
-        self.log(f"eval return {stats['return']:.1f} +- {stats['return_std']:.1f}, success {stats['success']:.2f}, "
+        self.log(f"eval return {stats['return_mean']:.1f} +- {stats['return_std']:.1f}, success {stats['success_rate']:.2f}, "
                  f"learned return {stats['learned_return']:.1f}")
 
     def session(self, running_return: float, running_steps: int) -> None:
@@ -459,9 +448,7 @@ class Finetune:
             self.buffer.relabel(self.learned.predict)
         self.store.sessions[-1]["reward_update"] = update
         if self.n_sessions == 0 and c.reset_critic:
-            # reset_critic draws fresh weights from torch's global generator: seed it so runs repeat.
-            torch.manual_seed(self.critic_seed)
-            self.agent.reset_critic()
+            self.agent.reset_critic(seed=self.critic_seed)
             for _ in range(c.reset_updates):
                 self.agent.update(self.buffer.sample(self.sac_config.batch_size, self.rng["sample"]))
         self.n_sessions += 1
@@ -511,8 +498,8 @@ class Finetune:
         self._started = time.perf_counter()
         if not self.random_policy:
             self.random_policy, _ = evaluate(self.eval_env, random_behaviour(self.env.act_dim), c.eval_episodes,
-                                             c.seed, None)
-            self.log(f"random policy: return {self.random_policy['return']:.1f}")
+                                             c.seed, record_physics=True)
+            self.log(f"random policy: return {self.random_policy['return_mean']:.1f}")
         begin = self.step
         bar = tqdm(total=c.steps, initial=self.step, disable=not self.progress, unit="step",
                    desc=f"pebble {self.spec.name}")
@@ -529,34 +516,33 @@ class Finetune:
             self.evaluate()
         return "done"
 
+    # -- the environment loop's steps (prefdata.rl.loop.OffPolicyLoop)
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.agent.act(obs)
+
+    def begin_episode(self, seed: int) -> None:
+        self.buffer.start_episode(seed)
+
+    def before_step(self, episode_return: float, episode_steps: int) -> None:
+        c = self.config
+        if self.step % c.eval_every == 0 and not (self.curve and self.curve[-1].step == self.step):
+            self.evaluate()
+        if c.baseline == "none" and self.step == self.next_session and self.queries_used < c.feedback:
+            self.session(episode_return, episode_steps)
+
+    def record(self, obs: np.ndarray, act: np.ndarray, reward: float, success: bool, next_obs: np.ndarray) -> None:
+        learned = reward if self.reward is None else self.reward.step_reward(obs, act)
+        self.buffer.add(obs, act, learned, reward, success, next_obs)
+        if self._bar is not None:
+            self._bar.update(1)
+
+    def update(self) -> None:
+        self.sac_update()
+
     def _episode(self, bar) -> None:
         c = self.config
-        s = episode_seed(c.seed, 1, self.episode)
-        obs = self.env.reset(s)
-        self.buffer.start_episode(s)
-        self.episode += 1
-        total, steps = 0.0, 0
-        for _ in range(self.T):
-            if self.step >= c.steps:
-                break
-            if self.step % c.eval_every == 0 and not (self.curve and self.curve[-1].step == self.step):
-                self.evaluate()
-            if c.baseline == "none" and self.step == self.next_session and self.queries_used < c.feedback:
-                self.session(total, steps)
-            if self.step < c.seed_steps:
-                act = self.rng["act"].uniform(-1, 1, self.env.act_dim).astype(np.float32)
-            else:
-                act = self.agent.act(obs)
-            next_obs, r, success = self.env.step(act)
-            learned = r if self.reward is None else self.reward.step_reward(obs, act)
-            self.buffer.add(obs, act, learned, r, success, next_obs)
-            obs = next_obs
-            total += r
-            steps += 1
-            self.step += 1
-            if self.step > c.seed_steps:
-                self.sac_update()
-            bar.update(1)
+        self._bar = bar
+        total, steps = self.run_episode(c.steps)
         if steps == self.T:
             self.train_returns.append(total)
             bar.set_postfix(ret=f"{total:.0f}", queries=self.queries_used)

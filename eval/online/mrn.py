@@ -25,7 +25,8 @@ from torch.nn import functional as F
 from eval.online.labels import LabelStore
 from eval.online.replay import OnlineBuffer
 from eval.online.reward_update import LearnedReward
-from prefdata.sac import Batch, SACAgent
+from prefdata.rl.agent import SACAgent
+from prefdata.rl.buffer import Batch
 from reward_learning.losses import soft_cross_entropy
 from reward_learning.model import RewardEnsemble
 

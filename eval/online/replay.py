@@ -1,6 +1,6 @@
 """The online run's replay buffer: SAC's transitions plus what PEBBLE needs beside them.
 
-SAC samples from ``transitions`` (a ``prefdata.sac.ReplayBuffer`` whose ``reward`` column holds the
+SAC samples from ``transitions`` (a ``prefdata.rl.buffer.ReplayBuffer`` whose ``reward`` column holds the
 LEARNED reward). Beside it, per step: the true reward and Meta-world's success flag (measured,
 shown to the teacher, never to the agent), and the episode each step belongs to, so that queries
 can be cut from the agent's recent episodes. Nothing is evicted: the capacity must cover the run,
@@ -15,7 +15,7 @@ import numpy as np
 
 from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
-from prefdata.sac import Batch, ReplayBuffer
+from prefdata.rl.buffer import Batch, ReplayBuffer
 
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """(obs (n, obs_dim), act (n, act_dim)) -> (n,) per-step reward."""

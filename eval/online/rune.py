@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from prefdata.common.errors import PrefDataError
-from prefdata.sac import Batch
+from prefdata.rl.buffer import Batch
 from reward_learning.model import RewardEnsemble
 
 

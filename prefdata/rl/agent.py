@@ -1,0 +1,308 @@
+"""Soft Actor-Critic at the core's limit: the same algorithm as B-Pref/PEBBLE's SAC, written so that
+one update is a handful of large kernels rather than many small ones.
+
+Algorithm (unchanged from the project's first agent): a tanh-squashed Gaussian actor whose log-std
+is squashed into [log_std_min, log_std_max]; two Q critics trained on the soft TD target
+``r + gamma * not_done * (min(Q1', Q2')(s', a') - alpha * log pi(a'|s'))`` with Polyak-averaged
+targets updated every ``target_update_every`` steps; the actor (every ``actor_update_every`` steps)
+on ``alpha * log pi(a|s) - min(Q1, Q2)(s, a)`` with the critics just updated; a learned temperature
+aiming at entropy ``-act_dim``.
+
+What makes it fast (each measured by ``benchmarks/sac_speed.py``):
+- the two critics are ONE module with stacked weights ``(2, in, out)``: one batched matmul per
+  layer for both, one fused Adam over both;
+- the actor's loss reads the critics through detached weights, so its backward pass computes the
+  action gradient it needs and no critic weight gradient it would throw away;
+- actor and temperature share one fused Adam (two parameter groups, one backward);
+- no host synchronisation in ``update``: metrics are summed on-tensor and read by ``metrics()``;
+- in-place activations, one ``_foreach_lerp_`` for the target critics;
+- no global RNG: weights are drawn from the agent's own generator, noise from another.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from prefdata.common.errors import PrefDataError
+from prefdata.rl.buffer import Batch
+
+
+@dataclass
+class SACConfig:
+    """Hyperparameters of the agent (network sizes, optimisers, targets)."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the actor and of each critic."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the critics."""
+    alpha_lr: float = 1e-4
+    """Adam learning rate of log(temperature)."""
+    init_temperature: float = 0.1
+    """Initial entropy temperature alpha."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor of the target critics."""
+    target_update_every: int = 2
+    """Update the target critics every this many gradient steps."""
+    actor_update_every: int = 1
+    """Update the actor and temperature every this many gradient steps."""
+    log_std_min: float = -5.0
+    """Lower bound of the actor's log standard deviation."""
+    log_std_max: float = 2.0
+    """Upper bound of the actor's log standard deviation."""
+
+    def __post_init__(self) -> None:
+        self.hidden = tuple(int(h) for h in self.hidden)
+        if not self.hidden or min(self.hidden) < 1:
+            raise PrefDataError(f"sac: hidden sizes must be positive, got {self.hidden}")
+        if self.batch_size < 1:
+            raise PrefDataError(f"sac: batch size must be >= 1, got {self.batch_size}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+# Table 1 of the paper (B-Pref/PEBBLE's SAC) and two CPU-sized presets.
+SAC_PRESETS: dict[str, SACConfig] = {
+    "cpu": SACConfig(),
+    "small": SACConfig(hidden=(128, 128), batch_size=256),
+    "paper-dmc": SACConfig(hidden=(1024, 1024), batch_size=1024, actor_lr=5e-4, critic_lr=5e-4),
+    "paper-quadruped": SACConfig(hidden=(1024, 1024), batch_size=1024, actor_lr=1e-4, critic_lr=1e-4),
+    "paper-metaworld": SACConfig(hidden=(256, 256, 256), batch_size=512, actor_lr=3e-4, critic_lr=3e-4),
+}
+
+
+def sac_preset(name: str) -> SACConfig:
+    if name not in SAC_PRESETS:
+        raise PrefDataError(f"unknown SAC preset {name!r}; known: {', '.join(SAC_PRESETS)}")
+    return copy.deepcopy(SAC_PRESETS[name])
+
+
+def _uniform_(t: torch.Tensor, fan_in: int, generator: torch.Generator) -> torch.Tensor:
+    """PyTorch's default ``nn.Linear`` initialisation, U(-1/sqrt(fan_in), 1/sqrt(fan_in)), drawn
+    from ``generator`` instead of the global one."""
+    bound = 1.0 / math.sqrt(fan_in)
+    with torch.no_grad():
+        return t.uniform_(-bound, bound, generator=generator)
+
+
+class Actor(nn.Module):
+    """obs (B, obs_dim) -> mean and log-std (B, act_dim) of a Gaussian squashed by tanh.
+    ``net`` is a plain Sequential of Linear and ReLU layers (``prefdata.policy`` runs its weights)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, generator: torch.Generator):
+        super().__init__()
+        sizes = [obs_dim, *config.hidden, 2 * act_dim]
+        layers: list[nn.Module] = []
+        for i in range(len(sizes) - 1):
+            lin = torch.nn.utils.skip_init(nn.Linear, sizes[i], sizes[i + 1])  # no draw from the global RNG
+            _uniform_(lin.weight, sizes[i], generator)
+            _uniform_(lin.bias, sizes[i], generator)
+            layers.append(lin)
+            if i < len(sizes) - 2:
+                layers.append(nn.ReLU(inplace=True))
+        self.net = nn.Sequential(*layers)
+        self.log_std_min, self.log_std_max = config.log_std_min, config.log_std_max
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, log_std = self.net(obs).chunk(2, dim=-1)
+        # Squash rather than clip, so the bound never stops the gradient (as B-Pref does).
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(log_std) + 1)
+        return mean, log_std
+
+    def sample(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action (B, act_dim) in [-1, 1] and its log-probability (B, 1)."""
+        mean, log_std = self(obs)
+        noise = torch.randn(mean.shape, generator=generator)
+        u = mean + log_std.exp() * noise
+        # log N(u; mean, std) minus the tanh change of variables, log(1 - tanh(u)^2), in the stable
+        # form 2 (log 2 - u - softplus(-2u)); summed over action dims in one reduction.
+        log_prob = (-0.5 * noise.square() - log_std - 2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1, keepdim=True)
+        return torch.tanh(u), log_prob - 0.5 * math.log(2 * math.pi) * mean.shape[-1]
+
+
+class TwinCritic(nn.Module):
+    """``n`` Q networks (two for SAC) as one module: layer ``i`` holds ``weight{i}`` (n, in, out) and
+    ``bias{i}`` (n, 1, out), so each layer of all networks is one batched matmul.
+    (obs (B, obs_dim), act (B, act_dim)) -> q1, q2 (B, 1)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, generator: torch.Generator, n: int = 2):
+        super().__init__()
+        sizes = [obs_dim + act_dim, *config.hidden, 1]
+        self.n, self.n_layers = n, len(sizes) - 1
+        for i in range(self.n_layers):
+            fan_in = sizes[i]
+            w = torch.empty(n, sizes[i + 1], fan_in)  # drawn as (out, in) like nn.Linear, stored transposed
+            b = torch.empty(n, 1, sizes[i + 1])
+            for k in range(n):  # network k's layer drawn as nn.Linear would draw it
+                _uniform_(w[k], fan_in, generator)
+                _uniform_(b[k], fan_in, generator)
+            self.register_parameter(f"weight{i}", nn.Parameter(w.transpose(1, 2).contiguous()))
+            self.register_parameter(f"bias{i}", nn.Parameter(b))
+
+    def q_values(self, obs: torch.Tensor, act: torch.Tensor, detach_weights: bool = False) -> torch.Tensor:
+        """(n, B, 1) Q-values of every network. ``detach_weights``: gradients flow to the inputs only."""
+        x = torch.cat([obs, act], dim=-1)
+        h = x.expand(self.n, *x.shape)
+        for i in range(self.n_layers):
+            w, b = getattr(self, f"weight{i}"), getattr(self, f"bias{i}")
+            if detach_weights:
+                w, b = w.detach(), b.detach()
+            h = torch.baddbmm(b, h, w)
+            if i < self.n_layers - 1:
+                h = h.relu_()
+        return h
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        q = self.q_values(obs, act)
+        return q[0], q[1]
+
+
+def _adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with the fused CPU kernel (one call for all parameters), as fast as foreach here and
+    numerically Adam's usual update."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+METRICS = ("critic_loss", "actor_loss", "alpha", "entropy")
+
+
+class SACAgent:
+    """Actor, critics, targets, temperature and their optimisers. Deterministic given ``seed``:
+    weights come from ``SeedSequence([seed, 0])``'s generator, action noise from ``seed + 1``'s
+    (``self.generator``); the global torch generator is never touched."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, seed: int = 0):
+        self.obs_dim, self.act_dim, self.config = obs_dim, act_dim, config
+        self.init_generator = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, 0]).generate_state(1)[0]))
+        self.generator = torch.Generator().manual_seed(seed + 1)
+        self.actor = Actor(obs_dim, act_dim, config, self.init_generator)
+        self.critic = TwinCritic(obs_dim, act_dim, config, self.init_generator)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(config.init_temperature), requires_grad=True)
+        self.target_entropy = -float(act_dim)
+        # Actor and temperature step together: one fused Adam with a group each (their own lr).
+        self.actor_opt = torch.optim.Adam([{"params": list(self.actor.parameters()), "lr": config.actor_lr},
+                                           {"params": [self.log_alpha], "lr": config.alpha_lr}], fused=True)
+        self.critic_opt = _adam(self.critic.parameters(), config.critic_lr)
+        self.n_updates = 0
+        self._metric_sums = torch.zeros(len(METRICS))
+        self._metric_counts = [0, 0]  # critic updates, actor updates since the last metrics()
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.exp()
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """obs (obs_dim,) or (B, obs_dim) -> action of the same leading shape, float32 in [-1, 1]."""
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        single = x.ndim == 1
+        x = x[None] if single else x
+        a = torch.tanh(self.actor(x)[0]) if deterministic else self.actor.sample(x, self.generator)[0]
+        out = a.numpy()
+        return out[0] if single else out
+
+    def update(self, batch: Batch) -> None:
+        """One gradient step on the critics (every call), the actor and temperature (every
+        ``actor_update_every``), then the targets (every ``target_update_every``). Reads nothing
+        back to Python: ``metrics()`` does, when asked."""
+        c = self.config
+        alpha = self.log_alpha.detach().exp()
+        with torch.no_grad():
+            next_act, next_logp = self.actor.sample(batch.next_obs, self.generator)
+            target_v = self.critic_target.q_values(batch.next_obs, next_act).amin(0) - alpha * next_logp
+            target_q = torch.addcmul(batch.reward, batch.not_done, target_v, value=c.gamma)
+        q = self.critic.q_values(batch.obs, batch.act)
+        # Sum over the critics of each one's mean squared error, as mse(q1) + mse(q2).
+        critic_loss = (q - target_q).square().mean(dim=(1, 2)).sum()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        sums = self._metric_sums
+        sums[0] += critic_loss.detach()
+        self._metric_counts[0] += 1
+
+        if self.n_updates % c.actor_update_every == 0:
+            act, logp = self.actor.sample(batch.obs, self.generator)
+            q_pi = self.critic.q_values(batch.obs, act, detach_weights=True).amin(0)
+            actor_loss = (alpha * logp - q_pi).mean()
+            logp_d = logp.detach()
+            alpha_loss = (self.log_alpha.exp() * (-logp_d - self.target_entropy)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            (actor_loss + alpha_loss).backward()  # disjoint parameters: each gets its own loss's gradient
+            self.actor_opt.step()
+            sums[1] += actor_loss.detach()
+            sums[2] += alpha
+            sums[3] -= logp_d.mean()
+            self._metric_counts[1] += 1
+
+        if self.n_updates % c.target_update_every == 0:
+            with torch.no_grad():
+                torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
+        self.n_updates += 1
+
+    def metrics(self) -> dict[str, float]:
+        """Means of the losses, temperature and entropy over the updates since the last call."""
+        sums = self._metric_sums.tolist()
+        n_critic, n_actor = self._metric_counts
+        out: dict[str, float] = {}
+        if n_critic:
+            out["critic_loss"] = sums[0] / n_critic
+        if n_actor:
+            out.update(actor_loss=sums[1] / n_actor, alpha=sums[2] / n_actor, entropy=sums[3] / n_actor)
+        self._metric_sums.zero_()
+        self._metric_counts = [0, 0]
+        return out
+
+    def reset_critic(self, seed: int | None = None) -> None:
+        """Fresh critics and targets (PEBBLE resets them after relabelling with a new reward), drawn
+        from the agent's own weight generator (reseeded with ``seed`` if given), so a run repeats
+        without touching global state."""
+        if seed is not None:
+            self.init_generator.manual_seed(int(seed))
+        self.critic = TwinCritic(self.obs_dim, self.act_dim, self.config, self.init_generator)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.critic_opt = _adam(self.critic.parameters(), self.config.critic_lr)
+
+    def state_dict(self) -> dict:
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "critic_target": self.critic_target.state_dict(), "log_alpha": self.log_alpha.detach().clone(),
+                "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+                "generator": self.generator.get_state(), "init_generator": self.init_generator.get_state(),
+                "n_updates": self.n_updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.generator.set_state(state["generator"])
+        self.init_generator.set_state(state["init_generator"])
+        self.n_updates = int(state["n_updates"])
+
+    def actor_arrays(self) -> dict[str, np.ndarray]:
+        """The actor's weights as numpy, named ``w0, b0, w1, b1, ...`` (w: (out, in))."""
+        linears = [m for m in self.actor.net if isinstance(m, nn.Linear)]
+        out: dict[str, np.ndarray] = {}
+        for i, lin in enumerate(linears):
+            out[f"w{i}"] = lin.weight.detach().numpy().copy()
+            out[f"b{i}"] = lin.bias.detach().numpy().copy()
+        return out
