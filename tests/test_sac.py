@@ -89,46 +89,53 @@ def test_stacked_critics_are_two_independent_q_networks():
 
 
 def test_update_matches_the_reference_sac_losses():
-    """One update of the fast agent equals SAC written plainly (two critics, mse sums, separate
-    actor and temperature losses), from the same weights, batch and noise."""
+    """Three updates of the fast agent (hand-written gradients, fused Adam on stacked critics) equal
+    SAC written plainly and differentiated by autograd (two critics, mse sums, separate actor and
+    temperature losses and optimisers), from the same weights, batches and noise."""
     import copy
+
+    from torch.nn import functional as F
 
     agent = SACAgent(5, 2, TINY, seed=5)
     ref = copy.deepcopy(agent)
-    batch = filled_buffer().sample(16, np.random.default_rng(1))
-    agent.update(batch)
     c = ref.config
-    with torch.no_grad():
-        next_act, next_logp = ref.actor.sample(batch.next_obs, ref.generator)
-        t1, t2 = ref.critic_target(batch.next_obs, next_act)
-        target = batch.reward + batch.not_done * c.gamma * (torch.min(t1, t2) - ref.alpha * next_logp)
-    q1, q2 = ref.critic(batch.obs, batch.act)
-    critic_loss = torch.nn.functional.mse_loss(q1, target) + torch.nn.functional.mse_loss(q2, target)
-    opt = torch.optim.Adam(ref.critic.parameters(), lr=c.critic_lr)
-    opt.zero_grad()
-    critic_loss.backward()
-    opt.step()
-    act, logp = ref.actor.sample(batch.obs, ref.generator)
-    for p in ref.critic.parameters():
-        p.grad = None
-    a1, a2 = ref.critic(batch.obs, act)
-    actor_loss = (ref.alpha.detach() * logp - torch.min(a1, a2)).mean()
+    critic_opt = torch.optim.Adam(ref.critic.parameters(), lr=c.critic_lr)
     actor_opt = torch.optim.Adam(ref.actor.parameters(), lr=c.actor_lr)
-    actor_opt.zero_grad()
-    actor_loss.backward()
-    actor_opt.step()
-    alpha_loss = (ref.alpha * (-logp.detach() - ref.target_entropy)).mean()
     alpha_opt = torch.optim.Adam([ref.log_alpha], lr=c.alpha_lr)
-    alpha_opt.zero_grad()
-    alpha_loss.backward()
-    alpha_opt.step()
-    with torch.no_grad():
-        for p, tp in zip(ref.critic.parameters(), ref.critic_target.parameters()):
-            tp.lerp_(p, c.tau)
-    for fast, plain in ((agent.critic, ref.critic), (agent.actor, ref.actor), (agent.critic_target, ref.critic_target)):
-        for a, b in zip(fast.parameters(), plain.parameters()):
-            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(agent.log_alpha, ref.log_alpha)
+    buf, rng = filled_buffer(), np.random.default_rng(1)
+    for k in range(3):
+        batch = buf.sample(16, rng)
+        agent.update(batch)
+        with torch.no_grad():
+            next_act, next_logp = ref.actor.sample(batch.next_obs, ref.generator)
+            t1, t2 = ref.critic_target(batch.next_obs, next_act)
+            target = batch.reward + batch.not_done * c.gamma * (torch.min(t1, t2) - ref.alpha * next_logp)
+        q1, q2 = ref.critic(batch.obs, batch.act)
+        critic_opt.zero_grad()
+        (F.mse_loss(q1, target) + F.mse_loss(q2, target)).backward()
+        critic_opt.step()
+        act, logp = ref.actor.sample(batch.obs, ref.generator)
+        a1, a2 = ref.critic(batch.obs, act)
+        actor_opt.zero_grad()
+        (ref.alpha.detach() * logp - torch.min(a1, a2)).mean().backward()
+        actor_opt.step()
+        alpha_opt.zero_grad()
+        (ref.alpha * (-logp.detach() - ref.target_entropy)).mean().backward()
+        alpha_opt.step()
+        if k % c.target_update_every == 0:
+            with torch.no_grad():
+                for p, tp in zip(ref.critic.parameters(), ref.critic_target.parameters()):
+                    tp.lerp_(p, c.tau)
+        for fast, plain in ((agent.critic, ref.critic), (agent.actor, ref.actor),
+                            (agent.critic_target, ref.critic_target)):
+            for a, b in zip(fast.parameters(), plain.parameters()):
+                torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(agent.log_alpha, ref.log_alpha)
+    # The optimiser state is a plain Adam's: same moments as the reference's.
+    for p_fast, p_ref in zip(agent.critic.parameters(), ref.critic.parameters()):
+        torch.testing.assert_close(agent.critic_opt.state[p_fast]["exp_avg"], critic_opt.state[p_ref]["exp_avg"],
+                                   rtol=1e-4, atol=1e-7)
+        assert int(agent.critic_opt.state[p_fast]["step"]) == 3
 
 
 def test_numpy_policy_matches_the_torch_actor(tmp_path):

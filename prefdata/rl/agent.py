@@ -10,10 +10,14 @@ aiming at entropy ``-act_dim``.
 
 What makes it fast (each measured by ``benchmarks/sac_speed.py``):
 - the two critics are ONE module with stacked weights ``(2, in, out)``: one batched matmul per
-  layer for both, one fused Adam over both;
-- the actor's loss reads the critics through detached weights, so its backward pass computes the
-  action gradient it needs and no critic weight gradient it would throw away;
-- actor and temperature share one fused Adam (two parameter groups, one backward);
+  layer for both, one Adam over both;
+- the gradients are written out by hand (``_critic_step``, ``_actor_step``): the same quantities
+  autograd would compute, as a few batched matmuls and fused element-wise passes, with no graph to
+  build and no weight gradient nobody reads (the actor's loss needs only the critics' gradient with
+  respect to the action). ``tests/test_sac.py`` checks them against the losses written plainly and
+  differentiated by autograd;
+- Adam is PyTorch's fused CPU kernel called on the optimisers' own state (the ``torch.optim.Adam``
+  objects keep it, so checkpoints and MRN read it as usual), actor and temperature in one call;
 - no host synchronisation in ``update``: metrics are summed on-tensor and read by ``metrics()``;
 - in-place activations, one ``_foreach_lerp_`` for the target critics;
 - no global RNG: weights are drawn from the agent's own generator, noise from another.
@@ -178,6 +182,29 @@ def _adam(params, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam(params, lr=lr, fused=True)
 
 
+def _fused_adam(opt: torch.optim.Adam, grads: list[list[torch.Tensor]]) -> None:
+    """One step of ``opt`` (fused Adam) with the given gradients, one list per parameter group in
+    the group's order: the fused kernel on the optimiser's own state, which is created as
+    ``torch.optim.Adam`` creates it, so ``opt.state_dict()`` and every reader of the state see a
+    plain Adam. The same arithmetic as ``opt.step()``, without its per-call bookkeeping."""
+    for group, group_grads in zip(opt.param_groups, grads):
+        params = group["params"]
+        states = []
+        for p in params:
+            state = opt.state[p]
+            if not state:
+                state["step"] = torch.zeros((), dtype=torch.float32)
+                state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            states.append(state)
+        steps = [st["step"] for st in states]
+        torch._foreach_add_(steps, 1)
+        beta1, beta2 = group["betas"]
+        torch._fused_adam_(params, group_grads, [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
+                           [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2,
+                           weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
+
+
 METRICS = ("critic_loss", "actor_loss", "alpha", "entropy")
 
 
@@ -222,39 +249,114 @@ class SACAgent:
         ``actor_update_every``), then the targets (every ``target_update_every``). Reads nothing
         back to Python: ``metrics()`` does, when asked."""
         c = self.config
-        alpha = self.log_alpha.detach().exp()
         with torch.no_grad():
+            alpha = self.log_alpha.exp()
             next_act, next_logp = self.actor.sample(batch.next_obs, self.generator)
             target_v = self.critic_target.q_values(batch.next_obs, next_act).amin(0) - alpha * next_logp
             target_q = torch.addcmul(batch.reward, batch.not_done, target_v, value=c.gamma)
-        q = self.critic.q_values(batch.obs, batch.act)
-        # Sum over the critics of each one's mean squared error, as mse(q1) + mse(q2).
-        critic_loss = (q - target_q).square().mean(dim=(1, 2)).sum()
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
-        sums = self._metric_sums
-        sums[0] += critic_loss.detach()
-        self._metric_counts[0] += 1
-
-        if self.n_updates % c.actor_update_every == 0:
-            act, logp = self.actor.sample(batch.obs, self.generator)
-            q_pi = self.critic.q_values(batch.obs, act, detach_weights=True).amin(0)
-            actor_loss = (alpha * logp - q_pi).mean()
-            logp_d = logp.detach()
-            alpha_loss = (self.log_alpha.exp() * (-logp_d - self.target_entropy)).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            (actor_loss + alpha_loss).backward()  # disjoint parameters: each gets its own loss's gradient
-            self.actor_opt.step()
-            sums[1] += actor_loss.detach()
-            sums[2] += alpha
-            sums[3] -= logp_d.mean()
-            self._metric_counts[1] += 1
-
-        if self.n_updates % c.target_update_every == 0:
-            with torch.no_grad():
+            critic_loss = self._critic_step(batch.obs, batch.act, target_q)
+            sums = self._metric_sums
+            sums[0] += critic_loss
+            self._metric_counts[0] += 1
+            if self.n_updates % c.actor_update_every == 0:
+                actor_loss, logp_mean = self._actor_step(batch.obs, alpha)
+                sums[1] += actor_loss
+                sums[2] += alpha
+                sums[3] -= logp_mean
+                self._metric_counts[1] += 1
+            if self.n_updates % c.target_update_every == 0:
                 torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
         self.n_updates += 1
+
+    def _critic_step(self, obs: torch.Tensor, act: torch.Tensor, target_q: torch.Tensor) -> torch.Tensor:
+        """Adam on ``sum_k mean((Q_k(s, a) - target_q)^2)`` with the gradient written out: forward
+        through the stacked layers keeping each activation, then back. Returns the loss (0-d)."""
+        critic = self.critic
+        weights = [getattr(critic, f"weight{i}") for i in range(critic.n_layers)]
+        biases = [getattr(critic, f"bias{i}") for i in range(critic.n_layers)]
+        x = torch.cat([obs, act], dim=-1)
+        acts = [x.expand(critic.n, *x.shape)]
+        h = acts[0]
+        for i in range(critic.n_layers):
+            h = torch.baddbmm(biases[i], h, weights[i])
+            if i < critic.n_layers - 1:
+                h = h.relu_()
+                acts.append(h)
+        diff = h - target_q  # (n, B, 1)
+        loss = diff.square().mean(dim=(1, 2)).sum()
+        g = diff.mul_(2.0 / diff.shape[1])  # d loss / d q
+        grads: list[torch.Tensor] = []
+        for i in reversed(range(critic.n_layers)):
+            grads.append(g.sum(1, keepdim=True))  # bias i
+            grads.append(torch.bmm(acts[i].transpose(1, 2), g))  # weight i
+            if i > 0:
+                g = torch.ops.aten.threshold_backward(torch.bmm(g, weights[i].transpose(1, 2)), acts[i], 0.0)
+        grads.reverse()  # weight0, bias0, weight1, ... as the module registers them
+        _fused_adam(self.critic_opt, [grads])
+        return loss
+
+    def _actor_step(self, obs: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Adam on the actor's ``mean(alpha * log pi(a|s) - min_k Q_k(s, a))``, a = the
+        reparameterised sample, and on the temperature's ``mean(alpha * (-log pi - target_entropy))``,
+        gradients written out. Returns the actor loss and the mean log-probability (0-d each)."""
+        actor, critic = self.actor, self.critic
+        linears = [m for m in actor.net if isinstance(m, nn.Linear)]
+        B, A = obs.shape[0], self.act_dim
+        # Actor forward, keeping the activations.
+        acts = [obs]
+        h = obs
+        for i, lin in enumerate(linears):
+            h = torch.addmm(lin.bias, h, lin.weight.t())
+            if i < len(linears) - 1:
+                h = h.relu_()
+                acts.append(h)
+        mean, raw = h[:, :A], h[:, A:]
+        t = torch.tanh(raw)
+        half_range = 0.5 * (actor.log_std_max - actor.log_std_min)
+        log_std = t.add(1.0).mul_(half_range).add_(actor.log_std_min)
+        std = log_std.exp()
+        noise = torch.randn(mean.shape, generator=self.generator)
+        std_noise = std.mul_(noise)  # std is not needed again on its own
+        u = mean + std_noise
+        a = torch.tanh(u)
+        log_prob = ((-0.5 * noise.square() - log_std - 2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1, keepdim=True)
+                    - 0.5 * math.log(2 * math.pi) * A)
+        # Critic forward on (s, a), weights as constants, keeping the activations.
+        weights = [getattr(critic, f"weight{i}") for i in range(critic.n_layers)]
+        biases = [getattr(critic, f"bias{i}") for i in range(critic.n_layers)]
+        x = torch.cat([obs, a], dim=-1)
+        c_acts = [x.expand(critic.n, *x.shape)]
+        q = c_acts[0]
+        for i in range(critic.n_layers):
+            q = torch.baddbmm(biases[i], q, weights[i])
+            if i < critic.n_layers - 1:
+                q = q.relu_()
+                c_acts.append(q)
+        q_min, which = q.min(0)  # (B, 1) each
+        actor_loss = (alpha * log_prob - q_min).mean()
+        # d loss / d q_k: -1/B where network k holds the minimum.
+        g = torch.zeros_like(q).scatter_(0, which.unsqueeze(0), -1.0 / B)
+        for i in reversed(range(1, critic.n_layers)):
+            g = torch.ops.aten.threshold_backward(torch.bmm(g, weights[i].transpose(1, 2)), c_acts[i], 0.0)
+        d_act = torch.bmm(g, weights[0][:, obs.shape[1]:].transpose(1, 2)).sum(0)  # (B, A)
+        # Through a = tanh(u) and log pi: d log pi / d u = 2 tanh(u) (the tanh correction),
+        # d log pi / d log_std = -1 per dimension; u = mean + std * noise.
+        coef = alpha / B
+        du = d_act.mul_(1 - a.square()).addcmul_(a, coef.expand(1, 1), value=2.0)
+        d_log_std = (du * std_noise).sub_(coef)
+        d_raw = d_log_std.mul_(1 - t.square()).mul_(half_range)
+        g = torch.cat([du, d_raw], dim=-1)  # (B, 2A)
+        grads: list[torch.Tensor] = []
+        for i in reversed(range(len(linears))):
+            grads.append(g.sum(0))  # bias i
+            grads.append(g.t().mm(acts[i]))  # weight i, (out, in)
+            if i > 0:
+                g = torch.ops.aten.threshold_backward(g.mm(linears[i].weight), acts[i], 0.0)
+        grads.reverse()  # weight0, bias0, ... as nn.Sequential registers them
+        logp_mean = log_prob.mean()
+        alpha_grad = (self.log_alpha.exp() * (-logp_mean - self.target_entropy)).reshape(())
+        _fused_adam(self.actor_opt, [grads, [alpha_grad]])
+        return actor_loss, logp_mean
 
     def metrics(self) -> dict[str, float]:
         """Means of the losses, temperature and entropy over the updates since the last call."""
