@@ -2,6 +2,7 @@
 
     reward-eval RUN --dataset DATASET [--json] [--plots DIR]
     reward-eval compare RUN... [--results FILE.jsonl] [--json] [--plots DIR]
+    reward-eval policy [RUN] --dataset DATASET --out DIR [--reward learned|true|zero] [--steps N]
 """
 
 from __future__ import annotations
@@ -177,7 +178,8 @@ def build_evaluate_parser() -> argparse.ArgumentParser:
         description="Evaluate a learned reward on the held-out episodes of a dataset: Spearman/Pearson of "
                     "episode returns, per-step Spearman, pair accuracy against oracle and teacher labels, "
                     "calibration (ECE, NLL, Brier).",
-        epilog="To compare runs over seeds: reward-eval compare RUN... (see reward-eval compare --help).\n\n"
+        epilog="To compare runs over seeds: reward-eval compare RUN... (see reward-eval compare --help). The "
+               "policy a reward trains offline (IQL): reward-eval policy RUN --dataset D --out DIR.\n\n"
                + example("reward-eval runs/walker-mcp --dataset datasets/walker-mistake.h5 --plots figures/walker-mcp"))
     p.add_argument("run", help="a run folder written by reward-train")
     p.add_argument("--dataset", required=True, help="dataset with held-out episodes (normally the training one)")
@@ -211,6 +213,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "compare":
         return run_cli(build_compare_parser(), argv[1:])
+    if argv and argv[0] == "policy":
+        from eval.policy import build_parser
+
+        return run_cli(build_parser(), argv[1:])
     return run_cli(build_evaluate_parser(), argv)
 
 

@@ -36,6 +36,7 @@ from torch.nn import functional as F
 
 from prefdata.common.errors import PrefDataError
 from prefdata.rl.buffer import Batch
+from prefdata.rl.nets import StackedMLP, fused_adam, linear_backward, linear_forward, linear_stack, linears
 
 
 @dataclass
@@ -96,30 +97,13 @@ def sac_preset(name: str) -> SACConfig:
     return copy.deepcopy(SAC_PRESETS[name])
 
 
-def _uniform_(t: torch.Tensor, fan_in: int, generator: torch.Generator) -> torch.Tensor:
-    """PyTorch's default ``nn.Linear`` initialisation, U(-1/sqrt(fan_in), 1/sqrt(fan_in)), drawn
-    from ``generator`` instead of the global one."""
-    bound = 1.0 / math.sqrt(fan_in)
-    with torch.no_grad():
-        return t.uniform_(-bound, bound, generator=generator)
-
-
 class Actor(nn.Module):
     """obs (B, obs_dim) -> mean and log-std (B, act_dim) of a Gaussian squashed by tanh.
     ``net`` is a plain Sequential of Linear and ReLU layers (``prefdata.policy`` runs its weights)."""
 
     def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, generator: torch.Generator):
         super().__init__()
-        sizes = [obs_dim, *config.hidden, 2 * act_dim]
-        layers: list[nn.Module] = []
-        for i in range(len(sizes) - 1):
-            lin = torch.nn.utils.skip_init(nn.Linear, sizes[i], sizes[i + 1])  # no draw from the global RNG
-            _uniform_(lin.weight, sizes[i], generator)
-            _uniform_(lin.bias, sizes[i], generator)
-            layers.append(lin)
-            if i < len(sizes) - 2:
-                layers.append(nn.ReLU(inplace=True))
-        self.net = nn.Sequential(*layers)
+        self.net = linear_stack([obs_dim, *config.hidden, 2 * act_dim], generator)
         self.log_std_min, self.log_std_max = config.log_std_min, config.log_std_max
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -139,37 +123,16 @@ class Actor(nn.Module):
         return torch.tanh(u), log_prob - 0.5 * math.log(2 * math.pi) * mean.shape[-1]
 
 
-class TwinCritic(nn.Module):
-    """``n`` Q networks (two for SAC) as one module: layer ``i`` holds ``weight{i}`` (n, in, out) and
-    ``bias{i}`` (n, 1, out), so each layer of all networks is one batched matmul.
+class TwinCritic(StackedMLP):
+    """Two Q networks (``n`` in general) as one stacked module (``prefdata.rl.nets.StackedMLP``).
     (obs (B, obs_dim), act (B, act_dim)) -> q1, q2 (B, 1)."""
 
     def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, generator: torch.Generator, n: int = 2):
-        super().__init__()
-        sizes = [obs_dim + act_dim, *config.hidden, 1]
-        self.n, self.n_layers = n, len(sizes) - 1
-        for i in range(self.n_layers):
-            fan_in = sizes[i]
-            w = torch.empty(n, sizes[i + 1], fan_in)  # drawn as (out, in) like nn.Linear, stored transposed
-            b = torch.empty(n, 1, sizes[i + 1])
-            for k in range(n):  # network k's layer drawn as nn.Linear would draw it
-                _uniform_(w[k], fan_in, generator)
-                _uniform_(b[k], fan_in, generator)
-            self.register_parameter(f"weight{i}", nn.Parameter(w.transpose(1, 2).contiguous()))
-            self.register_parameter(f"bias{i}", nn.Parameter(b))
+        super().__init__([obs_dim + act_dim, *config.hidden, 1], generator, n)
 
     def q_values(self, obs: torch.Tensor, act: torch.Tensor, detach_weights: bool = False) -> torch.Tensor:
         """(n, B, 1) Q-values of every network. ``detach_weights``: gradients flow to the inputs only."""
-        x = torch.cat([obs, act], dim=-1)
-        h = x.expand(self.n, *x.shape)
-        for i in range(self.n_layers):
-            w, b = getattr(self, f"weight{i}"), getattr(self, f"bias{i}")
-            if detach_weights:
-                w, b = w.detach(), b.detach()
-            h = torch.baddbmm(b, h, w)
-            if i < self.n_layers - 1:
-                h = h.relu_()
-        return h
+        return self.stacked(torch.cat([obs, act], dim=-1), detach_weights)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         q = self.q_values(obs, act)
@@ -180,29 +143,6 @@ def _adam(params, lr: float) -> torch.optim.Adam:
     """Adam with the fused CPU kernel (one call for all parameters), as fast as foreach here and
     numerically Adam's usual update."""
     return torch.optim.Adam(params, lr=lr, fused=True)
-
-
-def _fused_adam(opt: torch.optim.Adam, grads: list[list[torch.Tensor]]) -> None:
-    """One step of ``opt`` (fused Adam) with the given gradients, one list per parameter group in
-    the group's order: the fused kernel on the optimiser's own state, which is created as
-    ``torch.optim.Adam`` creates it, so ``opt.state_dict()`` and every reader of the state see a
-    plain Adam. The same arithmetic as ``opt.step()``, without its per-call bookkeeping."""
-    for group, group_grads in zip(opt.param_groups, grads):
-        params = group["params"]
-        states = []
-        for p in params:
-            state = opt.state[p]
-            if not state:
-                state["step"] = torch.zeros((), dtype=torch.float32)
-                state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-            states.append(state)
-        steps = [st["step"] for st in states]
-        torch._foreach_add_(steps, 1)
-        beta1, beta2 = group["betas"]
-        torch._fused_adam_(params, group_grads, [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
-                           [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2,
-                           weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
 
 
 METRICS = ("critic_loss", "actor_loss", "alpha", "entropy")
@@ -269,30 +209,13 @@ class SACAgent:
         self.n_updates += 1
 
     def _critic_step(self, obs: torch.Tensor, act: torch.Tensor, target_q: torch.Tensor) -> torch.Tensor:
-        """Adam on ``sum_k mean((Q_k(s, a) - target_q)^2)`` with the gradient written out: forward
-        through the stacked layers keeping each activation, then back. Returns the loss (0-d)."""
-        critic = self.critic
-        weights = [getattr(critic, f"weight{i}") for i in range(critic.n_layers)]
-        biases = [getattr(critic, f"bias{i}") for i in range(critic.n_layers)]
-        x = torch.cat([obs, act], dim=-1)
-        acts = [x.expand(critic.n, *x.shape)]
-        h = acts[0]
-        for i in range(critic.n_layers):
-            h = torch.baddbmm(biases[i], h, weights[i])
-            if i < critic.n_layers - 1:
-                h = h.relu_()
-                acts.append(h)
-        diff = h - target_q  # (n, B, 1)
+        """Adam on ``sum_k mean((Q_k(s, a) - target_q)^2)`` with the gradient written out
+        (``StackedMLP.backward``). Returns the loss (0-d)."""
+        q, acts = self.critic.forward_cached(torch.cat([obs, act], dim=-1))
+        diff = q - target_q  # (n, B, 1)
         loss = diff.square().mean(dim=(1, 2)).sum()
-        g = diff.mul_(2.0 / diff.shape[1])  # d loss / d q
-        grads: list[torch.Tensor] = []
-        for i in reversed(range(critic.n_layers)):
-            grads.append(g.sum(1, keepdim=True))  # bias i
-            grads.append(torch.bmm(acts[i].transpose(1, 2), g))  # weight i
-            if i > 0:
-                g = torch.ops.aten.threshold_backward(torch.bmm(g, weights[i].transpose(1, 2)), acts[i], 0.0)
-        grads.reverse()  # weight0, bias0, weight1, ... as the module registers them
-        _fused_adam(self.critic_opt, [grads])
+        grads, _ = self.critic.backward(acts, diff.mul_(2.0 / diff.shape[1]))
+        fused_adam(self.critic_opt, [grads])
         return loss
 
     def _actor_step(self, obs: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -300,16 +223,9 @@ class SACAgent:
         reparameterised sample, and on the temperature's ``mean(alpha * (-log pi - target_entropy))``,
         gradients written out. Returns the actor loss and the mean log-probability (0-d each)."""
         actor, critic = self.actor, self.critic
-        linears = [m for m in actor.net if isinstance(m, nn.Linear)]
+        layers = linears(actor.net)
         B, A = obs.shape[0], self.act_dim
-        # Actor forward, keeping the activations.
-        acts = [obs]
-        h = obs
-        for i, lin in enumerate(linears):
-            h = torch.addmm(lin.bias, h, lin.weight.t())
-            if i < len(linears) - 1:
-                h = h.relu_()
-                acts.append(h)
+        h, acts = linear_forward(layers, obs)
         mean, raw = h[:, :A], h[:, A:]
         t = torch.tanh(raw)
         half_range = 0.5 * (actor.log_std_max - actor.log_std_min)
@@ -321,41 +237,25 @@ class SACAgent:
         a = torch.tanh(u)
         log_prob = ((-0.5 * noise.square() - log_std - 2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1, keepdim=True)
                     - 0.5 * math.log(2 * math.pi) * A)
-        # Critic forward on (s, a), weights as constants, keeping the activations.
-        weights = [getattr(critic, f"weight{i}") for i in range(critic.n_layers)]
-        biases = [getattr(critic, f"bias{i}") for i in range(critic.n_layers)]
-        x = torch.cat([obs, a], dim=-1)
-        c_acts = [x.expand(critic.n, *x.shape)]
-        q = c_acts[0]
-        for i in range(critic.n_layers):
-            q = torch.baddbmm(biases[i], q, weights[i])
-            if i < critic.n_layers - 1:
-                q = q.relu_()
-                c_acts.append(q)
+        # Critic forward on (s, a), keeping the activations; only the action's gradient is needed.
+        q, c_acts = critic.forward_cached(torch.cat([obs, a], dim=-1))
         q_min, which = q.min(0)  # (B, 1) each
         actor_loss = (alpha * log_prob - q_min).mean()
         # d loss / d q_k: -1/B where network k holds the minimum.
         g = torch.zeros_like(q).scatter_(0, which.unsqueeze(0), -1.0 / B)
-        for i in reversed(range(1, critic.n_layers)):
-            g = torch.ops.aten.threshold_backward(torch.bmm(g, weights[i].transpose(1, 2)), c_acts[i], 0.0)
-        d_act = torch.bmm(g, weights[0][:, obs.shape[1]:].transpose(1, 2)).sum(0)  # (B, A)
+        _, d_x = critic.backward(c_acts, g, weight_grads=False, input_grad=True)
+        assert d_x is not None
+        d_act = d_x[:, :, obs.shape[1]:].sum(0)  # (B, A)
         # Through a = tanh(u) and log pi: d log pi / d u = 2 tanh(u) (the tanh correction),
         # d log pi / d log_std = -1 per dimension; u = mean + std * noise.
         coef = alpha / B
         du = d_act.mul_(1 - a.square()).addcmul_(a, coef.expand(1, 1), value=2.0)
         d_log_std = (du * std_noise).sub_(coef)
         d_raw = d_log_std.mul_(1 - t.square()).mul_(half_range)
-        g = torch.cat([du, d_raw], dim=-1)  # (B, 2A)
-        grads: list[torch.Tensor] = []
-        for i in reversed(range(len(linears))):
-            grads.append(g.sum(0))  # bias i
-            grads.append(g.t().mm(acts[i]))  # weight i, (out, in)
-            if i > 0:
-                g = torch.ops.aten.threshold_backward(g.mm(linears[i].weight), acts[i], 0.0)
-        grads.reverse()  # weight0, bias0, ... as nn.Sequential registers them
+        grads = linear_backward(layers, acts, torch.cat([du, d_raw], dim=-1))
         logp_mean = log_prob.mean()
         alpha_grad = (self.log_alpha.exp() * (-logp_mean - self.target_entropy)).reshape(())
-        _fused_adam(self.actor_opt, [grads, [alpha_grad]])
+        fused_adam(self.actor_opt, [grads, [alpha_grad]])
         return actor_loss, logp_mean
 
     def metrics(self) -> dict[str, float]:
@@ -402,9 +302,8 @@ class SACAgent:
 
     def actor_arrays(self) -> dict[str, np.ndarray]:
         """The actor's weights as numpy, named ``w0, b0, w1, b1, ...`` (w: (out, in))."""
-        linears = [m for m in self.actor.net if isinstance(m, nn.Linear)]
         out: dict[str, np.ndarray] = {}
-        for i, lin in enumerate(linears):
+        for i, lin in enumerate(linears(self.actor.net)):
             out[f"w{i}"] = lin.weight.detach().numpy().copy()
             out[f"b{i}"] = lin.bias.detach().numpy().copy()
         return out

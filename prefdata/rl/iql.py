@@ -1,0 +1,193 @@
+"""Implicit Q-Learning (Kostrikov et al., 2022) for offline RL on a dataset's transitions, with the
+networks and hand-written gradients of the SAC agent (``prefdata.rl.nets``).
+
+Per update, on a batch (s, a, r, s', not_done), in the order of the reference implementations:
+1. value: ``V(s)`` regresses on the target critics' ``min_k Q'_k(s, a)`` with the expectile loss
+   ``|tau - 1(u < 0)| u^2``, u = min Q' - V (tau = ``expectile``);
+2. critics: each ``Q_k(s, a)`` regresses on ``r + gamma * not_done * V(s')``; the targets follow
+   by Polyak averaging every update;
+3. actor: advantage-weighted regression, ``mean(exp(beta * (min Q' - V)) * -log pi(a|s))`` with the
+   weight clipped at ``max_weight`` and the advantage taken with V before its update; pi is a
+   Gaussian with mean ``tanh(net(s))`` and a state-independent log-std, its learning rate on a cosine
+   schedule over ``total_steps``.
+With a zero reward everywhere and Q, V at zero, every weight is exp(0) = 1: the actor's update is
+behaviour cloning (tests/test_iql.py).
+
+Settings (``IQLConfig`` defaults) are those of Preference Transformer, Uni-RLHF and CORL's IQL on
+MuJoCo locomotion: 2 x 256 networks, batch 256, lr 3e-4, expectile 0.7, temperature 3.0, gamma 0.99,
+tau 0.005, weights clipped at 100.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from prefdata.common.errors import PrefDataError
+from prefdata.rl.buffer import Batch
+from prefdata.rl.nets import StackedMLP, fused_adam, linear_backward, linear_forward, linear_stack, linears
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+"""Bounds of the actor's log-std (as in CORL's IQL)."""
+
+
+@dataclass
+class IQLConfig:
+    """Hyperparameters of IQL."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of the actor, of each critic and of the value network."""
+    batch_size: int = 256
+    """Transitions per update."""
+    lr: float = 3e-4
+    """Adam learning rate of actor, critics and value network."""
+    expectile: float = 0.7
+    """tau of the value network's expectile regression (0.5: the mean; towards 1: the max)."""
+    temperature: float = 3.0
+    """beta of the advantage weights exp(beta * A)."""
+    max_weight: float = 100.0
+    """Clip of the advantage weights."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak factor of the target critics (updated every step)."""
+    total_steps: int = 1_000_000
+    """Length of the actor's cosine learning-rate schedule (the run's number of updates)."""
+
+    def __post_init__(self) -> None:
+        self.hidden = tuple(int(h) for h in self.hidden)
+        if not self.hidden or min(self.hidden) < 1:
+            raise PrefDataError(f"iql: hidden sizes must be positive, got {self.hidden}")
+        if not 0 < self.expectile < 1:
+            raise PrefDataError(f"iql: the expectile must lie in (0, 1), got {self.expectile}")
+        if self.batch_size < 1 or self.total_steps < 1:
+            raise PrefDataError("iql: batch size and total steps must be >= 1")
+        if self.temperature < 0 or self.max_weight <= 0:
+            raise PrefDataError("iql: the temperature must be >= 0 and the weight clip > 0")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+METRICS = ("q_loss", "v_loss", "actor_loss", "mean_weight", "mean_advantage")
+
+
+class IQLAgent:
+    """Actor, twin critics with targets, value network and their optimisers; deterministic given
+    ``seed`` (weights from the agent's own generator; updates draw nothing)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: IQLConfig, seed: int = 0):
+        self.obs_dim, self.act_dim, self.config = obs_dim, act_dim, config
+        g = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, 0]).generate_state(1)[0]))
+        self.actor = linear_stack([obs_dim, *config.hidden, act_dim], g)
+        self.log_std = nn.Parameter(torch.zeros(act_dim))
+        self.critic = StackedMLP([obs_dim + act_dim, *config.hidden, 1], g, n=2)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.value = StackedMLP([obs_dim, *config.hidden, 1], g, n=1)
+        self.actor_opt = torch.optim.Adam([*self.actor.parameters(), self.log_std], lr=config.lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.lr, fused=True)
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=config.lr, fused=True)
+        self.n_updates = 0
+        self._metric_sums = torch.zeros(len(METRICS))
+        self._metric_count = 0
+
+    def actor_lr(self, step: int) -> float:
+        """Cosine schedule from ``lr`` to 0 over ``total_steps`` updates."""
+        c = self.config
+        return 0.5 * c.lr * (1 + math.cos(math.pi * min(step, c.total_steps) / c.total_steps))
+
+    @torch.no_grad()
+    def update(self, batch: Batch) -> None:
+        c = self.config
+        B = batch.obs.shape[0]
+        sa = torch.cat([batch.obs, batch.act], dim=-1)
+        target_q = self.critic_target.stacked(sa).amin(0)  # (B, 1)
+        next_v = self.value.stacked(batch.next_obs)[0]
+        # 1. Value: expectile regression on the target critics.
+        v, v_acts = self.value.forward_cached(batch.obs)
+        adv = target_q - v[0]  # (B, 1)
+        weight = torch.where(adv < 0, 1.0 - c.expectile, c.expectile)
+        v_loss = (weight * adv.square()).mean()
+        v_grads, _ = self.value.backward(v_acts, (weight * adv).mul_(-2.0 / B).unsqueeze(0))
+        fused_adam(self.value_opt, [v_grads])
+        # 2. Critics: TD on V(s'); the mean of the two critics' squared errors.
+        y = torch.addcmul(batch.reward, batch.not_done, next_v, value=c.gamma)
+        q, q_acts = self.critic.forward_cached(sa)
+        diff = q - y
+        q_loss = diff.square().mean()
+        q_grads, _ = self.critic.backward(q_acts, diff.mul_(2.0 / diff.numel()))
+        fused_adam(self.critic_opt, [q_grads])
+        torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
+        # 3. Actor: advantage-weighted log-likelihood of the dataset's actions.
+        w = (adv * c.temperature).exp_().clamp_(max=c.max_weight)  # (B, 1)
+        layers = linears(self.actor)
+        out, a_acts = linear_forward(layers, batch.obs)
+        mean = torch.tanh(out)
+        log_std = self.log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
+        inv_var = torch.exp(-2 * log_std)
+        z = batch.act - mean
+        log_prob = (-0.5 * z.square() * inv_var - log_std).sum(-1, keepdim=True) - 0.5 * math.log(2 * math.pi) * self.act_dim
+        actor_loss = -(w * log_prob).mean()
+        wz = (w / B) * z * inv_var  # -d loss / d mean
+        d_out = wz.mul_(mean.square().neg_().add_(1.0)).neg_()
+        grads = linear_backward(layers, a_acts, d_out)
+        inside = (self.log_std >= LOG_STD_MIN) & (self.log_std <= LOG_STD_MAX)
+        d_log_std = -((w / B) * (z.square() * inv_var - 1)).sum(0) * inside
+        self.actor_opt.param_groups[0]["lr"] = self.actor_lr(self.n_updates)
+        fused_adam(self.actor_opt, [[*grads, d_log_std]])
+        self.n_updates += 1
+        self._metric_sums += torch.stack([q_loss, v_loss, actor_loss, w.mean(), adv.mean()])
+        self._metric_count += 1
+
+    def metrics(self) -> dict[str, float]:
+        """Means over the updates since the last call."""
+        n = self._metric_count
+        out = {k: v / n for k, v in zip(METRICS, self._metric_sums.tolist())} if n else {}
+        self._metric_sums.zero_()
+        self._metric_count = 0
+        return out
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The deterministic action tanh(net(obs)), obs (obs_dim,) or (B, obs_dim)."""
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        return torch.tanh(self.actor(x)).numpy()
+
+    def actor_arrays(self) -> dict[str, np.ndarray]:
+        """The actor as a ``prefdata.policy`` snapshot (w0, b0, ...): the last layer padded with zero
+        rows for the log-std head, so ``NumpyPolicy.act`` gives tanh(net(obs))."""
+        out: dict[str, np.ndarray] = {}
+        layers = linears(self.actor)
+        for i, lin in enumerate(layers):
+            w, b = lin.weight.detach().numpy().copy(), lin.bias.detach().numpy().copy()
+            if i == len(layers) - 1:
+                w = np.concatenate([w, np.zeros_like(w)])
+                b = np.concatenate([b, np.zeros_like(b)])
+            out[f"w{i}"], out[f"b{i}"] = w, b
+        return out
+
+    def state_dict(self) -> dict:
+        return {"actor": self.actor.state_dict(), "log_std": self.log_std.detach().clone(),
+                "critic": self.critic.state_dict(), "critic_target": self.critic_target.state_dict(),
+                "value": self.value.state_dict(), "actor_opt": self.actor_opt.state_dict(),
+                "critic_opt": self.critic_opt.state_dict(), "value_opt": self.value_opt.state_dict(),
+                "n_updates": self.n_updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.actor.load_state_dict(state["actor"])
+        with torch.no_grad():
+            self.log_std.copy_(state["log_std"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.value.load_state_dict(state["value"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.value_opt.load_state_dict(state["value_opt"])
+        self.n_updates = int(state["n_updates"])

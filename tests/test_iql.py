@@ -1,0 +1,109 @@
+"""IQL: the hand-written update equals IQL written plainly with autograd; a zero reward makes the
+actor's update behaviour cloning."""
+
+import copy
+import math
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from prefdata.rl.buffer import ReplayBuffer
+from prefdata.rl.iql import LOG_STD_MAX, LOG_STD_MIN, IQLAgent, IQLConfig
+
+TINY = IQLConfig(hidden=(16, 16), batch_size=32, total_steps=10)
+
+
+def buffer(n=300, obs_dim=5, act_dim=2, seed=0, reward=True):
+    rng = np.random.default_rng(seed)
+    buf = ReplayBuffer(n, obs_dim, act_dim)
+    for _ in range(n):
+        buf.add(rng.standard_normal(obs_dim), rng.uniform(-1, 1, act_dim), rng.standard_normal() if reward else 0.0,
+                rng.standard_normal(obs_dim), False)
+    return buf
+
+
+def reference_update(ref, opts, batch, c, step):
+    """IQL as the reference implementations write it, differentiated by autograd."""
+    v_opt, q_opt, pi_opt = opts
+    sa = torch.cat([batch.obs, batch.act], -1)
+    with torch.no_grad():
+        target_q = ref.critic_target.stacked(sa).amin(0)
+        next_v = ref.value.stacked(batch.next_obs)[0]
+    v = ref.value.stacked(batch.obs)[0]
+    adv = target_q - v
+    weight = torch.abs(c.expectile - (adv < 0).float())
+    v_opt.zero_grad()
+    (weight * adv ** 2).mean().backward()
+    v_opt.step()
+    y = batch.reward + batch.not_done * c.gamma * next_v
+    q1, q2 = ref.critic.stacked(sa)
+    q_opt.zero_grad()
+    ((F.mse_loss(q1, y) + F.mse_loss(q2, y)) / 2).backward()
+    q_opt.step()
+    with torch.no_grad():
+        for p, tp in zip(ref.critic.parameters(), ref.critic_target.parameters()):
+            tp.lerp_(p, c.tau)
+    w = torch.exp(c.temperature * adv.detach()).clamp(max=c.max_weight)
+    mean = torch.tanh(ref.actor(batch.obs))
+    dist = torch.distributions.Normal(mean, ref.log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp())
+    for group in pi_opt.param_groups:
+        group["lr"] = 0.5 * c.lr * (1 + math.cos(math.pi * step / c.total_steps))
+    pi_opt.zero_grad()
+    (w * -dist.log_prob(batch.act).sum(-1, keepdim=True)).mean().backward()
+    pi_opt.step()
+
+
+def test_update_matches_iql_written_with_autograd():
+    agent = IQLAgent(5, 2, TINY, seed=3)
+    ref = copy.deepcopy(agent)
+    opts = (torch.optim.Adam(ref.value.parameters(), lr=TINY.lr), torch.optim.Adam(ref.critic.parameters(), lr=TINY.lr),
+            torch.optim.Adam([*ref.actor.parameters(), ref.log_std], lr=TINY.lr))
+    buf, rng = buffer(), np.random.default_rng(1)
+    for step in range(4):
+        batch = buf.sample(32, rng)
+        agent.update(batch)
+        reference_update(ref, opts, batch, TINY, step)
+        for fast, plain in ((agent.actor, ref.actor), (agent.critic, ref.critic), (agent.value, ref.value),
+                            (agent.critic_target, ref.critic_target)):
+            for a, b in zip(fast.parameters(), plain.parameters()):
+                torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(agent.log_std, ref.log_std, rtol=1e-4, atol=1e-6)
+    assert set(agent.metrics()) == {"q_loss", "v_loss", "actor_loss", "mean_weight", "mean_advantage"}
+
+
+def test_zero_reward_makes_the_actor_update_behaviour_cloning():
+    """Q and V start at zero (last layers zeroed); with zero rewards they stay exactly zero, every
+    advantage weight is exactly 1, and the actor follows plain behaviour cloning step for step."""
+    agent = IQLAgent(5, 2, TINY, seed=4)
+    with torch.no_grad():
+        for net in (agent.critic, agent.critic_target, agent.value):
+            last = net.n_layers - 1
+            getattr(net, f"weight{last}").zero_()
+            getattr(net, f"bias{last}").zero_()
+    bc_actor, bc_log_std = copy.deepcopy(agent.actor), agent.log_std.detach().clone().requires_grad_(True)
+    bc_opt = torch.optim.Adam([*bc_actor.parameters(), bc_log_std], lr=TINY.lr)
+    buf, rng = buffer(reward=False), np.random.default_rng(2)
+    for step in range(5):
+        batch = buf.sample(32, rng)
+        agent.update(batch)
+        mean = torch.tanh(bc_actor(batch.obs))
+        for group in bc_opt.param_groups:
+            group["lr"] = agent.actor_lr(step)
+        bc_opt.zero_grad()
+        (-torch.distributions.Normal(mean, bc_log_std.exp()).log_prob(batch.act).sum(-1).mean()).backward()
+        bc_opt.step()
+    m = agent.metrics()
+    assert m["mean_weight"] == 1.0 and m["mean_advantage"] == 0.0 and m["q_loss"] == 0.0
+    for a, b in zip(agent.actor.parameters(), bc_actor.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_snapshot_arrays_act_like_the_actor():
+    from prefdata.policy import NumpyPolicy
+
+    agent = IQLAgent(5, 2, TINY, seed=1)
+    a = agent.actor_arrays()
+    policy = NumpyPolicy("iql", [(a[f"w{i}"], a[f"b{i}"]) for i in range(3)], 5, 2)
+    obs = np.random.default_rng(0).standard_normal((8, 5)).astype(np.float32)
+    np.testing.assert_allclose(policy.act(obs), agent.act(obs), rtol=1e-5, atol=1e-6)

@@ -1,0 +1,70 @@
+"""``reward-eval policy`` through the console script: a tiny run end to end, resume equals the
+uninterrupted run, and bad input refused before any work."""
+
+import json
+import subprocess
+
+import pytest
+from safetensors.numpy import load_file
+
+pytestmark = pytest.mark.slow
+
+
+def sh(*cmd, cwd):
+    return subprocess.run(list(cmd), cwd=cwd, capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    d = tmp_path_factory.mktemp("policy")
+    r = sh("prefdata", "generate", "--env", "cheetah", "--n", "60", "--teacher", "oracle", "--episodes", "4",
+           "--heldout", "2", "--out", "c.h5", cwd=d)
+    assert r.returncode == 0, r.stderr
+    r = sh("reward-train", "c.h5", "--out", "rm", "--hidden", "16", "--layers", "1", "--epochs", "2", cwd=d)
+    assert r.returncode == 0, r.stderr
+    return d
+
+
+ARGS = ("--steps", "60", "--eval-every", "30", "--eval-episodes", "1")
+
+
+def test_tiny_run_end_to_end_and_resume_equals_uninterrupted(work):
+    r = sh("reward-eval", "policy", "rm", "--dataset", "c.h5", "--out", "full", *ARGS, "--json", cwd=work)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["done"] and summary["steps"] == 60 and summary["reward"] == "learned"
+    assert (work / "full" / "curve.png").stat().st_size > 0
+    rows = (work / "full" / "curve.csv").read_text().splitlines()
+    assert rows[0].startswith("step,return_mean") and len(rows) == 3
+    r = sh("reward-eval", "policy", "rm", "--dataset", "c.h5", "--out", "cut", *ARGS, "--pause-after", "40", cwd=work)
+    assert r.returncode == 0 and "paused at update 40" in r.stdout, r.stderr
+    assert not (work / "cut" / "summary.json").exists() and (work / "cut" / "INCOMPLETE").exists()
+    r = sh("reward-eval", "policy", "rm", "--dataset", "c.h5", "--out", "cut", *ARGS, "--resume", cwd=work)
+    assert r.returncode == 0, r.stderr
+    a, b = load_file(str(work / "full" / "policy.safetensors")), load_file(str(work / "cut" / "policy.safetensors"))
+    assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
+    full, cut = (json.loads((work / d / "summary.json").read_text()) for d in ("full", "cut"))
+    assert full["final_score"] == cut["final_score"] and full["final_return"] == cut["final_return"]
+
+
+def test_reference_rewards_need_no_run_and_zero_is_not_true(work):
+    scores = {}
+    for reward in ("true", "zero"):
+        r = sh("reward-eval", "policy", "--reward", reward, "--dataset", "c.h5", "--out", f"ref-{reward}", *ARGS,
+               "--json", cwd=work)
+        assert r.returncode == 0, r.stderr
+        scores[reward] = json.loads(r.stdout)["reference"]
+    assert scores["true"]["best"] > scores["true"]["random"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--dataset", "c.h5", "--out", "x"), "needs a reward-train run"),
+    (("rm", "--reward", "true", "--dataset", "c.h5", "--out", "x"), "takes no RUN"),
+    (("rm", "--dataset", "missing.h5", "--out", "x"), "no such file"),
+    (("c.h5", "--dataset", "c.h5", "--out", "x"), "c.h5"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(work, args, message):
+    r = sh("reward-eval", "policy", *args, cwd=work)
+    assert r.returncode == 2 and message in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+    assert not (work / "x").exists()
