@@ -1,6 +1,7 @@
 """SAC update speed: the project's agent (prefdata.rl.agent) beside the agent of a baseline commit
-and Stable-Baselines3's SAC, in one process, one thread, interleaved, with the machine's sgemm rate
-measured in the same run; optionally the end-to-end ``prefdata train-policy`` rate of both commits.
+and Stable-Baselines3's SAC, plus the project's IQL update (prefdata.rl.iql), in one process, one
+thread, interleaved, with the machine's sgemm rate measured in the same run; optionally the
+end-to-end ``prefdata train-policy`` rate of both commits.
 
     python benchmarks/sac_speed.py [--baseline REV] [--shapes 128x128,256x256] [--updates 300]
                                    [--repeats 5] [--no-sb3] [--train-policy STEPS] [--json]
@@ -141,7 +142,11 @@ def bench_shape(hidden, batch, args, baseline) -> dict:
     base_cfg = baseline.SACConfig(hidden=hidden, batch_size=batch)
     base = Contestant(f"baseline {args.baseline}", baseline.SACAgent(OBS_DIM, ACT_DIM, base_cfg),
                       filled(baseline.ReplayBuffer), batch)
-    contestants = [base, ours]
+    from prefdata.rl.iql import IQLAgent, IQLConfig
+
+    iql = Contestant("IQL (prefdata.rl.iql)", IQLAgent(OBS_DIM, ACT_DIM, IQLConfig(hidden=hidden, batch_size=batch)),
+                     filled(ReplayBuffer), batch)
+    contestants = [base, ours, iql]
     if not args.no_sb3:
         try:
             contestants.append(SB3Contestant(hidden, batch))
@@ -218,6 +223,10 @@ def main() -> None:
             vs_sb3 = f"{row['updates_per_s'] / sb3:.2f}" if sb3 else ""
             print(f"  {name:<28}{row['updates_per_s']:>10.1f}{gf:>11}{share:>9}{row['updates_per_s'] / base_rate:>8.2f}"
                   f"{vs_sb3:>7}")
+    for r in report["shapes"]:
+        rows = r["rows"]
+        ratio = rows["ours (prefdata.rl)"]["updates_per_s"] / rows["IQL (prefdata.rl.iql)"]["updates_per_s"]
+        print(f"IQL at {'x'.join(map(str, r['hidden']))}: the SAC update's rate is {ratio:.2f}x IQL's (target: <= 1.2)")
     if args.train_policy:
         tp = train_policy_rate(args.baseline, args.train_policy, max(1, args.repeats // 2))
         report["train_policy"] = tp

@@ -2,11 +2,13 @@
 
     python datasets/build_zoo.py [ENV ...]     (default: every task with a run under runs/zoo/)
 
-Per task it keeps five: the untrained actor, the best snapshot by return, the best by success
-rate (Meta-world), and snapshots whose evaluated returns lie closest to 1/4, 1/2 and 3/4 of the way
-from the first to the best; copies them to prefdata/zoo/, records them in
-prefdata/zoo/index.json and rewrites datasets/zoo-card.md (steps, returns, success, the random
-baseline, the command, the training log's summary and the spread of segment returns of a pool).
+Per task it keeps at least eight (``choose``): the untrained actor, the best snapshot by return, the
+best by success rate (Meta-world), and snapshots whose evaluated returns lie closest to evenly spaced
+targets from the first to the best, more while a gap between consecutive kept returns is wider than
+15% of the best; copies them to prefdata/zoo/, records them in prefdata/zoo/index.json, draws the
+learning curve (docs/figures/zoo/ENV.png) and rewrites datasets/zoo-card.md (steps, returns with std
+over the evaluation episodes, success, the random baseline, the command, wall time and CPU from the
+training log, and the spread of segment returns of a pool).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from prefdata.rl.agent import SAC_PRESETS  # noqa: E402
 RUNS = ROOT / "runs" / "zoo"
 ZOO = zoo_dir()
 CARD = ROOT / "datasets" / "zoo-card.md"
-KEEP_FRACTIONS = (0.25, 0.5, 0.75)
+FIGURES = ROOT / "docs" / "figures" / "zoo"
 # How a run's budget changed while it ran (the command shown is the final one; snapshot steps follow it).
 NOTES = {
     "cheetah": "Started with --steps 100000 --checkpoint-every 10000, stopped at step 10000 and resumed "
@@ -42,19 +44,85 @@ NOTES = {
 }
 
 
-def choose(snapshots: list[dict]) -> list[dict]:
+MIN_KEPT, MAX_GAP = 8, 0.15
+"""At least this many snapshots per task, and consecutive kept returns at most this share of the
+task's best apart (the zoo issue's coverage targets), where the run's snapshots allow it."""
+
+
+def choose(snapshots: list[dict], key: str = "eval_return") -> list[dict]:
+    """The untrained actor, the best snapshot, the most successful one (Meta-world), and snapshots
+    from before the best whose returns lie closest to evenly spaced targets between the first and the
+    best: ``MIN_KEPT`` of them at least, more while a gap between consecutive kept returns exceeds
+    ``MAX_GAP`` of the best and some snapshot falls inside it."""
     first = snapshots[0]
-    best = max(snapshots, key=lambda s: s["eval_return"])
-    most_successful = max(snapshots, key=lambda s: (s["eval_success"], s["eval_return"]))
+    best = max(snapshots, key=lambda s: s[key])
+    most_successful = max(snapshots, key=lambda s: (s["eval_success"], s[key]))
     chosen = {s["train_step"]: s for s in (first, best, most_successful)}
-    lo, hi = first["eval_return"], best["eval_return"]
-    for f in KEEP_FRACTIONS:
-        target = lo + f * (hi - lo)
-        rest = [s for s in snapshots if s["train_step"] not in chosen and s["train_step"] < best["train_step"]]
-        if rest and len(chosen) < 2 + len(KEEP_FRACTIONS):
-            pick = min(rest, key=lambda s: abs(s["eval_return"] - target))
+    lo, hi = first[key], best[key]
+    earlier = [s for s in snapshots if s["train_step"] < best["train_step"]]
+    for k in range(1, MIN_KEPT - 1):
+        target = lo + k / (MIN_KEPT - 1) * (hi - lo)
+        rest = [s for s in earlier if s["train_step"] not in chosen]
+        if rest:
+            pick = min(rest, key=lambda s: abs(s[key] - target))
             chosen[pick["train_step"]] = pick
+    while True:  # fill the widest gap that some unchosen snapshot can split
+        kept = sorted(chosen.values(), key=lambda s: s[key])
+        gaps = [(b[key] - a[key], a, b) for a, b in zip(kept, kept[1:]) if b[key] - a[key] > MAX_GAP * abs(hi)]
+        splitters = []
+        for _, a, b in sorted(gaps, key=lambda g: -g[0]):
+            inside = [s for s in earlier if s["train_step"] not in chosen and a[key] < s[key] < b[key]]
+            if inside:
+                mid = (a[key] + b[key]) / 2
+                splitters.append(min(inside, key=lambda s: abs(s[key] - mid)))
+                break
+        if not splitters:
+            break
+        chosen[splitters[0]["train_step"]] = splitters[0]
     return sorted(chosen.values(), key=lambda s: s["train_step"])
+
+
+def largest_gap(kept: list[dict], key: str = "eval_return") -> float:
+    """The largest difference between consecutive kept returns, as a share of the best."""
+    values = sorted(s[key] for s in kept)
+    best = max(values)
+    return max((b - a for a, b in zip(values, values[1:])), default=0.0) / best if best else 0.0
+
+
+def reevaluate(env: str, path: Path, episodes: int = 10, seed: int = 0) -> dict:
+    """A snapshot's deterministic return and success over ``episodes`` fixed-seed evaluation
+    episodes (prefdata.rl.evaluation's seeds of ``seed``, disjoint from every pool seed)."""
+    from prefdata.envs import make_env
+    from prefdata.policy import load_snapshot
+    from prefdata.rl.evaluation import deterministic, evaluate
+
+    policy = load_snapshot(path)
+    stats, _ = evaluate(make_env(env), deterministic(policy.name, policy.act), episodes, seed)
+    return stats
+
+
+def plot_curve(env: str, snapshots: list[dict], kept: list[dict], out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    steps = [s["train_step"] for s in snapshots]
+    ax.errorbar(steps, [s["eval_return"] for s in snapshots], yerr=[s.get("eval_return_std", 0) for s in snapshots],
+                marker="o", markersize=3, capsize=2, label="evaluation return (mean +- std)")
+    ax.scatter([s["train_step"] for s in kept], [s["eval_return"] for s in kept], s=60, facecolors="none",
+               edgecolors="C3", label="kept in the zoo")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("return")
+    ax.set_title(f"{env}: SAC on the true reward")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
 
 
 def segment_spread(env: str, n_episodes: int, seed: int = 0) -> dict:
@@ -104,7 +172,10 @@ def main(envs: list[str]) -> None:
                      "log": log_summary(run),
                      "spread": segment_spread(env, 2 * (len(chosen) + 3))}
         info_path.write_text(json.dumps({k: info[k] for k in env_names() if k in info}, indent=1) + "\n")
-        print(f"{env}: kept steps {[s['train_step'] for s in chosen]}")
+        info[env]["largest_gap"] = largest_gap(chosen)
+        plot_curve(env, snapshots, chosen, FIGURES / f"{env}.png")
+        info_path.write_text(json.dumps({k: info[k] for k in env_names() if k in info}, indent=1) + "\n")
+        print(f"{env}: kept steps {[s['train_step'] for s in chosen]}; largest gap {info[env]['largest_gap']:.2f} of the best")
     write_card({k: info[k] for k in env_names() if k in info}, index)
 
 

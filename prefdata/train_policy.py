@@ -81,6 +81,19 @@ class TrainPolicyConfig:
             raise PrefDataError("train-policy: steps, snapshots and eval episodes must be >= 1")
 
 
+def cpu_name() -> str:
+    """The CPU's model name (and its widest vector extension), for logs and cards."""
+    import platform
+
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine()
+    name = next((ln.split(":", 1)[1].strip() for ln in text.splitlines() if ln.startswith("model name")), "unknown CPU")
+    isa = "AVX-512" if "avx512f" in text else "AVX2" if "avx2" in text else "no AVX2"
+    return f"{name} ({isa})"
+
+
 def snapshot_steps(config: TrainPolicyConfig, episode_length: int) -> list[int]:
     """Steps (episode boundaries) at which snapshots are taken, 0 and the last included."""
     n_episodes = -(-config.steps // episode_length)
@@ -182,6 +195,7 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
     loop = Loop(env, config.seed, config.random_steps, rng)
     marks = snapshot_steps(config, T)
     snapshots: list[dict] = []
+    wall_before = 0.0
     state = run.load_checkpoint()
     if state is not None:
         if state["obs_dim"] != env.obs_dim or state["act_dim"] != env.act_dim:
@@ -190,12 +204,13 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
         buffer.load_arrays(state["buffer"])
         rng.bit_generator.state = state["rng"]
         loop.step, loop.episode, snapshots = state["step"], state["episode"], state["snapshots"]
-        run.log(f"resumed at step {loop.step} (episode {loop.episode})")
+        wall_before = float(state.get("wall_s", 0.0))
+        run.log(f"resumed at step {loop.step} (episode {loop.episode}) on {cpu_name()}")
     else:
         baseline, _ = evaluate(env, random_behaviour(env.act_dim), config.eval_episodes, config.seed)
         run.write_json("random_baseline.json", baseline)
         run.log(f"start {spec.env_id}: obs_dim {env.obs_dim} act_dim {env.act_dim}; random policy: "
-                f"return {baseline['return_mean']:.1f} success {baseline['success_rate']:.2f}")
+                f"return {baseline['return_mean']:.1f} success {baseline['success_rate']:.2f}; on {cpu_name()}")
 
     def take_snapshot() -> None:
         step = loop.step
@@ -237,19 +252,21 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
             run.save_checkpoint({"version": CHECKPOINT_VERSION, "env": spec.name, "obs_dim": env.obs_dim,
                                  "act_dim": env.act_dim, "agent": agent.state_dict(), "buffer": buffer.arrays(),
                                  "rng": rng.bit_generator.state, "step": step, "episode": loop.episode,
-                                 "snapshots": list(snapshots)})
+                                 "snapshots": list(snapshots), "wall_s": wall_before + time.perf_counter() - started})
             last_checkpoint = step
             rate = (step - steps_at_start) / (time.perf_counter() - started)
             metrics = ", ".join(f"{k} {v:.3g}" for k, v in agent.metrics().items())
+            wall = wall_before + time.perf_counter() - started
             run.log(f"checkpoint step {step} episode {loop.episode}: train return {episode_return:.1f}, "
-                    f"{rate:.1f} steps/s" + (f"; {metrics}" if metrics else ""))
+                    f"{rate:.1f} steps/s, wall {wall:.0f} s in all" + (f"; {metrics}" if metrics else ""))
         if pause:
             run.log(f"paused at step {step}")
             paused = True
             break
     bar.close()
     if not paused:
-        run.folder.finish({"done": True, "steps": loop.step, "episodes": loop.episode, "snapshots": len(snapshots)})
+        run.folder.finish({"done": True, "steps": loop.step, "episodes": loop.episode, "snapshots": len(snapshots),
+                           "wall_s": round(wall_before + time.perf_counter() - started, 1), "cpu": cpu_name()})
     return run.dir
 
 
