@@ -8,12 +8,20 @@ Run folder layout::
     DIR/snapshots/ENV-stepN.safetensors   actor weights (see prefdata.policy)
     DIR/checkpoint.safetensors     the full training state, rewritten at episode ends (pickle-free:
                                    prefdata.common.checkpoint)
+    DIR/agent.safetensors          the same without the replay buffer (a few MB: small enough to keep
+                                   with the run's snapshots and carry to another machine)
     DIR/.prefdata-run, INCOMPLETE, summary.json   the run folder's marker and state (prefdata.common.runfolder)
 
 Resuming: the checkpoint holds actor, critics, targets, temperature, the three optimisers, the whole
 replay buffer, the numpy and torch RNG states and the episode counter. It is written only at episode
 boundaries and every episode's simulator seed is a function of (seed, episode index), so a run that
 is killed and resumed continues exactly as the uninterrupted run would (on the same machine).
+
+Warm start (``--resume --warm-start``): where only ``agent.safetensors`` survived (the replay buffer
+is too large to carry between machines: about 170 MB per million cheetah steps), the agent, its
+optimisers, counters and snapshots continue from it with an EMPTY replay buffer, refilled by the
+current policy for ``random_steps`` steps before updates resume. That is a continuation of training,
+not the uninterrupted run; the log and the summary record every warm start.
 """
 
 from __future__ import annotations
@@ -38,9 +46,9 @@ CHECKPOINT_VERSION = 2
 """2: the fast agent (prefdata.rl.agent: stacked critics, one optimiser for actor and temperature)."""
 KIND = "train-policy"
 NOTE = "training has not finished; rerun the same `prefdata train-policy` command to continue"
-CHECKPOINT, PICKLE_CHECKPOINT = "checkpoint.safetensors", "checkpoint.pt"
+CHECKPOINT, PICKLE_CHECKPOINT, AGENT = "checkpoint.safetensors", "checkpoint.pt", "agent.safetensors"
 FILES = ("config.json", "train.log", "snapshots.json", "snapshots", "random_baseline.json", CHECKPOINT,
-         PICKLE_CHECKPOINT)
+         PICKLE_CHECKPOINT, AGENT)
 # Settings a resumed run may change: they decide when to stop or save, not what is learned.
 _MAY_CHANGE = {"steps", "pause_after", "checkpoint_every", "out"}
 
@@ -129,27 +137,38 @@ class Run:
     def save_checkpoint(self, state: dict) -> None:
         save_state(self.checkpoint_path, state)
 
-    def load_checkpoint(self) -> dict | None:
+    def load_checkpoint(self, warm_start: bool = False) -> dict | None:
+        if warm_start:
+            if self.checkpoint_path.exists():
+                raise PrefDataError(f"--warm-start: {self.checkpoint_path} is there, so the run can continue exactly; "
+                                    "resume with --resume alone")
+            if not (self.dir / AGENT).exists():
+                raise PrefDataError(f"--warm-start: {self.dir / AGENT} is missing, so there is no agent to continue")
+            return self._read(self.dir / AGENT)
         if not self.checkpoint_path.exists():
             if (self.dir / PICKLE_CHECKPOINT).exists():
                 raise PrefDataError(f"{self.dir / PICKLE_CHECKPOINT} is a pickle checkpoint of an older version, "
                                     "which is never loaded (it could run code); start over in another --out")
             return None
+        return self._read(self.checkpoint_path)
+
+    def _read(self, path: Path) -> dict:
         try:
-            state = load_state(self.checkpoint_path)
+            state = load_state(path)
         except PrefDataError as e:
             raise PrefDataError(f"{e}; delete it to start the run over") from None
         if not isinstance(state, dict) or not isinstance(state.get("version"), int):
-            raise PrefDataError(f"checkpoint {self.checkpoint_path} is not a prefdata train-policy checkpoint")
+            raise PrefDataError(f"checkpoint {path} is not a prefdata train-policy checkpoint")
         if state["version"] != CHECKPOINT_VERSION:
-            raise PrefDataError(f"checkpoint {self.checkpoint_path} was written by another version of prefdata "
+            raise PrefDataError(f"checkpoint {path} was written by another version of prefdata "
                                 f"(checkpoint version {state['version']}, this one reads {CHECKPOINT_VERSION}); "
                                 "its snapshots stay usable; continue training in another --out")
         return state
 
 
-def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
-    """Train (or resume) the run in ``config.out``; returns the run folder."""
+def train(config: TrainPolicyConfig, progress: bool = False, warm_start: bool = False) -> Path:
+    """Train (or resume, or with ``warm_start`` continue from the agent alone) the run in
+    ``config.out``; returns the run folder."""
     import torch
     from tqdm import tqdm
 
@@ -196,16 +215,25 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
     marks = snapshot_steps(config, T)
     snapshots: list[dict] = []
     wall_before = 0.0
-    state = run.load_checkpoint()
+    warm_starts: list[int] = []
+    state = run.load_checkpoint(warm_start)
     if state is not None:
         if state["obs_dim"] != env.obs_dim or state["act_dim"] != env.act_dim:
             raise PrefDataError(f"checkpoint {run.checkpoint_path} does not match {spec.name}'s dims")
         agent.load_state_dict(state["agent"])
-        buffer.load_arrays(state["buffer"])
+        warm_starts = list(state.get("warm_starts", []))
+        if warm_start:
+            loop.updates_from = state["step"] + config.random_steps
+            warm_starts.append(int(state["step"]))
+            run.log(f"warm start at step {state['step']} from {AGENT}: empty replay buffer, {config.random_steps} "
+                    "steps of the current policy before updates resume (a continuation, not the uninterrupted run) "
+                    f"on {cpu_name()}")
+        else:
+            buffer.load_arrays(state["buffer"])
+            run.log(f"resumed at step {state['step']} (episode {state['episode']}) on {cpu_name()}")
         rng.bit_generator.state = state["rng"]
         loop.step, loop.episode, snapshots = state["step"], state["episode"], state["snapshots"]
         wall_before = float(state.get("wall_s", 0.0))
-        run.log(f"resumed at step {loop.step} (episode {loop.episode}) on {cpu_name()}")
     else:
         baseline, _ = evaluate(env, random_behaviour(env.act_dim), config.eval_episodes, config.seed)
         run.write_json("random_baseline.json", baseline)
@@ -249,10 +277,12 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
             take_snapshot()
         pause = config.pause_after is not None and step - steps_at_start >= config.pause_after
         if step - last_checkpoint >= config.checkpoint_every or step >= marks[-1] or pause:
-            run.save_checkpoint({"version": CHECKPOINT_VERSION, "env": spec.name, "obs_dim": env.obs_dim,
-                                 "act_dim": env.act_dim, "agent": agent.state_dict(), "buffer": buffer.arrays(),
-                                 "rng": rng.bit_generator.state, "step": step, "episode": loop.episode,
-                                 "snapshots": list(snapshots), "wall_s": wall_before + time.perf_counter() - started})
+            agent_state = {"version": CHECKPOINT_VERSION, "env": spec.name, "obs_dim": env.obs_dim,
+                           "act_dim": env.act_dim, "agent": agent.state_dict(), "rng": rng.bit_generator.state,
+                           "step": step, "episode": loop.episode, "snapshots": list(snapshots),
+                           "wall_s": wall_before + time.perf_counter() - started, "warm_starts": warm_starts}
+            save_state(run.dir / AGENT, agent_state)
+            run.save_checkpoint({**agent_state, "buffer": buffer.arrays()})
             last_checkpoint = step
             rate = (step - steps_at_start) / (time.perf_counter() - started)
             metrics = ", ".join(f"{k} {v:.3g}" for k, v in agent.metrics().items())
@@ -266,6 +296,7 @@ def train(config: TrainPolicyConfig, progress: bool = False) -> Path:
     bar.close()
     if not paused:
         run.folder.finish({"done": True, "steps": loop.step, "episodes": loop.episode, "snapshots": len(snapshots),
+                           "warm_starts": warm_starts,
                            "wall_s": round(wall_before + time.perf_counter() - started, 1), "cpu": cpu_name()})
     return run.dir
 
@@ -291,6 +322,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sac-batch", type=positive_int, default=None, metavar="N", help="override the preset's batch size")
     p.add_argument("--batch-size", type=positive_int, dest="sac_batch", help=argparse.SUPPRESS)
     p.add_argument("--resume", action="store_true", help="continue the run already in --out from its checkpoint")
+    p.add_argument("--warm-start", action="store_true",
+                   help="with --resume, where only agent.safetensors survived: continue the agent with an empty "
+                        "replay buffer (refilled by the policy first; not the uninterrupted run)")
     p.add_argument("--json", action="store_true", help="print the snapshot index as JSON at the end")
     p.set_defaults(func=_cmd, config_fields=names)
 
@@ -305,6 +339,8 @@ def _cmd(args: argparse.Namespace) -> int:
     if (out / "config.json").exists() and not args.resume:
         raise PrefDataError(f"{out} already holds a train-policy run; pass --resume to continue it, or choose "
                             "another --out")
+    if args.warm_start and not args.resume:
+        raise PrefDataError("--warm-start continues a run: give --resume too")
     if args.resume and not (out / "config.json").exists():
         raise PrefDataError(f"--resume: {out} holds no train-policy run to continue")
     sac = sac_preset(args.sac)
@@ -314,7 +350,7 @@ def _cmd(args: argparse.Namespace) -> int:
         sac.batch_size = args.sac_batch
     sac.__post_init__()
     config = TrainPolicyConfig(**config_values(args, args.config_fields), sac=sac)
-    run_dir = train(config, progress=not args.json)
+    run_dir = train(config, progress=not args.json, warm_start=args.warm_start)
     snapshots = json.loads((run_dir / "snapshots.json").read_text())
     if args.json:
         print_json(snapshots)

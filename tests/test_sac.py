@@ -187,6 +187,29 @@ def test_killed_and_resumed_run_equals_the_uninterrupted_one(tmp_path):
     assert "resumed at step 1000" in log and log.count("snapshot step 0:") == 1
 
 
+@pytest.mark.slow
+def test_warm_start_continues_the_agent_with_an_empty_buffer(tmp_path):
+    """Only agent.safetensors survived (the buffer stayed on another machine): --warm-start goes on
+    from the agent, refills the buffer with the policy, and says so; without it the run is refused."""
+    short = dict(steps=2000, random_steps=900, n_snapshots=2)
+    train(tiny_run(tmp_path / "w", pause_after=1000, **short))
+    agent_file = tmp_path / "w" / "agent.safetensors"
+    assert agent_file.stat().st_size < (tmp_path / "w" / "checkpoint.safetensors").stat().st_size
+    (tmp_path / "w" / "checkpoint.safetensors").unlink()
+    with pytest.raises(PrefDataError, match="resume with --resume alone"):
+        (tmp_path / "w" / "checkpoint.safetensors").write_bytes(b"x")
+        train(tiny_run(tmp_path / "w", **short), warm_start=True)
+    (tmp_path / "w" / "checkpoint.safetensors").unlink()
+    train(tiny_run(tmp_path / "w", **short), warm_start=True)
+    log = (tmp_path / "w" / "train.log").read_text()
+    assert "warm start at step 1000" in log and "resumed" not in log
+    summary = json.loads((tmp_path / "w" / "summary.json").read_text())
+    assert summary["warm_starts"] == [1000] and summary["steps"] == 2000
+    assert [s["train_step"] for s in json.loads((tmp_path / "w" / "snapshots.json").read_text())] == [0, 2000]
+    code = main(["train-policy", "--env", "cheetah", "--steps", "10", "--out", str(tmp_path / "z"), "--warm-start"])
+    assert code == 2
+
+
 def test_broken_checkpoint_is_a_clear_error(tmp_path, capsys):
     run = tmp_path / "run"
     RunFolder(run, "train-policy", ["checkpoint.safetensors"]).create("unfinished")

@@ -28,6 +28,8 @@ class OffPolicyLoop:
         self.T = env.spec.episode_length
         self.step = 0
         self.episode = 0
+        self.updates_from = 0
+        """No update before this run step either (a warm start refills an empty buffer first)."""
 
     # -- what subclasses fill in
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -69,6 +71,6 @@ class OffPolicyLoop:
             total += reward
             steps += 1
             self.step += 1
-            if self.step > self.random_steps:
+            if self.step > self.random_steps and self.step > self.updates_from:
                 self.update()
         return total, steps
