@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Trains the embedded policy zoo, one task after another on one thread (the order others need first).
 # Each run is resumable: rerunning this script continues where a killed run stopped.
-# Usage: bash datasets/zoo-train.sh [python]   (runs go to runs/zoo/ENV)
+# Usage: bash datasets/zoo-train.sh [python]   (runs go to runs/zoo/ENV; EXPERT=1: the expert runs at the end)
 set -euo pipefail
 PY=${1:-python}
 export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
@@ -26,3 +26,27 @@ train quadruped 200000
 train quadruped 360000
 # sweep-into had not clearly beaten the random policy at 40k steps either: resumed to 80k.
 train sweep-into 80000 "${SMALLER[@]}"
+
+# The expert zoo (issue: pools that span bad to expert): the fast agent, 256x256 (--sac cpu), 10
+# evaluation episodes per snapshot, 41 snapshots per run so that the card can keep at least eight
+# evenly spread returns. Long: several sessions; each session resumes with --resume (same machine)
+# or, where only the committed agent.safetensors travelled, --resume --warm-start.
+expert() {  # env steps [extra train-policy options]
+  local out="runs/zoo/$1-expert" again=()
+  [ -f "$out/config.json" ] && again=(--resume)
+  [ -f "$out/config.json" ] && [ ! -f "$out/checkpoint.safetensors" ] && again+=(--warm-start)
+  "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac cpu --seed 0 --snapshots 41 \
+    --eval-episodes 10 --checkpoint-every 10000 --out "$out" "${again[@]}" "${@:3}"
+}
+# EXPERT=1 bash datasets/zoo-train.sh   (one task per process: EXPERT_ONLY=cheetah, side by side)
+if [ "${EXPERT:-0}" = 1 ] && [ -n "${EXPERT_ONLY:-}" ]; then
+  case "$EXPERT_ONLY" in
+    cheetah) expert cheetah 1000000 ;;
+    quadruped) expert quadruped 2000000 ;;
+  esac
+  exit 0
+fi
+if [ "${EXPERT:-0}" = 1 ]; then
+  expert cheetah 1000000
+  expert quadruped 2000000
+fi
