@@ -5,8 +5,10 @@
 ``preference_prob`` and ``preference_prob_members``; ``parse_mixup`` reads a ``--mixup`` spec.
 """
 
+from reward_learning.config import TrainConfig
 from reward_learning.mixup import MixupSpec, parse_mixup
-from reward_learning.run import RewardModel, load
-from reward_learning.trainer import TrainConfig, train
+from reward_learning.model import RewardModel
+from reward_learning.run import load
+from reward_learning.trainer import train
 
 __all__ = ["MixupSpec", "RewardModel", "TrainConfig", "load", "parse_mixup", "train"]

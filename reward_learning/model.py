@@ -1,4 +1,6 @@
-"""The reward ensemble: M MLPs on concat(obs, act), LeakyReLU hidden layers, a tanh output.
+"""The reward ensemble: M MLPs on concat(obs, act), LeakyReLU hidden layers, a tanh output; and
+``RewardModel``, the one inference model around it (numpy in, numpy out) that every tool predicts
+with: a loaded run (``reward_learning.load``) and the live ensemble of an online run alike.
 
 Each layer's weights of all members are stacked in one tensor, ``weight_l: (M, in, out)`` and
 ``bias_l: (M, 1, out)``, so one Adam step updates every member, and the same parameters run either
@@ -10,13 +12,20 @@ launches dominate).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
+from prefdata.common.errors import PrefDataError
+from reward_learning.losses import preference_prob, segment_logits
+
 NEGATIVE_SLOPE = 0.01
 """LeakyReLU slope: PyTorch's default, as in the PEBBLE / MCP reward models."""
+PREDICT_CHUNK = 65536
+"""Rows per forward pass in ``predict``: bounds memory whatever the input size."""
 
 
 class RewardEnsemble(nn.Module):
@@ -60,3 +69,76 @@ class RewardEnsemble(nn.Module):
     def all_members(self, x: torch.Tensor) -> torch.Tensor:
         """Every member on the same inputs, looping over members. x: (R, in_dim) -> (M, R)."""
         return torch.stack([self.member(m, x) for m in range(self.members)])
+
+
+class RewardModel:
+    """A reward ensemble for inference (numpy in, numpy out); satisfies
+    ``prefdata.reward_model.RewardModelProtocol``.
+
+    Attributes: ``model`` (the RewardEnsemble), ``obs_dim``, ``act_dim``, ``members``, ``config`` (the
+    resolved training config), ``dataset`` (path and sha256 of the training data, dims, domain),
+    ``info`` (all of config.json), ``summary`` (summary.json), ``run_dir`` and ``epoch``: where it was
+    loaded from (None for a live ensemble, such as an online run's).
+    """
+
+    def __init__(self, model: RewardEnsemble, obs_dim: int, act_dim: int, *, info: dict | None = None,
+                 summary: dict | None = None, run_dir: Path | None = None, epoch: int | None = None):
+        if model.in_dim != obs_dim + act_dim:
+            raise PrefDataError(f"reward model: input size {model.in_dim} != obs_dim + act_dim = {obs_dim + act_dim}")
+        self.model, self.obs_dim, self.act_dim, self.members = model, int(obs_dim), int(act_dim), model.members
+        self.info: dict = info if info is not None else {}
+        self.summary: dict = summary if summary is not None else {}
+        self.config: dict = self.info.get("config", {})
+        self.dataset: dict = self.info.get("dataset", {})
+        self.run_dir = run_dir
+        self.epoch = epoch
+        """The snapshot's epoch (``load(run, epoch=E)``), None for the final weights."""
+
+    def __repr__(self) -> str:
+        where = "live" if self.run_dir is None else repr(str(self.run_dir))
+        mixup = self.info.get("mixup", {}).get("spec")
+        return (f"RewardModel({where}, members={self.members}, obs_dim={self.obs_dim}, act_dim={self.act_dim}"
+                + ("" if mixup is None else f", mixup={mixup!r}") + ")")
+
+    def _inputs(self, obs, act) -> tuple[np.ndarray, tuple[int, ...]]:
+        obs = np.asarray(obs, dtype=np.float32)
+        act = np.asarray(act, dtype=np.float32)
+        if obs.ndim < 1 or obs.shape[-1] != self.obs_dim or act.ndim < 1 or act.shape[-1] != self.act_dim:
+            raise PrefDataError(f"predict: expected obs (..., {self.obs_dim}) and act (..., {self.act_dim}), "
+                                f"got {obs.shape} and {act.shape}")
+        if obs.shape[:-1] != act.shape[:-1]:
+            raise PrefDataError(f"predict: obs {obs.shape} and act {act.shape} differ in their leading dims")
+        if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(act))):
+            raise PrefDataError("predict: obs or act contains NaN or infinite values")
+        lead = obs.shape[:-1]
+        return np.concatenate([obs.reshape(-1, self.obs_dim), act.reshape(-1, self.act_dim)], axis=1), lead
+
+    @torch.no_grad()
+    def predict_members(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """Every member's per-step reward. obs: (..., obs_dim), act: (..., act_dim) -> (M, ...) float32."""
+        x, lead = self._inputs(obs, act)
+        out = np.empty((self.members, len(x)), dtype=np.float32)
+        for a in range(0, len(x), PREDICT_CHUNK):
+            out[:, a:a + PREDICT_CHUNK] = self.model.all_members(torch.from_numpy(x[a:a + PREDICT_CHUNK])).numpy()
+        return out.reshape((self.members,) + lead)
+
+    def predict(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """Ensemble-mean per-step reward. obs: (..., obs_dim), act: (..., act_dim) -> (...) float32."""
+        return self.predict_members(obs, act).mean(axis=0)
+
+    def preference_prob_members(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray,
+                                act1: np.ndarray) -> np.ndarray:
+        """Each member's P(second segment preferred). obs0, obs1: (N, H, obs_dim); act0, act1:
+        (N, H, act_dim) -> (M, N) float32."""
+        shapes = [np.shape(a) for a in (obs0, act0, obs1, act1)]
+        if any(len(s) != 3 for s in shapes) or shapes[0][:2] != shapes[2][:2] or shapes[1][:2] != shapes[3][:2]:
+            raise PrefDataError(f"preference_prob: expected four (N, H, dim) arrays of equal N and H, got {shapes}")
+        r0 = torch.from_numpy(self.predict_members(obs0, act0))  # (M, N, H)
+        r1 = torch.from_numpy(self.predict_members(obs1, act1))
+        logits = torch.stack([segment_logits(r0), segment_logits(r1)], dim=-1)
+        return preference_prob(logits).numpy()
+
+    def preference_prob(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray, act1: np.ndarray) -> np.ndarray:
+        """Ensemble-mean P(second segment preferred) (mean of the members' probabilities). Each
+        input (N, H, dim) -> (N,) float32."""
+        return self.preference_prob_members(obs0, act0, obs1, act1).mean(axis=0)

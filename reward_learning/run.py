@@ -12,7 +12,9 @@ Layout of ``runs/NAME/``::
     .prefdata-run            the marker: only such a folder is resumed or replaced (--force)
 
 The folder's mechanics (marker, INCOMPLETE, summary, atomic fsynced writes) are
-``prefdata.common.runfolder``'s; this module holds what is particular to reward training.
+``prefdata.common.runfolder``'s; this module holds what is particular to reward training. It reads and
+writes files only: what a checkpoint holds is the trainer's (``Trainer.checkpoint``), what a loaded
+run predicts is ``reward_learning.model.RewardModel``'s.
 """
 
 from __future__ import annotations
@@ -21,9 +23,8 @@ import json
 import os
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
-import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
@@ -32,27 +33,22 @@ from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
 from prefdata.common.version import __version__
-from reward_learning.losses import preference_prob, segment_logits
-from reward_learning.model import RewardEnsemble
-
-if TYPE_CHECKING:
-    from reward_learning.mixup import MixupSpec
-    from reward_learning.trainer import Plan, State, TrainConfig, Trainer
+from reward_learning.config import Plan, State, TrainConfig
+from reward_learning.mixup import MixupSpec
+from reward_learning.model import RewardEnsemble, RewardModel
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.safetensors"
 WEIGHTS, SUMMARY = "weights.safetensors", "summary.json"
 KIND = "reward-train"
 SNAPSHOTS = "snapshots"
 META_KEY = "reward_learning"
-PREDICT_CHUNK = 65536
-"""Rows per forward pass in ``predict``: bounds memory whatever the input size."""
 
 
 def run_folder(out: Path) -> RunFolder:
     return RunFolder(out, KIND, (CONFIG, METRICS, CHECKPOINT, WEIGHTS))
 
 
-def run_info(config: "TrainConfig", mixup: "MixupSpec", dataset: dict, plan: "Plan", n_train: int,
+def run_info(config: TrainConfig, mixup: MixupSpec, dataset: dict, plan: Plan, n_train: int,
              n_val: int) -> dict:
     """The content of config.json."""
     return {
@@ -126,38 +122,27 @@ def _one_key(meta: dict) -> dict[str, str]:
     return {META_KEY: json.dumps(meta, sort_keys=True)}
 
 
-def save_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[str, np.random.Generator]) -> None:
-    """Everything needed to continue at the next epoch boundary, in one atomically replaced file."""
-    save_state(out / CHECKPOINT, {
-        "model": trainer.model.state_dict(), "optimizer": trainer.optimizer.state_dict(),
-        "order": trainer.order.current, "state": asdict(state), "in_dim": trainer.model.in_dim,
-        "rng": {k: g.bit_generator.state for k, g in rngs.items()}})
+def checkpoint_path(out: Path) -> Path:
+    return out / CHECKPOINT
 
 
-def restore_checkpoint(out: Path, trainer: "Trainer", state: "State", rngs: dict[str, np.random.Generator]) -> None:
-    """Load a checkpoint into a freshly built trainer; cut metrics.jsonl back to its epochs."""
-    path = out / CHECKPOINT
+def save_checkpoint(out: Path, checkpoint: dict[str, Any]) -> None:
+    """The trainer's ``checkpoint`` (weights, Adam state, batch order, state, generator states), in one
+    atomically replaced file."""
+    save_state(out / CHECKPOINT, checkpoint)
+
+
+def load_checkpoint(out: Path) -> dict[str, Any]:
+    """What ``save_checkpoint`` wrote; a damaged file is a one-line error."""
     try:
-        saved = load_state(path)
+        return load_state(out / CHECKPOINT)
     except PrefDataError as e:
         raise PrefDataError(f"{e}; start again without --resume") from None
-    model = trainer.model
-    if int(saved.get("in_dim", -1)) != model.in_dim:
-        raise PrefDataError(f"{path}: checkpoint input size {saved.get('in_dim')} does not match the dataset's "
-                            f"obs_dim + act_dim = {model.in_dim}")
-    weights, own = saved["model"], model.state_dict()
-    if set(weights) != set(own) or any(weights[k].shape != own[k].shape for k in own):
-        raise PrefDataError(f"{path}: checkpoint weight shapes do not match this run's model")
-    model.load_state_dict(weights)
-    trainer.optimizer.load_state_dict(saved["optimizer"])
-    trainer.order.current = saved["order"]
-    s = saved["state"]
-    state.epoch, state.step = int(s["epoch"]), int(s["step"])
-    state.stopped, state.last_metrics = s["stopped"], s["last_metrics"]
-    state.method_state = s.get("method_state", {})
-    for name, g in saved["rng"].items():
-        rngs[name].bit_generator.state = g
-    lines = (out / METRICS).read_text().splitlines()[:state.epoch]
+
+
+def keep_metrics(out: Path, epochs: int) -> None:
+    """Cut metrics.jsonl back to its first ``epochs`` lines (those of a restored checkpoint)."""
+    lines = (out / METRICS).read_text().splitlines()[:epochs]
     (out / METRICS).write_text("".join(line + "\n" for line in lines))
 
 
@@ -178,77 +163,11 @@ def save_snapshot(out: Path, model: RewardEnsemble, epoch: int) -> None:
     _save_weights(snapshot_path(out, epoch), model)
 
 
-def finish(out: Path, model: RewardEnsemble, state: "State", seconds: float) -> None:
+def finish(out: Path, model: RewardEnsemble, state: State, seconds: float) -> None:
     """Final weights, then summary.json (the completion mark), then drop the INCOMPLETE marker."""
     _save_weights(out / WEIGHTS, model)
     run_folder(out).finish({"done": True, "epochs": state.epoch, "steps": state.step, "stopped": state.stopped,
                             "final": state.last_metrics, "train_seconds": round(seconds, 3)})
-
-
-class RewardModel:
-    """A trained ensemble, for inference (numpy in, numpy out).
-
-    Attributes: ``obs_dim``, ``act_dim``, ``members``, ``config`` (the resolved training config),
-    ``dataset`` (path and sha256 of the training data, dims, domain), ``info`` (all of config.json),
-    ``summary`` (summary.json).
-    """
-
-    def __init__(self, run_dir: Path, info: dict, summary: dict, model: RewardEnsemble):
-        self.run_dir, self.info, self.summary, self.model = run_dir, info, summary, model
-        self.config: dict = info["config"]
-        self.dataset: dict = info["dataset"]
-        self.obs_dim: int = int(self.dataset["obs_dim"])
-        self.act_dim: int = int(self.dataset["act_dim"])
-        self.members: int = model.members
-        self.epoch: int | None = None
-        """The snapshot's epoch (``load(run, epoch=E)``), None for the final weights."""
-
-    def __repr__(self) -> str:
-        return (f"RewardModel({str(self.run_dir)!r}, members={self.members}, obs_dim={self.obs_dim}, "
-                f"act_dim={self.act_dim}, mixup={self.info['mixup']['spec']!r})")
-
-    def _inputs(self, obs, act) -> tuple[np.ndarray, tuple[int, ...]]:
-        obs = np.asarray(obs, dtype=np.float32)
-        act = np.asarray(act, dtype=np.float32)
-        if obs.ndim < 1 or obs.shape[-1] != self.obs_dim or act.ndim < 1 or act.shape[-1] != self.act_dim:
-            raise PrefDataError(f"predict: expected obs (..., {self.obs_dim}) and act (..., {self.act_dim}), "
-                                f"got {obs.shape} and {act.shape}")
-        if obs.shape[:-1] != act.shape[:-1]:
-            raise PrefDataError(f"predict: obs {obs.shape} and act {act.shape} differ in their leading dims")
-        if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(act))):
-            raise PrefDataError("predict: obs or act contains NaN or infinite values")
-        lead = obs.shape[:-1]
-        return np.concatenate([obs.reshape(-1, self.obs_dim), act.reshape(-1, self.act_dim)], axis=1), lead
-
-    @torch.no_grad()
-    def predict_members(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
-        """Every member's per-step reward. obs: (..., obs_dim), act: (..., act_dim) -> (M, ...) float32."""
-        x, lead = self._inputs(obs, act)
-        out = np.empty((self.members, len(x)), dtype=np.float32)
-        for a in range(0, len(x), PREDICT_CHUNK):
-            out[:, a:a + PREDICT_CHUNK] = self.model.all_members(torch.from_numpy(x[a:a + PREDICT_CHUNK])).numpy()
-        return out.reshape((self.members,) + lead)
-
-    def predict(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
-        """Ensemble-mean per-step reward. obs: (..., obs_dim), act: (..., act_dim) -> (...) float32."""
-        return self.predict_members(obs, act).mean(axis=0)
-
-    def preference_prob_members(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray,
-                                act1: np.ndarray) -> np.ndarray:
-        """Each member's P(second segment preferred). obs0, obs1: (N, H, obs_dim); act0, act1:
-        (N, H, act_dim) -> (M, N) float32."""
-        shapes = [np.shape(a) for a in (obs0, act0, obs1, act1)]
-        if any(len(s) != 3 for s in shapes) or shapes[0][:2] != shapes[2][:2] or shapes[1][:2] != shapes[3][:2]:
-            raise PrefDataError(f"preference_prob: expected four (N, H, dim) arrays of equal N and H, got {shapes}")
-        r0 = torch.from_numpy(self.predict_members(obs0, act0))  # (M, N, H)
-        r1 = torch.from_numpy(self.predict_members(obs1, act1))
-        logits = torch.stack([segment_logits(r0), segment_logits(r1)], dim=-1)
-        return preference_prob(logits).numpy()
-
-    def preference_prob(self, obs0: np.ndarray, act0: np.ndarray, obs1: np.ndarray, act1: np.ndarray) -> np.ndarray:
-        """Ensemble-mean P(second segment preferred) (mean of the members' probabilities). Each
-        input (N, H, dim) -> (N,) float32."""
-        return self.preference_prob_members(obs0, act0, obs1, act1).mean(axis=0)
 
 
 def load(run_dir: str | os.PathLike, epoch: int | None = None) -> RewardModel:
@@ -278,6 +197,5 @@ def load(run_dir: str | os.PathLike, epoch: int | None = None) -> RewardModel:
     except Exception as e:  # a damaged or foreign weights file: safetensors / torch error types vary
         raise PrefDataError(f"{path}: cannot load the weights ({e})") from None
     model.eval()
-    loaded = RewardModel(run_dir, info, summary, model)
-    loaded.epoch = epoch
-    return loaded
+    return RewardModel(model, int(info["dataset"]["obs_dim"]), int(info["dataset"]["act_dim"]), info=info,
+                       summary=summary, run_dir=run_dir, epoch=epoch)

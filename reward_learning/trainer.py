@@ -23,9 +23,9 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 import torch
@@ -33,134 +33,22 @@ import torch
 from prefdata.common.errors import PrefDataError
 from prefdata.format import file_hash
 from prefdata.format import load as load_dataset
+from reward_learning import run as runs
 from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, read_pairs, split_validation
+from reward_learning.config import ENSEMBLE_MODES, SCHEDULES, Plan, State, TrainConfig, make_plan
 from reward_learning.losses import correct_and_counted, preference_prob, segment_logits, soft_cross_entropy
 from reward_learning.methods import parse_method
-from reward_learning.methods.base import Forward, Method
+from reward_learning.methods.base import Forward, Method, TrainingView
 from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
 from reward_learning.model import RewardEnsemble
-from reward_learning import run as runs
 
-SCHEDULES = ("pebble", "mcp")
-ENSEMBLE_MODES = ("auto", "loop", "batched")
+__all__ = ["ENSEMBLE_MODES", "SCHEDULES", "Diverged", "Plan", "State", "TrainConfig", "Trainer", "make_plan",
+           "member_loss", "train"]
+
 VAL_CHUNK = 512
 """Validation pairs per forward pass: bounds memory on large validation sets."""
 MEMO_MAX_PAIRS = 4096
 """Training pairs the per-epoch memorisation metrics look at: bounds their cost on large datasets."""
-
-
-@dataclass
-class TrainConfig:
-    """Everything that defines a reward-model training run (``reward-train --help``)."""
-
-    hidden: int = 256
-    """Units per hidden layer (paper: 256)."""
-    layers: int = 3
-    """Hidden layers per member (paper: 3)."""
-    members: int = 3
-    """Ensemble members (paper: 3); each sees its own permutation of the pairs."""
-    lr: float = 3e-4
-    """Adam learning rate, one optimiser over all members (paper: 3e-4)."""
-    batch: int = 128
-    """Pairs per member per gradient step (paper: 128)."""
-    epochs: int = 50
-    """'pebble': the most epochs (PEBBLE's reward_update); 'mcp': iterations = ceil(epochs * n_train / batch)."""
-    schedule: str = "pebble"
-    """'pebble' (epochs, early stop once the epoch's training accuracy exceeds early_stop_acc) or
-    'mcp' (a fixed number of iterations in full batches, no early stop)."""
-    early_stop_acc: float = 0.97
-    """Training accuracy above which the 'pebble' schedule stops (PEBBLE: 0.97)."""
-    mixup: str = "none"
-    """'none' (PEBBLE) or an MCP spec such as 'beta=8' or 'beta=0.5,mode=mixed-only,lambda=per-pair'
-    (see reward_learning.mixup); beta=auto takes 8 for DMControl, 0.5 for Meta-world."""
-    method: str = "pebble"
-    """NAME[,key=value...]: 'pebble' (labelled pairs only; with --mixup: MCP), 'surf' (SURF; with --mixup:
-    MCP + SURF), or a robust learner: see docs/methods.md for every name, its settings and defaults."""
-    surf: str = "auto"
-    """SURF settings for --method surf: 'auto' (paper Table 3) or e.g. 'mu=4,tau=0.99,crop=45-55,weight=1'."""
-    save_every: int = 0
-    """Keep the weights every K epochs in snapshots/epoch-NNNN.safetensors (0: none); `reward-eval RUN
-    --epoch E` evaluates one."""
-    seed: int = 0
-    """Master seed: same seed, data, threads and machine give identical weights."""
-    threads: int = 1
-    """PyTorch intra-op threads (1 measured best on shared 2-core machines: docs/reward_learning.md)."""
-    device: str = "cpu"
-    """'cpu' or 'cuda' (pool, pairs and all random draws of an epoch live on the device)."""
-    ensemble: str = "auto"
-    """'loop' (members one after another, per-member backward: fastest on CPU), 'batched' (one
-    batched matmul per layer for all members: fewer kernel launches on a GPU), 'auto' (batched on
-    cuda, loop on cpu). Same maths; results agree to float rounding."""
-    val_fraction: float = 0.1
-    """Fraction of the distinct segment pairs held out for validation (0: none)."""
-    val_max_pairs: int = 10000
-    """Cap on held-out pairs, so that validating a huge dataset each epoch stays cheap."""
-    annotators: str = "all"
-    """Which labels train: 'all' rows, one annotator (name or id), or 'majority' per segment pair."""
-    max_steps: int | None = None
-    """Stop after this many gradient steps in all (benchmarks, smoke runs); None: the schedule decides."""
-    command: str = ""
-    """The command line, recorded in config.json."""
-
-    def __post_init__(self) -> None:
-        for name in ("hidden", "layers", "members", "batch", "epochs", "threads", "val_max_pairs"):
-            if int(getattr(self, name)) < 1:
-                raise PrefDataError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not (self.lr > 0 and math.isfinite(self.lr)):
-            raise PrefDataError(f"lr must be > 0, got {self.lr}")
-        if self.schedule not in SCHEDULES:
-            raise PrefDataError(f"schedule must be one of {', '.join(SCHEDULES)}, got {self.schedule!r}")
-        if not (0.0 <= self.val_fraction < 1.0):
-            raise PrefDataError(f"val_fraction must lie in [0, 1), got {self.val_fraction}")
-        if self.seed < 0:
-            raise PrefDataError(f"seed must be >= 0, got {self.seed}")
-        if self.max_steps is not None and self.max_steps < 1:
-            raise PrefDataError(f"max_steps must be >= 1, got {self.max_steps}")
-        if self.ensemble not in ENSEMBLE_MODES:
-            raise PrefDataError(f"ensemble must be one of {', '.join(ENSEMBLE_MODES)}, got {self.ensemble!r}")
-        if self.device != "cpu" and not self.device.startswith("cuda"):
-            raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
-        if self.save_every < 0:
-            raise PrefDataError(f"save_every must be >= 0, got {self.save_every}")
-        parse_mixup(self.mixup)
-        parse_method(self.method, self.surf)
-
-
-@dataclass
-class Plan:
-    """How many steps each epoch takes."""
-
-    n_train: int
-    steps_per_epoch: int
-    total_steps: int
-    """'mcp': the fixed iteration count; 'pebble': epochs * steps_per_epoch, the most it may take."""
-    epochs: int
-
-    def steps_in(self, epoch: int) -> int:
-        return min(self.steps_per_epoch, self.total_steps - epoch * self.steps_per_epoch)
-
-
-def make_plan(config: TrainConfig, n_train: int) -> Plan:
-    spe = math.ceil(n_train / config.batch)
-    if config.schedule == "pebble":
-        total = config.epochs * spe
-    else:
-        total = math.ceil(config.epochs * n_train / config.batch)
-    if config.max_steps is not None:
-        total = min(total, config.max_steps)
-    return Plan(n_train=n_train, steps_per_epoch=spe, total_steps=total, epochs=math.ceil(total / spe))
-
-
-@dataclass
-class State:
-    """Where a run stands; saved in the checkpoint beside tensors and generator states."""
-
-    epoch: int = 0
-    step: int = 0
-    stopped: str = ""
-    last_metrics: dict = field(default_factory=dict)
-    method_state: dict = field(default_factory=dict)
-    """The method's per-epoch state (reward_learning.methods.base.Method.start_epoch)."""
 
 
 @contextlib.contextmanager
@@ -233,10 +121,15 @@ class Diverged(PrefDataError):
 
 
 class Trainer:
-    """One run's training loop over prepared pairs (the part ``train`` drives)."""
+    """One run's training over prepared pairs: ``fit`` runs the epochs (reward-train and every online
+    reward update alike), ``epoch`` one of them, ``step`` one gradient step.
+
+    ``rngs``: the run's random streams ('order', 'mixup', 'surf'), drawn from as the epochs go; the
+    caller keeps them (a checkpoint saves their states)."""
 
     def __init__(self, config: TrainConfig, mixup: MixupSpec, gather: SegmentGather, train: LabelledPairs,
-                 val: LabelledPairs, model: RewardEnsemble, device: torch.device, method: Method | None = None):
+                 val: LabelledPairs, model: RewardEnsemble, device: torch.device, method: Method,
+                 rngs: dict[str, np.random.Generator]):
         self.config, self.mixup, self.gather, self.model, self.device = config, mixup, gather, model, device
         self.batched = config.ensemble == "batched" or (config.ensemble == "auto" and device.type == "cuda")
         self.segment_length = int(gather.offsets.numel())
@@ -249,13 +142,76 @@ class Trainer:
         self.optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
         self.order = BatchOrder(len(train), config.members, config.batch, config.schedule == "mcp")
         self.plan = make_plan(config, len(train))
-        self.rngs: dict[str, np.random.Generator] = {}
+        self.rngs = rngs
         self.method_state: dict = {}
-        self.method = method if method is not None else parse_method(config.method, config.surf)
-        self.method.bind(self)
+        self.method = method
+        method.bind(TrainingView(
+            label=self.train_label, corrupted=self.train_corrupted,
+            train_logits=lambda: self.member_logits(self.train.start),
+            val_label=torch.from_numpy(val.label).to(device), val_logits=lambda: self.member_logits(self.val.start),
+            rng=rngs["surf"], device=device, gather=gather, segment_length=self.segment_length))
         if mixup.adapt != "none" and len(val) == 0:
             raise PrefDataError("mixup: adapt=calibration follows the validation split, and there is none; "
                                 "give --val-fraction > 0")
+
+    # -- the whole schedule
+    def fit(self, state: State, after_epoch: Callable[[dict, State], None] | None = None,
+            progress: bool = False) -> float:
+        """Epochs from ``state`` until the schedule ends: 'pebble' stops once an epoch's training
+        accuracy exceeds ``early_stop_acc``, every schedule at its step budget. ``state`` is updated
+        after each epoch (its ``method_state`` is the method's, carried over from earlier fits), then
+        ``after_epoch(metrics, state)`` runs (reward-train writes metrics and a checkpoint there).
+        Returns the seconds spent."""
+        from tqdm import tqdm
+
+        plan, cfg = self.plan, self.config
+        self.method_state = state.method_state
+        bar = tqdm(total=plan.total_steps, initial=state.step, desc="reward-train", unit="step",
+                   disable=not progress, leave=False)
+        started = time.perf_counter()
+        try:
+            while not state.stopped and state.step < plan.total_steps:
+                metrics, taken = self.epoch(state.epoch, state.step, bar)
+                state.epoch += 1
+                state.step += taken
+                metrics["seconds"] = round(time.perf_counter() - started, 3)
+                state.last_metrics = metrics
+                if cfg.schedule == "pebble" and metrics["train_acc"] is not None \
+                        and metrics["train_acc"] > cfg.early_stop_acc:
+                    state.stopped = f"early stop: training accuracy {metrics['train_acc']:.4f} > {cfg.early_stop_acc}"
+                elif state.step >= plan.total_steps:
+                    state.stopped = f"step budget reached ({plan.total_steps} steps)"
+                if after_epoch is not None:
+                    after_epoch(metrics, state)
+        finally:
+            bar.close()
+        return time.perf_counter() - started
+
+    # -- checkpoints
+    def checkpoint(self, state: State) -> dict[str, Any]:
+        """Everything needed to continue at the next epoch boundary (reward_learning.run saves it)."""
+        return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "order": self.order.current, "state": asdict(state), "in_dim": self.model.in_dim,
+                "rng": {k: g.bit_generator.state for k, g in self.rngs.items()}}
+
+    def restore(self, saved: dict[str, Any], state: State, path: Path) -> None:
+        """Continue from a ``checkpoint`` read back from ``path`` (named in errors)."""
+        model = self.model
+        if int(saved.get("in_dim", -1)) != model.in_dim:
+            raise PrefDataError(f"{path}: checkpoint input size {saved.get('in_dim')} does not match the dataset's "
+                                f"obs_dim + act_dim = {model.in_dim}")
+        weights, own = saved["model"], model.state_dict()
+        if set(weights) != set(own) or any(weights[k].shape != own[k].shape for k in own):
+            raise PrefDataError(f"{path}: checkpoint weight shapes do not match this run's model")
+        model.load_state_dict(weights)
+        self.optimizer.load_state_dict(saved["optimizer"])
+        self.order.current = saved["order"]
+        s = saved["state"]
+        state.epoch, state.step = int(s["epoch"]), int(s["step"])
+        state.stopped, state.last_metrics = s["stopped"], s["last_metrics"]
+        state.method_state = s.get("method_state", {})
+        for name, g in saved["rng"].items():
+            self.rngs[name].bit_generator.state = g
 
     # -- one step
     def _peers(self, x: torch.Tensor) -> torch.Tensor:
@@ -292,12 +248,10 @@ class Trainer:
         return stats
 
     # -- one epoch
-    def epoch(self, epoch: int, rngs: dict[str, np.random.Generator], first_step: int,
-              bar) -> tuple[dict, int]:
+    def epoch(self, epoch: int, first_step: int, bar: Any = None) -> tuple[dict, int]:
         """Train one epoch (or what is left of the step budget). Returns (metrics, steps taken).
         Raises Diverged (nothing of the epoch kept) on a non-finite loss or weight."""
-        cfg, plan = self.config, self.plan
-        self.rngs = rngs
+        cfg, plan, rngs = self.config, self.plan, self.rngs
         self.method.start_epoch(epoch, self.method_state)
         steps = plan.steps_in(epoch)
         order = torch.from_numpy(self.order.epoch(plan.steps_per_epoch, rngs["order"])).to(self.device)
@@ -434,13 +388,20 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
         model.reset_parameters(gen)
         model.to(device)
         gather = SegmentGather(data.features, data.info["segment_length"], device)
-        trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device, method)
+        trainer = Trainer(config, data.mixup, gather, data.train, data.val, model, device, method, rngs)
         del data  # on cuda the host copies can go; on cpu the tensors share their memory
         state = State()
         if runs.has_checkpoint(out):
-            runs.restore_checkpoint(out, trainer, state, rngs)
-        trainer.method_state = state.method_state
-        seconds = _run_epochs(trainer, state, rngs, out, progress)
+            trainer.restore(runs.load_checkpoint(out), state, runs.checkpoint_path(out))
+            runs.keep_metrics(out, state.epoch)
+
+        def after_epoch(metrics: dict, state: State) -> None:
+            runs.append_metrics(out, metrics)
+            runs.save_checkpoint(out, trainer.checkpoint(state))
+            if config.save_every and state.epoch % config.save_every == 0:
+                runs.save_snapshot(out, trainer.model, state.epoch)
+
+        seconds = trainer.fit(state, after_epoch, progress)
         runs.finish(out, model, state, seconds)
     return out
 
@@ -482,34 +443,3 @@ def _read_checked(dataset_path: str | os.PathLike, config: TrainConfig, split_rn
                 "teacher": ds.attrs.get("teacher")}
         offsets = ds.pool.offsets
     return RunData(train_pairs, val_pairs, features, mixup, info, offsets)
-
-
-def _run_epochs(trainer: Trainer, state: State, rngs: dict, out: Path, progress: bool) -> float:
-    """Epochs until the schedule ends; metrics and a checkpoint after each. Returns seconds spent."""
-    from tqdm import tqdm
-
-    plan, cfg = trainer.plan, trainer.config
-    bar = tqdm(total=plan.total_steps, initial=state.step, desc="reward-train", unit="step",
-               disable=not progress, leave=False)
-    started = time.perf_counter()
-    try:
-        while not state.stopped and state.step < plan.total_steps:
-            metrics, taken = trainer.epoch(state.epoch, rngs, state.step, bar)
-            state.epoch += 1
-            state.step += taken
-            metrics["seconds"] = round(time.perf_counter() - started, 3)
-            state.last_metrics = metrics
-            if cfg.schedule == "pebble" and metrics["train_acc"] is not None \
-                    and metrics["train_acc"] > cfg.early_stop_acc:
-                state.stopped = f"early stop: training accuracy {metrics['train_acc']:.4f} > {cfg.early_stop_acc}"
-            elif state.step >= plan.total_steps:
-                state.stopped = f"step budget reached ({plan.total_steps} steps)"
-            runs.append_metrics(out, metrics)
-            runs.save_checkpoint(out, trainer, state, rngs)
-            if cfg.save_every and state.epoch % cfg.save_every == 0:
-                runs.save_snapshot(out, trainer.model, state.epoch)
-            if state.stopped:
-                break
-    finally:
-        bar.close()
-    return time.perf_counter() - started

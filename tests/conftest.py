@@ -37,9 +37,9 @@ def train_killed(path, config, out, epoch, monkeypatch) -> None:
 
     save = runs.save_checkpoint
 
-    def save_then_die(out, trainer, state, rngs):
-        save(out, trainer, state, rngs)
-        if state.epoch == epoch:
+    def save_then_die(out, checkpoint):
+        save(out, checkpoint)
+        if checkpoint["state"]["epoch"] == epoch:
             raise Killed
 
     with monkeypatch.context() as m:

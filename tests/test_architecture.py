@@ -1,49 +1,37 @@
 """The layering of docs/architecture.md, checked on the source: every import statement, at module
 level or inside a function, is an arrow; arrows between the three packages point down (``eval`` ->
-``reward_learning`` -> ``prefdata``, type-only imports included), and no modules import each other in
-a circle (type-only imports under ``if TYPE_CHECKING`` left out: they never run)."""
+``reward_learning`` -> ``prefdata``), and no modules import each other in a circle. Type-only imports
+under ``if TYPE_CHECKING`` count as arrows for both rules: a circle a type checker walks is a circle in
+the design, whether or not it runs."""
 
 from __future__ import annotations
 
 import ast
 import re
+import shutil
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {"prefdata": 0, "reward_learning": 1, "eval": 2}
-# Cycles still present, each with the change that removes it.
-ALLOWED_CYCLES: list[set[str]] = []
-"""None: the last one (trainer <-> surf_trainer) went with the method interface."""
 
 
-def module_files() -> dict[str, Path]:
+def module_files(root: Path = ROOT) -> dict[str, Path]:
     files = {}
     for package in LAYERS:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            parts = path.relative_to(ROOT).with_suffix("").parts
+        for path in sorted((root / package).rglob("*.py")):
+            parts = path.relative_to(root).with_suffix("").parts
             files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
     return files
 
 
-def type_only_lines(tree: ast.Module) -> set[int]:
-    """Lines of the statements under ``if TYPE_CHECKING:``."""
-    lines = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
-            lines.update(n.lineno for stmt in node.body for n in ast.walk(stmt) if hasattr(n, "lineno"))
-    return lines
-
-
-def imports_of(name: str, path: Path, modules: set[str], type_only: bool = True) -> list[tuple[str, int]]:
+def imports_of(name: str, path: Path, modules: set[str]) -> list[tuple[str, int]]:
     """(imported module, line) for every import statement anywhere in the file, resolved to the
-    project's modules (``from a import b`` names module ``a.b`` when that is a module)."""
+    project's modules (``from a import b`` names module ``a.b`` when that is a module). Imports under
+    ``if TYPE_CHECKING:`` are found like any other."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found = []
     tree = ast.parse(path.read_text(), str(path))
-    skip = set() if type_only else type_only_lines(tree)
     for node in ast.walk(tree):
-        if getattr(node, "lineno", None) in skip:
-            continue
         if isinstance(node, ast.Import):
             targets = [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -62,9 +50,9 @@ def imports_of(name: str, path: Path, modules: set[str], type_only: bool = True)
     return found
 
 
-def import_graph(type_only: bool = True) -> dict[str, dict[str, int]]:
-    files = module_files()
-    return {name: dict(imports_of(name, path, set(files), type_only)) for name, path in files.items()}
+def import_graph(root: Path = ROOT) -> dict[str, dict[str, int]]:
+    files = module_files(root)
+    return {name: dict(imports_of(name, path, set(files))) for name, path in files.items()}
 
 
 def cycles(graph: dict[str, dict[str, int]]) -> list[set[str]]:
@@ -109,10 +97,21 @@ def cycles(graph: dict[str, dict[str, int]]) -> list[set[str]]:
     return found
 
 
+def upward_arrows(root: Path = ROOT) -> list[str]:
+    return [f"{a} -> {b} (line {line})" for a, edges in import_graph(root).items() for b, line in edges.items()
+            if LAYERS[b.partition(".")[0]] > LAYERS[a.partition(".")[0]]]
+
+
+def module_cycles(root: Path = ROOT) -> list[list[str]]:
+    """Every circle between modules, each as its sorted module names. The top packages' ``__init__``
+    files only point out (test_no_module_imports_its_own_top_package), so they are left out."""
+    graph = {a: {b: line for b, line in edges.items() if b not in LAYERS}
+             for a, edges in import_graph(root).items() if a not in LAYERS}
+    return sorted(sorted(c) for c in cycles(graph))
+
+
 def test_arrows_between_packages_point_down():
-    upward = [f"{a} -> {b} (line {line})" for a, edges in import_graph().items() for b, line in edges.items()
-              if LAYERS[b.partition(".")[0]] > LAYERS[a.partition(".")[0]]]
-    assert upward == []
+    assert upward_arrows() == []
 
 
 def test_no_module_imports_its_own_top_package():
@@ -124,12 +123,42 @@ def test_no_module_imports_its_own_top_package():
 
 
 def test_no_module_cycles():
-    # With the inward imports above refused, the top packages' __init__ files only point out.
-    graph = {a: {b: line for b, line in edges.items() if b not in LAYERS}
-             for a, edges in import_graph(type_only=False).items() if a not in LAYERS}
-    found = cycles(graph)
-    assert [sorted(c) for c in found if c not in ALLOWED_CYCLES] == []
-    assert [sorted(c) for c in ALLOWED_CYCLES if c not in found] == [], "a fixed cycle is still listed as allowed"
+    assert module_cycles() == []
+
+
+def _copy_of_the_source(tmp_path: Path) -> Path:
+    for package in LAYERS:
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    return tmp_path
+
+
+def _append(path: Path, text: str) -> None:
+    path.write_text(path.read_text() + text)
+
+
+def test_a_planted_circle_fails_the_check(tmp_path):
+    # The checks above, on a copy of the source with one circle planted: losses is imported by the
+    # trainer, and now imports it back, at module level.
+    root = _copy_of_the_source(tmp_path)
+    assert module_cycles(root) == [] and upward_arrows(root) == []
+    _append(root / "reward_learning" / "losses.py", "\nfrom reward_learning.trainer import TrainConfig  # noqa\n")
+    found = module_cycles(root)
+    assert any({"reward_learning.losses", "reward_learning.trainer"} <= set(c) for c in found), found
+
+
+def test_a_circle_under_type_checking_fails_the_check(tmp_path):
+    root = _copy_of_the_source(tmp_path)
+    _append(root / "reward_learning" / "methods" / "base.py",
+            "\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from reward_learning.trainer import Trainer\n")
+    found = module_cycles(root)
+    assert any({"reward_learning.methods.base", "reward_learning.trainer"} <= set(c) for c in found), found
+
+
+def test_an_upward_type_only_import_fails_the_check(tmp_path):
+    root = _copy_of_the_source(tmp_path)
+    _append(root / "prefdata" / "queries.py",
+            "\nimport typing\nif typing.TYPE_CHECKING:\n    from reward_learning.model import RewardModel\n")
+    assert any(a.startswith("prefdata.queries -> reward_learning.model") for a in upward_arrows(root))
 
 
 def test_the_checker_sees_function_level_and_relative_imports(tmp_path):

@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,6 +17,7 @@ import torch
 from prefdata.common.errors import PrefDataError
 from reward_learning.losses import pair_cross_entropy
 from reward_learning.methods import METHODS, parse_method
+from reward_learning.methods.base import TrainingView
 from reward_learning.methods.forward import estimate_flip_rate
 from reward_learning.methods.rime import Rime
 from reward_learning.mixup import parse_mixup
@@ -29,9 +29,18 @@ LOGITS = torch.tensor([[2.0, -1.0], [0.3, 0.1], [-4.0, 5.0]])
 IDX = torch.arange(3)
 
 
-def method(spec: str, **trainer):
+def view(**fields) -> TrainingView:
+    """A method's view of a run with nothing in it but ``fields``."""
+    nothing = torch.zeros(0, 2)
+    defaults = dict(label=nothing, corrupted=None, train_logits=lambda: nothing[None], val_label=nothing,
+                    val_logits=lambda: nothing[None], rng=np.random.default_rng(0), device=torch.device("cpu"),
+                    gather=lambda start: start, segment_length=1)
+    return TrainingView(**{**defaults, **fields})
+
+
+def method(spec: str, **fields):
     m = parse_method(spec)
-    m.bind(SimpleNamespace(device=torch.device("cpu"), train_corrupted=None, **trainer))
+    m.bind(view(**fields))
     return m
 
 
@@ -99,10 +108,8 @@ def test_rime_trusts_under_the_lower_bound_flips_over_the_upper_and_drops_the_re
     logits = torch.stack([torch.zeros(4), torch.log(p_second / (1 - p_second))], -1)[None]  # (M=1, N, 2)
     label = torch.tensor([[0.0, 1.0]] * 4)
     corrupted = torch.tensor([False, False, True, True])
-    trainer = SimpleNamespace(device=torch.device("cpu"), train=SimpleNamespace(start=np.zeros((4, 2), np.int64)),
-                              train_label=label, train_corrupted=corrupted, member_logits=lambda start: logits)
     m = Rime({"alpha": "0.5", "beta_max": "3", "beta_min": "1", "decay": "30", "tau": "0.001"}, "rime")
-    m.bind(trainer)
+    m.bind(view(label=label, corrupted=corrupted, train_logits=lambda: logits))
     kl = -torch.log(p_second)  # [0.105, 0.916, 7.82, 0.511]
     state = {"kl_max": 2.0, "kl_var": 0.1, "epochs": 30}  # lower bound -ln 2 + 1 + 0.1 = 0.407
     assert math.isclose(m.lower_bound(state), -math.log(2.0 + 1e-8) + 1.0 + 0.1)

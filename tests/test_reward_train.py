@@ -85,9 +85,9 @@ def test_resume_after_a_kill_equals_uninterrupted(noisy, tmp_path, monkeypatch, 
     save = runs.save_checkpoint
     calls = []
 
-    def save_then_die(out, trainer, state, rngs):
-        save(out, trainer, state, rngs)
-        calls.append(state.epoch)
+    def save_then_die(out, checkpoint):
+        save(out, checkpoint)
+        calls.append(checkpoint["state"]["epoch"])
         if len(calls) == 2:
             runs.append_metrics(out, {"epoch": -1, "seconds": 0})  # a line written after the checkpoint
             raise Killed

@@ -2,7 +2,6 @@
 the labelled batch only, spec parsing, and a same-seed-twice training run."""
 
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,6 +14,7 @@ from prefdata.generate import GenerateConfig, generate
 from prefdata.synthetic import SyntheticSource
 from prefdata.teachers import Annotator, parse_teacher
 from reward_learning.cli import main as reward_train
+from reward_learning.methods.base import TrainingView
 from reward_learning.methods.surf import (Surf, SurfSpec, crop_mask, draw_crops, draw_unlabelled, parse_surf,
                                           pseudo_labels)
 from reward_learning.mixup import MixupSpec
@@ -40,7 +40,10 @@ def surf_loss(forward, x, y, crops, xu, crops_u, spec, mixup, lam, perm):
     pseudo-labelled count)."""
     method = Surf({}, "surf")
     method.surf = spec
-    method.trainer = SimpleNamespace(gather=lambda segments: segments)  # the draws carry the segments themselves
+    method.bind(TrainingView(label=torch.zeros(0, 2), corrupted=None, train_logits=torch.zeros, val_label=torch.zeros(0, 2),
+                             val_logits=torch.zeros, rng=np.random.default_rng(0), device=torch.device("cpu"),
+                             gather=lambda segments: segments,  # the draws carry the segments themselves
+                             segment_length=int(x.shape[-2])))
     idx = torch.zeros(y.shape[:-1], dtype=torch.int64)
     loss, _ = member_loss(method, mixup.mode, forward, forward, idx, x, y, lam, perm, (crops, xu, crops_u))
     return loss, method.pseudo[0]

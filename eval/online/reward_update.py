@@ -1,8 +1,8 @@
 """The learned reward of an online run: a ``reward_learning`` ensemble retrained in process at every
 feedback session, on every label gathered so far, with or without MCP mixup.
 
-Each session reuses ``reward_learning.trainer.Trainer`` (the same gradient step, loss and mixup as
-``reward-train``) and keeps one Adam optimiser across sessions, as PEBBLE keeps its reward
+Each session is ``reward_learning.trainer.Trainer.fit`` (the same gradient step, loss, mixup and
+epoch loop with early stop as ``reward-train``) and keeps one Adam optimiser across sessions, as PEBBLE keeps its reward
 optimiser for the whole run. The schedule is the trainer's: 'pebble' trains up to ``epochs``
 epochs and stops once training accuracy passes 0.97; 'mcp' runs ceil(epochs * n / batch) steps.
 The reward-learning method (``config.method``) is the trainer's too; its per-epoch state (RIME's
@@ -14,7 +14,6 @@ offline steps) as from one episode, so a segment may straddle an episode end the
 from __future__ import annotations
 
 import os
-import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -25,11 +24,11 @@ from prefdata.common.errors import PrefDataError
 from prefdata.format import file_hash
 from reward_learning import run as runs
 from reward_learning.batches import LabelledPairs, SegmentGather
+from reward_learning.config import State, TrainConfig, make_plan
 from reward_learning.methods import parse_method
 from reward_learning.mixup import MixupSpec
-from reward_learning.model import RewardEnsemble
-from reward_learning.run import RewardModel
-from reward_learning.trainer import State, TrainConfig, Trainer, make_plan
+from reward_learning.model import RewardEnsemble, RewardModel
+from reward_learning.trainer import Trainer
 
 
 def _empty_pairs() -> LabelledPairs:
@@ -55,8 +54,6 @@ class LearnedReward:
 
     def __init__(self, ensemble: RewardEnsemble, config: TrainConfig, mixup: MixupSpec, obs_dim: int,
                  act_dim: int, seed_sequence: np.random.SeedSequence, base: dict | None = None):
-        if ensemble.in_dim != obs_dim + act_dim:
-            raise PrefDataError(f"reward model: input size {ensemble.in_dim} != obs_dim + act_dim = {obs_dim + act_dim}")
         self.config, self.mixup, self.base = config, mixup, base
         self.obs_dim, self.act_dim = obs_dim, act_dim
         # SURF's stream is spawned third, so the order and mixup streams are those of runs before it
@@ -64,7 +61,7 @@ class LearnedReward:
         self.rngs = {"order": np.random.default_rng(order), "mixup": np.random.default_rng(mix),
                      "surf": np.random.default_rng(surf)}
         info = {"config": asdict(config), "dataset": {"obs_dim": obs_dim, "act_dim": act_dim}}
-        self.model = RewardModel(Path("."), info, {}, ensemble)
+        self.model = RewardModel(ensemble, obs_dim, act_dim, info=info)
         self.optimizer_state: dict | None = None
         self.method_state: dict = {}
         self.updates: list[dict] = []
@@ -125,27 +122,18 @@ class LearnedReward:
         # a fresh ensemble knows no env: SURF's tau=auto is then the default 0.99 (give tau= for cheetah)
         env = ((self.base or {}).get("dataset") or {}).get("env") or ""
         method.prepare({"env": env, "segment_length": H}, np.array([0, len(obs)], np.int64))
-        trainer = Trainer(cfg, self.mixup, gather, pairs, _empty_pairs(), self.ensemble, device, method)
-        trainer.method_state = self.method_state
+        trainer = Trainer(cfg, self.mixup, gather, pairs, _empty_pairs(), self.ensemble, device, method, self.rngs)
         if self.optimizer_state is not None:
             trainer.optimizer.load_state_dict(self.optimizer_state)
-        plan = make_plan(cfg, len(pairs))
-        started = time.perf_counter()
-        metrics: dict = {}
-        step, stopped = 0, f"step budget reached ({plan.total_steps} steps)"
+        state = State(method_state=self.method_state)
         self.ensemble.train()
-        for epoch in range(plan.epochs):
-            metrics, taken = trainer.epoch(epoch, self.rngs, step, None)
-            step += taken
-            acc = metrics["train_acc"]
-            if cfg.schedule == "pebble" and acc is not None and acc > cfg.early_stop_acc:
-                stopped = f"early stop: training accuracy {acc:.4f} > {cfg.early_stop_acc}"
-                break
+        seconds = trainer.fit(state)
         self.ensemble.eval()
         self.optimizer_state = trainer.optimizer.state_dict()
-        result = {"n_pairs": len(pairs), "epochs": metrics.get("epoch", 0), "steps": step,
+        metrics = state.last_metrics
+        result = {"n_pairs": len(pairs), "epochs": metrics.get("epoch", 0), "steps": state.step,
                   "train_loss": metrics.get("train_loss"), "train_acc": metrics.get("train_acc"),
-                  "stopped": stopped, "seconds": round(time.perf_counter() - started, 3)}
+                  "stopped": state.stopped, "seconds": round(seconds, 3)}
         self.updates.append(result)
         return result
 

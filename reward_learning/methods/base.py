@@ -11,24 +11,51 @@ so MCP composes with every method.
 Shapes: ``...`` is () for one member (the trainer's loop mode) or (M,) for all members (batched).
 x: (..., B, 2, H, D) both segments' features; y: (..., B, 2) label distributions; idx: (..., B)
 int64 indices into the training pairs; logits: (..., N, 2).
+
+A method sees the run through a ``TrainingView`` handed over at bind time (the training labels and
+corrupted flags, every member's logits on the training and validation pairs, its random stream, the
+device and the segment store), never the trainer itself: the trainer owns the loop and imports the
+methods, not the other way round.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Callable
+from dataclasses import dataclass
+from typing import Callable
 
+import numpy as np
 import torch
 
 from prefdata.common.errors import PrefDataError
 from prefdata.common.spec import unknown_option
 from reward_learning.losses import pair_cross_entropy, segment_logits
 
-if TYPE_CHECKING:
-    from reward_learning.trainer import Trainer
-
 Forward = Callable[[torch.Tensor], torch.Tensor]
 """(..., R, D) rows -> (..., R) per-step rewards of the member(s) being trained (or of their peers)."""
+
+
+@dataclass(frozen=True)
+class TrainingView:
+    """What a method may read of the run it trains in. N training pairs, V validation pairs, M members."""
+
+    label: torch.Tensor
+    """(N, 2) float32 label distributions of the training pairs, on the device."""
+    corrupted: torch.Tensor | None
+    """(N,) bool: which training labels the dataset knows to be corrupted; None where it does not know."""
+    train_logits: Callable[[], torch.Tensor]
+    """Every member's current logits on the training pairs, without gradients: () -> (M, N, 2)."""
+    val_label: torch.Tensor
+    """(V, 2) float32 label distributions of the validation pairs (V may be 0), on the device."""
+    val_logits: Callable[[], torch.Tensor]
+    """Every member's current logits on the validation pairs, without gradients: () -> (M, V, 2)."""
+    rng: np.random.Generator
+    """The method's own random stream (the run's 'surf' stream), saved in every checkpoint."""
+    device: torch.device
+    gather: Callable[[torch.Tensor], torch.Tensor]
+    """Segments' steps from the run's step store: first steps (..., 2) -> features (..., 2, H, D)."""
+    segment_length: int
+    """H, the stored segments' length in steps."""
 
 
 class Method:
@@ -58,9 +85,9 @@ class Method:
         """Resolve dataset-dependent settings. dataset: config.json's dataset identity (env,
         segment_length, ...); pool_offsets: (E + 1,) episode offsets of the trainer's step store."""
 
-    def bind(self, trainer: "Trainer") -> None:
+    def bind(self, view: TrainingView) -> None:
         """Called once the trainer exists (its pairs, model and validation split are there)."""
-        self.trainer = trainer
+        self.view = view
 
     # -- per-epoch state
     def start_epoch(self, epoch: int, state: dict) -> None:

@@ -33,7 +33,7 @@ class Coteach(Method):
 
     def start_epoch(self, epoch: int, state: dict) -> None:
         self.keep = 1.0 - self.forget * min(state.get("epochs", 0) / self.warmup, 1.0)
-        self.counts = FilterCounts(self.trainer.device)
+        self.counts = FilterCounts(self.view.device)
 
     def weights(self, idx: torch.Tensor, x: torch.Tensor, y: torch.Tensor, peer: Forward) -> torch.Tensor:
         b = y.shape[-2]
@@ -44,7 +44,7 @@ class Coteach(Method):
         k = max(1, round(self.keep * b))
         chosen = loss.argsort(dim=-1, stable=True)[..., :k]
         w = torch.zeros_like(loss).scatter(-1, chosen, 1.0)
-        corrupted = self.trainer.train_corrupted
+        corrupted = self.view.corrupted
         kept = w > 0
         self.counts.add(kept, torch.zeros_like(kept), None if corrupted is None else corrupted[idx])
         return w
@@ -52,4 +52,4 @@ class Coteach(Method):
     def end_epoch(self, metrics: dict, state: dict) -> None:
         state["epochs"] = state.get("epochs", 0) + 1
         metrics["keep_share"] = self.keep
-        metrics.update(self.counts.metrics(self.trainer.train_corrupted is not None))
+        metrics.update(self.counts.metrics(self.view.corrupted is not None))

@@ -16,7 +16,7 @@ import torch
 
 from prefdata.common.errors import PrefDataError
 from reward_learning.losses import preference_prob
-from reward_learning.methods.base import Method, number
+from reward_learning.methods.base import Method, TrainingView, number
 
 EPS_GRID = torch.arange(100, dtype=torch.float64) / 200
 """The candidate noise rates of eps=auto: 0, 0.005, ..., 0.495."""
@@ -53,9 +53,9 @@ class Forward(Method):
     def settings(self) -> dict:
         return {"eps": "auto" if self.auto else self.eps}
 
-    def bind(self, trainer) -> None:
-        super().bind(trainer)
-        if self.needs_validation and len(trainer.val) == 0:
+    def bind(self, view: TrainingView) -> None:
+        super().bind(view)
+        if self.needs_validation and len(view.val_label) == 0:
             raise PrefDataError("method forward: eps=auto estimates the noise rate on the validation split, and "
                                 "there is none; give --val-fraction > 0 or eps=E")
 
@@ -63,9 +63,8 @@ class Forward(Method):
         if not self.auto:
             return
         if state.get("epochs", 0) > 0:
-            val = self.trainer.val
-            p = preference_prob(self.trainer.member_logits(val.start)).mean(0)  # (N,) ensemble mean
-            state["eps"] = estimate_flip_rate(p, torch.from_numpy(val.label).to(p.device))
+            p = preference_prob(self.view.val_logits()).mean(0)  # (V,) ensemble mean
+            state["eps"] = estimate_flip_rate(p, self.view.val_label)
         self.eps = state.get("eps", 0.0)
 
     def end_epoch(self, metrics: dict, state: dict) -> None:

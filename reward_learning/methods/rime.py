@@ -59,9 +59,9 @@ class Rime(Method):
         return -math.log(x + 1e-8) + self.alpha * x + min(beta * s, UNCERTAINTY_CAP)
 
     def start_epoch(self, epoch: int, state: dict) -> None:
-        trainer = self.trainer
-        p = preference_prob(trainer.member_logits(trainer.train.start)).mean(0)  # (N,) ensemble mean
-        y = trainer.train_label
+        view = self.view
+        p = preference_prob(view.train_logits()).mean(0)  # (N,) ensemble mean
+        y = view.label
         eps = torch.finfo(p.dtype).tiny  # log 0 would make a certain contradiction infinitely far
         kl = -(y[:, 1] * torch.log(p.clamp_min(eps)) + y[:, 0] * torch.log((1 - p).clamp_min(eps)))
         self.flip = kl > -math.log(self.tau)
@@ -70,8 +70,8 @@ class Rime(Method):
         if trusted.numel():
             state["kl_max"] = (1 - RATE) * state.get("kl_max", 0.0) + RATE * float(trusted.max())
             state["kl_var"] = (1 - RATE) * state.get("kl_var", 0.0) + RATE * float(trusted.var(unbiased=False))
-        self.counts = FilterCounts(trainer.device)
-        self.counts.add(self.trust, self.flip, trainer.train_corrupted)
+        self.counts = FilterCounts(view.device)
+        self.counts.add(self.trust, self.flip, view.corrupted)
 
     def targets(self, idx: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         return torch.where(self.flip[idx].unsqueeze(-1), y.flip(-1), y)
@@ -81,4 +81,4 @@ class Rime(Method):
 
     def end_epoch(self, metrics: dict, state: dict) -> None:
         state["epochs"] = state.get("epochs", 0) + 1
-        metrics.update(self.counts.metrics(self.trainer.train_corrupted is not None))
+        metrics.update(self.counts.metrics(self.view.corrupted is not None))

@@ -201,23 +201,23 @@ class Surf(Method):
         return {"spec": self.surf.to_spec(), **asdict(self.surf)}
 
     def start_epoch(self, epoch: int, state: dict) -> None:
-        self.rng, self.pseudo = self.trainer.rngs["surf"], np.zeros(2)
+        self.rng, self.pseudo = self.view.rng, np.zeros(2)
 
     def end_epoch(self, metrics: dict, state: dict) -> None:
         metrics["pseudo_label_rate"] = float(self.pseudo[0] / self.pseudo[1]) if self.pseudo[1] else None
 
     def draw(self, members: int, batch: int, n_labelled: int) -> tuple[torch.Tensor, ...]:
         """crops (M, B', 3), unlabelled starts (M, U, 2), their crops (M, U, 3)."""
-        H, crop, n_u = self.trainer.segment_length, self.surf.crop, self.surf.mu * batch
+        H, crop, n_u = self.view.segment_length, self.surf.crop, self.surf.mu * batch
         assert self.rng is not None and crop is not None, "prepare() and start_epoch() come first"
         crops = draw_crops(self.rng, members * n_labelled, H, crop).reshape(members, n_labelled, 3)
         starts = draw_unlabelled(self.rng, self.pool_offsets, members * n_u, H).reshape(members, n_u, 2)
         crops_u = draw_crops(self.rng, members * n_u, H, crop).reshape(members, n_u, 3)
         self.pseudo[1] += members * n_u
-        return tuple(torch.from_numpy(a).to(self.trainer.device) for a in (crops, starts, crops_u))
+        return tuple(torch.from_numpy(a).to(self.view.device) for a in (crops, starts, crops_u))
 
     def extra_inputs(self, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
-        return self.trainer.gather(draws[1])
+        return self.view.gather(draws[1])
 
     def logits(self, r: torch.Tensor, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
         return (r * crop_mask(draws[0], r.shape[-1])).sum(-1)
