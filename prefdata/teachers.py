@@ -32,6 +32,7 @@ import numpy as np
 
 from prefdata.common.errors import PrefDataError
 from prefdata.common.spec import parse_spec
+from prefdata.common.spec import value as spec_value
 
 RATIONAL = math.inf
 
@@ -120,10 +121,7 @@ def parse_teacher(spec: str) -> TeacherParams:
     for key, value in parsed.options.items():
         if key not in _FIELDS:
             raise PrefDataError(f"teacher: unknown parameter {key!r} in {spec!r}; known: {', '.join(_FIELDS)}")
-        try:
-            number = RATIONAL if value.lower() in ("inf", "rational") else float(value)
-        except ValueError:
-            raise PrefDataError(f"teacher: {key} must be a number, got {value!r}") from None
+        number = spec_value("teacher", key, value, words={"inf": RATIONAL, "rational": RATIONAL})
         if key == "eps":
             if name not in _RATE_OF:
                 raise PrefDataError(f"teacher: eps= needs a preset with a rate ({', '.join(_RATE_OF)}), in {spec!r}")

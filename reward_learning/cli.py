@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Sequence
 
 from prefdata.common.cli import example, print_json, run_cli
+from prefdata.common.errors import PrefDataError
 from prefdata.common.outputs import check_output_folder
 from prefdata.common.options import add_config_options, config_values, positive_float, unit_float
 from reward_learning.trainer import ENSEMBLE_MODES, SCHEDULES, TrainConfig, train
@@ -33,12 +34,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing run folder")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_config_options(p, TrainConfig, kinds=_KINDS, choices=_CHOICES,
-                       metavars={"mixup": "SPEC", "surf": "SPEC", "device": "DEVICE", "annotators": "WHO"})
+                       metavars={"mixup": "SPEC", "device": "DEVICE", "annotators": "WHO"})
+    p.add_argument("--surf", default=None, help=argparse.SUPPRESS)  # refused: SURF's settings go in --method
     p.set_defaults(func=cmd_train)
     return p
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    if args.surf is not None:
+        raise PrefDataError(f"--surf: SURF's settings are given in --method only, e.g. --method surf,{args.surf}")
     values = config_values(args, [f.name for f in fields(TrainConfig) if f.name != "command"])
     config = TrainConfig(**values, command=args.command_line)
     check_output_folder(args.out)

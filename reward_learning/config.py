@@ -5,12 +5,14 @@ imports neither."""
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
 from prefdata.common.errors import PrefDataError
 from reward_learning.methods import parse_method
-from reward_learning.mixup import parse_mixup
+from reward_learning.methods.base import Method
+from reward_learning.mixup import MixupSpec, parse_mixup
 
 SCHEDULES = ("pebble", "mcp")
 ENSEMBLE_MODES = ("auto", "loop", "batched")
@@ -41,10 +43,9 @@ class TrainConfig:
     """'none' (PEBBLE) or an MCP spec such as 'beta=8' or 'beta=0.5,mode=mixed-only,lambda=per-pair'
     (see reward_learning.mixup); beta=auto takes 8 for DMControl, 0.5 for Meta-world."""
     method: str = "pebble"
-    """NAME[,key=value...]: 'pebble' (labelled pairs only; with --mixup: MCP), 'surf' (SURF; with --mixup:
-    MCP + SURF), or a robust learner: see docs/methods.md for every name, its settings and defaults."""
-    surf: str = "auto"
-    """SURF settings for --method surf: 'auto' (paper Table 3) or e.g. 'mu=4,tau=0.99,crop=45-55,weight=1'."""
+    """NAME[,key=value...]: 'pebble' (labelled pairs only; with --mixup: MCP), 'surf' (SURF, paper Table 3;
+    e.g. 'surf,mu=4,tau=0.99,crop=45-55,weight=1'; with --mixup: MCP + SURF), or a robust learner: see
+    docs/methods.md for every name, its settings and defaults."""
     save_every: int = 0
     """Keep the weights every K epochs in snapshots/epoch-NNNN.safetensors (0: none); `reward-eval RUN
     --epoch E` evaluates one."""
@@ -89,8 +90,14 @@ class TrainConfig:
             raise PrefDataError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
         if self.save_every < 0:
             raise PrefDataError(f"save_every must be >= 0, got {self.save_every}")
-        parse_mixup(self.mixup)
-        parse_method(self.method, self.surf)
+        # the specs, parsed once here: the run reads these, never the strings again
+        self.mixup_spec: MixupSpec = parse_mixup(self.mixup)
+        """``mixup`` parsed; its beta=auto is resolved from the dataset's domain (MixupSpec.resolve)."""
+        self._method = parse_method(self.method)
+
+    def new_method(self) -> Method:
+        """A fresh, unbound instance of the parsed ``method`` (each run binds its own)."""
+        return copy.deepcopy(self._method)
 
 
 @dataclass

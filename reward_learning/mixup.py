@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from prefdata.common.errors import PrefDataError
-from prefdata.common.spec import parse_spec, unknown_option
+from prefdata.common.spec import parse_spec, unknown_option, value
 
 DOMAIN_BETA = {"dmc": 8.0, "metaworld": 0.5, "synthetic": 8.0}
 """Default beta per dataset domain (attrs['domain']): the paper's values; synthetic follows DMControl."""
@@ -103,21 +103,15 @@ def parse_mixup(spec: str) -> MixupSpec:
             raise PrefDataError(f"mixup: 'none' takes no options, got {spec!r}")
         return MixupSpec()
     fields: dict = {}
-    for key, value in parsed.options.items():
+    for key, text in parsed.options.items():
         if key == "beta":
-            if value == "auto":
-                fields["beta"] = None
-                continue
-            try:
-                fields["beta"] = float(value)
-            except ValueError:
-                raise PrefDataError(f"mixup: beta must be a number or 'auto', got {value!r}") from None
+            fields["beta"] = value("mixup", "beta", text, low=0.0, low_open=True, words={"auto": None})
         elif key == "mode":
-            fields["mode"] = value
+            fields["mode"] = text
         elif key == "lambda":
-            fields["lam"] = value
+            fields["lam"] = text
         elif key == "adapt":
-            fields["adapt"] = value
+            fields["adapt"] = text
         else:
             raise unknown_option("mixup", key, spec, ("beta", "mode", "lambda", "adapt"))
     if "beta" not in fields and parsed.name != "mcp":

@@ -79,7 +79,10 @@ def _check_same_run(out: Path, old: dict, new: dict) -> None:
     if d_old.get("sha256") != d_new["sha256"]:
         raise PrefDataError(f"{out} was trained on another dataset ({d_old.get('path')}, sha256 "
                             f"{str(d_old.get('sha256'))[:12]}...); refusing to resume it on {d_new['path']}")
-    diff = settings_that_differ(old.get("config", {}), new["config"], may_change=("command",))
+    old_config = dict(old.get("config", {}))
+    if old_config.get("surf") == "auto":  # runs before SURF's settings moved into --method left it at its default
+        del old_config["surf"]
+    diff = settings_that_differ(old_config, new["config"], may_change=("command",))
     if diff:
         raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); "
                             "resume with the same options or use another --out")

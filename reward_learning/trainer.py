@@ -37,9 +37,8 @@ from reward_learning import run as runs
 from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, read_pairs, split_validation
 from reward_learning.config import ENSEMBLE_MODES, SCHEDULES, Plan, State, TrainConfig, make_plan
 from reward_learning.losses import correct_and_counted, preference_prob, segment_logits, soft_cross_entropy
-from reward_learning.methods import parse_method
 from reward_learning.methods.base import Forward, Method, TrainingView
-from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
+from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs
 from reward_learning.model import RewardEnsemble
 
 __all__ = ["ENSEMBLE_MODES", "SCHEDULES", "Diverged", "Plan", "State", "TrainConfig", "Trainer", "make_plan",
@@ -375,7 +374,7 @@ def train(dataset_path: str | os.PathLike, config: TrainConfig, out_dir: str | o
     data = _read_data(dataset_path, config, rngs["split"])
     plan = make_plan(config, len(data.train))
     info = runs.run_info(config, data.mixup, data.info, plan, len(data.train), len(data.val))
-    method = parse_method(config.method, config.surf)
+    method = config.new_method()
     method.prepare(data.info, data.pool_offsets)
     info["method"] = {"name": method.name, **method.settings()}
     if method.name == "surf":
@@ -433,7 +432,7 @@ def _read_data(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: 
 
 def _read_checked(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
     with load_dataset(dataset_path) as ds:
-        mixup = parse_mixup(config.mixup).resolve(str(ds.attrs.get("domain", "")))
+        mixup = config.mixup_spec.resolve(str(ds.attrs.get("domain", "")))
         pairs = read_pairs(ds, config.annotators)
         train_pairs, val_pairs = split_validation(pairs, config.val_fraction, config.val_max_pairs, split_rng)
         features = np.concatenate([ds.pool.obs, ds.pool.act], axis=1)

@@ -193,10 +193,8 @@ def cli(*argv, cwd):
 @pytest.mark.parametrize("spec", sorted(METHODS))
 def test_every_method_trains_from_the_cli_with_mcp_on_top(spec, tmp_path):
     make_dataset(tmp_path / "d.h5", teacher="mistake,eps_mistake=0.3", n=80)
-    args = ["d.h5", "--out", "run", "--method", spec, "--hidden", "8", "--layers", "1", "--epochs", "2",
-            "--mixup", "beta=8", "--json"]
-    if spec == "surf":
-        args += ["--surf", "mu=1,crop=5-15"]
+    args = ["d.h5", "--out", "run", "--method", "surf,mu=1,crop=5-15" if spec == "surf" else spec, "--hidden", "8",
+            "--layers", "1", "--epochs", "2", "--mixup", "beta=8", "--json"]
     proc = cli(*args, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["done"] is True
@@ -281,8 +279,8 @@ def test_every_method_drives_the_online_reward_update(spec):
     obs, act = rng.standard_normal((400, 3)).astype(np.float32), rng.standard_normal((400, 1)).astype(np.float32)
     start = rng.integers(0, 400 - 20, size=(40, 2))
     label = np.eye(2, dtype=np.float32)[rng.integers(2, size=40)]
-    surf = "mu=1,crop=5-15" if spec == "surf" else "auto"
-    config = TrainConfig(hidden=8, layers=1, epochs=2, batch=16, schedule="mcp", method=spec, surf=surf, val_fraction=0)
+    method = "surf,mu=1,crop=5-15" if spec == "surf" else spec
+    config = TrainConfig(hidden=8, layers=1, epochs=2, batch=16, schedule="mcp", method=method, val_fraction=0)
     reward = LearnedReward.fresh(3, 1, config, MixupSpec(), np.random.SeedSequence(0))
     before = {k: v.clone() for k, v in reward.ensemble.state_dict().items()}
     for _ in range(2):

@@ -1,6 +1,7 @@
 """SURF: pseudo-labels above tau only, crops of equal length inside their episodes, MCP + SURF mixing
 the labelled batch only, spec parsing, and a same-seed-twice training run."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -184,9 +185,9 @@ def test_crop_must_fit_the_stored_segments():
 
 # ------------------------------------------------------------------------------------------ training
 
-def tiny(method="surf", mixup="none", seed=0, **kw):
+def tiny(method="surf,mu=2,crop=25-35", mixup="none", seed=0, **kw):
     return TrainConfig(hidden=16, layers=2, batch=16, epochs=2, schedule="mcp", method=method, mixup=mixup,
-                       surf="mu=2,crop=25-35", seed=seed, **kw)
+                       seed=seed, **kw)
 
 
 def test_surf_run_is_deterministic_and_records_its_settings(tmp_path):
@@ -215,11 +216,20 @@ def test_cli_rejects_bad_method_and_short_segments(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
+def test_surf_settings_come_from_method_only(tmp_path, capsys):
+    path = long_segment_dataset(tmp_path / "d.h5")
+    code = reward_train([str(path), "--out", str(tmp_path / "r"), "--method", "surf", "--surf", "mu=2,crop=25-35"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--method surf,mu=2,crop=25-35" in err
+    assert not (tmp_path / "r").exists()
+    assert "surf" not in {f.name for f in dataclasses.fields(TrainConfig)}
+
+
 def test_a_killed_surf_run_resumes_to_the_uninterrupted_result(tmp_path, monkeypatch):
     """The crops and unlabelled pairs come from the checkpointed 'surf' stream."""
     path = long_segment_dataset(tmp_path / "d.h5")
     config = TrainConfig(hidden=16, layers=2, batch=16, epochs=4, schedule="pebble", early_stop_acc=0.999,
-                         method="surf", surf="mu=2,crop=25-35", seed=3)
+                         method="surf,mu=2,crop=25-35", seed=3)
     full = load_file(train(path, config, tmp_path / "full") / "weights.safetensors")
     train_killed(path, config, tmp_path / "killed", 2, monkeypatch)
     resumed = load_file(train(path, config, tmp_path / "killed", resume=True) / "weights.safetensors")

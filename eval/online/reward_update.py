@@ -25,7 +25,6 @@ from prefdata.format import file_hash
 from reward_learning import run as runs
 from reward_learning.batches import LabelledPairs, SegmentGather
 from reward_learning.config import State, TrainConfig, make_plan
-from reward_learning.methods import parse_method
 from reward_learning.mixup import MixupSpec
 from reward_learning.model import RewardEnsemble, RewardModel
 from reward_learning.trainer import Trainer
@@ -118,7 +117,7 @@ class LearnedReward:
                               np.asarray(label, np.float32), np.arange(len(start), dtype=np.int64))
         device = torch.device("cpu")
         gather = SegmentGather(np.concatenate([obs, act], axis=1), H, device)
-        method = parse_method(cfg.method, cfg.surf)
+        method = cfg.new_method()
         # a fresh ensemble knows no env: SURF's tau=auto is then the default 0.99 (give tau= for cheetah)
         env = ((self.base or {}).get("dataset") or {}).get("env") or ""
         method.prepare({"env": env, "segment_length": H}, np.array([0, len(obs)], np.int64))

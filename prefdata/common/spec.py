@@ -1,13 +1,17 @@
 """The one grammar of the project's option strings: ``[NAME,]key=value,key=value``.
 
-Teacher specs (``mistake,eps_mistake=0.2``), ``--mixup`` (``beta=8,mode=both``), ``--surf``
-(``mu=4,tau=0.99``) and ``--method`` (``coteach,forget=0.2``) all read through ``parse_spec``; each
-caller then checks the name and the keys it knows and converts the values, naming itself in errors.
+Teacher specs (``mistake,eps_mistake=0.2``), ``--mixup`` (``beta=8,mode=both``) and ``--method``
+(``coteach,forget=0.2``, ``surf,mu=4,tau=0.99``) all read through ``parse_spec``; each caller then
+checks the name and the keys it knows, and converts every number with ``value``, the one value parser
+of the grammar, naming itself in errors. Each spec is parsed once, where it enters (a config's
+construction), into a resolved object (``TeacherParams``, ``MixupSpec``, a ``Method``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any, Mapping
 
 from prefdata.common.errors import PrefDataError
 
@@ -52,3 +56,33 @@ def parse_spec(spec: str, what: str, example: str, name_word: str = "name") -> S
 def unknown_option(what: str, key: str, spec: str, known: tuple[str, ...] | list[str]) -> PrefDataError:
     """The error for a key the caller does not know, listing those it does."""
     return PrefDataError(f"{what}: unknown option {key!r} in {spec!r} (known: {', '.join(known) or 'none'})")
+
+
+def value(what: str, key: str, text: str, kind: type = float, *, low: float | None = None, high: float | None = None,
+          low_open: bool = False, high_open: bool = False, words: Mapping[str, Any] | None = None) -> Any:
+    """The value of the item ``key=text``: what one of ``words`` stands for (a word such as 'auto',
+    case-insensitive), else an ``int`` or a finite ``float`` (``kind``) in [low, high] (an end not
+    checked where None, excluded where ``*_open``). Anything else is a one-line error starting with
+    ``what``, such as ``method gce: q must lie in (0, 1], got '2'``."""
+    words = words or {}
+    if text.strip().lower() in words:
+        return words[text.strip().lower()]
+    noun = "an integer" if kind is int else "a number"
+    try:
+        v = kind(text)
+    except ValueError:
+        v = None
+    if v is None or not math.isfinite(v):
+        alternatives = "".join(f" or {w!r}" for w in words)
+        raise PrefDataError(f"{what}: {key} must be {noun}{alternatives}, got {text!r}")
+    below = low is not None and (v <= low if low_open else v < low)
+    above = high is not None and (v >= high if high_open else v > high)
+    if below or above:
+        if low is not None and high is not None:
+            bound = f"lie in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+        elif low is not None:
+            bound = f"be {'>' if low_open else '>='} {low:g}"
+        else:
+            bound = f"be {'<' if high_open else '<='} {high:g}"
+        raise PrefDataError(f"{what}: {key} must {bound}, got {text!r}")
+    return v

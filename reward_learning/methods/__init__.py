@@ -13,24 +13,17 @@ from reward_learning.methods.gce import Gce
 from reward_learning.methods.rime import Rime
 from reward_learning.methods.sce import Sce
 from reward_learning.methods.smooth import Smooth
-from reward_learning.methods.surf import Surf, surf_options
+from reward_learning.methods.surf import Surf
 
 METHODS: dict[str, type[Method]] = {cls.name: cls for cls in (Method, Surf, Smooth, Gce, Sce, Forward, Coteach, Rime)}
 """Every method by its ``--method`` name."""
 
 
-def parse_method(spec: str, surf: str = "auto") -> Method:
-    """A fresh method from ``NAME[,key=value...]`` (lower-cased). ``surf``: the ``--surf`` spec, SURF's
-    settings when ``--method surf`` gives none of its own."""
+def parse_method(spec: str) -> Method:
+    """A fresh method from ``NAME[,key=value...]`` (lower-cased), its settings checked and converted."""
     text = spec.lower() if isinstance(spec, str) else spec
     parsed = parse_spec(text, "method", "'pebble' or 'gce,q=0.7'", name_word="method name")
     if parsed.name not in METHODS:
         what = f"unknown method {parsed.name!r}" if parsed.name else f"{spec!r} names no method"
         raise PrefDataError(f"method: {what}; known: {', '.join(METHODS)} (e.g. 'gce,q=0.7')")
-    options = parsed.options
-    if parsed.name == Surf.name:
-        from_flag = surf_options(surf)
-        if options and from_flag:
-            raise PrefDataError(f"method: SURF settings given twice (--method {spec} and --surf {surf}); give them once")
-        options = options or from_flag
-    return METHODS[parsed.name](options, text)
+    return METHODS[parsed.name](parsed.options, text)

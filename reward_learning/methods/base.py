@@ -20,15 +20,13 @@ methods, not the other way round.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
-from prefdata.common.errors import PrefDataError
-from prefdata.common.spec import unknown_option
+from prefdata.common.spec import unknown_option, value
 from reward_learning.losses import pair_cross_entropy, segment_logits
 
 Forward = Callable[[torch.Tensor], torch.Tensor]
@@ -74,7 +72,12 @@ class Method:
         for key in options:
             if key not in self.keys:
                 raise unknown_option(f"method {self.name}", key, spec, self.keys)
-        self.spec = spec
+        self.spec, self.options = spec, options
+
+    def option(self, key: str, default: str, kind: type = float, **check: Any) -> Any:
+        """The value of option ``key`` (``default`` where not given), read by the grammar's one value
+        parser (``prefdata.common.spec.value``: ``kind``, bounds, words)."""
+        return value(f"method {self.name}", key, self.options.get(key, default), kind, **check)
 
     # -- settings
     def settings(self) -> dict:
@@ -126,29 +129,3 @@ class Method:
     def extra_loss(self, r_extra: torch.Tensor, draws: tuple[torch.Tensor, ...]) -> torch.Tensor:
         """The loss term of the extra inputs' per-step rewards (..., U, 2, H) -> (...)."""
         raise NotImplementedError
-
-
-def number(value: str, key: str, method: str, low: float, high: float, low_open: bool = False,
-           high_open: bool = False) -> float:
-    """A float option in [low, high] (an end excluded where *_open), or a one-line error."""
-    try:
-        v = float(value)
-    except ValueError:
-        raise PrefDataError(f"method {method}: {key} must be a number, got {value!r}") from None
-    below = v <= low if low_open else v < low
-    above = v >= high if high_open else v > high
-    if math.isnan(v) or below or above:
-        interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
-        raise PrefDataError(f"method {method}: {key} must lie in {interval}, got {value!r}")
-    return v
-
-
-def integer(value: str, key: str, method: str, low: int) -> int:
-    """An integer option >= low, or a one-line error."""
-    try:
-        v = int(value)
-    except ValueError:
-        raise PrefDataError(f"method {method}: {key} must be an integer, got {value!r}") from None
-    if v < low:
-        raise PrefDataError(f"method {method}: {key} must be >= {low}, got {value!r}")
-    return v

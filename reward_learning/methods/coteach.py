@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from reward_learning.losses import pair_cross_entropy, segment_logits
-from reward_learning.methods.base import Forward, Method, integer, number
+from reward_learning.methods.base import Forward, Method
 from reward_learning.methods.selection import FilterCounts
 
 
@@ -24,8 +24,8 @@ class Coteach(Method):
 
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
-        self.forget = number(options.get("forget", "0.2"), "forget", self.name, 0.0, 1.0, high_open=True)
-        self.warmup = integer(options.get("warmup", "10"), "warmup", self.name, 1)
+        self.forget = self.option("forget", "0.2", low=0.0, high=1.0, high_open=True)
+        self.warmup = self.option("warmup", "10", int, low=1)
         self.keep = 1.0
 
     def settings(self) -> dict:

@@ -16,7 +16,7 @@ import torch
 
 from prefdata.common.errors import PrefDataError
 from reward_learning.losses import preference_prob
-from reward_learning.methods.base import Method, TrainingView, number
+from reward_learning.methods.base import Method, TrainingView
 
 EPS_GRID = torch.arange(100, dtype=torch.float64) / 200
 """The candidate noise rates of eps=auto: 0, 0.005, ..., 0.495."""
@@ -45,10 +45,10 @@ class Forward(Method):
 
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
-        value = options.get("eps", "auto")
-        self.auto = self.needs_validation = value == "auto"
         # the paper estimates its transition matrix from the data; 'auto' is that, for one flip rate
-        self.eps = 0.0 if self.auto else number(value, "eps", self.name, 0.0, 0.5, high_open=True)
+        eps = self.option("eps", "auto", low=0.0, high=0.5, high_open=True, words={"auto": None})
+        self.auto = self.needs_validation = eps is None
+        self.eps = 0.0 if eps is None else eps
 
     def settings(self) -> dict:
         return {"eps": "auto" if self.auto else self.eps}

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import torch
 
-from reward_learning.methods.base import Method, number
+from reward_learning.methods.base import Method
 
 
 class Gce(Method):
@@ -15,7 +15,7 @@ class Gce(Method):
 
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
-        self.q = number(options.get("q", "0.7"), "q", self.name, 0.0, 1.0, low_open=True)  # the paper's q
+        self.q = self.option("q", "0.7", low=0.0, high=1.0, low_open=True)  # the paper's q
 
     def settings(self) -> dict:
         return {"q": self.q}

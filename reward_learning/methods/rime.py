@@ -26,7 +26,7 @@ import math
 import torch
 
 from reward_learning.losses import preference_prob
-from reward_learning.methods.base import Method, integer, number
+from reward_learning.methods.base import Method
 from reward_learning.methods.selection import FilterCounts
 
 RATE = 0.1
@@ -42,11 +42,11 @@ class Rime(Method):
 
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
-        self.alpha = number(options.get("alpha", "0.5"), "alpha", self.name, 0.0, math.inf, high_open=True)
-        self.beta_max = number(options.get("beta_max", "3.0"), "beta_max", self.name, 0.0, math.inf, high_open=True)
-        self.beta_min = number(options.get("beta_min", "1.0"), "beta_min", self.name, 0.0, self.beta_max)
-        self.decay = integer(options.get("decay", "30"), "decay", self.name, 1)
-        self.tau = number(options.get("tau", "0.001"), "tau", self.name, 0.0, 0.5, low_open=True, high_open=True)
+        self.alpha = self.option("alpha", "0.5", low=0.0)
+        self.beta_max = self.option("beta_max", "3.0", low=0.0)
+        self.beta_min = self.option("beta_min", "1.0", low=0.0, high=self.beta_max)
+        self.decay = self.option("decay", "30", int, low=1)
+        self.tau = self.option("tau", "0.001", low=0.0, high=0.5, low_open=True, high_open=True)
 
     def settings(self) -> dict:
         return {"alpha": self.alpha, "beta_max": self.beta_max, "beta_min": self.beta_min, "decay": self.decay,

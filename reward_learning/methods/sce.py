@@ -4,12 +4,10 @@ as A = -4 (the paper's clipping), so a confidently contradicted label costs at m
 
 from __future__ import annotations
 
-import math
-
 import torch
 
 from reward_learning.losses import pair_cross_entropy
-from reward_learning.methods.base import Method, number
+from reward_learning.methods.base import Method
 
 LOG_ZERO = -4.0
 """The paper's A: log 0 in the reverse cross-entropy."""
@@ -22,8 +20,8 @@ class Sce(Method):
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
         # the paper's CIFAR-10 setting (alpha 0.1, beta 1): its closest to a two-outcome problem
-        self.alpha = number(options.get("alpha", "0.1"), "alpha", self.name, 0.0, math.inf, high_open=True)
-        self.beta = number(options.get("beta", "1.0"), "beta", self.name, 0.0, math.inf, high_open=True)
+        self.alpha = self.option("alpha", "0.1", low=0.0)
+        self.beta = self.option("beta", "1.0", low=0.0)
 
     def settings(self) -> dict:
         return {"alpha": self.alpha, "beta": self.beta, "log_zero": LOG_ZERO}

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import torch
 
-from reward_learning.methods.base import Method, number
+from reward_learning.methods.base import Method
 
 
 class Smooth(Method):
@@ -17,7 +17,7 @@ class Smooth(Method):
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
         # Szegedy et al.'s eps = 0.1 spread over K = 2 outcomes puts 0.05 on the other side
-        self.alpha = number(options.get("alpha", "0.05"), "alpha", self.name, 0.0, 0.5, high_open=True)
+        self.alpha = self.option("alpha", "0.05", low=0.0, high=0.5, high_open=True)
 
     def settings(self) -> dict:
         return {"alpha": self.alpha}

@@ -18,7 +18,7 @@ so one batch holds pairs of different lengths.
 With MCP (``--mixup``), the labelled batch is mixed first and the original plus mixed pairs are then
 cropped, as in the paper's MCP + SURF; unlabelled pairs are never mixed.
 
-Settings (``--method surf,KEY=VALUE,...``, or ``--surf``): ``auto`` or comma-separated ``key=value`` with keys ``mu`` (int >= 1),
+Settings (``--method surf,KEY=VALUE,...``, the one place they are given): keys ``mu`` (int >= 1),
 ``tau`` (float in (0.5, 1), or ``auto``: the per-env table below), ``crop`` (``LO-HI`` steps, or
 ``auto``: stored length minus 15 to minus 5, which is the paper's 60 -> [45, 55] and 35 -> [20, 30])
 and ``weight`` (float >= 0, the unlabelled loss weight).
@@ -36,7 +36,7 @@ from prefdata.common.errors import PrefDataError
 from prefdata.generate import sample_segments
 from reward_learning.losses import soft_cross_entropy
 from reward_learning.methods.base import Method
-from prefdata.common.spec import parse_spec, unknown_option
+from prefdata.common.spec import parse_spec, unknown_option, value
 
 TAU_DEFAULT = 0.99
 """Pseudo-label threshold of every task not in TAU_BY_ENV (Table 3: 'Others')."""
@@ -48,7 +48,7 @@ CROP_SHORTER = (15, 5)
 
 @dataclass(frozen=True)
 class SurfSpec:
-    """A parsed ``--surf`` spec; ``None`` fields are resolved from the dataset (``resolve``)."""
+    """SURF's settings (``--method surf,...``); ``None`` fields are resolved from the dataset (``resolve``)."""
 
     mu: int = 4
     """Unlabelled pairs per labelled pair in each batch (Table 3: 4)."""
@@ -92,46 +92,40 @@ class SurfSpec:
         return f"mu={self.mu},tau={tau},crop={crop},weight={float(self.weight)!r}"
 
 
-def surf_options(spec: str) -> dict[str, str]:
-    """The key=value items of a ``--surf`` spec (``auto``: none)."""
+def parse_surf(spec: str) -> SurfSpec:
+    """Parse ``"auto"`` or e.g. ``"mu=4,tau=0.99,crop=45-55,weight=1"`` (SURF's settings, the items after
+    ``--method surf,``; ``SurfSpec.to_spec`` writes this form); unknown keys raise PrefDataError."""
     parsed = parse_spec(spec.lower() if isinstance(spec, str) else spec, "surf", "'auto' or 'mu=4,tau=0.99'")
     if parsed.name not in (None, "auto"):
         raise PrefDataError(f"surf: unknown setting {parsed.name!r} in {spec!r}; use 'auto' or key=value items "
                             f"({', '.join(SURF_KEYS)})")
-    return parsed.options
-
-
-def parse_surf(spec: str) -> SurfSpec:
-    """Parse ``"auto"`` or e.g. ``"mu=4,tau=0.99,crop=45-55,weight=1"``; unknown keys raise PrefDataError."""
-    return surf_from_options(surf_options(spec), spec)
+    return surf_from_options(parsed.options, spec)
 
 
 SURF_KEYS = ("mu", "tau", "crop", "weight")
 
 
-def surf_from_options(options: dict[str, str], spec: str) -> SurfSpec:
-    """A SurfSpec from parsed key=value items (``--surf`` or ``--method surf,...``); ``spec`` is quoted in errors."""
+def surf_from_options(options: dict[str, str], spec: str, what: str = "surf") -> SurfSpec:
+    """A SurfSpec from parsed key=value items (``--method surf,...``); ``spec`` is quoted in errors."""
     fields: dict = {}
-    for key, value in options.items():
-        try:
-            if key == "mu":
-                fields["mu"] = int(value)
-            elif key == "tau":
-                fields["tau"] = None if value == "auto" else float(value)
-            elif key == "weight":
-                fields["weight"] = float(value)
-            elif key == "crop":
-                if value == "auto":
-                    fields["crop"] = None
-                else:
-                    lo, dash, hi = value.partition("-")
-                    if not dash:
-                        raise ValueError
-                    fields["crop"] = (int(lo), int(hi))
-            else:
-                raise unknown_option("surf", key, spec, SURF_KEYS)
-        except ValueError:
-            raise PrefDataError(f"surf: bad value {value!r} for {key!r} in {spec!r}") from None
+    for key, text in options.items():
+        if key == "mu":
+            fields["mu"] = value(what, key, text, int, low=1)
+        elif key == "tau":
+            fields["tau"] = value(what, key, text, low=0.5, high=1.0, low_open=True, high_open=True,
+                                  words={"auto": None})
+        elif key == "weight":
+            fields["weight"] = value(what, key, text, low=0.0)
+        elif key == "crop":
+            if text == "auto":
+                fields["crop"] = None
+                continue
+            lo, dash, hi = text.partition("-")
+            if not dash:
+                raise PrefDataError(f"{what}: crop must be LO-HI steps or 'auto', got {text!r} in {spec!r}")
+            fields["crop"] = (value(what, "crop's LO", lo, int, low=1), value(what, "crop's HI", hi, int, low=1))
+        else:
+            raise unknown_option(what, key, spec, SURF_KEYS)
     return SurfSpec(**fields)
 
 
@@ -187,7 +181,7 @@ class Surf(Method):
 
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
-        self.surf = surf_from_options(options, spec)
+        self.surf = surf_from_options(options, spec, "method surf")
         self.rng: np.random.Generator | None = None
         self.pool_offsets = np.zeros(1, np.int64)
         self.pseudo = np.zeros(2)
