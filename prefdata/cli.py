@@ -12,10 +12,10 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from prefdata.common.cli import (add_teacher_args, annotators_from_args, example, nonneg_int, positive_int,
-                                  print_json, run_cli, seed_int)
+from prefdata.common.cli import example, nonneg_int, positive_int, print_json, run_cli, seed_int
 from prefdata.common.outputs import check_output_file
 from prefdata.info import report_written
+from prefdata.teachers import add_teacher_args, annotators_from_args
 
 COMMAND_MODULES: list[str] = ["prefdata.importers.cli", "prefdata.annotate.commands", "prefdata.train_policy"]
 

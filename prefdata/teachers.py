@@ -24,6 +24,7 @@ applied once (B-Pref squares it after its first session; the paper and MCP's cod
 
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Sequence
@@ -416,3 +417,36 @@ def label_crowd_sums(sums: PairSums, annotators: Sequence[Annotator], mean_retur
         oracle_label=np.concatenate([p[2].oracle_label for p in pieces])[order],
         corrupted=np.concatenate([p[2].corrupted for p in pieces])[order],
         n_skipped=skipped, thresholds=thresholds)
+
+
+# ------------------------------------------------------------------------------ command-line options
+
+def add_teacher_args(p: argparse.ArgumentParser, default: str | None = "oracle") -> None:
+    p.add_argument("--teacher", default=default, metavar="SPEC",
+                   help=f"simulated teacher: a preset ({', '.join(PRESETS)}), key=value pairs "
+                        "(beta, gamma, eps_mistake, eps_skip, eps_equal), or a preset with overrides, "
+                        "e.g. 'mistake,eps_mistake=0.2' or 'beta=1,gamma=0.9'"
+                        + ("" if default is None else " (default: %(default)s)"))
+    p.add_argument("--annotator", action="append", default=None, metavar="[NAME:]SPEC",
+                   help="add an annotator to a crowd (repeat); each is a teacher spec, optionally named "
+                        "as 'alice:mistake'; names must differ. Overrides --teacher")
+    p.add_argument("--crowd", choices=("split", "all"), default="split",
+                   help="with several annotators: 'split' gives each pair to one annotator, "
+                        "'all' has every annotator label every pair (default: %(default)s)")
+
+
+def annotators_from_args(args: argparse.Namespace) -> list[Annotator]:
+    if args.annotator:
+        out: list[Annotator] = []
+        for k, item in enumerate(args.annotator):
+            name, sep, spec = item.partition(":")
+            if not sep:
+                name, spec = f"annotator{k}-{item}", item
+            if any(a.name == name for a in out):
+                raise PrefDataError(f"--annotator: the name {name!r} is given twice; every annotator needs its own")
+            out.append(Annotator(name=name, params=parse_teacher(spec)))
+        return out
+    if args.teacher is None:
+        raise PrefDataError("no teacher given; use --teacher")
+    params = parse_teacher(args.teacher)
+    return [Annotator(name=params.name, params=params)]

@@ -122,6 +122,16 @@ def test_no_module_imports_its_own_top_package():
     assert inward == []
 
 
+def outward_from_common(root: Path = ROOT) -> list[str]:
+    """Imports from prefdata.common of the project's modules outside it: the bottom layer imports none."""
+    return [f"{a} -> {b} (line {line})" for a, edges in import_graph(root).items() if a.startswith("prefdata.common")
+            for b, line in edges.items() if not b.startswith("prefdata.common")]
+
+
+def test_prefdata_common_is_the_bottom_layer():
+    assert outward_from_common() == []
+
+
 def test_no_module_cycles():
     assert module_cycles() == []
 
@@ -152,6 +162,12 @@ def test_a_circle_under_type_checking_fails_the_check(tmp_path):
             "\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from reward_learning.trainer import Trainer\n")
     found = module_cycles(root)
     assert any({"reward_learning.methods.base", "reward_learning.trainer"} <= set(c) for c in found), found
+
+
+def test_an_import_out_of_common_fails_the_check(tmp_path):
+    root = _copy_of_the_source(tmp_path)
+    _append(root / "prefdata" / "common" / "spec.py", "\ndef f():\n    from prefdata.teachers import parse_teacher\n")
+    assert any(a.startswith("prefdata.common.spec -> prefdata.teachers") for a in outward_from_common(root))
 
 
 def test_an_upward_type_only_import_fails_the_check(tmp_path):

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 
 from prefdata.info import report_written
-from prefdata.common.cli import (add_teacher_args, annotators_from_args, example, nonneg_int, positive_int,
-                                 print_json, seed_int)
+from prefdata.common.cli import example, nonneg_int, positive_int, print_json, seed_int
 from prefdata.common.errors import PrefDataError
 from prefdata.common.outputs import check_output_file
+from prefdata.teachers import add_teacher_args, annotators_from_args
 
 _INSTALL = "pip install 'prefdata[annotate]'"
 

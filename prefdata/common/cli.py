@@ -1,5 +1,5 @@
-"""What every command line of the project shares: error handling, JSON output, teacher options,
-the version flag and the example that ends every --help."""
+"""What every command line of the project shares: error handling, JSON output, the version flag and
+the example that ends every --help. (Teacher options live beside the teachers, prefdata.teachers.)"""
 
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ from prefdata.common.errors import PrefDataError
 from prefdata.common.version import __version__
 from prefdata.common.options import (finite_float, nonneg_int, number_type, positive_float, positive_int,  # noqa: F401
                                      seed_int, unit_float)
-from prefdata.teachers import Annotator, PRESETS, parse_teacher
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -96,34 +95,3 @@ def _default(o):
 
 def print_json(obj) -> None:
     print(json.dumps(obj, indent=2, sort_keys=False, default=_default))
-
-
-def add_teacher_args(p: argparse.ArgumentParser, default: str | None = "oracle") -> None:
-    p.add_argument("--teacher", default=default, metavar="SPEC",
-                   help=f"simulated teacher: a preset ({', '.join(PRESETS)}), key=value pairs "
-                        "(beta, gamma, eps_mistake, eps_skip, eps_equal), or a preset with overrides, "
-                        "e.g. 'mistake,eps_mistake=0.2' or 'beta=1,gamma=0.9'"
-                        + ("" if default is None else " (default: %(default)s)"))
-    p.add_argument("--annotator", action="append", default=None, metavar="[NAME:]SPEC",
-                   help="add an annotator to a crowd (repeat); each is a teacher spec, optionally named "
-                        "as 'alice:mistake'; names must differ. Overrides --teacher")
-    p.add_argument("--crowd", choices=("split", "all"), default="split",
-                   help="with several annotators: 'split' gives each pair to one annotator, "
-                        "'all' has every annotator label every pair (default: %(default)s)")
-
-
-def annotators_from_args(args: argparse.Namespace) -> list[Annotator]:
-    if args.annotator:
-        out: list[Annotator] = []
-        for k, item in enumerate(args.annotator):
-            name, sep, spec = item.partition(":")
-            if not sep:
-                name, spec = f"annotator{k}-{item}", item
-            if any(a.name == name for a in out):
-                raise PrefDataError(f"--annotator: the name {name!r} is given twice; every annotator needs its own")
-            out.append(Annotator(name=name, params=parse_teacher(spec)))
-        return out
-    if args.teacher is None:
-        raise PrefDataError("no teacher given; use --teacher")
-    params = parse_teacher(args.teacher)
-    return [Annotator(name=params.name, params=params)]
