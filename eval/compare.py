@@ -71,7 +71,7 @@ def _interval(x: np.ndarray, statistic, config: CompareConfig, rng: np.random.Ge
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
-def summarize(values: Sequence[float], config: CompareConfig = CompareConfig()) -> dict[str, Any]:
+def summarize(values: Sequence[float | None], config: CompareConfig = CompareConfig()) -> dict[str, Any]:
     """Aggregate one metric over seeds. values: (n,) (NaN and None are dropped and counted). Each
     call bootstraps with a fresh generator seeded by ``config.bootstrap_seed``, so a group's
     interval does not depend on which other groups are compared."""

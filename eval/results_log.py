@@ -1,5 +1,5 @@
-"""The JSON-lines results log of the benchmark grids: one evaluated cell per line, appended as it
-finishes, so an interrupted grid keeps everything done so far and resumes by skipping logged cells."""
+"""The JSON-lines results log of the benchmark grids (one evaluated cell per line, written by
+eval.sweep.run): reading it back, and the number format of the reports built on it."""
 
 from __future__ import annotations
 
@@ -9,20 +9,8 @@ from pathlib import Path
 from typing import Any
 
 
-def finished_cells(path: Path) -> set[str]:
-    """The ``cell`` keys already logged in ``path`` (empty when it does not exist yet)."""
-    if not path.exists():
-        return set()
-    return {json.loads(line)["cell"] for line in path.read_text().splitlines() if line.strip()}
-
-
-def append_line(path: Path, record: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        f.write(json.dumps(record, default=float) + "\n")
-
-
 def load_results(path: Path) -> list[dict[str, Any]]:
+    """Every record of a results log, in file order."""
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 

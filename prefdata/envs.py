@@ -150,11 +150,12 @@ class MetaWorldSimulator:
         while not hasattr(env, "tasks"):
             env = env.env
         self._tasks = list(env.tasks)
-        self._env: Any = wrapped.unwrapped
-        self.obs_dim = int(self._env.observation_space.shape[0])
-        self.act_dim = int(self._env.action_space.shape[0])
+        unwrapped: Any = wrapped.unwrapped
+        self._env = unwrapped
+        self.obs_dim = int(unwrapped.observation_space.shape[0])
+        self.act_dim = int(unwrapped.action_space.shape[0])
         self.obs_keys = [f"metaworld[{self.obs_dim}]"]
-        model = self._env.model
+        model = unwrapped.model
         self.physics_layout = {"domain": "metaworld", "env": spec.name, "env_id": spec.env_id,
                                "nq": int(model.nq), "nv": int(model.nv), "nmocap": int(model.nmocap),
                                "columns": "qpos (nq), qvel (nv), mocap_pos (nmocap x 3), "

@@ -82,13 +82,20 @@ class MixupSpec:
         adapt = "" if self.adapt == "none" else f",adapt={self.adapt}"
         return f"beta={beta},mode={self.mode},lambda={self.lam}{adapt}"
 
+    @property
+    def beta_value(self) -> float:
+        """``beta`` once resolved (``resolve``): what mixing draws with."""
+        if self.beta is None:
+            raise PrefDataError("mixup: beta=auto has not been resolved from the dataset's domain (MixupSpec.resolve)")
+        return self.beta
+
     def adapted_beta(self, beta: float, val_conf: float | None, val_acc: float | None) -> float:
         """adapt=calibration's next beta after an epoch with these validation scores (unchanged
         without them, or where accuracy is at chance and the ratio means nothing)."""
         if val_conf is None or val_acc is None or val_acc <= 0.5:
             return beta
         ratio = min(max((val_conf - 0.5) / (val_acc - 0.5), 1 / ADAPT_STEP), ADAPT_STEP)
-        return min(max(beta * ratio, self.beta / ADAPT_RANGE), self.beta * ADAPT_RANGE)
+        return min(max(beta * ratio, self.beta_value / ADAPT_RANGE), self.beta_value * ADAPT_RANGE)
 
 
 def parse_mixup(spec: str) -> MixupSpec:
@@ -127,7 +134,7 @@ def draw_mixing(spec: MixupSpec, rng: np.random.Generator, steps: int, members: 
     'per-pair'; perm: (steps, members, batch) int64, a random shuffle of the batch positions.
     """
     n_lam = 1 if spec.lam == "per-batch" else batch
-    lam = rng.beta(spec.beta, spec.beta, size=(steps, members, n_lam)).astype(np.float32)
+    lam = rng.beta(spec.beta_value, spec.beta_value, size=(steps, members, n_lam)).astype(np.float32)
     perm = rng.permuted(np.broadcast_to(np.arange(batch, dtype=np.int64), (steps, members, batch)), axis=-1)
     return lam, perm
 

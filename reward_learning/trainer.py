@@ -20,6 +20,7 @@ Adam state, generator states) resumes to exactly the uninterrupted run.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import time
@@ -85,11 +86,12 @@ def member_loss(method: Method, mixup_mode: str, forward: Forward, peer: Forward
     y = method.targets(idx, y)
     w = method.weights(idx, x, y, peer)
     if lam is not None:
+        assert perm is not None, "mixup draws a shuffle with every lambda"
         x_mix, y_mix = mix_pairs(x, y, lam, perm)
         w_mix = None if w is None else w * torch.gather(w, -1, perm)  # a mixed pair counts if both of its pairs do
         if mixup_mode == "both":
             x_in, y_in = torch.cat([x, x_mix], dim=-4), torch.cat([y, y_mix], dim=-2)
-            w_in = None if w is None else torch.cat([w, w_mix], dim=-1)
+            w_in = None if w is None or w_mix is None else torch.cat([w, w_mix], dim=-1)
         else:
             x_in, y_in, w_in = x_mix, y_mix, w_mix
     else:
@@ -236,8 +238,8 @@ class Trainer:
             stats = torch.zeros(3, device=self.device)
             for m in range(members):
                 loss_m, own = member_loss(
-                    self.method, self.mixup.mode, lambda x, m=m: self.model.member(m, x),
-                    lambda x, m=m: self.model.member((m + 1) % members, x), idx[m], self.gather(start[m]), y[m],
+                    self.method, self.mixup.mode, functools.partial(self.model.member, m),
+                    functools.partial(self.model.member, (m + 1) % members), idx[m], self.gather(start[m]), y[m],
                     None if lam is None else lam[m], None if perm is None else perm[m], tuple(d[m] for d in draws))
                 correct, counted = correct_and_counted(own, y[m])
                 loss_m.backward()
@@ -277,7 +279,7 @@ class Trainer:
         self.method.end_epoch(metrics, self.method_state)
         if mixup.adapt != "none":
             metrics["mixup_beta"] = mixup.beta
-            self.method_state["mixup_beta"] = self.mixup.adapted_beta(mixup.beta, metrics["val_conf"], metrics["val_acc"])
+            self.method_state["mixup_beta"] = self.mixup.adapted_beta(mixup.beta_value, metrics["val_conf"], metrics["val_acc"])
         return metrics, steps
 
     def _check_finite(self, epoch: int, loss: float) -> None:
@@ -293,7 +295,7 @@ class Trainer:
         """All of an epoch's lambdas and shuffles, moved to the device at once: full batches in one
         draw, a short last batch (pebble schedule) in a second."""
         full = sum(1 for s in sizes if s == self.config.batch)
-        out = []
+        out: list[tuple[torch.Tensor, torch.Tensor]] = []
         for count, size in ((full, self.config.batch), (len(sizes) - full, sizes[-1])):
             if count:
                 lam, perm = draw_mixing(mixup, rng, count, self.config.members, size)
@@ -327,7 +329,7 @@ class Trainer:
         loss = soft_cross_entropy(logits, label).mean()
         p = preference_prob(logits).mean(0)  # ensemble-mean P(second preferred), (N,)
         scores = torch.stack([1 - p, p], dim=-1)
-        out = {"val_loss": float(loss)}
+        out: dict[str, float | None] = {"val_loss": float(loss)}
         for name, target in (("val_acc", label), ("val_oracle_acc", oracle)):
             correct, counted = correct_and_counted(scores, target)
             out[name] = float(correct / counted) if counted > 0 else None

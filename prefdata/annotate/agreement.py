@@ -96,7 +96,7 @@ def fleiss(answers: np.ndarray) -> dict:
     from statsmodels.stats.inter_rater import aggregate_raters, fleiss_kappa
 
     full = answers[np.all(answers != MISSING, axis=1)]
-    out = {"n": int(len(full)), "raters": int(answers.shape[1]), "kappa": None}
+    out: dict[str, float | None] = {"n": int(len(full)), "raters": int(answers.shape[1]), "kappa": None}
     if len(full) and answers.shape[1] >= 2:
         counts, _ = aggregate_raters(full, n_cat=3)
         with np.errstate(divide="ignore", invalid="ignore"):

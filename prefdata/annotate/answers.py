@@ -198,14 +198,15 @@ class AnswerLog:
             raise PrefDataError(f"answer must be one of {', '.join(ANSWERS)}, got {answer!r}")
         if not 0 <= query < self.n_queries:
             raise PrefDataError(f"query {query} does not exist (the dataset has {self.n_queries})")
-        event = {"type": "answer", "query": int(query), "seg": [int(seg[0]), int(seg[1])], "answer": answer,
-                 "annotator": self.annotator, "time": _now()}
+        now = _now()
+        event: dict[str, object] = {"type": "answer", "query": int(query), "seg": [int(seg[0]), int(seg[1])],
+                                    "answer": answer, "annotator": self.annotator, "time": now}
         if swapped:
             event["shown_swapped"] = True
         self._append(event)
         if query in self.current:
             self.order.remove(query)
-        self.current[query] = Answer(int(query), answer, event["time"])
+        self.current[query] = Answer(int(query), answer, now)
         self.order.append(int(query))
         return self.current[query]
 

@@ -119,6 +119,7 @@ class ClipWorker:
                     if self._stop:
                         return
                     seg = self._next()
+                    assert seg is not None, "wait_for returned on a pending clip, under the same lock"
                 data = frame_strip(renderer.frames(self.physics[self.steps[seg]], int(self.seeds[seg])))
                 self._write(self.path(seg), data)
                 with self._cond:

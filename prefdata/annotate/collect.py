@@ -75,7 +75,7 @@ def collect(dataset: str | os.PathLike, out: str | os.PathLike, annotators: Sequ
         table = PairTable(seg=queries[q_idx], label=label, oracle_label=oracle[q_idx],
                           corrupted=~equal & (np.argmax(label, 1) != np.argmax(oracle[q_idx], 1)),
                           annotator=np.array([r[1] for r in rows], np.int32))
-        people = [{"id": k, "name": name, "kind": "human", "params": {}, "thresholds": {},
+        people: list[dict] = [{"id": k, "name": name, "kind": "human", "params": {}, "thresholds": {},
                    "n_answers": sum(a.answer != "skip" for a in current.values()),
                    "n_skipped": sum(a.answer == "skip" for a in current.values())}
                   for k, (name, current) in enumerate(answers.items())]

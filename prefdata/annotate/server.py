@@ -140,8 +140,15 @@ class AnnotationSession:
             self.log.close()
 
     # -- what the page sees
+    @property
+    def answers(self) -> AnswerLog:
+        """The annotator's answer log, once ``open`` has opened it."""
+        if self.log is None:
+            raise PrefDataError("the annotation session is not open")
+        return self.log
+
     def _pending(self) -> list[int]:
-        return [q for q in self.order if q not in self.log.current]
+        return [q for q in self.order if q not in self.answers.current]
 
     def _plan(self) -> None:
         ahead = self._pending()[: self.config.ahead + 1]
@@ -165,7 +172,7 @@ class AnnotationSession:
         return answer
 
     def _state(self) -> dict:
-        log = self.log
+        log = self.answers
         pending = self._pending()
         current = pending[0] if pending else None
         answered = [a for q, a in log.current.items() if q in self.in_order]
@@ -194,18 +201,18 @@ class AnnotationSession:
         if query not in self.in_order:
             raise RequestError(404, f"query {query} does not exist for this annotator")
         with self._lock:
-            if query in self.log.current:
+            if query in self.answers.current:
                 raise RequestError(409, f"query {query} is already answered; undo it first to change the answer")
-            self.log.answer(query, self._screen(query, answer), tuple(self.queries[query]),
+            self.answers.answer(query, self._screen(query, str(answer)), tuple(self.queries[query]),
                             swapped=self.swapped(query))
             self._plan()
             return self.state()
 
     def undo(self) -> dict:
         with self._lock:
-            if not self.log.order:
+            if not self.answers.order:
                 raise RequestError(409, "nothing to undo")
-            self.log.undo()
+            self.answers.undo()
             self._plan()
             return self.state()
 
@@ -319,6 +326,7 @@ def serve(config: AnnotateConfig, announce: Callable[[str], None] = print) -> No
         server = make_server(config.host, sock.getsockname()[1], create_app(session), threaded=True,
                              fd=sock.fileno())
         host, port = server.server_address[:2]
+        host = host.decode() if isinstance(host, bytes) else host  # an AF_INET(6) address is text already
         state = session.state()
         if not state["done"]:
             announce(f"rendering the first clips ({session.scene.env}, camera {session.scene.camera!r}) ...")
