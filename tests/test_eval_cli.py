@@ -49,6 +49,7 @@ def test_evaluate_cli_json_and_plots(runs, tmp_path, capsys):
     assert "--force" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # plots every metric: several seconds
 def test_compare_groups_methods_and_pairs_seeds(runs, tmp_path, capsys):
     _, _, run_dirs = runs
     assert main(["compare", *map(str, run_dirs), "--json", "--pairs", "300", "--plots", str(tmp_path)]) == 0
@@ -63,6 +64,7 @@ def test_compare_groups_methods_and_pairs_seeds(runs, tmp_path, capsys):
     assert (tmp_path / "compare_spearman_episode.png").exists()
 
 
+@pytest.mark.slow  # plots every metric: several seconds
 def test_compare_reads_result_lines(runs, tmp_path, capsys):
     _, data, run_dirs = runs
     lines = []
