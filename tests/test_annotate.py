@@ -426,3 +426,19 @@ def test_only_loopback_hosts_go_without_the_plain_http_warning():
 
     assert all(is_loopback(h) for h in ("127.0.0.1", "127.0.0.2", "::1", "localhost"))
     assert not any(is_loopback(h) for h in ("0.0.0.0", "192.168.1.5", "example.org"))
+
+
+def test_the_annotate_command_builds_its_options_from_annotate_config():
+    import argparse
+    import dataclasses
+
+    from prefdata.annotate.commands import register
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    register(sub)
+    parser = sub.choices["annotate"]
+    options = {a.dest for a in parser._actions if a.option_strings and a.dest != "help"}
+    assert options == {f.name for f in dataclasses.fields(AnnotateConfig)} - {"dataset", "token"}
+    args = parser.parse_args(["q.h5", "--annotator", "alice", "--port", "0", "--fps", "10", "--swap-sides"])
+    config = AnnotateConfig(dataset=args.dataset, **{n: getattr(args, n) for n in options})
+    assert config == AnnotateConfig("q.h5", "alice", port=0, fps=10.0, swap_sides=True)

@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import argparse
 
+from dataclasses import fields
+
+from prefdata.annotate.config import AnnotateConfig
 from prefdata.info import report_written
 from prefdata.common.cli import example, nonneg_int, positive_int, print_json, seed_int
 from prefdata.common.errors import PrefDataError
+from prefdata.common.options import add_config_options, config_values
 from prefdata.common.outputs import check_output_file
 from prefdata.teachers import add_teacher_args, annotators_from_args
 
 _INSTALL = "pip install 'prefdata[annotate]'"
+_ANNOTATE_OPTIONS = [f.name for f in fields(AnnotateConfig) if f.name not in ("dataset", "token")]
+"""AnnotateConfig's fields that are options of ``prefdata annotate`` (the dataset is its argument)."""
 
 
 def _need(module: str) -> None:
@@ -45,11 +51,9 @@ def cmd_annotate(args: argparse.Namespace) -> int:
     import prefdata.annotate.render  # noqa: F401
 
     _need("flask")
-    from prefdata.annotate.server import AnnotateConfig, serve
+    from prefdata.annotate.server import serve
 
-    config = AnnotateConfig(dataset=args.dataset, annotator=args.annotator, host=args.host, port=args.port,
-                            subset=args.subset, width=args.width, height=args.height, fps=args.fps,
-                            ahead=args.ahead, swap_sides=args.swap_sides)
+    config = AnnotateConfig(dataset=args.dataset, **config_values(args, _ANNOTATE_OPTIONS))
     try:
         serve(config)
     except KeyboardInterrupt:
@@ -100,18 +104,8 @@ def register(sub) -> None:
                                    "starting again resumes where you stopped.",
                        epilog=example("prefdata annotate q.h5 --annotator alice"))
     a.add_argument("dataset", help="a dataset with physics in its pool (from `prefdata pairs` or `generate`)")
-    a.add_argument("--annotator", required=True, metavar="NAME", help="your name (letters, digits, _ . -)")
-    a.add_argument("--host", default="127.0.0.1", help="address to listen on (default: %(default)s)")
-    a.add_argument("--port", type=nonneg_int, default=8765, help="port; 0 for any free one (default: %(default)s)")
-    a.add_argument("--subset", default=None, metavar="K/N",
-                   help="label only share K of N (queries q with q %% N == K-1), to split the work among N people")
-    a.add_argument("--width", type=positive_int, default=160, help="clip width in pixels (default: %(default)s)")
-    a.add_argument("--height", type=positive_int, default=120, help="clip height in pixels (default: %(default)s)")
-    a.add_argument("--fps", type=float, default=20.0, help="clip playback, steps per second (default: %(default)s)")
-    a.add_argument("--ahead", type=nonneg_int, default=100, help="queries rendered ahead (default: %(default)s)")
-    a.add_argument("--swap-sides", action="store_true",
-                   help="show about half the queries with the second segment on the left (fixed per annotator "
-                        "and query), against a bias for one side; answers are stored for the segments")
+    add_config_options(a, AnnotateConfig, skip=("dataset", "token"), kinds={"port": nonneg_int, "ahead": nonneg_int},
+                       metavars={"annotator": "NAME", "subset": "K/N", "host": "HOST"})
     a.set_defaults(func=cmd_annotate)
 
     c = sub.add_parser("collect", help="turn people's answers into a labelled dataset",
