@@ -9,11 +9,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import fields
 from pathlib import Path
 from typing import Any, Sequence
 
+from eval.evaluation import EvalConfig
 from prefdata.common.cli import example, positive_int, print_json, run_cli, seed_int
 from prefdata.common.errors import PrefDataError
+from prefdata.common.options import add_config_options, config_values
 from prefdata.common.outputs import check_output_file, check_output_folder
 
 _SUMMARY_KEYS = ("spearman_episode", "pearson_episode", "spearman_step", "epic", "accuracy_oracle", "accuracy_labels",
@@ -70,11 +73,11 @@ def write_run_plots(r: dict[str, Any], out_dir: Path, force: bool) -> list[Path]
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from eval.evaluation import EvalConfig, evaluate
+    from eval.evaluation import evaluate
 
-    config = EvalConfig(n_pairs=args.pairs, pair_seed=args.pair_seed, ece_bins=args.ece_bins)
+    config = EvalConfig(**config_values(args, _EVAL_OPTIONS))
     check_plots(args.plots, RUN_PLOTS, args.force)
-    check_pairs_fit(args.dataset, args.pairs)
+    check_pairs_fit(args.dataset, args.n_pairs)
     result = evaluate(args.run, args.dataset, config, epoch=args.epoch)
     if args.plots:
         result["plots"] = [str(p) for p in write_run_plots(result, Path(args.plots), args.force)]
@@ -135,13 +138,12 @@ def write_compare_plots(comparison: dict[str, Any], out_dir: Path, force: bool,
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from eval.compare import CompareConfig, compare_results, format_table
-    from eval.evaluation import EvalConfig
 
     if not args.runs and not args.results:
         raise PrefDataError("compare: give run folders and/or --results FILE.jsonl")
     check_plots(args.plots, [f"compare_{m}.png" for m in COMPARE_METRICS], args.force)
     results = [r for path in args.results for r in read_results(path)]
-    config = EvalConfig(n_pairs=args.pairs, pair_seed=args.pair_seed, ece_bins=args.ece_bins)
+    config = EvalConfig(**config_values(args, _EVAL_OPTIONS))
     results += evaluate_runs(args.runs, config, progress=not args.json)
     methods = sorted({str(r["method"]) for r in results if r.get("method") is not None})
     if args.baseline is not None and args.baseline not in methods:
@@ -159,13 +161,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+_EVAL_OPTIONS = [f.name for f in fields(EvalConfig)]
+"""EvalConfig's fields, each an option of both commands (``n_pairs`` as ``--pairs``)."""
+
+
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--pairs", type=positive_int, default=2000,
-                   help="fresh pairs cut from the held-out episodes for accuracy and calibration (default: %(default)s)")
-    p.add_argument("--pair-seed", type=seed_int, default=0,
-                   help="seed of those pairs and of the teacher's draws on them (default: %(default)s)")
-    p.add_argument("--ece-bins", type=positive_int, default=10,
-                   help="equal-width confidence bins over [0.5, 1] for ECE (default: %(default)s)")
+    add_config_options(p, EvalConfig, flags={"n_pairs": "--pairs"})
     p.add_argument("--plots", metavar="DIR", default=None, help="write PNG figures into DIR (a folder)")
     p.add_argument("--force", action="store_true", help="overwrite existing figures")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
