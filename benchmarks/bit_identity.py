@@ -1,5 +1,6 @@
-"""Same seed, same weights: reward-train with every method and the online reward update, dumped to one
-file so that two versions of the code can be compared tensor by tensor.
+"""Same seed, same weights: reward-train with every method, the online reward update, and short
+pebble-finetune runs, dumped to one file so that two versions of the code can be compared tensor by
+tensor (torch.equal) and metric by metric.
 
     python benchmarks/bit_identity.py dump OUT.pt      # with the code under test on sys.path
     python benchmarks/bit_identity.py compare A.pt B.pt
@@ -31,6 +32,12 @@ RUNS = {
     "rime": dict(method="rime"),
     "rime-mcp": dict(method="rime", mixup="beta=8", schedule="mcp"),
 }
+FINETUNE = {
+    "pebble": dict(mixup="none"),
+    "mcp": dict(mixup="beta=8"),
+    "rime": dict(mixup="none", reward_method="rime"),
+}
+"""Short pebble-finetune runs on walker (a simulator): the final reward run's weights."""
 ONLINE = {
     "pebble": dict(method="pebble", mixup="none"),
     "mcp": dict(method="pebble", mixup="beta=8", schedule="mcp"),
@@ -83,6 +90,17 @@ def dump(out: str) -> None:
             result[f"online/{name}/method_state"] = state["method_state"]
             result[f"online/{name}/rngs"] = state["rngs"]
             result[f"online/{name}/predict"] = torch.from_numpy(reward.predict(obs, act))
+        from eval.online.finetune import FinetuneConfig, finetune
+
+        for name, kw in FINETUNE.items():
+            config = FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=250,
+                                    interval=250, queries=10, feedback=30, segment_length=20, sac_hidden=(32, 32),
+                                    sac_batch=64, reward_hidden=32, reward_layers=2, reward_epochs=5, reset_updates=20,
+                                    eval_every=1500, eval_episodes=1, checkpoint_every=1500, **kw)
+            run = Path(tmp) / f"ft-{name}"
+            finetune(config, run)
+            for k, v in load_file(str(run / "reward" / "weights.safetensors")).items():
+                result[f"finetune/{name}/{k}"] = v
     torch.save(result, out)
     print(f"wrote {out}: {len(result)} entries")
 
