@@ -24,6 +24,7 @@ applied once (B-Pref squares it after its first session; the paper and MCP's cod
 
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Sequence
@@ -32,6 +33,7 @@ import numpy as np
 
 from prefdata.common.errors import PrefDataError
 from prefdata.common.spec import parse_spec
+from prefdata.common.spec import value as spec_value
 
 RATIONAL = math.inf
 
@@ -120,10 +122,7 @@ def parse_teacher(spec: str) -> TeacherParams:
     for key, value in parsed.options.items():
         if key not in _FIELDS:
             raise PrefDataError(f"teacher: unknown parameter {key!r} in {spec!r}; known: {', '.join(_FIELDS)}")
-        try:
-            number = RATIONAL if value.lower() in ("inf", "rational") else float(value)
-        except ValueError:
-            raise PrefDataError(f"teacher: {key} must be a number, got {value!r}") from None
+        number = spec_value("teacher", key, value, words={"inf": RATIONAL, "rational": RATIONAL})
         if key == "eps":
             if name not in _RATE_OF:
                 raise PrefDataError(f"teacher: eps= needs a preset with a rate ({', '.join(_RATE_OF)}), in {spec!r}")
@@ -418,3 +417,36 @@ def label_crowd_sums(sums: PairSums, annotators: Sequence[Annotator], mean_retur
         oracle_label=np.concatenate([p[2].oracle_label for p in pieces])[order],
         corrupted=np.concatenate([p[2].corrupted for p in pieces])[order],
         n_skipped=skipped, thresholds=thresholds)
+
+
+# ------------------------------------------------------------------------------ command-line options
+
+def add_teacher_args(p: argparse.ArgumentParser, default: str | None = "oracle") -> None:
+    p.add_argument("--teacher", default=default, metavar="SPEC",
+                   help=f"simulated teacher: a preset ({', '.join(PRESETS)}), key=value pairs "
+                        "(beta, gamma, eps_mistake, eps_skip, eps_equal), or a preset with overrides, "
+                        "e.g. 'mistake,eps_mistake=0.2' or 'beta=1,gamma=0.9'"
+                        + ("" if default is None else " (default: %(default)s)"))
+    p.add_argument("--annotator", action="append", default=None, metavar="[NAME:]SPEC",
+                   help="add an annotator to a crowd (repeat); each is a teacher spec, optionally named "
+                        "as 'alice:mistake'; names must differ. Overrides --teacher")
+    p.add_argument("--crowd", choices=("split", "all"), default="split",
+                   help="with several annotators: 'split' gives each pair to one annotator, "
+                        "'all' has every annotator label every pair (default: %(default)s)")
+
+
+def annotators_from_args(args: argparse.Namespace) -> list[Annotator]:
+    if args.annotator:
+        out: list[Annotator] = []
+        for k, item in enumerate(args.annotator):
+            name, sep, spec = item.partition(":")
+            if not sep:
+                name, spec = f"annotator{k}-{item}", item
+            if any(a.name == name for a in out):
+                raise PrefDataError(f"--annotator: the name {name!r} is given twice; every annotator needs its own")
+            out.append(Annotator(name=name, params=parse_teacher(spec)))
+        return out
+    if args.teacher is None:
+        raise PrefDataError("no teacher given; use --teacher")
+    params = parse_teacher(args.teacher)
+    return [Annotator(name=params.name, params=params)]

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from prefdata.common.errors import PrefDataError
-from prefdata.common.spec import parse_spec, unknown_option
+from prefdata.common.spec import parse_spec, unknown_option, value
 
 DOMAIN_BETA = {"dmc": 8.0, "metaworld": 0.5, "synthetic": 8.0}
 """Default beta per dataset domain (attrs['domain']): the paper's values; synthetic follows DMControl."""
@@ -82,13 +82,20 @@ class MixupSpec:
         adapt = "" if self.adapt == "none" else f",adapt={self.adapt}"
         return f"beta={beta},mode={self.mode},lambda={self.lam}{adapt}"
 
+    @property
+    def beta_value(self) -> float:
+        """``beta`` once resolved (``resolve``): what mixing draws with."""
+        if self.beta is None:
+            raise PrefDataError("mixup: beta=auto has not been resolved from the dataset's domain (MixupSpec.resolve)")
+        return self.beta
+
     def adapted_beta(self, beta: float, val_conf: float | None, val_acc: float | None) -> float:
         """adapt=calibration's next beta after an epoch with these validation scores (unchanged
         without them, or where accuracy is at chance and the ratio means nothing)."""
         if val_conf is None or val_acc is None or val_acc <= 0.5:
             return beta
         ratio = min(max((val_conf - 0.5) / (val_acc - 0.5), 1 / ADAPT_STEP), ADAPT_STEP)
-        return min(max(beta * ratio, self.beta / ADAPT_RANGE), self.beta * ADAPT_RANGE)
+        return min(max(beta * ratio, self.beta_value / ADAPT_RANGE), self.beta_value * ADAPT_RANGE)
 
 
 def parse_mixup(spec: str) -> MixupSpec:
@@ -103,21 +110,15 @@ def parse_mixup(spec: str) -> MixupSpec:
             raise PrefDataError(f"mixup: 'none' takes no options, got {spec!r}")
         return MixupSpec()
     fields: dict = {}
-    for key, value in parsed.options.items():
+    for key, text in parsed.options.items():
         if key == "beta":
-            if value == "auto":
-                fields["beta"] = None
-                continue
-            try:
-                fields["beta"] = float(value)
-            except ValueError:
-                raise PrefDataError(f"mixup: beta must be a number or 'auto', got {value!r}") from None
+            fields["beta"] = value("mixup", "beta", text, low=0.0, low_open=True, words={"auto": None})
         elif key == "mode":
-            fields["mode"] = value
+            fields["mode"] = text
         elif key == "lambda":
-            fields["lam"] = value
+            fields["lam"] = text
         elif key == "adapt":
-            fields["adapt"] = value
+            fields["adapt"] = text
         else:
             raise unknown_option("mixup", key, spec, ("beta", "mode", "lambda", "adapt"))
     if "beta" not in fields and parsed.name != "mcp":
@@ -133,7 +134,7 @@ def draw_mixing(spec: MixupSpec, rng: np.random.Generator, steps: int, members: 
     'per-pair'; perm: (steps, members, batch) int64, a random shuffle of the batch positions.
     """
     n_lam = 1 if spec.lam == "per-batch" else batch
-    lam = rng.beta(spec.beta, spec.beta, size=(steps, members, n_lam)).astype(np.float32)
+    lam = rng.beta(spec.beta_value, spec.beta_value, size=(steps, members, n_lam)).astype(np.float32)
     perm = rng.permuted(np.broadcast_to(np.arange(batch, dtype=np.int64), (steps, members, batch)), axis=-1)
     return lam, perm
 

@@ -1,8 +1,8 @@
 """SURF: pseudo-labels above tau only, crops of equal length inside their episodes, MCP + SURF mixing
 the labelled batch only, spec parsing, and a same-seed-twice training run."""
 
+import dataclasses
 import json
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -15,6 +15,7 @@ from prefdata.generate import GenerateConfig, generate
 from prefdata.synthetic import SyntheticSource
 from prefdata.teachers import Annotator, parse_teacher
 from reward_learning.cli import main as reward_train
+from reward_learning.methods.base import TrainingView
 from reward_learning.methods.surf import (Surf, SurfSpec, crop_mask, draw_crops, draw_unlabelled, parse_surf,
                                           pseudo_labels)
 from reward_learning.mixup import MixupSpec
@@ -40,7 +41,10 @@ def surf_loss(forward, x, y, crops, xu, crops_u, spec, mixup, lam, perm):
     pseudo-labelled count)."""
     method = Surf({}, "surf")
     method.surf = spec
-    method.trainer = SimpleNamespace(gather=lambda segments: segments)  # the draws carry the segments themselves
+    method.bind(TrainingView(label=torch.zeros(0, 2), corrupted=None, train_logits=torch.zeros, val_label=torch.zeros(0, 2),
+                             val_logits=torch.zeros, rng=np.random.default_rng(0), device=torch.device("cpu"),
+                             gather=lambda segments: segments,  # the draws carry the segments themselves
+                             segment_length=int(x.shape[-2])))
     idx = torch.zeros(y.shape[:-1], dtype=torch.int64)
     loss, _ = member_loss(method, mixup.mode, forward, forward, idx, x, y, lam, perm, (crops, xu, crops_u))
     return loss, method.pseudo[0]
@@ -181,9 +185,9 @@ def test_crop_must_fit_the_stored_segments():
 
 # ------------------------------------------------------------------------------------------ training
 
-def tiny(method="surf", mixup="none", seed=0, **kw):
+def tiny(method="surf,mu=2,crop=25-35", mixup="none", seed=0, **kw):
     return TrainConfig(hidden=16, layers=2, batch=16, epochs=2, schedule="mcp", method=method, mixup=mixup,
-                       surf="mu=2,crop=25-35", seed=seed, **kw)
+                       seed=seed, **kw)
 
 
 def test_surf_run_is_deterministic_and_records_its_settings(tmp_path):
@@ -212,11 +216,20 @@ def test_cli_rejects_bad_method_and_short_segments(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
 
 
+def test_surf_settings_come_from_method_only(tmp_path, capsys):
+    path = long_segment_dataset(tmp_path / "d.h5")
+    code = reward_train([str(path), "--out", str(tmp_path / "r"), "--method", "surf", "--surf", "mu=2,crop=25-35"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "--method surf,mu=2,crop=25-35" in err
+    assert not (tmp_path / "r").exists()
+    assert "surf" not in {f.name for f in dataclasses.fields(TrainConfig)}
+
+
 def test_a_killed_surf_run_resumes_to_the_uninterrupted_result(tmp_path, monkeypatch):
     """The crops and unlabelled pairs come from the checkpointed 'surf' stream."""
     path = long_segment_dataset(tmp_path / "d.h5")
     config = TrainConfig(hidden=16, layers=2, batch=16, epochs=4, schedule="pebble", early_stop_acc=0.999,
-                         method="surf", surf="mu=2,crop=25-35", seed=3)
+                         method="surf,mu=2,crop=25-35", seed=3)
     full = load_file(train(path, config, tmp_path / "full") / "weights.safetensors")
     train_killed(path, config, tmp_path / "killed", 2, monkeypatch)
     resumed = load_file(train(path, config, tmp_path / "killed", resume=True) / "weights.safetensors")

@@ -22,14 +22,14 @@ import signal
 import socket
 import sys
 import threading
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from prefdata.annotate.answers import ANSWERS, AnswerLog, annotation_dir, check_annotator_name, queries_fingerprint
+from prefdata.annotate.answers import ANSWERS, AnswerLog, annotation_dir, queries_fingerprint
 from prefdata.annotate.clips import ClipWorker
+from prefdata.annotate.config import AnnotateConfig
 from prefdata.annotate.queries import dataset_queries
 from prefdata.annotate.render import scene_for
 from prefdata.common.errors import PrefDataError
@@ -37,48 +37,6 @@ from prefdata.format import PreferenceDataset
 
 if TYPE_CHECKING:
     from flask import Flask
-
-
-@dataclass
-class AnnotateConfig:
-    """Everything ``prefdata annotate`` needs."""
-
-    dataset: str
-    """The dataset whose queries are labelled (any file of our format with physics in its pool)."""
-    annotator: str
-    """The person's name; their answers go to DATASET.annotations/NAME.jsonl."""
-    host: str = "127.0.0.1"
-    """Address to listen on; the default is reachable from this machine only."""
-    port: int = 8765
-    """TCP port; 0 picks a free one."""
-    subset: str | None = None
-    """'K/N': label only the queries q with q % N == K - 1 (to share the queries among N people)."""
-    width: int = 160
-    """Clip width in pixels (shown twice as large)."""
-    height: int = 120
-    """Clip height in pixels."""
-    fps: float = 20.0
-    """Playback speed of the clips, in steps per second."""
-    ahead: int = 100
-    """Queries rendered ahead of the one on screen (about 6 s of CPU rendering each with osmesa)."""
-    token: str | None = None
-    """The URL token; random (128 bits) unless given."""
-    swap_sides: bool = False
-    """Show the second segment on the left for about half the queries (fixed per annotator and
-    query), against a bias for one side; answers are stored for the segments, not the screen."""
-
-    def __post_init__(self) -> None:
-        check_annotator_name(self.annotator)
-        if not 0 <= self.port <= 65535:
-            raise PrefDataError(f"port must lie in 0..65535, got {self.port}")
-        if self.width < 16 or self.height < 16 or self.width > 1024 or self.height > 1024:
-            raise PrefDataError(f"clip size {self.width}x{self.height} must lie within 16..1024 pixels")
-        if not 0 < self.fps <= 240:
-            raise PrefDataError(f"fps must lie in (0, 240], got {self.fps}")
-        if self.ahead < 0:
-            raise PrefDataError(f"ahead must be >= 0, got {self.ahead}")
-        if self.token is not None and (len(self.token) < 16 or not self.token.replace("-", "").replace("_", "").isalnum()):
-            raise PrefDataError("token must be at least 16 letters, digits, '-' or '_'")
 
 
 def parse_subset(subset: str | None, n_queries: int) -> list[int]:
@@ -140,8 +98,15 @@ class AnnotationSession:
             self.log.close()
 
     # -- what the page sees
+    @property
+    def answers(self) -> AnswerLog:
+        """The annotator's answer log, once ``open`` has opened it."""
+        if self.log is None:
+            raise PrefDataError("the annotation session is not open")
+        return self.log
+
     def _pending(self) -> list[int]:
-        return [q for q in self.order if q not in self.log.current]
+        return [q for q in self.order if q not in self.answers.current]
 
     def _plan(self) -> None:
         ahead = self._pending()[: self.config.ahead + 1]
@@ -165,7 +130,7 @@ class AnnotationSession:
         return answer
 
     def _state(self) -> dict:
-        log = self.log
+        log = self.answers
         pending = self._pending()
         current = pending[0] if pending else None
         answered = [a for q, a in log.current.items() if q in self.in_order]
@@ -194,18 +159,18 @@ class AnnotationSession:
         if query not in self.in_order:
             raise RequestError(404, f"query {query} does not exist for this annotator")
         with self._lock:
-            if query in self.log.current:
+            if query in self.answers.current:
                 raise RequestError(409, f"query {query} is already answered; undo it first to change the answer")
-            self.log.answer(query, self._screen(query, answer), tuple(self.queries[query]),
+            self.answers.answer(query, self._screen(query, str(answer)), tuple(self.queries[query]),
                             swapped=self.swapped(query))
             self._plan()
             return self.state()
 
     def undo(self) -> dict:
         with self._lock:
-            if not self.log.order:
+            if not self.answers.order:
                 raise RequestError(409, "nothing to undo")
-            self.log.undo()
+            self.answers.undo()
             self._plan()
             return self.state()
 
@@ -319,6 +284,7 @@ def serve(config: AnnotateConfig, announce: Callable[[str], None] = print) -> No
         server = make_server(config.host, sock.getsockname()[1], create_app(session), threaded=True,
                              fd=sock.fileno())
         host, port = server.server_address[:2]
+        host = host.decode() if isinstance(host, bytes) else host  # an AF_INET(6) address is text already
         state = session.state()
         if not state["done"]:
             announce(f"rendering the first clips ({session.scene.env}, camera {session.scene.camera!r}) ...")

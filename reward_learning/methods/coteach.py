@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from reward_learning.losses import pair_cross_entropy, segment_logits
-from reward_learning.methods.base import Forward, Method, integer, number
+from reward_learning.methods.base import Forward, Method
 from reward_learning.methods.selection import FilterCounts
 
 
@@ -24,8 +24,8 @@ class Coteach(Method):
 
     def __init__(self, options: dict[str, str], spec: str):
         super().__init__(options, spec)
-        self.forget = number(options.get("forget", "0.2"), "forget", self.name, 0.0, 1.0, high_open=True)
-        self.warmup = integer(options.get("warmup", "10"), "warmup", self.name, 1)
+        self.forget = self.option("forget", "0.2", low=0.0, high=1.0, high_open=True)
+        self.warmup = self.option("warmup", "10", int, low=1)
         self.keep = 1.0
 
     def settings(self) -> dict:
@@ -33,7 +33,7 @@ class Coteach(Method):
 
     def start_epoch(self, epoch: int, state: dict) -> None:
         self.keep = 1.0 - self.forget * min(state.get("epochs", 0) / self.warmup, 1.0)
-        self.counts = FilterCounts(self.trainer.device)
+        self.counts = FilterCounts(self.view.device)
 
     def weights(self, idx: torch.Tensor, x: torch.Tensor, y: torch.Tensor, peer: Forward) -> torch.Tensor:
         b = y.shape[-2]
@@ -44,7 +44,7 @@ class Coteach(Method):
         k = max(1, round(self.keep * b))
         chosen = loss.argsort(dim=-1, stable=True)[..., :k]
         w = torch.zeros_like(loss).scatter(-1, chosen, 1.0)
-        corrupted = self.trainer.train_corrupted
+        corrupted = self.view.corrupted
         kept = w > 0
         self.counts.add(kept, torch.zeros_like(kept), None if corrupted is None else corrupted[idx])
         return w
@@ -52,4 +52,4 @@ class Coteach(Method):
     def end_epoch(self, metrics: dict, state: dict) -> None:
         state["epochs"] = state.get("epochs", 0) + 1
         metrics["keep_share"] = self.keep
-        metrics.update(self.counts.metrics(self.trainer.train_corrupted is not None))
+        metrics.update(self.counts.metrics(self.view.corrupted is not None))
