@@ -1,10 +1,15 @@
 """Atomic output files: write to a temporary file beside the target, fsync, rename on success.
 
 A failed or interrupted write leaves no partial file at the target, and an existing target is only
-replaced with ``force=True``. The file gets the permissions any new file would get (0666 less the
-umask), not ``mkstemp``'s 0600. Temporaries are named ``.NAME.PID.*.tmp``; one whose process is
-gone (killed mid-write) is removed by the next write of the same target, while those of live
-processes (parallel sweep workers building one file) are left alone.
+replaced with ``force=True``, and only when it is a regular file: a link, a FIFO, a device or a
+socket at the target is refused, never replaced. Without ``force`` the file is put in place by an
+exclusive create (a hard link of the finished temporary), so of two processes writing one new
+output at once the second is refused with one line instead of replacing the first's file.
+
+The file gets the permissions any new file would get (0666 less the umask), not ``mkstemp``'s
+0600. Temporaries are named ``.NAME.PID.*.tmp``; one whose process is gone (killed mid-write) is
+removed by the next write of the same target, while those of live processes (parallel sweep workers
+building one file) are left alone.
 """
 
 from __future__ import annotations
@@ -16,11 +21,13 @@ from pathlib import Path
 from typing import Iterator
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.paths import check_replaceable
 
 
 def check_writable(path: str | os.PathLike, force: bool) -> Path:
     """Fail early, before any work, when ``path`` exists and ``force`` is not set."""
     path = Path(path)
+    check_replaceable(path, option="output")
     if path.exists() and not force:
         raise PrefDataError(f"{path} already exists; pass --force to overwrite it")
     if path.exists() and path.is_dir():
@@ -69,6 +76,26 @@ def fsync_path(path: Path) -> None:
         os.close(fd)
 
 
+def _create_exclusively(tmp: Path, path: Path) -> None:
+    """Put the finished ``tmp`` at ``path`` only if nothing is there yet: a hard link fails when the
+    name exists, atomically, so a second writer of one new output is refused, never a silent
+    overwrite. File systems without hard links claim the name with an exclusive create instead."""
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        raise PrefDataError(f"{path} was created by another process while this one ran; it was left as it is "
+                            "and nothing was written (pass --force to overwrite it)") from None
+    except OSError:
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+        except FileExistsError:
+            raise PrefDataError(f"{path} was created by another process while this one ran; it was left as it "
+                                "is and nothing was written (pass --force to overwrite it)") from None
+        os.replace(tmp, path)
+        return
+    tmp.unlink()
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; once the block succeeds, give it the usual
@@ -88,7 +115,11 @@ def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
         if tmp_path.is_file():
             os.chmod(tmp_path, 0o666 & ~_umask())
             fsync_path(tmp_path)
-        os.replace(tmp_path, path)
+        check_replaceable(path, option="output")  # what may have appeared there while the work ran
+        if force or not tmp_path.is_file():
+            os.replace(tmp_path, path)
+        else:
+            _create_exclusively(tmp_path, path)
         fsync_path(path.parent)
     except BaseException:
         tmp_path.unlink(missing_ok=True)

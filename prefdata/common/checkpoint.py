@@ -81,11 +81,87 @@ def save_state(path: str | os.PathLike, state: Any) -> Path:
     return Path(path)
 
 
+def check_state_file(path: str | os.PathLike, advice: str = "") -> None:
+    """A cheap look at a checkpoint before anything depends on it: a regular file of the folder (no
+    link followed), a safetensors header that fits the file, and this project's metadata as JSON.
+    The tensors are not read. A PrefDataError naming the file (and ``advice``) when it is damaged."""
+    from safetensors import safe_open
+
+    from prefdata.common.paths import open_inside
+
+    tail = f"; {advice}" if advice else ""
+    os.close(open_inside(path))
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = (f.metadata() or {}).get(META_KEY)
+            keys = set(f.keys())
+        tree = json.loads(meta) if meta is not None else None
+    except Exception as e:  # safetensors and json raise their own types on damaged files
+        raise PrefDataError(f"{path}: damaged checkpoint ({type(e).__name__}: {_one_line(e)}){tail}") from None
+    if meta is None:
+        raise PrefDataError(f"{path}: not a prefdata checkpoint (no {META_KEY!r} metadata){tail}")
+    missing = sorted(_references(tree) - keys)
+    if missing:
+        raise PrefDataError(f"{path}: damaged checkpoint (the tensor {missing[0]!r} it names is missing){tail}")
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+def _references(tree: Any) -> set[str]:
+    """The tensor keys a metadata tree refers to."""
+    out: set[str] = set()
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, list):
+            stack.extend(node)
+        elif isinstance(node, dict):
+            if len(node) == 1:
+                (tag, value), = node.items()
+                if tag in (_TENSOR, _ARRAY, _SCALAR) and isinstance(value, str):
+                    out.add(value)
+                    continue
+            stack.extend(node.values())
+    return out
+
+
+def check_tree(tree: Any, schema: Any, path: str | os.PathLike, where: str = "") -> None:
+    """``tree`` (a loaded state) has the shape ``schema`` describes; else a PrefDataError naming the
+    file, the entry and what was expected. A schema is a type (``int``, ``float``, ``str``,
+    ``dict``, ``list``), a tuple ``(int, low, high)`` for a bounded number, or a dict of the keys
+    that must be present, each with its own schema (other keys are allowed)."""
+    at = where or "the top"
+    if isinstance(schema, dict):
+        if not isinstance(tree, dict):
+            raise PrefDataError(f"{path}: checkpoint entry {at} is {type(tree).__name__}, expected a mapping")
+        for key, sub in schema.items():
+            if key not in tree:
+                raise PrefDataError(f"{path}: checkpoint has no {f'{where}/' if where else ''}{key} entry")
+            check_tree(tree[key], sub, path, f"{where}/{key}" if where else key)
+        return
+    kind, low, high = schema if isinstance(schema, tuple) else (schema, None, None)
+    number = kind in (int, float)
+    ok = (isinstance(tree, kind) and not isinstance(tree, bool)) if number else isinstance(tree, kind)
+    if kind is float and isinstance(tree, int) and not isinstance(tree, bool):
+        ok = True
+    if ok and number and ((low is not None and tree < low) or (high is not None and tree > high)
+                          or tree != tree):
+        raise PrefDataError(f"{path}: checkpoint entry {at} is {tree!r}, expected a number in [{low}, {high}]")
+    if not ok:
+        raise PrefDataError(f"{path}: checkpoint entry {at} is {type(tree).__name__}, expected {kind.__name__}")
+
+
 def load_state(path: str | os.PathLike) -> Any:
     """The state ``save_state`` wrote; a PrefDataError naming the file when it is damaged or foreign."""
     from safetensors import safe_open
     from safetensors.torch import load_file
 
+    from prefdata.common.paths import open_inside
+
+    os.close(open_inside(path))  # a link or a FIFO in a run folder is refused, not followed
     try:
         with safe_open(str(path), framework="pt") as f:
             meta = (f.metadata() or {}).get(META_KEY)
@@ -95,4 +171,4 @@ def load_state(path: str | os.PathLike) -> Any:
     except PrefDataError:
         raise
     except Exception as e:  # safetensors and json raise their own types on damaged files
-        raise PrefDataError(f"{path}: unreadable checkpoint ({type(e).__name__}: {e})") from None
+        raise PrefDataError(f"{path}: unreadable checkpoint ({type(e).__name__}: {_one_line(e)})") from None

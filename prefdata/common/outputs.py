@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.paths import check_name_lengths, check_replaceable, kind, lstat
 
 
 def _check_creatable(path: Path) -> None:
@@ -25,7 +26,12 @@ def check_output_file(path: str | os.PathLike, force: bool, option: str = "--out
     """``path`` can be written as a new file: not a folder, not an existing file unless ``force``."""
     if not str(path):
         raise PrefDataError(f"{option}: empty path")
+    if str(path).endswith(("/", os.sep)):
+        raise PrefDataError(f"{option} {path} ends with '/', which names a folder; give a file path such as "
+                            f"{Path(path) / 'out.h5'}")
     path = Path(path)
+    check_name_lengths(path, option)
+    check_replaceable(path, option)
     if path.is_dir():
         raise PrefDataError(f"{option} {path} is a directory; give a file path such as {path / 'out.h5'}")
     if path.exists() and not force:
@@ -42,8 +48,14 @@ def check_output_folder(path: str | os.PathLike, option: str = "--out") -> Path:
     if not str(path):
         raise PrefDataError(f"{option}: empty path")
     path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise PrefDataError(f"{option} {path} is a file; it needs a folder")
+    check_name_lengths(path, option)
+    st = lstat(path)
+    if st is not None and path.exists() and not path.is_dir():
+        what = "a file" if path.is_file() else kind(os.stat(path).st_mode)
+        raise PrefDataError(f"{option} {path} is {what}; it needs a folder")
+    if st is not None and not path.exists():
+        raise PrefDataError(f"{option} {path} is a symbolic link to {os.readlink(path)}, which does not exist; "
+                            "it needs a folder")
     if path.is_dir():
         if not os.access(path, os.W_OK | os.X_OK):
             raise PrefDataError(f"cannot write in {path}: no permission")

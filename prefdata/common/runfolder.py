@@ -10,6 +10,12 @@
   resumed run may change (when to stop or save), and names the settings that differ.
 - Files are written by ``write_json`` and ``prefdata.common.checkpoint.save_state`` (pickle-free
   safetensors): temporary file, fsync, rename, so a kill leaves the previous good version.
+- No link is followed out of the folder: before a run is resumed or replaced, every entry the marker
+  names (the marker included, and what the listed subfolders hold) must be a regular file or a real
+  folder; a symbolic link, a FIFO or a device there is refused with one line naming it, before any
+  file is touched. ``append`` and ``read_text`` open the folder's files with ``O_NOFOLLOW``, so a link
+  planted later is refused too, never written through. A damaged checkpoint is refused at the same
+  time, before a finished run's summary could be dropped.
 """
 
 from __future__ import annotations
@@ -22,8 +28,13 @@ from typing import Any, Iterable, Mapping
 
 from prefdata.common.atomic import atomic_path, temporaries
 from prefdata.common.errors import PrefDataError
+from prefdata.common.paths import append_inside, link_or_special, read_inside
 
 MARKER, INCOMPLETE, SUMMARY = ".prefdata-run", "INCOMPLETE", "summary.json"
+CHECKPOINT = "checkpoint.safetensors"
+"""The checkpoint's name in every run folder that keeps one; checked on resume (``check_resumable``)."""
+_MAX_DEPTH = 3
+_MARKER_BYTES = 1 << 20
 
 
 def write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2, **dump_options: Any) -> None:
@@ -33,11 +44,26 @@ def write_json(path: str | os.PathLike, obj: Any, indent: int | None = 2, **dump
 
 
 def read_json(path: str | os.PathLike) -> Any:
-    """A JSON file a run wrote; a PrefDataError naming it when it is unreadable."""
+    """A JSON file a run wrote (never through a link, never a FIFO); a PrefDataError naming it when
+    it is unreadable."""
     try:
-        return json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        return json.loads(read_inside(path))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise PrefDataError(f"{path}: unreadable ({e})") from None
+
+
+def _problems_below(folder: Path, names: Iterable[str], depth: int) -> list[str]:
+    """Entries among ``names`` of ``folder`` (and, inside real subfolders, every entry) that are not
+    a regular file or a real folder, as 'PATH is a symbolic link to X'."""
+    problems = []
+    for name in names:
+        entry = folder / name
+        problem = link_or_special(entry)
+        if problem is not None:
+            problems.append(f"{entry} is {problem}")
+        elif entry.is_dir() and depth < _MAX_DEPTH:
+            problems += _problems_below(entry, sorted(p.name for p in entry.iterdir()), depth + 1)
+    return problems
 
 
 def settings_that_differ(old: Mapping[str, Any], new: Mapping[str, Any], may_change: Iterable[str] = ()) -> list[str]:
@@ -61,8 +87,8 @@ class RunFolder:
     def marker(self) -> dict | None:
         """The marker's content, or None when the folder carries none."""
         try:
-            marker = json.loads((self.path / MARKER).read_text())
-        except (OSError, json.JSONDecodeError):
+            marker = json.loads(read_inside(self.path / MARKER, limit=_MARKER_BYTES))
+        except (OSError, PrefDataError, UnicodeDecodeError, json.JSONDecodeError):
             return None
         return marker if isinstance(marker, dict) else None
 
@@ -77,11 +103,32 @@ class RunFolder:
         if self.path.exists() and not self.path.is_dir():
             raise PrefDataError(f"{self.path} exists and is not a folder")
 
+    def link_problems(self) -> list[str]:
+        """The marker and the listed entries that are links, FIFOs, devices or sockets (and such
+        entries inside the listed subfolders): what a command must never open, append to or replace."""
+        if not self.path.is_dir():
+            return []
+        return _problems_below(self.path, [MARKER, *self.files], 1)
+
+    def check_no_links(self) -> None:
+        """Refuse a folder holding a link or a special file where the run keeps its files."""
+        problems = self.link_problems()
+        if problems:
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise PrefDataError(f"{problems[0]}{more}; a run folder holds only its own regular files, so "
+                                f"{self.kind} follows no link out of it: remove it or choose another --out")
+
     def check_resumable(self) -> None:
-        """Refuse a folder this command did not make."""
+        """Refuse a folder this command did not make, one holding a link or a special file among
+        its files, and one whose checkpoint is damaged (checked before anything is changed)."""
+        self.check_no_links()
         if not self.is_ours():
             raise PrefDataError(f"{self.path} is not a run folder of {self.kind} (no {MARKER} marker); "
                                 "nothing to resume: choose another --out")
+        if CHECKPOINT in self.files and (self.path / CHECKPOINT).exists():
+            from prefdata.common.checkpoint import check_state_file
+
+            check_state_file(self.path / CHECKPOINT, advice="start the run again with --force or choose another --out")
 
     def _foreign_entries(self) -> list[str]:
         """Entries ``remove`` would not delete: not listed in the marker, or a listed subfolder that
@@ -95,7 +142,7 @@ class RunFolder:
         for entry in sorted(self.path.iterdir()):
             if entry.name == MARKER or entry.name in temps:
                 continue
-            if entry.name not in listed:
+            if entry.name not in listed or link_or_special(entry) is not None:
                 foreign.append(entry.name)
             elif entry.is_dir() and not entry.is_symlink():
                 foreign += [f"{entry.name}/{name}" for name in RunFolder(entry, "", ())._foreign_entries()]
@@ -104,6 +151,9 @@ class RunFolder:
     def remove(self) -> None:
         """Delete the run (for --force): only a folder carrying the marker, and only when every entry
         is one the project wrote; otherwise a PrefDataError naming what is in the way."""
+        if self.path.is_symlink():
+            raise PrefDataError(f"{self.path} is a symbolic link to {os.readlink(self.path)}; --force replaces only a "
+                                "real run folder: give the folder itself or choose another --out")
         if not self.is_ours():
             raise PrefDataError(f"{self.path} is not a run folder of {self.kind} (no {MARKER} marker); "
                                 "refusing to delete it with --force: choose another --out")
@@ -135,7 +185,22 @@ class RunFolder:
         return "fresh"
 
     def mark_incomplete(self, note: str) -> None:
-        (self.path / INCOMPLETE).write_text(note.rstrip("\n") + "\n")
+        """Write the INCOMPLETE flag (replaced atomically: a link there is refused, never followed)."""
+        self.write_text(INCOMPLETE, note.rstrip("\n") + "\n")
+
+    def write_text(self, name: str, text: str) -> None:
+        """Replace the folder's file ``name`` atomically with ``text`` (a link there is refused)."""
+        with atomic_path(self.path / name, force=True) as tmp:
+            tmp.write_text(text)
+
+    def append(self, name: str, text: str, sync: bool = False) -> None:
+        """Append ``text`` to the folder's file ``name`` (a log, metrics.jsonl), creating it if absent,
+        without following a link: a link or a FIFO there is refused, never written through."""
+        append_inside(self.path / name, text, sync=sync)
+
+    def read_text(self, name: str) -> str:
+        """The folder's file ``name``, read without following a link."""
+        return read_inside(self.path / name).decode()
 
     def finished(self) -> bool:
         return (self.path / self.summary).exists()
