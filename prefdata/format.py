@@ -35,6 +35,7 @@ import numpy as np
 
 from prefdata.common.version import __version__
 from prefdata.common.atomic import atomic_path
+from prefdata.common.paths import check_regular_file
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
 
@@ -209,6 +210,8 @@ def _store_problems(g: h5py.Group, part: str, obs_dim, act_dim) -> tuple[list[st
         return [f"{where} has no {', '.join(missing)}"], None
     wrong = [f"{where}: {k} should have {n} dimensions, has shape {g[k].shape}"
              for k, n in _STORE_NDIM.items() if g[k].ndim != n]
+    wrong += [f"{where}: {k} should be float32, is {g[k].dtype}" for k in ("obs", "act", "reward")
+              if g[k].dtype != np.float32]
     if wrong:
         return wrong, None
     offsets = g["offsets"][()]
@@ -238,12 +241,86 @@ def _index_problems(name: str, index: np.ndarray, size: int, of: str) -> list[st
     return []
 
 
+_MAX_LINK_DEPTH = 4
+
+
+def link_problems(f: h5py.Group) -> list[str]:
+    """Every place where the file's data would come from another file, found without following it:
+    external links, datasets with external storage, virtual datasets (and soft links, which the
+    format never writes). A dataset must hold its own data, so these are refused on load and by
+    validate, and export never copies an outside file's bytes."""
+    problems: list[str] = []
+
+    def walk(group: h5py.Group, prefix: str, depth: int) -> None:
+        for name in group:
+            where = f"{prefix}/{name}"
+            link = group.get(name, getlink=True)
+            if isinstance(link, h5py.ExternalLink):
+                problems.append(f"{where} is an external link to {link.filename}:{link.path}")
+                continue
+            if isinstance(link, h5py.SoftLink):
+                problems.append(f"{where} is a soft link to {link.path}")
+                continue
+            obj = group.get(name)
+            if isinstance(obj, h5py.Dataset):
+                if obj.external:
+                    problems.append(f"{where} keeps its data in the external file {obj.external[0][0]!r}")
+                elif obj.is_virtual:
+                    sources = sorted({m.file_name for m in obj.virtual_sources()})
+                    problems.append(f"{where} is a virtual dataset mapping {', '.join(map(repr, sources))}")
+            elif isinstance(obj, h5py.Group) and depth < _MAX_LINK_DEPTH:
+                walk(obj, where, depth + 1)
+
+    walk(f, "", 0)
+    return [f"{p}; a dataset must hold its own data (external links, external storage and virtual datasets "
+            "are refused)" for p in problems]
+
+
+def _positive_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and value >= 1
+
+
+def attribute_problems(f: h5py.File, attrs: dict) -> list[str]:
+    """Root attributes every reader relies on, checked without reading data: segment_length,
+    episode_length, obs_dim and act_dim positive integers; annotators a JSON list of entries with
+    ``id`` (their position) and ``name``; mean_return, when present, a finite number; n_pairs and
+    n_segments the row counts of /pairs/seg and /segments/episode."""
+    problems = []
+    for key in ("segment_length", "episode_length", "obs_dim", "act_dim"):
+        if key in attrs and not _positive_int(attrs[key]):
+            problems.append(f"attribute {key} is {attrs[key]!r}, expected a whole number >= 1")
+    if "annotators" in attrs:
+        annotators = attrs["annotators"]
+        if not isinstance(annotators, list):
+            problems.append(f"attribute annotators is {type(annotators).__name__} {str(annotators)[:40]!r}, expected "
+                            "a JSON list of annotators")
+        else:
+            for k, a in enumerate(annotators):
+                if not isinstance(a, dict) or a.get("id") != k or not isinstance(a.get("name"), str):
+                    problems.append(f"attribute annotators entry {k} is {str(a)[:60]!r}, expected an object with "
+                                    f"id {k} and a name")
+                    break
+    if attrs.get("mean_return") is not None:
+        value = attrs["mean_return"]
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not np.isfinite(value):
+            problems.append(f"attribute mean_return is {value!r}, expected a finite number")
+    for key, part in (("n_pairs", "pairs/seg"), ("n_segments", "segments/episode")):
+        if key in attrs and part in f and isinstance(f[part], h5py.Dataset):
+            rows, value = (f[part].shape[0] if f[part].shape else 0), attrs[key]
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value != rows:
+                problems.append(f"attribute {key} is {attrs[key]!r}, but /{part} has {rows} rows")
+    return problems
+
+
 def structure_problems(f: h5py.File, attrs: dict) -> list[str]:
     """Every shape and index of a dataset checked against the others, vectorised and without reading
     observations: episode offsets, obs/act widths against obs_dim/act_dim, segments inside their
     episodes (start + segment_length included), pair and query segment indices, annotator indices,
-    numeric labels. Each problem names the part and the first bad row."""
-    problems: list[str] = []
+    numeric labels; and the root attributes (``attribute_problems``). Each problem names the part
+    and the first bad row."""
+    problems: list[str] = attribute_problems(f, attrs)
+    if problems:
+        return problems
     lengths = None
     for part in _PARTS:
         if part in f:
@@ -320,11 +397,15 @@ class PreferenceDataset:
             raise PrefDataError(f"{self.path}: no such file")
         if self.path.is_dir():
             raise PrefDataError(f"{self.path} is a directory, not a dataset file")
+        check_regular_file(self.path)  # a FIFO would block h5py's open for ever
         try:
             self._file = h5py.File(self.path, "r")
         except OSError as e:
             raise PrefDataError(f"{self.path}: not a readable HDF5 file (corrupt or truncated?): {e}") from None
         try:
+            links = link_problems(self._file)
+            if links:
+                raise PrefDataError(f"{self.path}: {links[0]}")
             self.attrs = {k: decode_attr(v) for k, v in self._file.attrs.items()}
             version = self.attrs.get("schema_version")
             if self.attrs.get("format") != FORMAT_NAME or version is None:
@@ -336,12 +417,12 @@ class PreferenceDataset:
             for key in ("pool", "segments", "pairs"):
                 if key not in self._file:
                     raise PrefDataError(f"{self.path}: missing group /{key}")
-            self.segment_length = int(self.attrs["segment_length"])
             problems = structure_problems(self._file, self.attrs)
             if problems:
                 raise PrefDataError(f"{self.path}: {problems[0]}"
                                     + (f" (and {len(problems) - 1} more: prefdata validate lists them)"
                                        if len(problems) > 1 else ""))
+            self.segment_length = int(self.attrs["segment_length"])
             self.obs_dim = int(self.attrs["obs_dim"])
             self.act_dim = int(self.attrs["act_dim"])
         except PrefDataError:
@@ -417,9 +498,14 @@ class PreferenceDataset:
     def table(self) -> PairTable:
         if self._table is None:
             p = self._file["pairs"]
-            self._table = self._read(lambda: PairTable(
-                seg=p["seg"][()], label=p["label"][()], oracle_label=p["oracle_label"][()],
-                corrupted=p["corrupted"][()], annotator=p["annotator"][()]))
+            try:
+                self._table = self._read(lambda: PairTable(
+                    seg=p["seg"][()], label=p["label"][()], oracle_label=p["oracle_label"][()],
+                    corrupted=p["corrupted"][()], annotator=p["annotator"][()]))
+            except PrefDataError as e:
+                if str(e).startswith(str(self.path)):
+                    raise
+                raise PrefDataError(f"{self.path}: /pairs/{e}") from None
         return self._table
 
     @property

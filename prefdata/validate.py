@@ -8,7 +8,8 @@ import h5py
 import numpy as np
 
 from prefdata.common.errors import PrefDataError
-from prefdata.format import FORMAT_NAME, SCHEMA_VERSION, decode_attr, structure_problems
+from prefdata.common.paths import check_regular_file
+from prefdata.format import FORMAT_NAME, SCHEMA_VERSION, decode_attr, link_problems, structure_problems
 
 REQUIRED_ATTRS = ("format", "schema_version", "package_version", "env", "env_id", "obs_keys", "obs_dim",
                   "act_dim", "segment_length", "episode_length", "teacher", "annotators", "n_skipped",
@@ -19,10 +20,8 @@ WARNING = "warning: "
 def _data_problems(g: h5py.Group, name: str) -> list[str]:
     """What the structure check leaves out because it reads data: types and finiteness of the steps."""
     problems = []
-    for key in ("obs", "act", "reward"):
-        if g[key].dtype != np.float32:
-            problems.append(f"/{name}/{key} should be float32, is {g[key].dtype}")
-        elif not np.all(np.isfinite(g[key][()])):
+    for key in ("obs", "act", "reward"):  # their dtypes are part of the structure check
+        if not np.all(np.isfinite(g[key][()])):
             problems.append(f"/{name}/{key} contains NaN or infinite values")
     return problems
 
@@ -47,11 +46,15 @@ def _problems(path: str | os.PathLike) -> list[str]:
         raise PrefDataError(f"{path}: no such file")
     if os.path.isdir(path):
         raise PrefDataError(f"{path} is a directory, not a dataset file")
+    check_regular_file(path)  # a FIFO would block h5py's open for ever
     try:
         f = h5py.File(path, "r")
     except OSError as e:
         return [f"{path}: not a readable HDF5 file (corrupt or truncated?): {e}"]
     with f:
+        links = link_problems(f)
+        if links:  # nothing more is read: every further check would follow them
+            return links
         attrs = {k: decode_attr(v) for k, v in f.attrs.items()}
         for key in REQUIRED_ATTRS:
             if key not in attrs:

@@ -17,6 +17,7 @@ from typing import Sequence
 import h5py
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.paths import check_regular_file
 from prefdata.format import FORMAT_NAME, PreferenceDataset
 from prefdata.importers.d4rl import D4RLStorage
 from prefdata.importers.imitation import ImitationStorage
@@ -40,8 +41,17 @@ def storage(fmt: str) -> Storage:
         raise PrefDataError(f"unknown format {fmt!r}; known: {', '.join(FORMATS)}") from None
 
 
+def _check_sources(sources: Sequence[str]) -> None:
+    """A source that exists and is no folder must be a regular file: a FIFO or a device would block
+    or never end the first read."""
+    for source in sources:
+        if os.path.lexists(source) and not os.path.isdir(source):
+            check_regular_file(source)
+
+
 def read(fmt: str, sources: Sequence[str], config: ImportConfig | None = None) -> Imported:
     """Read ``sources`` of format ``fmt`` into our terms (nothing is written)."""
+    _check_sources([str(s) for s in sources])
     return storage(fmt).read([str(s) for s in sources], config or ImportConfig())
 
 
@@ -79,6 +89,7 @@ def _first_byte(path: Path) -> bytes:
 def detect(path: str | os.PathLike) -> str:
     """'prefdata' or the name of the foreign format of a file, folder or Minari id. Files that no
     foreign format claims count as 'prefdata', so PreferenceDataset reports what is wrong with them."""
+    _check_sources([str(path)])
     p = Path(path)
     if p.is_file() and h5py.is_hdf5(p) and _is_ours(p):
         return "prefdata"

@@ -21,7 +21,7 @@ import numpy as np
 
 from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
-from prefdata.format import PairTable
+from prefdata.format import PairTable, link_problems
 from prefdata.importers.interface import (ImportConfig, Imported, Storage, choose_heldout, imported_attrs,
                                           one_source, split_heldout)
 
@@ -79,6 +79,9 @@ def read_d4rl(path: str | os.PathLike) -> D4RLData:
     except OSError as e:
         raise PrefDataError(f"{path}: not a readable HDF5 file: {e}") from None
     with f:
+        links = link_problems(f)
+        if links:
+            raise PrefDataError(f"{path}: {links[0]}")
         missing = [k for k in REQUIRED if not isinstance(f.get(k), h5py.Dataset)]
         if missing:
             raise PrefDataError(f"{path}: not a D4RL-format file (missing {', '.join(missing)}; "

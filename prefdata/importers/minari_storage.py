@@ -28,7 +28,8 @@ from tqdm import tqdm
 
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
-from prefdata.format import PreferenceDataset
+from prefdata.common.paths import check_regular_file
+from prefdata.format import PreferenceDataset, link_problems
 from prefdata.importers.d4rl import episodes_only
 from prefdata.importers.interface import ImportConfig, Imported, Storage, one_source
 
@@ -114,12 +115,16 @@ def read_with_h5py(data_dir: Path, progress: bool = False) -> tuple[list[Episode
         raise PrefDataError(f"{data_dir}: data format {meta.get('data_format')!r} needs the minari package "
                             f"(--reader minari; {INSTALL_HINT})")
     main = data_dir / MAIN_FILE
+    check_regular_file(main)
     try:
         f = h5py.File(main, "r")
     except OSError as e:
         raise PrefDataError(f"{main}: not a readable HDF5 file: {e}") from None
     episodes, keys = [], []
     with f:
+        links = link_problems(f)
+        if links:
+            raise PrefDataError(f"{main}: {links[0]}")
         names = sorted((k for k in f if k.startswith("episode_") and k[8:].isdigit()), key=lambda k: int(k[8:]))
         for name in tqdm(names, desc="minari episodes", disable=not progress, leave=False):
             g = f[name]
