@@ -24,6 +24,7 @@ from scipy import stats
 from eval.aggregate import (LOWER_IS_BETTER, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci,
                             wilcoxon_p)
 from prefdata.common.errors import PrefDataError
+from prefdata.common.readers import Num, Opt, check
 
 METRICS = ("spearman_episode", "pearson_episode", "spearman_step", "epic", "accuracy_oracle", "accuracy_labels",
            "ece", "nll", "brier")
@@ -102,10 +103,15 @@ def compare_results(results: Sequence[dict[str, Any]], config: CompareConfig = C
     """Aggregate evaluation results (``eval.evaluate`` outputs) by (dataset group, method)."""
     if not results:
         raise PrefDataError("compare: no runs given")
-    for r in results:
-        missing = [k for k in ("method", "env", "teacher") if k not in r]
-        if missing:
-            raise PrefDataError(f"compare: result of {r.get('run', '?')} lacks {', '.join(missing)}")
+    schema = {"method": str, "env": Opt(str), "teacher": Opt(str), "seed": Opt(Num(int)),
+              **{m: Opt(Num(float, finite=False)) for m in config.metrics}}
+    for k, r in enumerate(results):
+        where = f"compare: result of {r.get('run', k + 1) if isinstance(r, dict) else k + 1}"
+        if isinstance(r, dict):
+            missing = [key for key in ("method", "env", "teacher") if key not in r]
+            if missing:
+                raise PrefDataError(f"{where} lacks {', '.join(missing)}")
+        check(r, schema, where)
     cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
     for r in results:
         cells[(dataset_label(r), r["method"])].append(r)

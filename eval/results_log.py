@@ -8,12 +8,19 @@ import math
 from pathlib import Path
 from typing import Any
 
+from prefdata.common.readers import Each, Num, Opt, check, read_json_lines
+
+METRICS = Each(Opt(Num(float, finite=False)), values=True)
+"""A cell's metrics: an object of numbers (NaN where a metric could not be computed) or nulls."""
+DONE_RECORD = {"axes": {"seed": Num(int, 0)}, "dataset": dict, "metrics": METRICS, "wall_s": Opt(Num(float, 0))}
+"""What a finished cell's line must hold for the reports that read it back."""
+
 
 def finished_cells(path: Path) -> set[str]:
     """The ``cell`` keys already logged in ``path`` (empty when it does not exist yet)."""
     if not path.exists():
         return set()
-    return {json.loads(line)["cell"] for line in path.read_text().splitlines() if line.strip()}
+    return {r["cell"] for r in read_json_lines(path, {"cell": str})}
 
 
 def append_line(path: Path, record: dict[str, Any]) -> None:
@@ -23,7 +30,14 @@ def append_line(path: Path, record: dict[str, Any]) -> None:
 
 
 def load_results(path: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    """Every line of a results log, each a JSON object (checked: a line that is no JSON, or a list,
+    is one error naming the file and line); a finished cell's line (``"status": "done"``) must hold
+    ``DONE_RECORD``'s fields: integer seeds, numeric metrics."""
+    records = read_json_lines(path, dict)
+    for n, r in enumerate(records, 1):
+        if r.get("status") == "done":
+            check(r, DONE_RECORD, f"{path} (record {n})")
+    return records
 
 
 def fmt(x: float | None, digits: int = 3) -> str:

@@ -277,7 +277,7 @@ def link_problems(f: h5py.Group) -> list[str]:
 
 
 def _positive_int(value) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and value >= 1
+    return bool(isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and value >= 1)
 
 
 def attribute_problems(f: h5py.File, attrs: dict) -> list[str]:

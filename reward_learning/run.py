@@ -30,6 +30,7 @@ from safetensors.torch import load_file, save_file
 from prefdata.common.atomic import atomic_path
 from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
+from prefdata.common.readers import read_reward_run
 from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
 from prefdata.common.version import __version__
 from reward_learning.losses import preference_prob, segment_logits
@@ -261,8 +262,7 @@ def load(run_dir: str | os.PathLike, epoch: int | None = None) -> RewardModel:
         raise PrefDataError(f"{run_dir}: not a run folder (no {CONFIG})")
     if not (run_dir / SUMMARY).exists() or not (run_dir / WEIGHTS).exists():
         raise PrefDataError(f"{run_dir}: the run has not finished (no {SUMMARY}); resume it with --resume")
-    info = read_json(run_dir / CONFIG)
-    summary = read_json(run_dir / SUMMARY)
+    info, summary = read_reward_run(run_dir, (CONFIG, METRICS, CHECKPOINT, WEIGHTS, SNAPSHOTS))  # validated
     m = info["model"]
     model = RewardEnsemble(int(m["in_dim"]), int(m["hidden"]), int(m["layers"]), int(m["members"]))
     path = run_dir / WEIGHTS

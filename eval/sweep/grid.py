@@ -21,6 +21,7 @@ from types import ModuleType
 from typing import Any, Protocol
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.paths import check_regular_file
 from prefdata.teachers import parse_teacher
 
 DEFAULT_CELL = "eval.sweep.cell"
@@ -176,16 +177,26 @@ def _int(where: str, value: Any, minimum: int) -> int:
     return value
 
 
+GRID_LIMIT = 16 << 20
+"""The largest grid file read (a grid is a few kilobytes of TOML)."""
+
+
 def read_grid(path: str | os.PathLike, out: str | os.PathLike | None = None) -> Grid:
     """Parse GRID.toml and expand its cells. Relative paths in the file are taken from the current
     folder, as on the command line. ``out`` overrides ``[sweep] out``."""
     path = Path(path)
+    if not os.path.lexists(path):
+        raise PrefDataError(f"grid file {path} does not exist")
+    check_regular_file(path, "grid file")  # a folder, a FIFO or a device is refused before it is opened
+    size = path.stat().st_size
+    if size > GRID_LIMIT:
+        raise PrefDataError(f"grid file {path} holds {size} bytes; a grid is a TOML file of a few kilobytes")
     try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise PrefDataError(f"grid file {path} does not exist") from None
+        doc = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        raise PrefDataError(f"grid file {path} is not text (a TOML file is expected; is it a dataset?)") from None
     except tomllib.TOMLDecodeError as e:
-        raise PrefDataError(f"grid file {path} is not valid TOML: {e}") from None
+        raise PrefDataError(f"grid file {path} is not valid TOML: {' '.join(str(e).split())}") from None
     return parse_grid(doc, default_name=path.stem, out=out, source=path)
 
 

@@ -31,6 +31,7 @@ from scipy import stats
 
 from eval.aggregate import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from eval.results_log import fmt, load_results
+from prefdata.common.readers import Num, Opt, check
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
@@ -65,15 +66,21 @@ def matched_smoothing(beta: float, p_differ: float = 0.5) -> float:
     return float(optimize.brentq(lambda a: h(a) - target, 1e-12, 0.5))
 
 
+ROBUSTNESS_RECORD = {"axes": {"teacher": str, "learner": str, "seed": Num(int, 0)},
+                     "dataset": {"pool": Opt({"env": Opt(str)}), "name": Opt(str)}}
+"""The fields of a finished robustness cell the report reads (beyond the results log's own)."""
+
+
 def done_records(paths: Sequence[Path]) -> list[dict]:
     """The finished cells of the logs, flattened: env, teacher, learner, seed, metrics, wall_s."""
     out = []
     for path in paths:
         if not path.exists():
             raise PrefDataError(f"{path}: no such results log")
-        for r in load_results(path):
+        for n, r in enumerate(load_results(path), 1):
             if r.get("status") != "done":
                 continue
+            check(r, ROBUSTNESS_RECORD, f"{path} (record {n})")
             axes, pool = r["axes"], r["dataset"].get("pool") or {}
             out.append({"grid": path.parent.name, "env": pool.get("env") or r["dataset"].get("name"),
                         "n": pool.get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
