@@ -40,6 +40,12 @@ def load_results(path: Path) -> list[dict[str, Any]]:
     return records
 
 
+def read_results_file(path: str | Path) -> list[dict[str, Any]]:
+    """Evaluation results stored one JSON object a line (``reward-eval compare --results``): a
+    regular file, each line an object; ``eval.compare.compare_results`` checks the fields."""
+    return read_json_lines(path, dict, what="results file")
+
+
 def fmt(x: float | None, digits: int = 3) -> str:
     """A number for a report table; missing or NaN values as a dash."""
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
