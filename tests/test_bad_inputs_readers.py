@@ -110,6 +110,9 @@ def work(tmp_path_factory):
     _log(folder, "cmp_list.jsonl", [[result]])
     _log(folder, "cmp_str_metric.jsonl", [{**result, "spearman_episode": "high"}])
     _log(folder, "cmp_str_seed.jsonl", [{**result, "seed": "zero"}])
+    from import_builders import d4rl_arrays, write_d4rl
+
+    write_d4rl(folder / "offline.hdf5", d4rl_arrays([30, 40, 35, 20], [True, False, False, True]))
     (folder / "grid-folder").mkdir()
     (folder / "folder").mkdir()
     return folder
@@ -125,6 +128,8 @@ PREFDATA = [
     (("relabel", "mean_nan.h5", "--teacher", "equal", "--out", "x.h5"), "attribute mean_return is nan"),
     (("info", "n_pairs.h5"), f"attribute n_pairs is 5, but /pairs/seg has {40} rows"),
     (("info", "int_obs.h5"), "/pool (the pool): obs should be float32, is int32"),
+    (("import", "d4rl", "offline.hdf5", "--query-length", "1000", "--out", "x.h5"),
+     "--query-length 1000 is longer than the longest pool episode of offline.hdf5"),
 ]
 
 

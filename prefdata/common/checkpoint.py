@@ -154,6 +154,41 @@ def check_tree(tree: Any, schema: Any, path: str | os.PathLike, where: str = "")
         raise PrefDataError(f"{path}: checkpoint entry {at} is {type(tree).__name__}, expected {kind.__name__}")
 
 
+def check_same_shapes(saved: Any, expected: Any, path: str | os.PathLike, where: str = "") -> None:
+    """``saved`` (a loaded state) has the keys and the tensor shapes of ``expected`` (the state the
+    running code would save, such as a freshly built model's ``state_dict()``); else one line
+    naming the file, the entry and both shapes, instead of the multi-line error of
+    ``load_state_dict``."""
+    import torch
+
+    at = where or "the top"
+    if isinstance(expected, (torch.Tensor, np.ndarray)):
+        shape = tuple(getattr(saved, "shape", ()) or ()) if isinstance(saved, (torch.Tensor, np.ndarray)) else None
+        if shape is None:
+            raise PrefDataError(f"{path}: checkpoint entry {at} is {type(saved).__name__}, expected a tensor")
+        if shape != tuple(expected.shape):
+            raise PrefDataError(f"{path}: checkpoint entry {at} has shape {list(shape)}, this run needs "
+                                f"{list(expected.shape)}")
+        return
+    if isinstance(expected, dict):
+        if not isinstance(saved, dict):
+            raise PrefDataError(f"{path}: checkpoint entry {at} is {type(saved).__name__}, expected a mapping")
+        missing = [k for k in expected if k not in saved]
+        extra = [k for k in saved if k not in expected]
+        if missing or extra:
+            name = (missing or extra)[0]
+            raise PrefDataError(f"{path}: checkpoint {'lacks' if missing else 'has an unexpected'} entry "
+                                f"{f'{where}/' if where else ''}{name} (a state of another model?)")
+        for k, v in expected.items():
+            check_same_shapes(saved[k], v, path, f"{where}/{k}" if where else str(k))
+        return
+    if isinstance(expected, (list, tuple)):
+        if not isinstance(saved, (list, tuple)) or len(saved) != len(expected):
+            raise PrefDataError(f"{path}: checkpoint entry {at} does not match this run's ({len(expected)} items)")
+        for k, (a, b) in enumerate(zip(saved, expected)):
+            check_same_shapes(a, b, path, f"{where}/{k}")
+
+
 def load_state(path: str | os.PathLike) -> Any:
     """The state ``save_state`` wrote; a PrefDataError naming the file when it is damaged or foreign."""
     from safetensors import safe_open

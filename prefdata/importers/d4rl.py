@@ -158,6 +158,9 @@ def episodes_only(episodes: EpisodeSet, env: str, fmt: str, sources: Sequence[st
     heldout_idx = choose_heldout(np.zeros(episodes.n_episodes, bool), config.heldout_fraction, config.seed)
     pool, heldout, _ = split_heldout(episodes, heldout_idx)
     longest = int(pool.lengths.max())
+    if config.query_length is not None and config.query_length > longest:
+        raise PrefDataError(f"--query-length {config.query_length} is longer than the longest pool episode of "
+                            f"{', '.join(map(str, sources))} ({longest} steps); give at most {longest}")
     H = min(config.query_length or 50, longest)
     empty = np.zeros(0, np.int64)
     pairs = PairTable(seg=np.zeros((0, 2)), label=np.zeros((0, 2)), oracle_label=np.zeros((0, 2)),
