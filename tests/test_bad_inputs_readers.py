@@ -183,3 +183,27 @@ def _id(case) -> str:
 @pytest.mark.parametrize("script,argv,needle", TRAINERS, ids=[_id(t) for t in TRAINERS])
 def test_trainers_read_back_with_care(work, script, argv, needle):
     assert needle in refused(work, script, *argv)
+
+
+def test_a_one_cell_log_writes_tables_of_even_width(work):
+    """A results log of one finished cell (PEBBLE alone) gives a report whose every markdown table
+    has as many columns in its header as in its separator and its rows."""
+    done = {"cell": "c0", "status": "done", "axes": {"teacher": "mistake,eps=0.2", "learner": "pebble", "seed": 0},
+            "dataset": {"name": "walker", "pool": {"env": "walker", "n": 100}}, "wall_s": 3.0,
+            "metrics": {"spearman_episode": 0.5, "accuracy_oracle": 0.7, "ece": 0.1, "memorized_frac": 0.6}}
+    (work / "one-cell").mkdir()
+    try:
+        _log(work / "one-cell", "results.jsonl", [done])
+        proc = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "one-cell/results.jsonl",
+                               "--out", "one-cell/r.md", "--figures", "one-cell/figs"], cwd=work, capture_output=True,
+                              text=True, env=ENV, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        table: list[int] = []
+        for line in (work / "one-cell" / "r.md").read_text().splitlines() + [""]:
+            if line.startswith("|"):
+                table.append(line.strip().strip("|").count("|") + 1)
+            elif table:
+                assert len(set(table)) == 1 and len(table) >= 2, (table, line)
+                table = []
+    finally:
+        shutil.rmtree(work / "one-cell")

@@ -151,11 +151,11 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
         rows.append((head, stats_of))
     adjusted = iter(holm(pvals))
     better = "higher" if higher else "lower"
+    columns = ["env", "labels", "teacher", "PEBBLE", *learners, "n"]  # as many in the header as in every row
     lines = [f"### {title} ({better} is better)", "",
              "Each learner minus PEBBLE, paired by seed: mean [95% bootstrap CI] (Wilcoxon p; Holm-adjusted "
              f"over the {len(pvals)} comparisons of this table); n seeds per cell in the last column.", "",
-             "| env | labels | teacher | PEBBLE | " + " | ".join(learners) + " | n |",
-             "|---" * (5 + len(learners)) + "|"]
+             "| " + " | ".join(columns) + " |", "|---" * len(columns) + "|"]
     for head, stats_of in rows:
         cells, n = [], 0
         for mean, lo, hi, p, count in stats_of:
@@ -195,6 +195,8 @@ def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.rand
         p_lo, p_hi = stratified_bootstrap_ci(poi, [ours, base], STRATIFIED_RESAMPLES, 0.95, rng)
         out.append(f"| {learner} | {len(cells)} | {fmt(i, 4)} [{fmt(i_lo, 4)}, {fmt(i_hi, 4)}] | "
                    f"{fmt(p, 2)} [{fmt(p_lo, 2)}, {fmt(p_hi, 2)}] |")
+    if len(out) == 4:  # no learner beside PEBBLE in a corrupted cell: a sentence, not an empty table
+        out[2:] = ["No learner other than PEBBLE ran on a cell with corrupted labels: nothing to aggregate."]
     return out + [""]
 
 
