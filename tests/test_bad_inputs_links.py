@@ -161,6 +161,7 @@ OUTPUTS = [
     (("export", "d.h5", "--format", "ipl", "fifo.npz", "--force"), "is a FIFO"),
     (("export", "d.h5", "--format", "ipl", "fifo.npz"), "is a FIFO"),
     (("relabel", "d.h5", "--teacher", "oracle", "--out", "to-victim.h5", "--force"), "is a symbolic link"),
+    (("train-policy", "--env", "walker", "--out", "y" * 300), "bytes; this file system allows"),
 ]
 
 
@@ -263,6 +264,23 @@ def test_force_on_a_link_to_a_run_folder(work, script, argv):
     finally:
         (work / "linked-run").unlink()
         shutil.rmtree(work / "real-run")
+
+
+@pytest.mark.slow
+def test_reward_eval_reads_no_link_out_of_a_run(work):
+    """A finished reward run whose config.json is a link to a file outside is refused by name."""
+    run_dir = work / "linked-config"
+    _run_folder(run_dir, "reward-train", RT_FILES)
+    (run_dir / "summary.json").write_text('{"done": true}\n')
+    (run_dir / "weights.safetensors").write_bytes(b"")
+    (outside := work.parent / "outside" / "config.json").write_text("{}\n")
+    _link(run_dir / "config.json", "../../outside/config.json")
+    try:
+        line = refused(work, "reward-eval", "linked-config", "--dataset", "d.h5")
+        assert "linked-config/config.json is a symbolic link to ../../outside/config.json" in line
+    finally:
+        shutil.rmtree(run_dir)
+        outside.unlink()
 
 
 @pytest.mark.slow
