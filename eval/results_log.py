@@ -8,10 +8,29 @@ import math
 from pathlib import Path
 from typing import Any
 
+from prefdata.common.readers import Each, Num, Opt, check, read_json_lines
+
+METRICS = Each(Opt(Num(float, finite=False)), values=True)
+"""A cell's metrics: an object of numbers (NaN where a metric could not be computed) or nulls."""
+DONE_RECORD = {"axes": {"seed": Num(int, 0)}, "dataset": dict, "metrics": METRICS, "wall_s": Opt(Num(float, 0))}
+"""What a finished cell's line must hold for the reports that read it back."""
+
 
 def load_results(path: Path) -> list[dict[str, Any]]:
-    """Every record of a results log, in file order."""
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    """Every line of a results log, each a JSON object (checked: a line that is no JSON, or a list,
+    is one error naming the file and line); a finished cell's line (``"status": "done"``) must hold
+    ``DONE_RECORD``'s fields: integer seeds, numeric metrics."""
+    records = read_json_lines(path, dict)
+    for n, r in enumerate(records, 1):
+        if r.get("status") == "done":
+            check(r, DONE_RECORD, f"{path} (record {n})")
+    return records
+
+
+def read_results_file(path: str | Path) -> list[dict[str, Any]]:
+    """Evaluation results stored one JSON object a line (``reward-eval compare --results``): a
+    regular file, each line an object; ``eval.compare.compare_results`` checks the fields."""
+    return read_json_lines(path, dict, what="results file")
 
 
 def fmt(x: float | None, digits: int = 3) -> str:

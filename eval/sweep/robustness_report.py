@@ -31,6 +31,7 @@ from scipy import stats
 
 from eval.aggregate import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from eval.results_log import fmt, load_results
+from prefdata.common.readers import Num, Opt, check
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
@@ -65,15 +66,21 @@ def matched_smoothing(beta: float, p_differ: float = 0.5) -> float:
     return float(optimize.brentq(lambda a: h(a) - target, 1e-12, 0.5))
 
 
+ROBUSTNESS_RECORD = {"axes": {"teacher": str, "learner": str, "seed": Num(int, 0)},
+                     "dataset": {"pool": Opt({"env": Opt(str)}), "name": Opt(str)}}
+"""The fields of a finished robustness cell the report reads (beyond the results log's own)."""
+
+
 def done_records(paths: Sequence[Path]) -> list[dict]:
     """The finished cells of the logs, flattened: env, teacher, learner, seed, metrics, wall_s."""
     out = []
     for path in paths:
         if not path.exists():
             raise PrefDataError(f"{path}: no such results log")
-        for r in load_results(path):
+        for n, r in enumerate(load_results(path), 1):
             if r.get("status") != "done":
                 continue
+            check(r, ROBUSTNESS_RECORD, f"{path} (record {n})")
             axes, pool = r["axes"], r["dataset"].get("pool") or {}
             out.append({"grid": path.parent.name, "env": pool.get("env") or r["dataset"].get("name"),
                         "n": pool.get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
@@ -144,11 +151,11 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
         rows.append((head, stats_of))
     adjusted = iter(holm(pvals))
     better = "higher" if higher else "lower"
+    columns = ["env", "labels", "teacher", "PEBBLE", *learners, "n"]  # as many in the header as in every row
     lines = [f"### {title} ({better} is better)", "",
              "Each learner minus PEBBLE, paired by seed: mean [95% bootstrap CI] (Wilcoxon p; Holm-adjusted "
              f"over the {len(pvals)} comparisons of this table); n seeds per cell in the last column.", "",
-             "| env | labels | teacher | PEBBLE | " + " | ".join(learners) + " | n |",
-             "|---" * (5 + len(learners)) + "|"]
+             "| " + " | ".join(columns) + " |", "|---" * len(columns) + "|"]
     for head, stats_of in rows:
         cells, n = [], 0
         for mean, lo, hi, p, count in stats_of:
@@ -188,6 +195,8 @@ def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.rand
         p_lo, p_hi = stratified_bootstrap_ci(poi, [ours, base], STRATIFIED_RESAMPLES, 0.95, rng)
         out.append(f"| {learner} | {len(cells)} | {fmt(i, 4)} [{fmt(i_lo, 4)}, {fmt(i_hi, 4)}] | "
                    f"{fmt(p, 2)} [{fmt(p_lo, 2)}, {fmt(p_hi, 2)}] |")
+    if len(out) == 4:  # no learner beside PEBBLE in a corrupted cell: a sentence, not an empty table
+        out[2:] = ["No learner other than PEBBLE ran on a cell with corrupted labels: nothing to aggregate."]
     return out + [""]
 
 

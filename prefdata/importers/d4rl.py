@@ -21,7 +21,7 @@ import numpy as np
 
 from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
-from prefdata.format import PairTable
+from prefdata.format import PairTable, link_problems
 from prefdata.importers.interface import (ImportConfig, Imported, Storage, choose_heldout, imported_attrs,
                                           one_source, split_heldout)
 
@@ -79,6 +79,9 @@ def read_d4rl(path: str | os.PathLike) -> D4RLData:
     except OSError as e:
         raise PrefDataError(f"{path}: not a readable HDF5 file: {e}") from None
     with f:
+        links = link_problems(f)
+        if links:
+            raise PrefDataError(f"{path}: {links[0]}")
         missing = [k for k in REQUIRED if not isinstance(f.get(k), h5py.Dataset)]
         if missing:
             raise PrefDataError(f"{path}: not a D4RL-format file (missing {', '.join(missing)}; "
@@ -155,6 +158,9 @@ def episodes_only(episodes: EpisodeSet, env: str, fmt: str, sources: Sequence[st
     heldout_idx = choose_heldout(np.zeros(episodes.n_episodes, bool), config.heldout_fraction, config.seed)
     pool, heldout, _ = split_heldout(episodes, heldout_idx)
     longest = int(pool.lengths.max())
+    if config.query_length is not None and config.query_length > longest:
+        raise PrefDataError(f"--query-length {config.query_length} is longer than the longest pool episode of "
+                            f"{', '.join(map(str, sources))} ({longest} steps); give at most {longest}")
     H = min(config.query_length or 50, longest)
     empty = np.zeros(0, np.int64)
     pairs = PairTable(seg=np.zeros((0, 2)), label=np.zeros((0, 2)), oracle_label=np.zeros((0, 2)),
