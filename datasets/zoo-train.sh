@@ -9,24 +9,6 @@ train() {  # env steps [extra train-policy options]
   "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac small --seed 0 \
     --snapshots 10 --eval-episodes 5 --checkpoint-every 5000 --out "runs/zoo/$1" "${@:3}"
 }
-# Steps and sizes after walker were cut to what one core shared with several other jobs could do in
-# the time the project had (walker ran at ~250 steps/s alone, cheetah and door-open at ~40-100).
-train walker 120000 --checkpoint-every 10000
-train cheetah 60000
-train door-open 40000
-SMALLER=(--hidden 64,64 --batch-size 128)
-train window-open 40000 "${SMALLER[@]}"
-train door-unlock 40000 "${SMALLER[@]}"
-train button-press 40000 "${SMALLER[@]}"
-train drawer-open 40000 "${SMALLER[@]}"
-train sweep-into 40000 "${SMALLER[@]}"
-# quadruped at 64x64 (120k steps) had not clearly beaten the random policy: retrained at 128x128,
-# 200k steps first, then the same run resumed to 360k.
-train quadruped 200000
-train quadruped 360000
-# sweep-into had not clearly beaten the random policy at 40k steps either: resumed to 80k.
-train sweep-into 80000 "${SMALLER[@]}"
-
 # The expert zoo (issue: pools that span bad to expert): the fast agent, 256x256 (--sac cpu), 10
 # evaluation episodes per snapshot, 41 snapshots per run so that the card can keep at least eight
 # evenly spread returns. Long: several sessions; each session resumes with --resume (same machine)
@@ -49,4 +31,25 @@ fi
 if [ "${EXPERT:-0}" = 1 ]; then
   expert cheetah 1000000
   expert quadruped 2000000
+  exit 0
 fi
+
+# The first zoo (5 snapshots per task, kept in prefdata/zoo/ until the expert runs replace them):
+# Steps and sizes after walker were cut to what one core shared with several other jobs could do in
+# the time the project had (walker ran at ~250 steps/s alone, cheetah and door-open at ~40-100).
+train walker 120000 --checkpoint-every 10000
+train cheetah 60000
+train door-open 40000
+SMALLER=(--hidden 64,64 --batch-size 128)
+train window-open 40000 "${SMALLER[@]}"
+train door-unlock 40000 "${SMALLER[@]}"
+train button-press 40000 "${SMALLER[@]}"
+train drawer-open 40000 "${SMALLER[@]}"
+train sweep-into 40000 "${SMALLER[@]}"
+# quadruped at 64x64 (120k steps) had not clearly beaten the random policy: retrained at 128x128,
+# 200k steps first, then the same run resumed to 360k.
+train quadruped 200000
+train quadruped 360000
+# sweep-into had not clearly beaten the random policy at 40k steps either: resumed to 80k.
+train sweep-into 80000 "${SMALLER[@]}"
+

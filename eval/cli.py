@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import fields
 from pathlib import Path
@@ -91,21 +90,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def read_results(path: str) -> list[dict[str, Any]]:
-    """Evaluation results stored one JSON object a line (e.g. docs/archive/round1/robustness/results.jsonl)."""
-    p = Path(path)
-    if not p.is_file():
-        raise PrefDataError(f"{p}: no such results file")
-    out = []
-    for n, line in enumerate(p.read_text().splitlines(), 1):
-        if line.strip():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError as e:
-                raise PrefDataError(f"{p}:{n}: not a JSON line ({e.msg})") from None
-    return out
-
-
 def evaluate_runs(runs: Sequence[str], config, progress: bool) -> list[dict[str, Any]]:
     """Evaluate each run on the dataset it was trained on (the path recorded in the run)."""
     from tqdm import tqdm
@@ -143,7 +127,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if not args.runs and not args.results:
         raise PrefDataError("compare: give run folders and/or --results FILE.jsonl")
     check_plots(args.plots, [f"compare_{m}.png" for m in COMPARE_METRICS], args.force)
-    results = [r for path in args.results for r in read_results(path)]
+    from eval.results_log import read_results_file
+
+    results = [r for path in args.results for r in read_results_file(path)]
     config = EvalConfig(**config_values(args, _EVAL_OPTIONS))
     results += evaluate_runs(args.runs, config, progress=not args.json)
     methods = sorted({str(r["method"]) for r in results if r.get("method") is not None})

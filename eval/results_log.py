@@ -3,7 +3,6 @@ eval.sweep.run): reading it back, and the number format of the reports built on 
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any

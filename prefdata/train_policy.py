@@ -124,8 +124,7 @@ class Run:
         self.log_path = self.dir / "train.log"
 
     def log(self, message: str) -> None:
-        with open(self.log_path, "a") as f:
-            f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {message}\n")
+        self.folder.append("train.log", f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {message}\n")
 
     def write_json(self, name: str, obj) -> None:
         write_json(self.dir / name, obj)
@@ -218,8 +217,14 @@ def train(config: TrainPolicyConfig, progress: bool = False, warm_start: bool = 
     warm_starts: list[int] = []
     state = run.load_checkpoint(warm_start)
     if state is not None:
+        from prefdata.common.checkpoint import check_same_shapes, check_tree
+
+        source = run.dir / AGENT if warm_start else run.checkpoint_path
+        check_tree(state, {"agent": dict, **({} if warm_start else {"buffer": dict}), "rng": dict, "snapshots": list,
+                           "obs_dim": int, "act_dim": int, "step": (int, 0, None), "episode": (int, 0, None)}, source)
         if state["obs_dim"] != env.obs_dim or state["act_dim"] != env.act_dim:
-            raise PrefDataError(f"checkpoint {run.checkpoint_path} does not match {spec.name}'s dims")
+            raise PrefDataError(f"checkpoint {source} does not match {spec.name}'s dims")
+        check_same_shapes(state["agent"], agent.state_dict(), source, "agent")
         agent.load_state_dict(state["agent"])
         warm_starts = list(state.get("warm_starts", []))
         if warm_start:

@@ -31,8 +31,8 @@ from safetensors.torch import load_file, save_file
 from prefdata.common.atomic import atomic_path
 from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
-from prefdata.common.readers import read_reward_run
-from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
+from prefdata.common.readers import read_json_inside, read_reward_run
+from prefdata.common.runfolder import RunFolder, settings_that_differ, write_json
 from prefdata.common.version import __version__
 from reward_learning.config import Plan, State, TrainConfig
 from reward_learning.mixup import MixupSpec
@@ -95,21 +95,19 @@ def prepare_folder(out: Path, info: dict, resume: bool, force: bool) -> str:
     folder = run_folder(out)
     if folder.open(resume, force, "training has not finished; `reward-train ... --resume` continues it") == "fresh":
         write_json(out / CONFIG, info)
-        (out / METRICS).write_text("")
+        folder.write_text(METRICS, "")
         return "fresh"
-    _check_same_run(out, read_json(out / CONFIG), info)
+    _check_same_run(out, read_json_inside(out / CONFIG, {"config": dict, "dataset": dict}), info)
     if folder.finished():
         return "done"
     if not (out / CHECKPOINT).exists():
-        (out / METRICS).write_text("")
+        folder.write_text(METRICS, "")
     return "resume"
 
 
 def append_metrics(out: Path, metrics: dict) -> None:
-    with open(out / METRICS, "a") as f:
-        f.write(json.dumps(metrics) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+    """One epoch's line, appended without following a link (``RunFolder.append``) and synced."""
+    run_folder(out).append(METRICS, json.dumps(metrics) + "\n", sync=True)
 
 
 def has_checkpoint(out: Path) -> bool:
@@ -146,8 +144,9 @@ def load_checkpoint(out: Path) -> dict[str, Any]:
 
 def keep_metrics(out: Path, epochs: int) -> None:
     """Cut metrics.jsonl back to its first ``epochs`` lines (those of a restored checkpoint)."""
-    lines = (out / METRICS).read_text().splitlines()[:epochs]
-    (out / METRICS).write_text("".join(line + "\n" for line in lines))
+    folder = run_folder(out)
+    lines = folder.read_text(METRICS).splitlines()[:epochs]
+    folder.write_text(METRICS, "".join(line + "\n" for line in lines))
 
 
 def _save_weights(path: Path, model: RewardEnsemble) -> None:

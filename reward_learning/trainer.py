@@ -197,6 +197,10 @@ class Trainer:
 
     def restore(self, saved: dict[str, Any], state: State, path: Path) -> None:
         """Continue from a ``checkpoint`` read back from ``path`` (named in errors)."""
+        from prefdata.common.checkpoint import check_tree
+
+        check_tree(saved, {"model": dict, "optimizer": dict, "rng": dict, "in_dim": int,
+                           "state": {"epoch": (int, 0, self.plan.epochs), "step": (int, 0, self.plan.total_steps)}}, path)
         model = self.model
         if int(saved.get("in_dim", -1)) != model.in_dim:
             raise PrefDataError(f"{path}: checkpoint input size {saved.get('in_dim')} does not match the dataset's "

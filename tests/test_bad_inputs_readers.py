@@ -163,9 +163,7 @@ TRAINERS = [
     ("reward-eval", ("in-dim", "--dataset", "d.h5"), "model.in_dim is 99, expected dataset.obs_dim + dataset.act_dim"),
     ("reward-eval", ("summary-list", "--dataset", "d.h5"), "summary.json: the top level is [], expected an object"),
     ("reward-eval", ("dump", "--dataset", "d.h5"), "tensor 'weights.1' has shape [2, 8, 3]"),
-    pytest.param("reward-eval", ("compare", "--results", "cmp_list.jsonl"), "expected an object",
-                 marks=pytest.mark.xfail(strict=True, reason="eval/cli.py cmd_compare reads --results with its own "
-                                                             "reader; it needs eval.results_log.read_results_file")),
+    ("reward-eval", ("compare", "--results", "cmp_list.jsonl"), "expected an object"),
     ("reward-eval", ("compare", "--results", "cmp_str_metric.jsonl"), "spearman_episode is \"high\", expected a number"),
     ("reward-eval", ("compare", "--results", "cmp_str_seed.jsonl"), "seed is \"zero\", expected a whole number"),
     ("reward-sweep", ("grid-folder",), "grid file grid-folder is a directory"),

@@ -214,13 +214,13 @@ def test_broken_checkpoint_is_a_clear_error(tmp_path, capsys):
     run = tmp_path / "run"
     RunFolder(run, "train-policy", ["checkpoint.safetensors"]).create("unfinished")
     (run / "checkpoint.safetensors").write_bytes(b"not a checkpoint")
-    with pytest.raises(PrefDataError, match="checkpoint.safetensors: unreadable checkpoint"):
+    with pytest.raises(PrefDataError, match="checkpoint.safetensors: damaged checkpoint"):
         train(tiny_run(run))
-    (run / "config.json").unlink()  # the command line below runs other settings than tiny_run
+    (run / "config.json").unlink(missing_ok=True)  # the command line below runs other settings than tiny_run
     code = main(["train-policy", "--env", "cheetah", "--steps", "10", "--out", str(run)])
     assert code == 2
     err = capsys.readouterr().err
-    assert "unreadable checkpoint" in err and "Traceback" not in err
+    assert "damaged checkpoint" in err and "Traceback" not in err
 
 
 def test_a_folder_the_project_did_not_make_is_refused(tmp_path):

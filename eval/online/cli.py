@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "with PEBBLE feedback sessions from a simulated B-Pref teacher, optionally MCP mixup in the "
                     "reward updates. Starts from a reward-train run (--reward-run) or from scratch with PEBBLE's "
                     "unsupervised pre-training. Writes DIR/curve.csv and curve.png, DIR/labels.h5 (the online "
-                    "labels as a dataset), DIR/reward/ (the final reward run), DIR/checkpoint.pt, "
+                    "labels as a dataset), DIR/reward/ (the final reward run), DIR/checkpoint.safetensors, "
                     "DIR/summary.json. See docs/pebble.md.",
         epilog=example("pebble-finetune --env walker --reward-run runs/walker-mcp --teacher mistake --feedback 100 "
                        "--steps 60000 --out runs/ft"))

@@ -350,8 +350,7 @@ class Finetune(OffPolicyLoop):
 
     # -- logging and files
     def log(self, message: str) -> None:
-        with open(self.out / LOG, "a") as f:
-            f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} step {self.step}: {message}\n")
+        run_folder(self.out).append(LOG, f"{time.strftime('%Y-%m-%dT%H:%M:%S')} step {self.step}: {message}\n")
 
     def write_json(self, name: str, obj) -> None:
         write_json(self.out / name, obj, default=str)

@@ -128,7 +128,8 @@ class RunFolder:
         if CHECKPOINT in self.files and (self.path / CHECKPOINT).exists():
             from prefdata.common.checkpoint import check_state_file
 
-            check_state_file(self.path / CHECKPOINT, advice="start the run again with --force or choose another --out")
+            check_state_file(self.path / CHECKPOINT, advice="start the run again in another --out (or, where the "
+                                                            "command has it, with --force)")
 
     def _foreign_entries(self) -> list[str]:
         """Entries ``remove`` would not delete: not listed in the marker, or a listed subfolder that
