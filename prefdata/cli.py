@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from prefdata.common.errors import PrefDataError
 from prefdata.common.cli import example, nonneg_int, positive_int, print_json, run_cli, seed_int
 from prefdata.common.outputs import check_output_file
 from prefdata.info import report_written
@@ -34,7 +35,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
                             segment_length=args.segment_length, n_pool_episodes=args.episodes,
                             n_heldout=args.heldout, seed=args.seed, query=args.query, reward_run=args.reward_run,
                             command=args.command_line)
-    spec = args.env or args.source
+    spec = args.env if args.env is not None else args.source
+    if not spec or not spec.strip():
+        raise PrefDataError("--env is empty; give a task name (walker, cheetah, door-open, ...) or --source KIND:PATH")
     teacher = args.teacher if not args.annotator else "crowd"
     out = check_output_file(default_output(spec, teacher, args.n, args.seed) if args.out is None else args.out,
                             args.force)

@@ -119,6 +119,8 @@ def parse_teacher(spec: str) -> TeacherParams:
                 f"teacher: unknown teacher {parsed.name!r}; presets are {', '.join(PRESETS)}, "
                 f"or give key=value pairs from {', '.join(_FIELDS)}")
         base = asdict(PRESETS[name])
+    if "eps" in parsed.options and name in _RATE_OF and _RATE_OF[name] in parsed.options:
+        raise PrefDataError(f"teacher: eps and {_RATE_OF[name]} both set {name}'s rate in {spec!r}; give one of them")
     for key, value in parsed.options.items():
         if key not in _FIELDS:
             raise PrefDataError(f"teacher: unknown parameter {key!r} in {spec!r}; known: {', '.join(_FIELDS)}")
@@ -128,6 +130,9 @@ def parse_teacher(spec: str) -> TeacherParams:
                 raise PrefDataError(f"teacher: eps= needs a preset with a rate ({', '.join(_RATE_OF)}), in {spec!r}")
             key = _RATE_OF[name]
         base[key] = number
+    if "eps_noise" in parsed.options and base["noise"] == "none":
+        raise PrefDataError(f"teacher: eps_noise is the rate of the gap, biased or adversarial noise, and {spec!r} "
+                            "has none; start from one of those presets (e.g. gap,eps_noise=0.2)")
     if parsed.options:
         base["name"] = spec.replace(" ", "")
     return TeacherParams(**base)

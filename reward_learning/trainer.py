@@ -67,7 +67,10 @@ def torch_settings(threads: int, device: torch.device) -> Iterator[None]:
 
 
 def resolve_device(name: str) -> torch.device:
-    device = torch.device(name)
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise PrefDataError(f"--device {name!r} is not a device: give 'cpu', 'cuda' or 'cuda:N'") from None
     if device.type == "cuda" and not torch.cuda.is_available():
         raise PrefDataError("device 'cuda' requested but no CUDA GPU is available to PyTorch here")
     return device

@@ -162,6 +162,10 @@ PREFDATA = [
     (("train-policy", "--env", "walker", "--out", "policy-run"), "pass --resume"),
     (("train-policy", "--env", "walker", "--out", "folder", "--resume"), "holds no train-policy run"),
     (("annotate", "d.h5", "--annotator", "bad name!"), "annotator"),
+    (("generate", "--env", "", "--n", "20", "--out", "x.h5"), "--env is empty"),
+    (GEN + ("--teacher", "mistake,eps=0.2,eps_mistake=0.3", "--out", "x.h5"), "eps and eps_mistake both set"),
+    (GEN + ("--teacher", "gap,eps=0.2,eps_noise=0.3", "--out", "x.h5"), "eps and eps_noise both set"),
+    (GEN + ("--teacher", "mistake,eps_noise=0.3", "--out", "x.h5"), "eps_noise is the rate of the gap"),
 ]
 
 
@@ -187,6 +191,9 @@ TRAINERS = [
     ("pebble-finetune", ("--out", "notes.txt"), "notes.txt is a file"),
     ("pebble-finetune", ("--out", "run", "--seed", BIG_SEED), "a seed must lie in"),
     ("reward-sweep", ("missing.toml",), "missing.toml"),
+    ("reward-train", ("d.h5", "--method", "sce,alpha=0,beta=0", "--out", "run"), "alpha and beta are both 0"),
+    ("reward-train", ("d.h5", "--device", "cuda:abc", "--out", "run"), "is not a device"),
+    ("reward-train", ("d.h5", "--method", "gce", "--surf", "auto", "--out", "run"), "--method only"),
 ]
 
 

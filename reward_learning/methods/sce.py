@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import torch
 
+from prefdata.common.errors import PrefDataError
+
 from reward_learning.losses import pair_cross_entropy
 from reward_learning.methods.base import Method
 
@@ -22,6 +24,9 @@ class Sce(Method):
         # the paper's CIFAR-10 setting (alpha 0.1, beta 1): its closest to a two-outcome problem
         self.alpha = self.option("alpha", "0.1", low=0.0)
         self.beta = self.option("beta", "1.0", low=0.0)
+        if self.alpha == 0 and self.beta == 0:
+            raise PrefDataError(f"method sce: alpha and beta are both 0 in {spec!r}, so the loss is zero and nothing "
+                                "would be trained; give either a positive weight")
 
     def settings(self) -> dict:
         return {"alpha": self.alpha, "beta": self.beta, "log_zero": LOG_ZERO}
