@@ -16,7 +16,7 @@ Brier, EPIC) "better" in the probability of improvement means lower.
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy import stats

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from eval.evaluation import EvalConfig
 from prefdata.common.cli import example, positive_int, print_json, run_cli, seed_int

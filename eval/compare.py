@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats
 
-from eval.aggregate import (LOWER_IS_BETTER, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci,
-                            wilcoxon_p)
+from eval.aggregate import LOWER_IS_BETTER, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from prefdata.common.errors import PrefDataError
 from prefdata.common.readers import Num, Opt, check
 

@@ -20,7 +20,7 @@ agents the rewards are trained for.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

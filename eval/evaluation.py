@@ -23,15 +23,15 @@ from typing import Any
 
 import numpy as np
 
+import reward_learning
 from eval.calibration import DEFAULT_BINS, probabilistic_scores, reliability
 from eval.epic import epic_distance, state_action
 from eval.metrics import pair_accuracy, return_correlations, step_spearman
 from eval.pairs import EvalPairs, heldout_pairs, require_heldout
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 from prefdata.format import PreferenceDataset, file_hash
 from prefdata.reward_model import RewardModelProtocol
-import reward_learning
 
 _PREDICT_ROWS = 65536  # rows per predict() call: bounds memory on 1000-step x 100-episode sets
 

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
-from prefdata.format import PreferenceDataset
+from prefdata.episodes import EpisodeSet
 from prefdata.features import visible_feature
+from prefdata.format import PreferenceDataset
 from prefdata.queries import sample_segments
 from prefdata.teachers import Annotator, TeacherParams, label_crowd, oracle_labels
 

@@ -4,8 +4,8 @@ over seeds (paper Figure 4). Each function writes one PNG atomically and returns
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import matplotlib
 

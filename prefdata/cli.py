@@ -9,11 +9,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
-from prefdata.common.errors import PrefDataError
 from prefdata.common.cli import example, nonneg_int, positive_int, print_json, run_cli, seed_int
+from prefdata.common.errors import PrefDataError
 from prefdata.common.outputs import check_output_file
 from prefdata.info import report_written
 from prefdata.teachers import add_teacher_args, annotators_from_args

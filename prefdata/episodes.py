@@ -6,8 +6,9 @@ cut from this store by (episode, start) and never copied into the dataset file.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Iterator, NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -127,7 +128,7 @@ class EpisodeSet:
         return (self.offsets[episode] + start)[:, None] + np.arange(length, dtype=np.int64)
 
     @classmethod
-    def from_episodes(cls, episodes: Sequence[Episode], physics_layout: dict | None = None) -> "EpisodeSet":
+    def from_episodes(cls, episodes: Sequence[Episode], physics_layout: dict | None = None) -> EpisodeSet:
         """Concatenate a list of ``Episode``s."""
         if not episodes:
             raise PrefDataError("episodes: need at least one episode")

@@ -16,7 +16,7 @@ its ``obs_keys`` attribute (dm_control's key order, or Meta-world's flat vector)
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -26,18 +26,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import h5py
 import numpy as np
 
-from prefdata.common.version import __version__
 from prefdata.common.atomic import atomic_path
-from prefdata.common.paths import check_regular_file
-from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.common.paths import check_regular_file
+from prefdata.common.version import __version__
+from prefdata.episodes import Episode, EpisodeSet
 
 SCHEMA_VERSION = 1
 FORMAT_NAME = "prefdata"
@@ -312,7 +312,7 @@ def attribute_problems(f: h5py.File, attrs: dict) -> list[str]:
     return problems
 
 
-def structure_problems(f: h5py.File, attrs: dict) -> list[str]:
+def structure_problems(f: h5py.File, attrs: dict) -> list[str]:  # noqa: C901 (a flat list of independent structural checks)
     """Every shape and index of a dataset checked against the others, vectorised and without reading
     observations: episode offsets, obs/act widths against obs_dim/act_dim, segments inside their
     episodes (start + segment_length included), pair and query segment indices, annotator indices,
@@ -389,7 +389,7 @@ class PreferenceDataset:
     gathered per request, so a 1M-pair dataset never materialises its pairs' observations.
     """
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike):  # noqa: C901 (opening checks in order, each a refusal)
         if not str(path):
             raise PrefDataError("no dataset path given (an empty string)")
         self.path = Path(path)
@@ -437,7 +437,7 @@ class PreferenceDataset:
         self._segments: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- context and size
-    def __enter__(self) -> "PreferenceDataset":
+    def __enter__(self) -> PreferenceDataset:
         return self
 
     def __exit__(self, *exc) -> None:

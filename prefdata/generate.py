@@ -7,16 +7,17 @@ episodes, segment sampling, teacher draws. Each stage is therefore reproducible 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Sequence
+from typing import ClassVar
 
 import numpy as np
 
 from prefdata.common.atomic import check_writable
+from prefdata.common.errors import PrefDataError
 from prefdata.episodes import EpisodeSet
 from prefdata.features import visible_feature
-from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, write_dataset
 from prefdata.queries import choose_segments, sample_segments
 from prefdata.reward_model import load_reward_model

@@ -9,7 +9,6 @@ import numpy as np
 from prefdata.common.cli import print_json
 from prefdata.format import PreferenceDataset, load
 
-
 _CHUNK = 1 << 17
 
 

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 from prefdata.reward_model import RewardModelProtocol
 
 QUERY_METHODS = ("uniform", "disagreement", "entropy")

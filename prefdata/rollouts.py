@@ -14,16 +14,16 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
+from prefdata.common.errors import PrefDataError
 from prefdata.envs import EnvSpec, env_spec, make_env
 from prefdata.episodes import Episode, EpisodeSet
-from prefdata.common.errors import PrefDataError
 from prefdata.policy import NumpyPolicy, load_snapshot
 
 ActFn = Callable[[np.ndarray, np.random.Generator], np.ndarray]

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 
 
 class EpisodeSource(Protocol):

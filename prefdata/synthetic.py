@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 
 _REWARD_SEED = 20240601  # fixes the reward's random directions: part of the environment's definition
 

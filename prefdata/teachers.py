@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -219,7 +219,7 @@ class PairSums:
     def __len__(self) -> int:
         return len(self.R0)
 
-    def subset(self, idx: np.ndarray) -> "PairSums":
+    def subset(self, idx: np.ndarray) -> PairSums:
         return PairSums(self.H, self.R0[idx], self.R1[idx], {g: (d0[idx], d1[idx]) for g, (d0, d1) in self.D.items()},
                         None if self.F is None else (self.F[0][idx], self.F[1][idx]))
 

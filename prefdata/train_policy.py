@@ -165,7 +165,7 @@ class Run:
         return state
 
 
-def train(config: TrainPolicyConfig, progress: bool = False, warm_start: bool = False) -> Path:
+def train(config: TrainPolicyConfig, progress: bool = False, warm_start: bool = False) -> Path:  # noqa: C901 (the run from set-up to finish, its steps local closures over one state)
     """Train (or resume, or with ``warm_start`` continue from the agent alone) the run in
     ``config.out``; returns the run folder."""
     import torch

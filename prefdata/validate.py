@@ -40,7 +40,7 @@ def validate(path: str | os.PathLike) -> list[str]:
         return [f"{path}: damaged data, the file is corrupt or was cut short ({e})"]
 
 
-def _problems(path: str | os.PathLike) -> list[str]:
+def _problems(path: str | os.PathLike) -> list[str]:  # noqa: C901 (a flat list of independent checks)
     problems: list[str] = []
     if not os.path.exists(path):
         raise PrefDataError(f"{path}: no such file")

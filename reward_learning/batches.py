@@ -37,7 +37,7 @@ class LabelledPairs:
     def __len__(self) -> int:
         return len(self.start)
 
-    def subset(self, idx: np.ndarray) -> "LabelledPairs":
+    def subset(self, idx: np.ndarray) -> LabelledPairs:
         return LabelledPairs(self.start[idx], self.label[idx], self.oracle[idx], self.group[idx],
                              None if self.corrupted is None else self.corrupted[idx])
 

@@ -6,16 +6,15 @@ import argparse
 import json
 import shlex
 import sys
+from collections.abc import Sequence
 from dataclasses import fields
 from pathlib import Path
-from typing import Sequence
 
 from prefdata.common.cli import example, print_json, run_cli
 from prefdata.common.errors import PrefDataError
-from prefdata.common.outputs import check_output_folder
 from prefdata.common.options import add_config_options, config_values, positive_float, unit_float
+from prefdata.common.outputs import check_output_folder
 from reward_learning.trainer import ENSEMBLE_MODES, SCHEDULES, TrainConfig, train
-
 
 _KINDS = {"lr": positive_float, "early_stop_acc": unit_float, "val_fraction": unit_float}
 _CHOICES = {"schedule": SCHEDULES, "ensemble": ENSEMBLE_MODES}

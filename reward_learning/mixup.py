@@ -66,7 +66,7 @@ class MixupSpec:
         if self.adapt not in ADAPTS:
             raise PrefDataError(f"mixup: adapt must be one of {', '.join(ADAPTS)}, got {self.adapt!r}")
 
-    def resolve(self, domain: str) -> "MixupSpec":
+    def resolve(self, domain: str) -> MixupSpec:
         """Fix ``beta`` from the dataset's domain when it was left to ``auto``."""
         if not self.enabled or self.beta is not None:
             return self

@@ -10,15 +10,13 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from typing import Sequence
-
-from prefdata.common.cli import example, print_json, run_cli
-from prefdata.common.outputs import check_output_folder
-from prefdata.common.options import add_config_options, config_values, finite_float, nonneg_int
+from collections.abc import Sequence
 
 from eval.online.feedback import QUERY_METHODS
 from eval.online.finetune import METHODS, PRESETS, FinetuneConfig, finetune, preset
-
+from prefdata.common.cli import example, print_json, run_cli
+from prefdata.common.options import add_config_options, config_values, finite_float, nonneg_int
+from prefdata.common.outputs import check_output_folder
 
 _KINDS = {"seed_steps": nonneg_int, "unsup_steps": nonneg_int, "reset_updates": nonneg_int,
           "rune_beta0": finite_float, "rune_rho": finite_float}

@@ -6,9 +6,9 @@ from __future__ import annotations
 import csv
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Sequence
 
 from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError

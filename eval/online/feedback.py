@@ -9,8 +9,8 @@ return (paper Eq. 4, eps applied once, see ``prefdata.teachers``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Sequence
 
 import numpy as np
 

@@ -35,10 +35,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from eval.online.curve import CurvePoint, plot_curves, write_curve
+from eval.online.entropy import StateEntropyReward
+from eval.online.feedback import QUERY_METHODS, run_session
+from eval.online.labels import LabelStore
+from eval.online.mrn import meta_every, online_meta_step
+from eval.online.replay import OnlineBuffer
+from eval.online.reward_update import LearnedReward, check_dims
+from eval.online.rune import RuneSchedule, with_bonus
 from prefdata.common.checkpoint import load_state, save_state
+from prefdata.common.errors import PrefDataError
 from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
 from prefdata.episodes import Episode, EpisodeSet
-from prefdata.common.errors import PrefDataError
 from prefdata.rl.evaluation import deterministic, evaluate
 from prefdata.rl.loop import OffPolicyLoop
 from prefdata.rollouts import random_behaviour
@@ -46,15 +54,6 @@ from prefdata.teachers import Annotator, parse_teacher
 from reward_learning.methods import parse_method
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
-
-from eval.online.curve import CurvePoint, plot_curves, write_curve
-from eval.online.entropy import StateEntropyReward
-from eval.online.feedback import QUERY_METHODS, run_session
-from eval.online.labels import LabelStore
-from eval.online.replay import OnlineBuffer
-from eval.online.reward_update import LearnedReward, check_dims
-from eval.online.mrn import meta_every, online_meta_step
-from eval.online.rune import RuneSchedule, with_bonus
 
 CHECKPOINT_VERSION = 2
 """2: the fast agent of prefdata.rl.agent (other state layout) and evaluation keys return_mean / success_rate."""
@@ -161,7 +160,7 @@ class FinetuneConfig:
     command: str = ""
     """The command line, recorded in config.json."""
 
-    def __post_init__(self) -> None:
+    def __post_init__(self) -> None:  # noqa: C901 (a flat list of independent option checks, each one line)
         if self.sac_hidden is not None:
             self.sac_hidden = tuple(int(h) for h in self.sac_hidden)
         for name in ("feedback", "queries", "interval", "steps", "reward_epochs", "reward_hidden", "reward_layers",

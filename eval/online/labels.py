@@ -13,13 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from prefdata.episodes import EpisodeSet
-from prefdata.common.errors import PrefDataError
-from prefdata.format import PairTable, write_dataset
-from prefdata.teachers import Annotator
-
 from eval.online.feedback import SessionLabels
 from eval.online.replay import OnlineBuffer
+from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
+from prefdata.format import PairTable, write_dataset
+from prefdata.teachers import Annotator
 
 
 class LabelStore:

@@ -9,12 +9,12 @@ as in PEBBLE (1M transitions for 1M steps), so every queried episode stays whole
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 from prefdata.rl.buffer import Batch, ReplayBuffer
 
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]

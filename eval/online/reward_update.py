@@ -71,7 +71,7 @@ class LearnedReward:
 
     @classmethod
     def fresh(cls, obs_dim: int, act_dim: int, config: TrainConfig, mixup: MixupSpec,
-              seed_sequence: np.random.SeedSequence) -> "LearnedReward":
+              seed_sequence: np.random.SeedSequence) -> LearnedReward:
         """A new ensemble with ``reward_learning``'s initialisation (PEBBLE from scratch)."""
         init, rest = seed_sequence.spawn(2)
         ensemble = RewardEnsemble(obs_dim + act_dim, config.hidden, config.layers, config.members)
@@ -80,7 +80,7 @@ class LearnedReward:
 
     @classmethod
     def from_run(cls, run_dir: str | os.PathLike, obs_dim: int, act_dim: int, env_name: str, config: TrainConfig,
-                 mixup: MixupSpec, seed_sequence: np.random.SeedSequence) -> "LearnedReward":
+                 mixup: MixupSpec, seed_sequence: np.random.SeedSequence) -> LearnedReward:
         """The ensemble of a finished ``reward-train`` run. Its architecture (hidden, layers, members,
         lr, batch) replaces those of ``config``; its dims must be the env's."""
         loaded = runs.load(run_dir)

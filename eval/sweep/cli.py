@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 from prefdata.common.cli import example, print_json, run_cli
 from prefdata.common.options import add_config_options
@@ -58,8 +58,8 @@ def _interrupt(signum, frame) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from eval.sweep.run import run_sweep
     from eval.sweep.grid import read_grid
+    from eval.sweep.run import run_sweep
 
     opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json)
     grid = read_grid(opts.grid, out=opts.out)
@@ -79,9 +79,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from eval.sweep.run import load_records
     from eval.sweep.grid import read_grid
     from eval.sweep.report import markdown, table
+    from eval.sweep.run import load_records
 
     grid = read_grid(args.grid, out=args.out)
     records = load_records(grid)

@@ -14,11 +14,12 @@ import itertools
 import json
 import os
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
 from typing import Any, Protocol
+
+import tomllib
 
 from prefdata.common.errors import PrefDataError
 from prefdata.common.paths import check_regular_file

@@ -13,8 +13,8 @@ import json
 import math
 from pathlib import Path
 
-from prefdata.common.atomic import atomic_path
 from eval.sweep.grid import DATA_AXES, Grid
+from prefdata.common.atomic import atomic_path
 
 REPLICATE_AXES = ("seed",) + DATA_AXES[1:]
 """Axes aggregated over (replicates): a group is one dataset, teacher and method."""

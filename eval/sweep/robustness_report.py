@@ -23,18 +23,18 @@ import os
 import shlex
 import sys
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from scipy import stats
 
 from eval.aggregate import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from eval.results_log import fmt, load_results
-from prefdata.common.readers import Num, Opt, check
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
+from prefdata.common.readers import Num, Opt, check
 
 BASELINE = "pebble"
 METRICS = (("spearman_episode", "Spearman of held-out episode returns", True),

@@ -23,19 +23,21 @@ import math
 import os
 import platform
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from tqdm import tqdm
 
-from prefdata.common.atomic import atomic_path
-from prefdata.common.errors import PrefDataError
-from prefdata.common.runfolder import RunFolder, write_json as write_json_file
 from eval.sweep.data import dataset_path, ensure_dataset
 from eval.sweep.engine import Outcome, open_engine
 from eval.sweep.grid import Cell, DatasetSpec, Grid, load_cell_module
 from eval.sweep.report import write_plots, write_tables
+from prefdata.common.atomic import atomic_path
+from prefdata.common.errors import PrefDataError
+from prefdata.common.runfolder import RunFolder
+from prefdata.common.runfolder import write_json as write_json_file
 
 RESULT = "result.json"
 ERROR = "error.json"

@@ -19,10 +19,10 @@ import hashlib
 import json
 import os
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
@@ -179,7 +179,7 @@ class AnswerLog:
         if not self._file.closed:
             self._file.close()
 
-    def __enter__(self) -> "AnswerLog":
+    def __enter__(self) -> AnswerLog:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -12,8 +12,8 @@ from __future__ import annotations
 import hashlib
 import os
 import threading
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -62,7 +62,7 @@ class ClipWorker:
         return self.path(seg).exists()
 
     # -- control
-    def start(self) -> "ClipWorker":
+    def start(self) -> ClipWorker:
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         self._thread.start()
         return self

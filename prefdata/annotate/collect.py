@@ -11,8 +11,8 @@ copied unchanged, so the output can be annotated further or compared again.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 

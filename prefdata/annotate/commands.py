@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-
 from dataclasses import fields
 
 from prefdata.annotate.config import AnnotateConfig
-from prefdata.info import report_written
 from prefdata.common.cli import example, nonneg_int, positive_int, print_json, seed_int
 from prefdata.common.errors import PrefDataError
 from prefdata.common.options import add_config_options, config_values
 from prefdata.common.outputs import check_output_file
+from prefdata.info import report_written
 from prefdata.teachers import add_teacher_args, annotators_from_args
 
 _INSTALL = "pip install 'prefdata[annotate]'"

@@ -18,8 +18,7 @@ import numpy as np
 
 from prefdata.common.atomic import check_writable
 from prefdata.format import PairTable, PreferenceDataset, write_dataset
-from prefdata.generate import (GenerateConfig, annotator_attrs, dataset_attrs, label_segments, sample_queries,
-                               teacher_name)
+from prefdata.generate import GenerateConfig, annotator_attrs, dataset_attrs, label_segments, sample_queries, teacher_name
 from prefdata.relabel import query_segments
 from prefdata.sources import EpisodeSource
 

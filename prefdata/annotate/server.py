@@ -22,8 +22,9 @@ import signal
 import socket
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -189,7 +190,7 @@ class RequestError(Exception):
         self.status = status
 
 
-def create_app(session: AnnotationSession) -> "Flask":
+def create_app(session: AnnotationSession) -> Flask:  # noqa: C901 (the page's routes are closures over one app's state)
     """The Flask app serving one session under /a/<token>/."""
     from flask import Flask, abort, jsonify, render_template, request, send_file
 

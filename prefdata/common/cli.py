@@ -10,14 +10,14 @@ import os
 import shlex
 import sys
 import textwrap
-from typing import Callable, Iterator, NoReturn, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import NoReturn
 
 import numpy as np
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.options import finite_float, nonneg_int, number_type, positive_float, positive_int, seed_int, unit_float  # noqa: F401
 from prefdata.common.version import __version__
-from prefdata.common.options import (finite_float, nonneg_int, number_type, positive_float, positive_int,  # noqa: F401
-                                     seed_int, unit_float)
 
 
 class HelpFormatter(argparse.HelpFormatter):

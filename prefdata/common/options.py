@@ -15,7 +15,8 @@ import math
 import sys
 import types
 import typing
-from typing import Any, Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
 SEED_MAX = 2**63 - 1
 """Seeds are stored as HDF5 / JSON int64, so a larger one could not be recorded with the result."""

@@ -21,9 +21,10 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from prefdata.common.errors import PrefDataError
 from prefdata.common.memory import check_memory
@@ -69,7 +70,7 @@ def _number(value: Any, kind: type) -> bool:
     return isinstance(value, int) if kind is int else isinstance(value, (int, float))
 
 
-def check(value: Any, schema: Any, file: str | os.PathLike, field: str = "") -> None:
+def check(value: Any, schema: Any, file: str | os.PathLike, field: str = "") -> None:  # noqa: C901 (one branch per kind of schema entry, recursive)
     """``value`` has the shape ``schema`` describes; else one PrefDataError naming ``file``, the
     field (a dotted path) and what was expected."""
     at = field or "the top level"

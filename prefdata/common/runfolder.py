@@ -23,8 +23,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from prefdata.common.atomic import atomic_path, temporaries
 from prefdata.common.errors import PrefDataError

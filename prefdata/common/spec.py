@@ -10,8 +10,9 @@ construction), into a resolved object (``TeacherParams``, ``MixupSpec``, a ``Met
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from prefdata.common.errors import PrefDataError
 

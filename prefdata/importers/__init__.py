@@ -11,8 +11,8 @@ from __future__ import annotations
 import os
 import tempfile
 import weakref
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import h5py
 

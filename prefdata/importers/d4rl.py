@@ -12,18 +12,17 @@ raw step behind each compacted index, so their segments are reproduced exactly.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import h5py
 import numpy as np
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 from prefdata.format import PairTable, link_problems
-from prefdata.importers.interface import (ImportConfig, Imported, Storage, choose_heldout, imported_attrs,
-                                          one_source, split_heldout)
+from prefdata.importers.interface import ImportConfig, Imported, Storage, choose_heldout, imported_attrs, one_source, split_heldout
 
 REQUIRED = ("observations", "actions", "rewards", "terminals")
 

@@ -11,16 +11,24 @@ them. Every fragment becomes its own pool episode; there are no held-out episode
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable
-from prefdata.importers.interface import (ImportConfig, Imported, Storage, human_annotator, imported_attrs,
-                                          labels_from_p_second, one_source, oracle_and_corrupted,
-                                          segments_as_episodes)
+from prefdata.importers.interface import (
+    ImportConfig,
+    Imported,
+    Storage,
+    human_annotator,
+    imported_attrs,
+    labels_from_p_second,
+    one_source,
+    oracle_and_corrupted,
+    segments_as_episodes,
+)
 from prefdata.importers.safe_pickle import PickledPreferenceDataset, safe_load
 
 

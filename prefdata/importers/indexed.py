@@ -11,19 +11,26 @@ episode of its own (``source_policy`` "crossing:<start>"); ``n_crossing_segments
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import h5py
 import numpy as np
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 from prefdata.format import PairTable
 from prefdata.importers.d4rl import D4RLData, qlearning_indices
-from prefdata.importers.interface import (ImportConfig, Imported, choose_heldout, human_annotator,
-                                          imported_attrs, oracle_and_corrupted, split_heldout)
+from prefdata.importers.interface import (
+    ImportConfig,
+    Imported,
+    choose_heldout,
+    human_annotator,
+    imported_attrs,
+    oracle_and_corrupted,
+    split_heldout,
+)
 
 
 @dataclass

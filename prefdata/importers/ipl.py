@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import re
 import zipfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import h5py
 import numpy as np
@@ -20,8 +20,15 @@ import numpy as np
 from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PairTable, PreferenceDataset
-from prefdata.importers.interface import (ImportConfig, Imported, Storage, human_annotator, imported_attrs,
-                                          labels_from_p_second, segments_as_episodes)
+from prefdata.importers.interface import (
+    ImportConfig,
+    Imported,
+    Storage,
+    human_annotator,
+    imported_attrs,
+    labels_from_p_second,
+    segments_as_episodes,
+)
 
 KEYS = ("obs_1", "obs_2", "action_1", "action_2", "label")
 _Q = re.compile(r"_q(\d+)")

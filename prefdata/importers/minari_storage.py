@@ -19,16 +19,16 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import h5py
 import numpy as np
 from tqdm import tqdm
 
-from prefdata.episodes import Episode, EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.common.paths import check_regular_file
+from prefdata.episodes import Episode, EpisodeSet
 from prefdata.format import PreferenceDataset, link_problems
 from prefdata.importers.d4rl import episodes_only
 from prefdata.importers.interface import ImportConfig, Imported, Storage, one_source

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 from prefdata.importers.interface import DEFAULT_HELDOUT_FRACTION, take_episodes
 
 SPLIT_SEED = 0

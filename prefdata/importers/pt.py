@@ -10,8 +10,8 @@ longer than the label list, the LAST len(labels) indices are used. The query len
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 

@@ -11,8 +11,8 @@ Uni-RLHF pairs label i with indices i, so all three files must have the same len
 from __future__ import annotations
 
 import re
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 

@@ -9,7 +9,7 @@ and every evaluation of a run uses the same episodes). Pool episodes use ``SeedS
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

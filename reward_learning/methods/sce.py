@@ -7,7 +7,6 @@ from __future__ import annotations
 import torch
 
 from prefdata.common.errors import PrefDataError
-
 from reward_learning.losses import pair_cross_entropy
 from reward_learning.methods.base import Method
 

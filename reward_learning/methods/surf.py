@@ -33,10 +33,10 @@ import numpy as np
 import torch
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.spec import parse_spec, unknown_option, value
 from prefdata.generate import sample_segments
 from reward_learning.losses import soft_cross_entropy
 from reward_learning.methods.base import Method
-from prefdata.common.spec import parse_spec, unknown_option, value
 
 TAU_DEFAULT = 0.99
 """Pseudo-label threshold of every task not in TAU_BY_ENV (Table 3: 'Others')."""
@@ -69,7 +69,7 @@ class SurfSpec:
         if not (np.isfinite(self.weight) and self.weight >= 0):
             raise PrefDataError(f"surf: weight must be a finite number >= 0, got {self.weight}")
 
-    def resolve(self, env: str, segment_length: int) -> "SurfSpec":
+    def resolve(self, env: str, segment_length: int) -> SurfSpec:
         """Fix tau from the env and the crop from the stored segment length; check the crop fits."""
         tau = TAU_BY_ENV.get(env, TAU_DEFAULT) if self.tau is None else self.tau
         crop = self.crop
