@@ -119,32 +119,30 @@ def score(value: float, random: float, best: float) -> float:
     return 100.0 * (value - random) / (best - random) if best != random else math.nan
 
 
-def pool_transitions(dataset: str, reward: str, run: str | None) -> dict[str, np.ndarray]:
-    """Every pool step that has a next step in its episode: obs, act, next_obs (N, dim) float32 and the
-    reward (N,) float32 as chosen (standardised unless zero)."""
+def pool_transitions(dataset: str, reward: str, run: str | None):
+    """A ``prefdata.rl.buffer.ReplayBuffer`` of every pool step that has a next step in its episode,
+    its reward as chosen (standardised over the transitions unless zero)."""
     from prefdata.format import load
+    from prefdata.rl.buffer import ReplayBuffer
 
     with load(dataset) as ds:
         pool = ds.pool
         obs, act, true_reward, offsets = pool.obs, pool.act, pool.reward, pool.offsets
-    last = np.zeros(len(obs), bool)
-    last[np.asarray(offsets[1:]) - 1] = True
-    idx = np.flatnonzero(~last)
-    if len(idx) == 0:
-        raise PrefDataError(f"{dataset}: the pool's episodes are one step long; IQL needs transitions")
-    r = np.zeros(len(idx), np.float32)
+    try:
+        buffer = ReplayBuffer.from_episodes(obs, act, offsets)
+    except PrefDataError:
+        raise PrefDataError(f"{dataset}: the pool's episodes are one step long; IQL needs transitions") from None
     if reward != "zero":
         if reward == "true":
-            raw = np.asarray(true_reward, np.float64)[idx]
+            raw = np.asarray(true_reward, np.float64)[buffer.source_index]
         else:
             import reward_learning
 
             assert run is not None  # PolicyCheckConfig requires it for 'learned'
-            raw = np.asarray(reward_learning.load(run).predict(obs[idx], act[idx]), np.float64)
+            raw = np.asarray(reward_learning.load(run).predict(buffer.obs, buffer.act), np.float64)
         std = raw.std()
-        r = ((raw - raw.mean()) / (std if std > 0 else 1.0)).astype(np.float32)
-    return {"obs": np.asarray(obs[idx], np.float32), "act": np.asarray(act[idx], np.float32),
-            "next_obs": np.asarray(obs[idx + 1], np.float32), "reward": r}
+        buffer.reward[:] = ((raw - raw.mean()) / (std if std > 0 else 1.0)).astype(np.float32)
+    return buffer
 
 
 def _check_inputs(config: PolicyCheckConfig) -> dict:
@@ -222,7 +220,6 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
 
     from prefdata.envs import env_spec, make_env
     from prefdata.policy import NumpyPolicy, save_snapshot
-    from prefdata.rl.buffer import ReplayBuffer
     from prefdata.rl.evaluation import deterministic, evaluate
     from prefdata.rl.iql import IQLAgent, IQLConfig
     from prefdata.rollouts import random_behaviour
@@ -237,13 +234,8 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
     try:
         env = make_env(attrs["env"])
         metaworld = env_spec(attrs["env"]).domain == "metaworld"
-        data = pool_transitions(config.dataset, config.reward, config.run)
-        n = len(data["obs"])
-        buffer = ReplayBuffer(n, env.obs_dim, env.act_dim)
-        for k in ("obs", "act", "next_obs", "reward"):
-            getattr(buffer, k)[:] = data[k]
-        buffer.not_done[:] = 1.0
-        buffer.size, buffer.pos = n, 0
+        buffer = pool_transitions(config.dataset, config.reward, config.run)
+        n = buffer.size
         iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
                         temperature=config.temperature, total_steps=config.steps)
         agent = IQLAgent(env.obs_dim, env.act_dim, iql, seed=config.seed)

@@ -161,12 +161,13 @@ class Trainer:
 
     # -- the whole schedule
     def fit(self, state: State, after_epoch: Callable[[dict, State], None] | None = None,
-            progress: bool = False) -> float:
+            progress: bool = False, min_steps: int = 0) -> float:
         """Epochs from ``state`` until the schedule ends: 'pebble' stops once an epoch's training
         accuracy exceeds ``early_stop_acc``, every schedule at its step budget. ``state`` is updated
         after each epoch (its ``method_state`` is the method's, carried over from earlier fits), then
         ``after_epoch(metrics, state)`` runs (reward-train writes metrics and a checkpoint there).
-        Returns the seconds spent."""
+        ``min_steps``: no early stop before this many steps of this fit (online sessions). Returns
+        the seconds spent."""
         from tqdm import tqdm
 
         plan, cfg = self.plan, self.config
@@ -182,7 +183,7 @@ class Trainer:
                 metrics["seconds"] = round(time.perf_counter() - started, 3)
                 state.last_metrics = metrics
                 if cfg.schedule == "pebble" and metrics["train_acc"] is not None \
-                        and metrics["train_acc"] > cfg.early_stop_acc:
+                        and metrics["train_acc"] > cfg.early_stop_acc and state.step >= min_steps:
                     state.stopped = f"early stop: training accuracy {metrics['train_acc']:.4f} > {cfg.early_stop_acc}"
                 elif state.step >= plan.total_steps:
                     state.stopped = f"step budget reached ({plan.total_steps} steps)"

@@ -74,9 +74,11 @@ def test_the_agent_trains_on_the_learned_reward_not_the_true_one(scratch_run):
     buf = state["buffer"]
     model = reward_learning.load(scratch_run / "reward")
     learned = model.predict(buf["transitions/obs"], buf["transitions/act"])
-    # After the last session every stored reward was relabelled with the final model, and later
-    # steps were labelled by it too; the true reward is stored apart and differs.
-    np.testing.assert_allclose(buf["transitions/reward"], learned, atol=1e-5)
+    mean, std = state["reward_stats"]
+    # After the last session every stored reward was relabelled with the final model (standardised
+    # with the stats of that relabelling), and later steps were labelled by it too; the true reward
+    # is stored apart and differs.
+    np.testing.assert_allclose(buf["transitions/reward"], (learned - mean) / std, atol=1e-4)
     assert not np.allclose(buf["transitions/reward"], buf["true_reward"], atol=1e-2)
 
 

@@ -18,7 +18,7 @@ from prefdata.common.cli import example, print_json, run_cli
 from prefdata.common.options import add_config_options, config_values, finite_float, nonneg_int
 from prefdata.common.outputs import check_output_folder
 
-_KINDS = {"seed_steps": nonneg_int, "unsup_steps": nonneg_int, "reset_updates": nonneg_int,
+_KINDS = {"seed_steps": nonneg_int, "reward_min_steps": nonneg_int, "unsup_steps": nonneg_int, "reset_updates": nonneg_int,
           "rune_beta0": finite_float, "rune_rho": finite_float}
 _CHOICES = {"baseline": ("none", "sac"), "query": QUERY_METHODS, "offline_labels": ("drop", "keep"),
             "reward_schedule": ("pebble", "mcp"), "method": METHODS}

@@ -39,6 +39,13 @@ class CurvePoint:
     """Mean true return of the last 10 finished training episodes (NaN before the first)."""
     wall_s: float
     """Seconds of wall time the run has taken so far (summed over resumed parts)."""
+    reward_spearman: float = math.nan
+    """Spearman correlation between the learned and the true return over the agent's last 10 finished
+    training episodes (NaN before 3 of them, or without a learned reward): reward hacking shows as
+    this falling while the learned return rises."""
+    ensemble_std: float = math.nan
+    """Mean over the evaluation episodes' steps of the ensemble members' std of the per-step reward:
+    how far the agent has gone from what the reward knows."""
 
 
 COLUMNS = [f.name for f in fields(CurvePoint)]
@@ -61,12 +68,14 @@ def read_curve(path: str | os.PathLike) -> list[CurvePoint]:
         raise PrefDataError(f"{path}: no learning curve there")
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
-        if reader.fieldnames != COLUMNS:
+        names = list(reader.fieldnames or [])
+        # Curves written before the two hacking columns existed have all the others.
+        if names != COLUMNS and names != COLUMNS[:-2]:
             raise PrefDataError(f"{path}: not a learning curve of pebble-finetune (columns {reader.fieldnames})")
         out = []
         for row in reader:
             out.append(CurvePoint(**{f.name: (int(row[f.name]) if f.type in (int, "int") else float(row[f.name]))
-                                     for f in fields(CurvePoint)}))
+                                     for f in fields(CurvePoint) if f.name in row}))
     return out
 
 
@@ -79,10 +88,12 @@ def _reference(value: dict, success: bool) -> float:
 
 
 def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.PathLike, title: str = "",
-                references: Sequence[tuple[str, dict]] = (), force: bool = True) -> Path:
+                references: Sequence[tuple[str, dict]] = (), force: bool = True, learned_axis: bool = False) -> Path:
     """One line per (name, curve), and a dashed line per (name, {"return": R, "success": S})
     reference (the random policy). The y-axis is the success rate when every curve has one
-    (Meta-world), else the true return; a shaded band shows +- one std of the evaluation episodes."""
+    (Meta-world), else the true return; a shaded band shows +- one std of the evaluation episodes.
+    ``learned_axis``: the learned return of the same evaluation episodes on a second y-axis (dotted),
+    so a learned return that rises while the true one does not is seen at once."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -105,7 +116,16 @@ def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.
     ax.set_ylabel("success rate" if success else "true return (evaluation)")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend()
+    handles, labels = ax.get_legend_handles_labels()
+    if learned_axis and any(not math.isnan(p.eval_learned_return) for _, pts in runs for p in pts):
+        right = ax.twinx()
+        for k, (name, points) in enumerate(runs):
+            right.plot([p.step for p in points], [p.eval_learned_return for p in points], linestyle=":", marker="x",
+                       ms=3, color=f"C{k}", label=f"{name}: learned return")
+        right.set_ylabel("learned return (same episodes)")
+        h2, l2 = right.get_legend_handles_labels()
+        handles, labels = handles + h2, labels + l2
+    ax.legend(handles, labels, fontsize=8)
     fig.tight_layout()
     with atomic_path(out, force=force) as tmp:
         fig.savefig(tmp, format="png", dpi=100)

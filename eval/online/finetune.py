@@ -47,6 +47,7 @@ from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
 from prefdata.episodes import Episode, EpisodeSet
+from prefdata.rl.buffer import ReplayBuffer
 from prefdata.rl.evaluation import deterministic, evaluate
 from prefdata.rl.loop import OffPolicyLoop
 from prefdata.rollouts import random_behaviour
@@ -121,9 +122,24 @@ class FinetuneConfig:
     """Hidden layers of a fresh ensemble."""
     reward_members: int = 3
     """Members of a fresh ensemble."""
-    offline_labels: str = "drop"
-    """With a reward run: 'drop' fine-tunes it on the online labels only; 'keep' retrains on the run's
-    own dataset plus the online labels at every session (slower per session)."""
+    offline_labels: str = "keep"
+    """With a reward run: 'keep' retrains on the run's own dataset plus the online labels at every
+    session (the offline labels are most of what the reward knows); 'drop' fine-tunes it on the
+    online labels only."""
+    reward_min_steps: int = 50
+    """Gradient steps every feedback session's reward update takes at least before the 'pebble'
+    schedule may stop early (PEBBLE's 0.97-accuracy stop fires after 5-17 steps on a few hundred
+    labels); 0: PEBBLE's behaviour. The 'mcp' schedule runs its full budget anyway."""
+    pessimism: float = 0.0
+    """k of the agent's reward, mean - k * std over the ensemble members: a penalty where the
+    members disagree, far from the labelled data. 0: the ensemble mean (PEBBLE)."""
+    standardize: bool = True
+    """Standardise the agent's reward after every relabelling (mean 0, std 1 over the replay buffer
+    and the pool), so its scale does not drift between sessions; step rewards use the same stats."""
+    pool_ratio: float = 0.0
+    """With a reward run: the share of every SAC batch drawn from the reward run's dataset pool,
+    relabelled by the learned reward as the replay buffer is (RLPD's symmetric sampling is 0.5);
+    0: the agent's own transitions only."""
     sac: str = "small"
     """SAC preset of prefdata.rl.agent (small, cpu, paper-dmc, paper-quadruped, paper-metaworld)."""
     sac_hidden: tuple[int, ...] | None = None
@@ -177,6 +193,15 @@ class FinetuneConfig:
             raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward-run")
         if self.query not in QUERY_METHODS:
             raise PrefDataError(f"query must be one of {', '.join(QUERY_METHODS)}, got {self.query!r}")
+        if not (0.0 <= self.pool_ratio < 1.0):
+            raise PrefDataError(f"pool_ratio must lie in [0, 1), got {self.pool_ratio}")
+        if self.pool_ratio > 0 and self.reward is None:
+            raise PrefDataError("pool_ratio needs a reward run (--reward-run): its dataset's pool is what joins the "
+                                "replay buffer")
+        if not (self.pessimism >= 0 and math.isfinite(self.pessimism)):
+            raise PrefDataError(f"pessimism must be a finite number >= 0, got {self.pessimism}")
+        if self.reward_min_steps < 0:
+            raise PrefDataError(f"reward_min_steps must be >= 0, got {self.reward_min_steps}")
         if self.offline_labels not in ("drop", "keep"):
             raise PrefDataError(f"offline_labels must be 'drop' or 'keep', got {self.offline_labels!r}")
         if self.reward_schedule not in (None, "pebble", "mcp"):
@@ -300,9 +325,10 @@ class Finetune(OffPolicyLoop):
         if c.sac_batch:
             sac = replace(sac, batch_size=c.sac_batch)
         self.sac_config = sac
-        names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "critic")
+        # New streams go at the end: spawned children keep their index, so older runs keep their draws.
+        names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "critic", "pool")
         streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
-        self.rng = {k: np.random.default_rng(streams[k]) for k in ("act", "sample", "query", "teacher")}
+        self.rng = {k: np.random.default_rng(streams[k]) for k in ("act", "sample", "query", "teacher", "pool")}
         self.critic_seed = _seed_of(streams["critic"])
         super().__init__(self.env, c.seed, c.seed_steps, self.rng["act"])
         self.agent = SACAgent(obs_dim, act_dim, sac, seed=c.seed)
@@ -313,8 +339,15 @@ class Finetune(OffPolicyLoop):
         self.entropy = StateEntropyReward(k=c.knn_k)
         self.reward: LearnedReward | None = None
         self.offline: OfflineLabels | None = None
+        self.reward_stats = (0.0, 1.0)
+        """(mean, std) the agent's reward is standardised with (set at every relabelling)."""
+        self.pool: ReplayBuffer | None = None
         if c.baseline == "none":
             self.reward = self._make_reward(obs_dim, act_dim, streams)
+            self.reward.min_steps = c.reward_min_steps
+            if c.pool_ratio > 0:
+                self.pool = self._pool_buffer()
+                self.relabel_pool()
         self.queries_used = self.n_sessions = 0
         self._bar = None
         self.next_session = c.first_session()
@@ -361,7 +394,8 @@ class Finetune(OffPolicyLoop):
         if self.config.method != "pebble":
             name += f" + {self.config.method.upper()}"
         plot_curves([(name, self.curve)], self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}",
-                    references=[("random policy", self.random_policy)] if self.random_policy else [])
+                    references=[("random policy", self.random_policy)] if self.random_policy else [],
+                    learned_axis=self.reward is not None)
 
     # -- checkpoints
     def checkpoint(self) -> None:
@@ -375,6 +409,7 @@ class Finetune(OffPolicyLoop):
             "labels": self.store.state(), "sessions": self.store.sessions, "entropy": self.entropy.stats.state_dict(),
             "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
             "reward": None if self.reward is None else self.reward.state_dict(),
+            "reward_stats": list(self.reward_stats),
         }
         save_state(self.out / CHECKPOINT, state)
         self.log("checkpoint")
@@ -402,6 +437,9 @@ class Finetune(OffPolicyLoop):
             self.rng[k].bit_generator.state = s
         if self.reward is not None:
             self.reward.load_state_dict(state["reward"])
+        self.reward_stats = (float(state["reward_stats"][0]), float(state["reward_stats"][1]))
+        if self.pool is not None:  # a function of the restored ensemble and stats
+            self.relabel_pool()
         self.log(f"resumed (episode {self.episode})")
 
     def wall_s(self) -> float:
@@ -420,10 +458,37 @@ class Finetune(OffPolicyLoop):
             eval_return=stats["return_mean"], eval_return_std=stats["return_std"],
             eval_success=stats["success_rate"] if self.metaworld else math.nan,
             eval_learned_return=stats["learned_return"], train_return=float(np.mean(recent)) if recent else math.nan,
-            wall_s=round(self.wall_s(), 1)))
+            wall_s=round(self.wall_s(), 1), reward_spearman=self.reward_spearman(),
+            ensemble_std=self.ensemble_std(episodes)))
         self.write_curve()
         self.log(f"eval return {stats['return_mean']:.1f} +- {stats['return_std']:.1f}, success {stats['success_rate']:.2f}, "
                  f"learned return {stats['learned_return']:.1f}")
+
+    def reward_spearman(self) -> float:
+        """Spearman of learned against true return over the last 10 finished training episodes."""
+        if self.reward is None:
+            return math.nan
+        starts, lengths = self.buffer.episode_bounds()
+        done = np.flatnonzero(lengths == self.T)[-10:]
+        if len(done) < 3:
+            return math.nan
+        from scipy.stats import spearmanr
+
+        episodes = self.buffer.episodes(done, "pebble-agent")
+        learned = self.learned.predict(episodes.obs, episodes.act)
+        bounds = episodes.offsets
+        true = [float(episodes.reward[a:b].sum()) for a, b in zip(bounds[:-1], bounds[1:])]
+        pred = [float(learned[a:b].sum()) for a, b in zip(bounds[:-1], bounds[1:])]
+        rho = spearmanr(pred, true).statistic
+        return float(rho) if np.isfinite(rho) else math.nan
+
+    def ensemble_std(self, episodes: list[Episode]) -> float:
+        """Mean over the evaluation episodes' steps of the members' std of the per-step reward."""
+        if self.reward is None:
+            return math.nan
+        obs = np.concatenate([e.obs for e in episodes])
+        act = np.concatenate([e.act for e in episodes])
+        return float(self.learned.model.predict_members(obs, act).std(axis=0).mean())
 
     def session(self, running_return: float, running_steps: int) -> None:
         c = self.config
@@ -443,7 +508,7 @@ class Finetune(OffPolicyLoop):
         update = {"n_pairs": 0, "stopped": "no answered query"}
         if len(self.store):
             update = self.learned.update(*self._training_pairs(), self.H)
-            self.buffer.relabel(self.learned.predict)
+            self.relabel()
         self.store.sessions[-1]["reward_update"] = update
         if self.n_sessions == 0 and c.reset_critic:
             self.agent.reset_critic(seed=self.critic_seed)
@@ -466,6 +531,78 @@ class Finetune(OffPolicyLoop):
             obs, act = np.concatenate([obs, o.obs]), np.concatenate([act, o.act])
         return obs, act, start, label
 
+    # -- the agent's reward: mean - k * std over the members, standardised (pessimism, standardize)
+    def agent_reward(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """(n,) float32 before standardisation. obs (n, obs_dim), act (n, act_dim). With k = 0 this is
+        the ensemble mean exactly as ``LearnedReward.predict`` gives it."""
+        if self.config.pessimism == 0:
+            return self.learned.predict(obs, act)
+        members = self.learned.model.predict_members(obs, act)
+        return (members.mean(axis=0) - self.config.pessimism * members.std(axis=0)).astype(np.float32)
+
+    def step_reward(self, obs: np.ndarray, act: np.ndarray) -> float:
+        """The reward of the step just taken, standardised with the last relabelling's stats."""
+        c = self.config
+        if c.pessimism == 0:
+            r = self.learned.step_reward(obs, act)
+        else:
+            with torch.no_grad():
+                x = torch.from_numpy(np.concatenate([obs, act]).astype(np.float32)[None])
+                m = self.learned.ensemble.all_members(x)
+                r = float(m.mean() - c.pessimism * m.std(unbiased=False))
+        if not c.standardize:
+            return r
+        mean, std = self.reward_stats
+        return (r - mean) / std
+
+    def relabel(self) -> None:
+        """Every stored transition (and the pool's) gets the agent's reward under the current
+        ensemble; with ``standardize`` the stats are taken over both and applied to both."""
+        c = self.config
+        self.buffer.relabel(self.agent_reward)
+        if self.pool is not None:
+            self.pool.reward[:self.pool.size] = self.agent_reward(self.pool.obs, self.pool.act)
+        if c.standardize:
+            parts = [self.buffer.transitions.reward[:self.buffer.size]]
+            if self.pool is not None:
+                parts.append(self.pool.reward[:self.pool.size])
+            values = np.concatenate(parts).astype(np.float64)
+            mean, std = float(values.mean()), float(values.std())
+            self.reward_stats = (mean, std if std > 1e-8 else 1.0)
+            for r in parts:
+                r -= np.float32(self.reward_stats[0])
+                r /= np.float32(self.reward_stats[1])
+
+    def relabel_pool(self) -> None:
+        """The pool's rewards from the current ensemble and stats (at the start and on resume)."""
+        assert self.pool is not None
+        r = self.agent_reward(self.pool.obs, self.pool.act)
+        if self.config.standardize:
+            r = (r - np.float32(self.reward_stats[0])) / np.float32(self.reward_stats[1])
+        self.pool.reward[:self.pool.size] = r
+
+    def _pool_buffer(self) -> ReplayBuffer:
+        from prefdata.format import load as load_dataset
+
+        base = self.learned.base or {}
+        path = (base.get("dataset") or {}).get("path")
+        if not path or not Path(path).is_file():
+            raise PrefDataError(f"pool_ratio needs the reward run's dataset, but {path} is not there")
+        with load_dataset(path) as ds:
+            pool = ds.pool
+            return ReplayBuffer.from_episodes(pool.obs, pool.act, pool.offsets)
+
+    def sample_batch(self):
+        """One SAC batch: ``round(pool_ratio * B)`` transitions from the pool, the rest from the
+        agent's replay buffer (pool rows last)."""
+        B = self.sac_config.batch_size
+        n_pool = int(round(self.config.pool_ratio * B)) if self.pool is not None else 0
+        online = self.buffer.sample(B - n_pool, self.rng["sample"])
+        if n_pool == 0:
+            return online
+        offline = self.pool.sample(n_pool, self.rng["pool"])
+        return type(online)(*(torch.cat([a, b]) for a, b in zip(online, offline)))
+
     def sac_update(self) -> None:
         c = self.config
         if c.method == "mrn" and self.meta_due():
@@ -473,7 +610,7 @@ class Finetune(OffPolicyLoop):
             loss = online_meta_step(self.agent, self.learned, self.buffer, self.store, c.queries,
                                     self.sac_config.batch_size, np.random.SeedSequence([c.seed, 3, self.step]))
             self.log(f"MRN meta-step: outer loss {loss:.4f}")
-        batch = self.buffer.sample(self.sac_config.batch_size, self.rng["sample"])
+        batch = self.sample_batch()
         if c.from_scratch and self.n_sessions == 0:
             intrinsic = self.entropy(batch.obs, torch.from_numpy(self.buffer.obs))
             batch = batch._replace(reward=intrinsic[:, None])
@@ -529,7 +666,7 @@ class Finetune(OffPolicyLoop):
             self.session(episode_return, episode_steps)
 
     def record(self, obs: np.ndarray, act: np.ndarray, reward: float, success: bool, next_obs: np.ndarray) -> None:
-        learned = reward if self.reward is None else self.reward.step_reward(obs, act)
+        learned = reward if self.reward is None else self.step_reward(obs, act)
         self.buffer.add(obs, act, learned, reward, success, next_obs)
         if self._bar is not None:
             self._bar.update(1)

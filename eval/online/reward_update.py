@@ -64,6 +64,8 @@ class LearnedReward:
         self.optimizer_state: dict | None = None
         self.method_state: dict = {}
         self.updates: list[dict] = []
+        self.min_steps = 0
+        """Gradient steps each update takes at least before the 'pebble' schedule may stop early."""
 
     @property
     def ensemble(self) -> RewardEnsemble:
@@ -126,7 +128,7 @@ class LearnedReward:
             trainer.optimizer.load_state_dict(self.optimizer_state)
         state = State(method_state=self.method_state)
         self.ensemble.train()
-        seconds = trainer.fit(state)
+        seconds = trainer.fit(state, min_steps=self.min_steps)
         self.ensemble.eval()
         self.optimizer_state = trainer.optimizer.state_dict()
         metrics = state.last_metrics

@@ -44,6 +44,8 @@ class ReplayBuffer:
     reward: np.ndarray = field(init=False)
     next_obs: np.ndarray = field(init=False)
     not_done: np.ndarray = field(init=False)
+    source_index: np.ndarray | None = field(init=False, default=None)
+    """(C,) the step each transition came from (``from_episodes``), else None."""
 
     def __post_init__(self) -> None:
         if self.capacity < 1:
@@ -77,6 +79,30 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
         return self.gather(self.sample_indices(batch_size, rng))
+
+    @classmethod
+    def from_episodes(cls, obs: np.ndarray, act: np.ndarray, offsets: np.ndarray,
+                      reward: np.ndarray | None = None) -> ReplayBuffer:
+        """Every step of episodes stored back to back (obs (S, obs_dim), act (S, act_dim), episode
+        ``e`` at ``offsets[e]:offsets[e + 1]``) that has a next step in its episode, as transitions
+        that all bootstrap (the nine tasks end episodes only by their time limit); ``reward`` (S,)
+        per step, zeros without it. The last step of each episode has no next observation and is
+        left out. ``source_index`` maps each transition back to its step."""
+        last = np.zeros(len(obs), bool)
+        last[np.asarray(offsets[1:], np.int64) - 1] = True
+        idx = np.flatnonzero(~last)
+        if len(idx) == 0:
+            raise PrefDataError("replay buffer: the episodes are one step long, so there are no transitions")
+        buf = cls(len(idx), obs.shape[1], act.shape[1])
+        buf.obs[:] = obs[idx]
+        buf.act[:] = act[idx]
+        buf.next_obs[:] = obs[idx + 1]
+        if reward is not None:
+            buf.reward[:] = np.asarray(reward, np.float32)[idx]
+        buf.not_done[:] = 1.0
+        buf.size, buf.pos = len(idx), 0
+        buf.source_index = idx
+        return buf
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The filled part, for a checkpoint."""
