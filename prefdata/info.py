@@ -23,6 +23,17 @@ def segment_returns(ds: PreferenceDataset) -> np.ndarray:
     return out
 
 
+def returns_by_source(pool) -> dict:
+    """Per source policy of the pool's episodes: how many, and the quantiles 0/25/50/75/100 % of
+    their true returns (rounded), so a reader sees how the pool spans bad to good behaviour."""
+    returns = pool.returns()
+    out = {}
+    for name in dict.fromkeys(str(p) for p in pool.source_policy):  # first-seen order
+        r = returns[np.asarray(pool.source_policy).astype(str) == name]
+        out[name] = {"episodes": int(len(r)), "quantiles": np.quantile(r, [0, 0.25, 0.5, 0.75, 1]).round(2).tolist()}
+    return out
+
+
 def summarize(ds: PreferenceDataset) -> dict:
     t = ds.table
     equal = np.isclose(t.label[:, 1], 0.5)
@@ -47,6 +58,7 @@ def summarize(ds: PreferenceDataset) -> dict:
         "n_pool_episodes": pool.n_episodes,
         "n_heldout_episodes": ds.heldout.n_episodes if ds.has_heldout else 0,
         "pool_return_mean": float(pool.returns().mean()),
+        "pool_return_by_source": returns_by_source(pool),
         "segment_return_quantiles": (np.quantile(seg_returns, [0, 0.25, 0.5, 0.75, 1]).round(4).tolist()
                                      if seg_returns.size else []),
         "has_success": pool.success is not None,
