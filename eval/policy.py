@@ -28,10 +28,12 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -304,6 +306,32 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
         return summary
     finally:
         torch.set_num_threads(old_threads)
+
+
+POLICY_KEYS = ("steps", "eval_every", "eval_episodes", "expectile", "temperature", "hidden", "batch_size")
+"""What a grid's [policy] table may set (``reward-eval policy`` options; the rest is the cell's)."""
+
+
+def policy_settings(table: dict) -> dict:
+    """A grid's [policy] table checked and resolved (defaults filled in) for a cell's config."""
+    unknown = sorted(set(table) - set(POLICY_KEYS))
+    if unknown:
+        raise PrefDataError(f"grid: [policy] does not know {', '.join(unknown)}; known: {', '.join(POLICY_KEYS)}")
+    kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in table.items()}
+    probe = PolicyCheckConfig(**{"dataset": "-", "run": "-", **kw})
+    return {k: (list(getattr(probe, k)) if k == "hidden" else getattr(probe, k)) for k in POLICY_KEYS}
+
+
+def policy_metrics(dataset: str | os.PathLike, run_dir: str | os.PathLike, out: str | os.PathLike, settings: dict,
+                   seed: int) -> dict[str, float]:
+    """A sweep cell's downstream metric: the IQL score of its learned reward (``policy_score``, the
+    final normalised score; ``policy_best_score``; ``policy_return``), resumed where a killed cell
+    left it."""
+    kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in settings.items()}
+    config = PolicyCheckConfig(**{"dataset": str(dataset), "run": str(run_dir), "out": str(out), "seed": seed, **kw})
+    summary = run_policy_check(config, resume=Path(out).exists())
+    return {"policy_score": float(summary["final_score"]), "policy_best_score": float(summary["best_score"]),
+            "policy_return": float(summary["final_return"])}
 
 
 def build_parser() -> argparse.ArgumentParser:

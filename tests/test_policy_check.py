@@ -68,3 +68,20 @@ def test_bad_input_is_one_line_and_writes_nothing(work, args, message):
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
     assert not (work / "x").exists()
+
+
+def test_a_grid_policy_table_gives_cells_their_iql_score(work):
+    """[policy] in a grid: resolved once (defaults filled), absent from cells of grids without it (their
+    keys stay), and the cell's downstream metric is the IQL score of its reward, resumable."""
+    from eval.policy import policy_metrics, policy_settings
+    from eval.sweep.cell import resolve
+    from prefdata.common.errors import PrefDataError
+
+    settings = policy_settings({"steps": 40, "eval_every": 40, "eval_episodes": 1})
+    assert settings["steps"] == 40 and settings["expectile"] == 0.7 and settings["hidden"] == [256, 256]
+    assert "policy" not in resolve({"seed": 0}) and resolve({"seed": 0, "policy": {"steps": 40}})["policy"]["steps"] == 40
+    with pytest.raises(PrefDataError, match="does not know"):
+        policy_settings({"stepz": 1})
+    first = policy_metrics(work / "c.h5", work / "rm", work / "cell-policy", settings, seed=0)
+    again = policy_metrics(work / "c.h5", work / "rm", work / "cell-policy", settings, seed=0)
+    assert set(first) == {"policy_score", "policy_best_score", "policy_return"} and first == again

@@ -39,6 +39,7 @@ def resolve(params: dict) -> dict:
 
     params = dict(params)
     eval_params = params.pop("eval", {})
+    policy_params = params.pop("policy", None)
     fixed = sorted(set(params) & set(_FIXED))
     if fixed:
         raise PrefDataError(f"grid: {', '.join(fixed)} cannot be set in a sweep (every cell runs on one thread; "
@@ -47,7 +48,12 @@ def resolve(params: dict) -> dict:
         raise PrefDataError(f"grid: mixup values are spec strings such as 'none' or 'beta=8', got {params['mixup']!r}")
     train = _build(TrainConfig, {**params, **_FIXED}, "[train]/[grid]")
     evaluation = _build(EvalConfig, eval_params, "[eval]")
-    return {"train": dataclasses.asdict(train), "eval": dataclasses.asdict(evaluation)}
+    out = {"train": dataclasses.asdict(train), "eval": dataclasses.asdict(evaluation)}
+    if policy_params is not None:  # only then: cells of grids without [policy] keep their keys
+        from eval.policy import policy_settings
+
+        out["policy"] = policy_settings(policy_params)
+    return out
 
 
 _IDENTITY = ("seed",)

@@ -203,7 +203,7 @@ def read_grid(path: str | os.PathLike, out: str | os.PathLike | None = None) -> 
 
 def parse_grid(doc: dict, default_name: str = "sweep", out: str | os.PathLike | None = None,
                source: Path | None = None) -> Grid:
-    _check_keys("the grid file", doc, {"sweep", "datasets", "grid", "train", "eval"})
+    _check_keys("the grid file", doc, {"sweep", "datasets", "grid", "train", "eval", "policy"})
     sweep = doc.get("sweep", {})
     _check_keys("[sweep]", sweep, _SWEEP_KEYS)
     name = str(sweep.get("name", default_name))
@@ -221,6 +221,12 @@ def parse_grid(doc: dict, default_name: str = "sweep", out: str | os.PathLike | 
         if "eval" in fixed or "eval" in axes:
             raise PrefDataError("grid: 'eval' is the [eval] table, not a training setting")
         fixed["eval"] = doc["eval"]
+    if "policy" in doc:
+        if "policy" in fixed or "policy" in axes:
+            raise PrefDataError("grid: 'policy' is the [policy] table, not a training setting")
+        if not isinstance(doc["policy"], dict):
+            raise PrefDataError("grid: [policy] must be a table of reward-eval policy settings")
+        fixed["policy"] = doc["policy"]
     clash = sorted(set(fixed) & set(axes))
     if clash:
         raise PrefDataError(f"grid: {', '.join(clash)} both fixed in [train] and an axis in [grid]; keep one")

@@ -138,4 +138,8 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
     metrics.update(_quartile_spearman(final))
     metrics.update(_memorisation(run_dir))
     metrics["epochs"] = float(epochs)
+    if config.get("policy") is not None:
+        from eval.policy import policy_metrics
+
+        metrics.update(policy_metrics(dataset, run_dir, workdir / "policy", config["policy"], config["train"]["seed"]))
     return metrics
