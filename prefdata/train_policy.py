@@ -224,7 +224,11 @@ def train(config: TrainPolicyConfig, progress: bool = False, warm_start: bool = 
                            "obs_dim": int, "act_dim": int, "step": (int, 0, None), "episode": (int, 0, None)}, source)
         if state["obs_dim"] != env.obs_dim or state["act_dim"] != env.act_dim:
             raise PrefDataError(f"checkpoint {source} does not match {spec.name}'s dims")
-        check_same_shapes(state["agent"], agent.state_dict(), source, "agent")
+        # The networks' tensors, against this run's agent (its optimisers' state exists only after a step).
+        own = agent.state_dict()
+        nets = ("actor", "critic", "critic_target")
+        check_tree(state["agent"], {k: dict for k in nets}, source, "agent")
+        check_same_shapes({k: state["agent"][k] for k in nets}, {k: own[k] for k in nets}, source, "agent")
         agent.load_state_dict(state["agent"])
         warm_starts = list(state.get("warm_starts", []))
         if warm_start:

@@ -197,7 +197,7 @@ def test_warm_start_continues_the_agent_with_an_empty_buffer(tmp_path):
     assert agent_file.stat().st_size < (tmp_path / "w" / "checkpoint.safetensors").stat().st_size
     (tmp_path / "w" / "checkpoint.safetensors").unlink()
     with pytest.raises(PrefDataError, match="resume with --resume alone"):
-        (tmp_path / "w" / "checkpoint.safetensors").write_bytes(b"x")
+        (tmp_path / "w" / "checkpoint.safetensors").write_bytes(agent_file.read_bytes())  # a readable one
         train(tiny_run(tmp_path / "w", **short), warm_start=True)
     (tmp_path / "w" / "checkpoint.safetensors").unlink()
     train(tiny_run(tmp_path / "w", **short), warm_start=True)
@@ -208,6 +208,17 @@ def test_warm_start_continues_the_agent_with_an_empty_buffer(tmp_path):
     assert [s["train_step"] for s in json.loads((tmp_path / "w" / "snapshots.json").read_text())] == [0, 2000]
     code = main(["train-policy", "--env", "cheetah", "--steps", "10", "--out", str(tmp_path / "z"), "--warm-start"])
     assert code == 2
+
+
+@pytest.mark.slow
+def test_a_checkpoint_of_another_network_is_named_not_loaded(tmp_path):
+    short = dict(steps=2000, random_steps=900, n_snapshots=2, pause_after=1000)
+    train(tiny_run(tmp_path / "small", **short))
+    train(tiny_run(tmp_path / "wide", sac=SACConfig(hidden=(24, 24), batch_size=16), **short))
+    (tmp_path / "wide" / "checkpoint.safetensors").write_bytes((tmp_path / "small" / "checkpoint.safetensors").read_bytes())
+    with pytest.raises(PrefDataError, match="has shape"):
+        train(tiny_run(tmp_path / "wide", sac=SACConfig(hidden=(24, 24), batch_size=16), steps=2000, random_steps=900,
+                       n_snapshots=2))
 
 
 def test_broken_checkpoint_is_a_clear_error(tmp_path, capsys):
