@@ -34,8 +34,9 @@ CARD = ROOT / "datasets" / "zoo-card.md"
 FIGURES = ROOT / "docs" / "figures" / "zoo"
 # How a run's budget changed while it ran (the command shown is the final one; snapshot steps follow it).
 NOTES = {
-    "cheetah": "Started with --steps 100000 --checkpoint-every 10000, stopped at step 10000 and resumed "
-               "with the command below (the machine was slower than planned).",
+    "cheetah": "The expert run (fast agent, 256x256) is still training: the card shows its snapshots so far, "
+               "and the run continues from its committed agent state (datasets/zoo-runs/cheetah-expert, "
+               "--resume --warm-start).",
     "quadruped": "A first run (64x64, batch 128, 120k steps) did not clearly beat the random policy (best 270 "
                  "+- 201 against 204 +- 240); it was replaced by this 128x128 run, trained to 200000 steps and "
                  "then resumed to 360000 with the command below.",
@@ -143,7 +144,7 @@ def segment_spread(env: str, n_episodes: int, seed: int = 0) -> dict:
 
 def log_summary(run: Path) -> list[str]:
     lines = (run / "train.log").read_text().splitlines()
-    keep = [ln for ln in lines if " start " in ln or "snapshot" in ln or "resumed" in ln]
+    keep = [ln for ln in lines if " start " in ln or "snapshot" in ln or "resumed" in ln or "warm start" in ln]
     checkpoints = [ln for ln in lines if "checkpoint" in ln]
     return keep + checkpoints[-1:]
 
@@ -155,7 +156,7 @@ def main(envs: list[str]) -> None:
     info_path = ROOT / "datasets" / "zoo-card.json"
     info = json.loads(info_path.read_text()) if info_path.exists() else {}
     for env in envs:
-        run = RUNS / env
+        run = RUNS / f"{env}-expert" if (RUNS / f"{env}-expert" / "snapshots.json").exists() else RUNS / env
         snapshots = json.loads((run / "snapshots.json").read_text())
         chosen = choose(snapshots)
         for old in ZOO.glob(f"{env}-step*.safetensors"):
@@ -179,15 +180,33 @@ def main(envs: list[str]) -> None:
     write_card({k: info[k] for k in env_names() if k in info}, index)
 
 
-def size_options(config: dict) -> str:
-    """The --hidden / --batch-size options a run used on top of the ``small`` preset."""
-    small = SAC_PRESETS["small"]
-    out = ""
-    if tuple(config["sac"]["hidden"]) != small.hidden:
-        out += " --hidden " + ",".join(map(str, config["sac"]["hidden"]))
-    if config["sac"]["batch_size"] != small.batch_size:
-        out += f" --batch-size {config['sac']['batch_size']}"
+def preset_options(config: dict) -> str:
+    """``--sac PRESET`` (the preset whose sizes the run used) and any --hidden / --batch-size on top."""
+    sac = config["sac"]
+    name = next((n for n, p in SAC_PRESETS.items() if list(p.hidden) == list(sac["hidden"])
+                 and p.batch_size == sac["batch_size"] and p.actor_lr == sac["actor_lr"]), "small")
+    preset = SAC_PRESETS[name]
+    out = f"--sac {name}"
+    if tuple(sac["hidden"]) != preset.hidden:
+        out += " --hidden " + ",".join(map(str, sac["hidden"]))
+    if sac["batch_size"] != preset.batch_size:
+        out += f" --batch-size {sac['batch_size']}"
     return out
+
+
+def training_facts(log: list[str]) -> str:
+    """Wall time and CPU as train-policy logged them (runs of this round), else an empty string."""
+    import re
+
+    cpu = next((m.group(1) for ln in log for m in [re.search(r" on (.+)$", ln)] if m and ("start" in ln or "resumed" in ln
+                                                                                        or "warm start" in ln)), None)
+    wall = [float(m.group(1)) for ln in log for m in [re.search(r"wall (\d+) s in all", ln)] if m]
+    parts = []
+    if wall:
+        parts.append(f"{wall[-1] / 3600:.2f} h of training wall time so far")
+    if cpu:
+        parts.append(f"on {cpu}")
+    return (", ".join(parts) + ".") if parts else ""
 
 
 def write_card(info: dict, index: dict) -> None:
@@ -195,20 +214,28 @@ def write_card(info: dict, index: dict) -> None:
            "Actor snapshots shipped in `prefdata/zoo/` (float32 safetensors, actor weights only). Each task was",
            "trained by `prefdata train-policy` on the task's true reward, on one CPU thread, with the command",
            "shown (the whole zoo: `bash datasets/zoo-train.sh`, then `python datasets/build_zoo.py`).",
-           "Returns are the mean over 5 deterministic evaluation episodes (fixed evaluation seeds);",
-           "the random baseline is a uniform-random policy on the same 5 episodes.",
+           "Returns are the mean (and std) over each task's deterministic evaluation episodes (fixed",
+           "evaluation seeds; 5 for the first zoo, 10 for the expert runs); the random baseline is a",
+           "uniform-random policy on the same episodes. Each task keeps at least 8 snapshots where its",
+           "run has them, with no gap between consecutive kept returns over 15% of the best where a",
+           "snapshot can fill it; the largest gap left is stated.",
            "`generate` pools mix these snapshots (action noise 0.1), a uniform-random policy and, on",
            "Meta-world, the scripted expert with noise 0.1 and 0.5.", ""]
     for env, d in info.items():
         c = d["config"]
         spec = env_spec(env)
         out += [f"## {env} ({spec.env_id})", "",
-                f"Command: `prefdata train-policy --env {env} --steps {c['steps']} --sac small --seed {c['seed']} "
+                f"Command: `prefdata train-policy --env {env} --steps {c['steps']} {preset_options(c)} --seed {c['seed']} "
                 f"--snapshots {c['n_snapshots']} --eval-episodes {c['eval_episodes']} "
-                f"--checkpoint-every {c['checkpoint_every']} --out runs/zoo/{env}{size_options(c)}`",
+                f"--checkpoint-every {c['checkpoint_every']} --out {c['out']}`",
                 f"(SAC {'x'.join(map(str, c['sac']['hidden']))}, batch {c['sac']['batch_size']}, "
                 f"lr {c['sac']['actor_lr']:g}, {c['random_steps']} random steps first).",
-                *([NOTES[env]] if env in NOTES else []), "",
+                *([NOTES[env]] if env in NOTES else []),
+                *([training_facts(d["log"])] if training_facts(d["log"]) else []),
+                *([f"Largest gap between consecutive kept returns: {100 * d['largest_gap']:.0f}% of the best."]
+                  if "largest_gap" in d else []),
+                *([f"![{env} learning curve](../docs/figures/zoo/{env}.png)"] if (FIGURES / f"{env}.png").exists() else []),
+                "",
                 f"Random policy: return {d['random']['return_mean']:.1f} +- {d['random']['return_std']:.1f}, "
                 f"success {d['random']['success_rate']:.2f}.", "",
                 "| step | eval return | std | success | in zoo |", "|---:|---:|---:|---:|:-:|"]
