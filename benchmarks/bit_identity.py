@@ -2,8 +2,8 @@
 pebble-finetune runs, dumped to one file so that two versions of the code can be compared tensor by
 tensor (torch.equal) and metric by metric.
 
-    python benchmarks/bit_identity.py dump OUT.pt      # with the code under test on sys.path
-    python benchmarks/bit_identity.py compare A.pt B.pt
+    python benchmarks/bit_identity.py dump OUT.safetensors      # with the code under test on sys.path
+    python benchmarks/bit_identity.py compare A.safetensors B.safetensors
 """
 
 from __future__ import annotations
@@ -101,7 +101,9 @@ def dump(out: str) -> None:
             finetune(config, run)
             for k, v in load_file(str(run / "reward" / "weights.safetensors")).items():
                 result[f"finetune/{name}/{k}"] = v
-    torch.save(result, out)
+    from prefdata.common.checkpoint import save_state
+
+    save_state(out, result)  # pickle-free: a dump handed over is safe to compare
     print(f"wrote {out}: {len(result)} entries")
 
 
@@ -112,7 +114,9 @@ def same(a, b) -> bool:
 
 
 def compare(a_path: str, b_path: str) -> int:
-    a, b = torch.load(a_path, weights_only=False), torch.load(b_path, weights_only=False)
+    from prefdata.common.checkpoint import load_state
+
+    a, b = load_state(a_path), load_state(b_path)
     bad = sorted(k for k in set(a) | set(b) if k not in a or k not in b or not same(a[k], b[k]))
     tensors = sum(isinstance(v, torch.Tensor) for v in a.values())
     print(f"{len(a)} entries ({tensors} tensors) compared; {len(bad)} differ")
