@@ -263,9 +263,12 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
         bar = tqdm(total=config.steps, initial=start, disable=not progress, unit="update", desc="iql")
 
         def policy() -> NumpyPolicy:
-            a = agent.actor_arrays()
-            return NumpyPolicy(f"iql-step{agent.n_updates}", [(a[f"w{i}"], a[f"b{i}"]) for i in range(len(a) // 2)],
-                               env.obs_dim, env.act_dim)
+            return NumpyPolicy.from_arrays(f"iql-step{agent.n_updates}", agent.actor_arrays(), env.obs_dim, env.act_dim)
+
+        def checkpoint(wall: float) -> None:
+            save_state(out / CHECKPOINT, {"version": CHECKPOINT_VERSION, "agent": agent.state_dict(),
+                                          "rng": rng.bit_generator.state, "curve": rows, "random": random_stats,
+                                          "wall_s": wall})
 
         while agent.n_updates < stop:
             agent.update(buffer.sample(iql.batch_size, rng))
@@ -278,17 +281,13 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
                              "return_std": stats["return_std"], "success_rate": stats["success_rate"],
                              "score": score(stats[value_key], random_value, best), **agent.metrics(),
                              "wall_s": round(wall, 1)})
-                save_state(out / CHECKPOINT, {"version": CHECKPOINT_VERSION, "agent": agent.state_dict(),
-                                              "rng": rng.bit_generator.state, "curve": rows, "random": random_stats,
-                                              "wall_s": wall})
+                checkpoint(wall)
                 write_curve(out, rows, f"{attrs['env']}: IQL, reward {config.reward}")
                 bar.set_postfix(score=f"{rows[-1]['score']:.1f}")
         bar.close()
         if agent.n_updates < config.steps:
             if not rows or rows[-1]["step"] != agent.n_updates:  # a pause between evaluations: keep the state
-                save_state(out / CHECKPOINT, {"version": CHECKPOINT_VERSION, "agent": agent.state_dict(),
-                                              "rng": rng.bit_generator.state, "curve": rows, "random": random_stats,
-                                              "wall_s": wall_before + time.perf_counter() - started})
+                checkpoint(wall_before + time.perf_counter() - started)
             return {"done": False, "step": agent.n_updates, "out": str(out)}
         save_snapshot(out / POLICY, agent.actor_arrays(),
                       {"env": attrs["env"], "obs_dim": env.obs_dim, "act_dim": env.act_dim, "hidden": list(config.hidden),

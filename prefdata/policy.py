@@ -40,6 +40,13 @@ class NumpyPolicy:
         # Transposed once so that the forward pass is x @ W + b on a row vector.
         self._layers = [(np.ascontiguousarray(w.T, dtype=np.float64), b.astype(np.float64)) for w, b in self.weights]
 
+    @classmethod
+    def from_arrays(cls, name: str, arrays: dict[str, np.ndarray], obs_dim: int, act_dim: int,
+                    log_std_min: float = -5.0, log_std_max: float = 2.0) -> NumpyPolicy:
+        """From an agent's ``actor_arrays()`` (``w0, b0, w1, b1, ...``), as a snapshot file holds them."""
+        layers = [(arrays[f"w{i}"], arrays[f"b{i}"]) for i in range(len(arrays) // 2)]
+        return cls(name, layers, obs_dim, act_dim, log_std_min, log_std_max)
+
     def _head(self, obs: np.ndarray) -> np.ndarray:
         """obs (..., obs_dim) -> the last layer's output (..., 2 * act_dim): mean, then raw log-std."""
         x = np.asarray(obs, dtype=np.float64)

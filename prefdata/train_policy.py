@@ -252,9 +252,8 @@ def train(config: TrainPolicyConfig, progress: bool = False, warm_start: bool = 
     def take_snapshot() -> None:
         step = loop.step
         arrays = agent.actor_arrays()
-        layers = [(arrays[f"w{i}"], arrays[f"b{i}"]) for i in range(len(arrays) // 2)]
-        policy = NumpyPolicy(f"{spec.name}-step{step}", layers, env.obs_dim, env.act_dim,
-                             sac.log_std_min, sac.log_std_max)
+        policy = NumpyPolicy.from_arrays(f"{spec.name}-step{step}", arrays, env.obs_dim, env.act_dim,
+                                         sac.log_std_min, sac.log_std_max)
         result, _ = evaluate(env, deterministic(policy.name, policy.act), config.eval_episodes, config.seed)
         name = f"{spec.name}-step{step}.safetensors"
         meta = {"env": spec.name, "env_id": spec.env_id, "obs_dim": env.obs_dim, "act_dim": env.act_dim,
