@@ -1,6 +1,8 @@
 """Reward-training speed and memory: the official-style per-member loop beside reward_learning.
 
     python benchmarks/reward_train_speed.py speed      # step time and % of sgemm, 1 and 2 threads, +-mixup
+    python benchmarks/reward_train_speed.py speed --dataset datasets/walker-mistake-n1000-seed0.h5 \
+        --schedule mcp --steps 25 --threads 1 [--metrics-every 100]   # the quick-start file
     python benchmarks/reward_train_speed.py memory     # peak RSS training on a 1M-pair dataset
     python benchmarks/reward_train_speed.py parallel   # two 1-thread processes vs one 2-thread process
     python benchmarks/reward_train_speed.py speed --device cuda --threads 1 --steps 50   # on a GPU machine
@@ -172,7 +174,7 @@ def step_flops(rows: int, d: int, hidden: int, layers: int, members: int) -> flo
 
 def cmd_speed(args) -> None:
     tmp = Path(args.workdir)
-    data = make_data(tmp / f"speed-{args.pairs}.h5", args.pairs)
+    data = Path(args.dataset) if args.dataset else make_data(tmp / f"speed-{args.pairs}.h5", args.pairs)
     seg0, seg1, label = reference_arrays(data)
     results = []
     for threads in args.threads:
@@ -180,8 +182,9 @@ def cmd_speed(args) -> None:
         for mixup in ("none", f"beta={args.beta}"):
             beta = None if mixup == "none" else args.beta
             config = rl.TrainConfig(hidden=args.hidden, layers=args.layers, batch=args.batch, mixup=mixup,
-                                    threads=threads, val_fraction=0.0, epochs=10**6, max_steps=args.steps,
-                                    device=args.device)
+                                    threads=threads, val_fraction=0.1 if args.dataset else 0.0, epochs=10**6,
+                                    max_steps=args.steps, device=args.device, schedule=args.schedule,
+                                    metrics_every=args.metrics_every)
             ref_t, our_t, ref_cpu, our_cpu = [], [], [], []
             for rep in range(args.repeats):
                 torch.set_num_threads(threads)
@@ -202,7 +205,7 @@ def cmd_speed(args) -> None:
             flops = step_flops(rows, OBS + ACT, args.hidden, args.layers, 3)
             r, o = statistics.median(ref_t), statistics.median(our_t)
             rc, oc = statistics.median(ref_cpu), statistics.median(our_cpu)
-            results.append({"device": args.device, "threads": threads, "mixup": mixup, "step_gflop": round(flops / 1e9, 1),
+            results.append({"device": args.device, "metrics_every": args.metrics_every, "threads": threads, "mixup": mixup, "step_gflop": round(flops / 1e9, 1),
                             "sgemm_gflops_wall": round(rate, 1), "sgemm_gflops_cpu": round(cpu_rate, 1),
                             "ref_ms_per_step": round(1e3 * r, 1), "ours_ms_per_step": round(1e3 * o, 1),
                             "speedup_wall": round(r / o, 3),
@@ -213,8 +216,9 @@ def cmd_speed(args) -> None:
                             "ref_pct_sgemm_cpu": round(100 * flops / rc / 1e9 / cpu_rate, 1),
                             "ours_pct_sgemm_cpu": round(100 * flops / oc / 1e9 / cpu_rate, 1)})
             print(json.dumps(results[-1]), flush=True)
-            print(f"{device_name(args.device)}, {threads} thread(s), mixup {mixup}: member loop {1e3 * r:.1f} ms, "
-                  f"ours {1e3 * o:.1f} ms a step: ratio {r / o:.2f}x", flush=True)
+            print(f"{device_name(args.device)}, metrics every {args.metrics_every} epoch(s), {threads} thread(s), mixup {mixup}: member loop "
+                  f"{1e3 * r:.1f} ms, ours {1e3 * o:.1f} ms a step: ratio {r / o:.2f}x; ours at "
+                  f"{results[-1]['ours_pct_sgemm_wall']}% of sgemm ({rate:.0f} GFLOP/s)", flush=True)
     print(f"load average at the end: {os.getloadavg()}")
     print("ours = whole reward_learning.train() calls (dataset open, hashing, checkpoints, weights)")
 
@@ -283,6 +287,11 @@ def main() -> None:
     p.add_argument("what", choices=("speed", "memory", "parallel"))
     p.add_argument("--workdir", default=tempfile.gettempdir() + "/reward_bench")
     p.add_argument("--pairs", type=int, default=1280, help="labelled pairs for speed/parallel")
+    p.add_argument("--dataset", default=None, help="speed: train on this dataset (e.g. the quick-start file, walker "
+                                                   "obs 24 + act 6) instead of a synthetic one")
+    p.add_argument("--metrics-every", type=int, default=1, help="speed: ours' train.metrics_every (1: validation and "
+                                                                "memorisation every epoch, as reward-train's default)")
+    p.add_argument("--schedule", default="pebble", choices=("pebble", "mcp"), help="speed: ours' schedule")
     p.add_argument("--steps", type=int, default=8, help="gradient steps per measurement")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])

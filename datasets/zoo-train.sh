@@ -25,6 +25,14 @@ if [ "${EXPERT:-0}" = 1 ] && [ -n "${EXPERT_ONLY:-}" ]; then
   case "$EXPERT_ONLY" in
     cheetah) expert cheetah 1000000 ;;
     quadruped) expert quadruped 2000000 ;;
+    # Meta-world: 2 x 256, batch 256 (the cpu preset), the largest that fits the budget. The paper's
+    # 3 x 256 with batch 512 ran at 45 steps a second on the 2-core Xeon (the other core busy), 3 x 256
+    # with batch 256 at about 42 once past the random steps, 2 x 256 at about 100: 300k steps a task
+    # are 50 minutes instead of 2 hours. The easiest tasks first, so that two reach their target soonest.
+    metaworld)
+      for task in drawer-open button-press door-open window-open door-unlock sweep-into; do
+        expert "$task" 300000
+      done ;;
   esac
   exit 0
 fi

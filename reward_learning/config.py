@@ -49,6 +49,11 @@ class TrainConfig:
     save_every: int = 0
     """Keep the weights every K epochs in snapshots/epoch-NNNN.safetensors (0: none); `reward-eval RUN
     --epoch E` evaluates one."""
+    metrics_every: int = 1
+    """Validation and memorisation metrics every K epochs and at the last one (1: every epoch). They are
+    forward passes over the validation and the training pairs: with 100 labels an epoch is one step,
+    and measuring every epoch costs about a third as much as training. adapt=calibration validates
+    every epoch whatever K is (its beta follows the validation confidence)."""
     seed: int = 0
     """Master seed: same seed, data, threads and machine give identical weights."""
     threads: int = 1
@@ -71,7 +76,7 @@ class TrainConfig:
     """The command line, recorded in config.json."""
 
     def __post_init__(self) -> None:
-        for name in ("hidden", "layers", "members", "batch", "epochs", "threads", "val_max_pairs"):
+        for name in ("hidden", "layers", "members", "batch", "epochs", "threads", "val_max_pairs", "metrics_every"):
             if int(getattr(self, name)) < 1:
                 raise PrefDataError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not (self.lr > 0 and math.isfinite(self.lr)):

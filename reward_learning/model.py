@@ -28,6 +28,67 @@ PREDICT_CHUNK = 65536
 """Rows per forward pass in ``predict``: bounds memory whatever the input size."""
 
 
+def _fused_available() -> bool:
+    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+
+
+FUSED = _fused_available()
+"""oneDNN's fused linear + activation is in this PyTorch build (x86 and ARM CPU builds)."""
+
+
+def _hidden_layer(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor, fused: bool) -> torch.Tensor:
+    """leaky_relu(h @ w + b). h: (R, in), w: (in, out), b: (1, out)."""
+    if fused and FUSED and h.device.type == "cpu" and h.dtype == torch.float32:
+        return torch.ops.mkldnn._linear_pointwise(h, w.t(), b.reshape(-1), "leaky_relu", [NEGATIVE_SLOPE], "")
+    return F.leaky_relu(torch.addmm(b, h, w), NEGATIVE_SLOPE)
+
+
+def _member_forward(x: torch.Tensor, params: list[torch.Tensor], keep: bool,
+                    fused: bool) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """One member's rewards (R,) from its (w, b) pairs in order; ``keep``: also return the inputs of
+    every layer (the backward's saved activations); ``fused``: oneDNN's linear + LeakyReLU where
+    this build has it."""
+    h, acts = x, []
+    n = len(params) // 2
+    for k in range(n - 1):
+        if keep:
+            acts.append(h)
+        h = _hidden_layer(h, params[2 * k], params[2 * k + 1], fused)
+    acts.append(h)
+    out = torch.tanh(torch.addmm(params[-1], h, params[-2]))
+    return out.squeeze(-1), acts
+
+
+class _MemberMLP(torch.autograd.Function):
+    """One member's MLP with its backward written out. The gradients are autograd's own formulas
+    for addmm, leaky_relu and tanh (mat1.t() @ grad for a weight, grad.sum(0) for a bias,
+    grad @ mat2.t() for an input, the LeakyReLU mask read from its output, whose sign is its
+    input's), so they equal the plain path's."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, *params: torch.Tensor) -> torch.Tensor:
+        out, acts = _member_forward(x, list(params), keep=True, fused=True)
+        ctx.save_for_backward(out, *acts, *params[0::2])
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        saved = ctx.saved_tensors
+        n = (len(saved) - 1) // 2
+        out, acts, weights = saved[0], saved[1:1 + n], saved[1 + n:]
+        g = torch.ops.aten.tanh_backward(grad.unsqueeze(-1), out.unsqueeze(-1))
+        grads: list[torch.Tensor | None] = [None] * (2 * n)
+        for k in range(n - 1, -1, -1):
+            if ctx.needs_input_grad[1 + 2 * k]:
+                grads[2 * k] = acts[k].t().mm(g)
+            if ctx.needs_input_grad[2 + 2 * k]:
+                grads[2 * k + 1] = g.sum(0, keepdim=True)
+            if k > 0:
+                g = torch.ops.aten.leaky_relu_backward(g.mm(weights[k].t()), acts[k], NEGATIVE_SLOPE, True)
+        gx = g.mm(weights[0].t()) if ctx.needs_input_grad[0] else None
+        return (gx, *grads)
+
+
 class RewardEnsemble(nn.Module):
     """``members`` MLPs ``in_dim -> hidden x layers -> 1`` with tanh output (rewards in [-1, 1])."""
 
@@ -48,14 +109,19 @@ class RewardEnsemble(nn.Module):
                 w.uniform_(-bound, bound, generator=generator)
                 b.uniform_(-bound, bound, generator=generator)
 
-    def member(self, m: int, x: torch.Tensor) -> torch.Tensor:
-        """Member ``m``'s per-step reward. x: (R, in_dim) -> (R,)."""
-        h = x
-        last = len(self.weights) - 1
-        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
-            h = torch.addmm(b[m], h, w[m])
-            h = torch.tanh(h) if k == last else F.leaky_relu(h, NEGATIVE_SLOPE)
-        return h.squeeze(-1)
+    def member(self, m: int, x: torch.Tensor, fused: bool = False) -> torch.Tensor:
+        """Member ``m``'s per-step reward. x: (R, in_dim) -> (R,).
+
+        Under autograd (training) the member runs as ``_MemberMLP``: on CPU its hidden layers are
+        oneDNN's linear with the LeakyReLU fused in (one pass over each layer's output instead of
+        three) and its backward is written out, the same operations autograd would run without
+        its bookkeeping. Without gradients it runs the plain addmm path unless ``fused`` (the
+        trainer's per-epoch metrics): every prediction a tool makes is the plain path's, bit for
+        bit. docs/reward_learning.md gives the speed and where the two paths agree exactly."""
+        params = [t for w, b in zip(self.weights, self.biases) for t in (w[m], b[m])]
+        if torch.is_grad_enabled() and any(p.requires_grad for p in params):
+            return _MemberMLP.apply(x, *params)
+        return _member_forward(x, params, keep=False, fused=fused)[0]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Every member at once with batched matmuls. x: (M, R, in_dim) -> (M, R)."""
@@ -66,9 +132,9 @@ class RewardEnsemble(nn.Module):
             h = torch.tanh(h) if k == last else F.leaky_relu(h, NEGATIVE_SLOPE)
         return h.squeeze(-1)
 
-    def all_members(self, x: torch.Tensor) -> torch.Tensor:
+    def all_members(self, x: torch.Tensor, fused: bool = False) -> torch.Tensor:
         """Every member on the same inputs, looping over members. x: (R, in_dim) -> (M, R)."""
-        return torch.stack([self.member(m, x) for m in range(self.members)])
+        return torch.stack([self.member(m, x, fused) for m in range(self.members)])
 
 
 class RewardModel:

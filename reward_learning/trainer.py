@@ -50,6 +50,12 @@ VAL_CHUNK = 512
 """Validation pairs per forward pass: bounds memory on large validation sets."""
 MEMO_MAX_PAIRS = 4096
 """Training pairs the per-epoch memorisation metrics look at: bounds their cost on large datasets."""
+VAL_KEYS = ("val_loss", "val_acc", "val_oracle_acc", "val_conf")
+MEMO_KEYS = ("memorized_frac", "train_acc_clean")
+MEMO_CLEAN_PAIRS = 512
+"""Uncorrupted pairs among those that ``train_acc_clean`` is measured on (evenly spaced): the
+corrupted ones are all looked at, the clean ones only estimate an accuracy (standard error at most
+2.2 points), and they were most of the per-epoch metrics' cost."""
 
 
 @contextlib.contextmanager
@@ -185,6 +191,8 @@ class Trainer:
                 if cfg.schedule == "pebble" and metrics["train_acc"] is not None \
                         and metrics["train_acc"] > cfg.early_stop_acc and state.step >= min_steps:
                     state.stopped = f"early stop: training accuracy {metrics['train_acc']:.4f} > {cfg.early_stop_acc}"
+                    if state.epoch % cfg.metrics_every:  # the last epoch always has its metrics
+                        metrics.update({**self.validate(), **self.memorisation()})
                 elif state.step >= plan.total_steps:
                     state.stopped = f"step budget reached ({plan.total_steps} steps)"
                 if after_epoch is not None:
@@ -283,8 +291,9 @@ class Trainer:
         metrics = {"epoch": epoch + 1, "step": first_step + steps,
                    "train_loss": loss / max(steps, 1) / cfg.members,
                    "train_acc": correct / counted if counted else None}
-        metrics.update(self.validate())
-        metrics.update(self.memorisation())
+        measure = first_step + steps >= plan.total_steps or (epoch + 1) % cfg.metrics_every == 0
+        metrics.update(self.validate() if measure or mixup.adapt != "none" else dict.fromkeys(VAL_KEYS))
+        metrics.update(self.memorisation() if measure else dict.fromkeys(MEMO_KEYS))
         self.method.end_epoch(metrics, self.method_state)
         if mixup.adapt != "none":
             metrics["mixup_beta"] = mixup.beta
@@ -323,7 +332,7 @@ class Trainer:
             if self.batched:
                 r = self.model(rows.expand(self.config.members, *rows.shape))
             else:
-                r = self.model.all_members(rows)
+                r = self.model.all_members(rows, fused=True)
             chunks.append(segment_logits(r.reshape((self.config.members,) + x.shape[:-1])))
         return torch.cat(chunks, dim=1)
 
@@ -346,23 +355,29 @@ class Trainer:
         return out
 
     def memorisation(self) -> dict:
-        """How far the ensemble fits the noise: on the (at most MEMO_MAX_PAIRS, evenly spaced)
-        training pairs with a strict label, ``memorized_frac`` is the share of corrupted ones where
-        the ensemble-mean prediction agrees with the given (corrupted) label, ``train_acc_clean``
-        the agreement on the uncorrupted ones. None where the dataset has no corrupted flags."""
+        """How far the ensemble fits the noise: ``memorized_frac`` is the share of the corrupted
+        training pairs with a strict label (of at most MEMO_MAX_PAIRS evenly spaced pairs) where the
+        ensemble-mean prediction agrees with the given (corrupted) label; ``train_acc_clean`` the
+        agreement on the uncorrupted ones, estimated on at most MEMO_CLEAN_PAIRS of them (evenly
+        spaced). None where the dataset has no corrupted flags."""
         if self.train_corrupted is None:
             return {"memorized_frac": None, "train_acc_clean": None}
         n = len(self.train)
         rows = np.unique(np.linspace(0, n - 1, min(n, MEMO_MAX_PAIRS)).round().astype(np.int64))
-        p = preference_prob(self.member_logits(self.train.start[rows])).mean(0)
-        label = self.train_label[rows]
-        corrupted = self.train_corrupted[rows]
-        agree = (p > 0.5) == (label[:, 1] > label[:, 0])
+        label = self.train.label[rows]
         strict = label[:, 1] != label[:, 0]
-        out = {}
-        for name, mask in (("memorized_frac", strict & corrupted), ("train_acc_clean", strict & ~corrupted)):
-            count = int(mask.sum())
-            out[name] = float((agree & mask).sum()) / count if count else None
+        assert self.train.corrupted is not None, "train_corrupted is made from it"
+        corrupted = self.train.corrupted[rows]
+        bad, good = rows[strict & corrupted], rows[strict & ~corrupted]
+        good = good[np.unique(np.linspace(0, len(good) - 1, min(len(good), MEMO_CLEAN_PAIRS)).round().astype(np.int64))]
+        out: dict[str, float | None] = {}
+        for name, chosen in (("memorized_frac", bad), ("train_acc_clean", good)):
+            if len(chosen) == 0:
+                out[name] = None
+                continue
+            p = preference_prob(self.member_logits(self.train.start[chosen])).mean(0)
+            y = self.train_label[chosen]
+            out[name] = float(((p > 0.5) == (y[:, 1] > y[:, 0])).sum()) / len(chosen)
         return out
 
 

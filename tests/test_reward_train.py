@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import torch
 import pytest
 from safetensors.numpy import load_file
 
@@ -199,3 +200,63 @@ def test_batched_ensemble_matches_member_loop(noisy, tmp_path, mixup):
     for x, y in zip(metrics(loop), metrics(batched)):
         assert x["val_loss"] == pytest.approx(y["val_loss"], rel=1e-4)
         assert x["train_acc"] == pytest.approx(y["train_acc"], abs=0.01)
+
+
+def _plain_member(model, m, x):
+    """Member m written with autograd's own ops: what RewardEnsemble.member computed before its
+    backward was written out."""
+    import torch.nn.functional as F
+
+    h, last = x, len(model.weights) - 1
+    for k, (w, b) in enumerate(zip(model.weights, model.biases)):
+        h = torch.addmm(b[m], h, w[m])
+        h = torch.tanh(h) if k == last else F.leaky_relu(h, 0.01)
+    return h.squeeze(-1)
+
+
+@pytest.mark.parametrize("hidden,layers,rows", [(256, 3, 12800), (32, 2, 640), (64, 1, 100)])
+def test_written_out_member_backward_equals_autograd_bit_for_bit(hidden, layers, rows):
+    from reward_learning.model import RewardEnsemble
+
+    torch.manual_seed(0)
+    model = RewardEnsemble(30, hidden, layers, 3)
+    model.reset_parameters(torch.Generator().manual_seed(1))
+    x = torch.randn(rows, 30)
+    target = torch.randn(rows)
+    grads = []
+    for member in (model.member, lambda m, x: _plain_member(model, m, x)):
+        model.zero_grad(set_to_none=True)
+        outs = [member(m, x) for m in range(3)]
+        sum(((o - target) ** 2).mean() for o in outs).backward()
+        grads.append(([o.detach() for o in outs], [p.grad.clone() for p in model.parameters()]))
+    (out_a, grad_a), (out_b, grad_b) = grads
+    assert all(torch.equal(a, b) for a, b in zip(out_a, out_b))
+    assert all(torch.equal(a, b) for a, b in zip(grad_a, grad_b))
+    with torch.no_grad():  # every prediction a tool makes runs the plain path
+        assert torch.equal(model.all_members(x), torch.stack([_plain_member(model, m, x) for m in range(3)]))
+
+
+def test_metrics_every_k_epochs_keeps_the_weights_and_measures_the_last_epoch(noisy, tmp_path):
+    every = rl.train(noisy, rl.TrainConfig(**{**SMALL, "epochs": 5}, metrics_every=2), tmp_path / "every2")
+    each = rl.train(noisy, rl.TrainConfig(**{**SMALL, "epochs": 5}), tmp_path / "every1")
+    a, b = weights(every), weights(each)
+    assert all(np.array_equal(a[k], b[k]) for k in b)
+    rows_every, rows_each = metrics(every), metrics(each)
+    assert [r["epoch"] for r in rows_every] == [1, 2, 3, 4, 5]
+    for r, full in zip(rows_every, rows_each):
+        measured = r["epoch"] % 2 == 0 or r["epoch"] == 5
+        for key in ("val_loss", "val_acc", "memorized_frac", "train_acc_clean"):
+            assert (r[key] == full[key]) if measured else r[key] is None, (r["epoch"], key)
+        assert r["train_loss"] == full["train_loss"]
+
+
+def test_memorisation_looks_at_every_corrupted_pair(noisy, tmp_path, monkeypatch):
+    from reward_learning import trainer as trainer_module
+
+    run = rl.train(noisy, rl.TrainConfig(**SMALL), tmp_path / "all")
+    monkeypatch.setattr(trainer_module, "MEMO_CLEAN_PAIRS", 50)
+    few = rl.train(noisy, rl.TrainConfig(**SMALL), tmp_path / "few")
+    full, sub = metrics(run), metrics(few)
+    assert [r["memorized_frac"] for r in full] == [r["memorized_frac"] for r in sub]
+    assert all(0 < r["memorized_frac"] < 1 for r in full)
+    assert [r["train_acc_clean"] for r in full] != [r["train_acc_clean"] for r in sub]

@@ -106,8 +106,10 @@ def _memorisation(run_dir: Path) -> dict[str, float]:
     final = lines[-1]
     out = {k: _metric(final, k) for k in MEMORISATION}
     for i in range(1, CURVE_POINTS + 1):
-        line = lines[min(len(lines), math.ceil(i * len(lines) / CURVE_POINTS)) - 1]
-        out[f"memorized_frac_at_{i:02d}"] = _metric(line, "memorized_frac")
+        # the last measured epoch at or before this tenth (train.metrics_every > 1 leaves gaps)
+        upto = lines[:min(len(lines), math.ceil(i * len(lines) / CURVE_POINTS))]
+        measured = [x for x in upto if x.get("memorized_frac") is not None]
+        out[f"memorized_frac_at_{i:02d}"] = _metric(measured[-1] if measured else {}, "memorized_frac")
     return out
 
 
