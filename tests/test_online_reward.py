@@ -101,3 +101,49 @@ def test_every_session_trains_at_least_the_minimum_steps(reward_run, tmp_path):
         act = run.buffer.transitions.act[:run.buffer.size]
         steps[k] = run.learned.update(run.buffer.obs, act, start, label, 20)["steps"]
     assert steps[0] == 1 and 30 <= steps[30] <= 50
+
+
+def test_pool_queries_pair_agent_segments_with_pool_segments_by_true_return(reward_run, tmp_path):
+    """queries 5, pool_queries 0.4: 2 of each session's queries pit an agent segment against a pool
+    segment, 3 stay agent against agent; the oracle labels a mixed pair by the two true returns, and
+    the reward update trains on both kinds (the pool's steps laid after the buffer's)."""
+    (tmp_path / "pq").mkdir()  # the run's log goes there (run() makes it)
+    run = Finetune(config(reward_run, pool_queries=0.4, teacher="oracle", offline_labels="drop"), tmp_path / "pq",
+                   progress=False)
+    rng = np.random.default_rng(1)
+    run.buffer.start_episode(0)
+    for _ in range(300):
+        o, a = rng.standard_normal(24).astype(np.float32), rng.uniform(-1, 1, 6).astype(np.float32)
+        run.buffer.add(o, a, 0.0, float(rng.uniform(0, 1)), False, o)
+    run.session(running_return=100.0, running_steps=300)
+    assert run.store.n_queries == 3 and run.pool_pairs.asked == 2 and len(run.pool_pairs) == 2
+    assert run.queries_used == 5 and run.store.sessions[-1]["n_pool_queries"] == 2
+    obs, act, start, label = run._training_pairs()
+    n_buffer = run.buffer.size
+    assert len(obs) == n_buffer + len(run.query_pool.obs) and len(start) == len(run.store) + 2
+    pool_rows = start[len(run.store):]
+    assert np.all(pool_rows[:, 0] < n_buffer) and np.all(pool_rows[:, 1] >= n_buffer)
+    true = np.concatenate([run.buffer.true_reward[:n_buffer], run.query_pool.reward])
+    returns = true[pool_rows[:, :, None] + np.arange(20)].sum(-1)  # (2, 2): agent, pool
+    np.testing.assert_array_equal(label[len(run.store):].argmax(1), returns.argmax(1))
+    np.testing.assert_array_equal(obs[pool_rows[:, 1]], run.query_pool.obs[run.pool_pairs.arrays["pool_step"]])
+
+
+def test_pool_queries_zero_leaves_the_session_as_it_was(reward_run, tmp_path):
+    runs = []
+    for kw in ({}, {"pool_queries": 0.0}):
+        (tmp_path / f"z{len(runs)}").mkdir()
+        run = Finetune(config(reward_run, teacher="oracle", offline_labels="drop", **kw), tmp_path / f"z{len(runs)}",
+                       progress=False)
+        fill(run)
+        run.session(running_return=10.0, running_steps=300)
+        runs.append(run)
+    a, b = (r.store.state() for r in runs)
+    assert all(np.array_equal(a[k], b[k]) for k in a) and len(runs[1].pool_pairs) == 0
+
+
+def test_pool_queries_need_a_reward_run():
+    from prefdata.common.errors import PrefDataError
+
+    with pytest.raises(PrefDataError, match="pool_queries needs a reward run"):
+        FinetuneConfig(env="walker", pool_queries=0.5)

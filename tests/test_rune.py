@@ -65,6 +65,7 @@ def test_agreeing_members_give_no_bonus():
 @pytest.mark.slow
 def test_a_short_online_run_adds_the_decaying_bonus_to_every_learned_reward_update(tmp_path, monkeypatch):
     ft = importlib.import_module("eval.online.finetune")  # the module, whatever the package re-exports
+    methods = importlib.import_module("eval.online.methods")  # where the agent methods live
 
     seen = []
 
@@ -72,7 +73,7 @@ def test_a_short_online_run_adds_the_decaying_bonus_to_every_learned_reward_upda
         seen.append(weight)
         return with_bonus(batch, ensemble, weight)
 
-    monkeypatch.setattr(ft, "with_bonus", spy)
+    monkeypatch.setattr(methods, "with_bonus", spy)
     config = ft.FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=500,
                                interval=250, queries=10, feedback=20, segment_length=20, sac_hidden=(32, 32),
                                sac_batch=64, reward_hidden=32, reward_layers=2, reward_epochs=5, reset_updates=20,

@@ -73,3 +73,62 @@ def run_session(window: EpisodeSet, window_index: np.ndarray, n_query: int, H: i
     return SessionLabels(seg_episode=np.asarray(window_index, np.int64)[episode], seg_start=start, pairs=table,
                          thresholds=replace(crowd.thresholds[0], mean_return_source=mean_return_source),
                          step=step)
+
+
+@dataclass
+class PoolPairLabels:
+    """One session's queries that pair an agent segment (first) with a pool segment (second).
+    agent_episode, agent_start: (Q,) int64 (episodes of the replay buffer); pool_step: (Q,) int64
+    flat pool step where the pool segment begins; the K <= Q answered pairs: ``answered`` (K,)
+    indices into the queries, label, oracle_label (K, 2), corrupted (K,) bool."""
+
+    agent_episode: np.ndarray
+    agent_start: np.ndarray
+    pool_step: np.ndarray
+    answered: np.ndarray
+    label: np.ndarray
+    oracle_label: np.ndarray
+    corrupted: np.ndarray
+
+
+def _segments_as_episodes(sets: Sequence[tuple[EpisodeSet, np.ndarray]], H: int) -> EpisodeSet:
+    """The given segments (each set with its (N, H) flat steps) as episodes of H steps, in order."""
+    obs = np.concatenate([s.obs[steps].reshape(-1, s.obs_dim) for s, steps in sets])
+    act = np.concatenate([s.act[steps].reshape(-1, s.act_dim) for s, steps in sets])
+    reward = np.concatenate([s.reward[steps].reshape(-1) for s, steps in sets])
+    n = len(reward) // H
+    return EpisodeSet(obs=obs, act=act, reward=reward, offsets=np.arange(n + 1, dtype=np.int64) * H,
+                      source_policy=np.array(["segment"] * n, dtype=object), source_seed=np.zeros(n, np.int64))
+
+
+def run_pool_session(window: EpisodeSet, window_index: np.ndarray, pool: EpisodeSet, n_query: int, H: int,
+                     episode_length: int, annotator: Annotator, mean_return: float, query_rng: np.random.Generator,
+                     teacher_rng: np.random.Generator, model: RewardModelProtocol | None, method: str = "disagreement",
+                     init_factor: int = 10, obs_keys: Sequence[str] | None = None) -> PoolPairLabels:
+    """``n_query`` queries of an agent segment against a pool segment (the reward run's dataset:
+    known behaviour from bad to expert, true rewards), labelled by the same teacher. Candidates:
+    ``init_factor * n_query`` uniform agent segments, each paired with a uniform pool segment, the
+    ``n_query`` most uncertain kept (``method`` as the agent-agent queries; 'uniform' or no model:
+    ``n_query`` uniform pairs)."""
+    from prefdata.queries import select_queries as best
+
+    k = n_query if model is None or method == "uniform" else init_factor * n_query
+    a_ep, a_start = sample_segments(window, k, H, query_rng)
+    p_ep, p_start = sample_segments(pool, k, H, query_rng)
+    a_steps, p_steps = window.segment_steps(a_ep, a_start, H), pool.segment_steps(p_ep, p_start, H)
+    if k > n_query:
+        assert model is not None
+        probs = model.preference_prob_members(window.obs[a_steps], window.act[a_steps], pool.obs[p_steps],
+                                              pool.act[p_steps])
+        keep = np.sort(best(method, probs, n_query))
+        a_ep, a_start, a_steps, p_steps = a_ep[keep], a_start[keep], a_steps[keep], p_steps[keep]
+    # pair q is segments (2q, 2q + 1) of the segments laid out as episodes: agent, then pool
+    segments = _segments_as_episodes([(window, a_steps), (pool, p_steps)], H)
+    n = len(a_ep)
+    order = np.stack([np.arange(n), n + np.arange(n)], axis=1).reshape(-1)
+    table, _, _ = label_segments(segments, order, np.zeros(2 * n, np.int64), H, [annotator], episode_length,
+                                 teacher_rng, mean_return=mean_return, obs_keys=obs_keys)
+    answered = table.seg[:, 0] // 2
+    return PoolPairLabels(agent_episode=np.asarray(window_index, np.int64)[a_ep], agent_start=a_start,
+                          pool_step=p_steps[:, 0], answered=answered.astype(np.int64), label=table.label,
+                          oracle_label=table.oracle_label, corrupted=np.asarray(table.corrupted, bool))

@@ -37,12 +37,12 @@ import torch
 
 from eval.online.curve import CurvePoint, plot_curves, write_curve
 from eval.online.entropy import StateEntropyReward
-from eval.online.feedback import QUERY_METHODS, run_session
-from eval.online.labels import LabelStore
-from eval.online.mrn import meta_every, online_meta_step
+from eval.online.feedback import QUERY_METHODS, run_pool_session, run_session
+from eval.online.labels import LabelStore, PoolPairStore
+from eval.online.methods import AGENT_METHODS
 from eval.online.replay import OnlineBuffer
 from eval.online.reward_update import LearnedReward, check_dims
-from eval.online.rune import RuneSchedule, with_bonus
+from eval.online.rune import RuneSchedule
 from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
@@ -140,6 +140,10 @@ class FinetuneConfig:
     """With a reward run: the share of every SAC batch drawn from the reward run's dataset pool,
     relabelled by the learned reward as the replay buffer is (RLPD's symmetric sampling is 0.5);
     0: the agent's own transitions only."""
+    pool_queries: float = 0.0
+    """With a reward run: the share of every session's queries that pair a segment of the agent's
+    recent episodes with a segment of the reward run's dataset pool (known behaviour from bad to
+    expert), instead of two agent segments; 0: agent against agent only (PEBBLE)."""
     sac: str = "small"
     """SAC preset of prefdata.rl.agent (small, cpu, paper-dmc, paper-quadruped, paper-metaworld)."""
     sac_hidden: tuple[int, ...] | None = None
@@ -198,6 +202,11 @@ class FinetuneConfig:
         if self.pool_ratio > 0 and self.reward is None:
             raise PrefDataError("pool_ratio needs a reward run (--reward-run): its dataset's pool is what joins the "
                                 "replay buffer")
+        if not (0.0 <= self.pool_queries <= 1.0):
+            raise PrefDataError(f"pool_queries must lie in [0, 1], got {self.pool_queries}")
+        if self.pool_queries > 0 and self.reward is None:
+            raise PrefDataError("pool_queries needs a reward run (--reward-run): its dataset's pool is what the "
+                                "agent's segments are compared with")
         if not (self.pessimism >= 0 and math.isfinite(self.pessimism)):
             raise PrefDataError(f"pessimism must be a finite number >= 0, got {self.pessimism}")
         if self.reward_min_steps < 0:
@@ -218,12 +227,13 @@ class FinetuneConfig:
         if parse_method(self.reward_method).needs_validation:
             raise PrefDataError(f"reward_method {self.reward_method!r} reads a validation split; the online reward "
                                 "updates train on every label and have none (forward: give eps=E)")
-        if self.method not in METHODS:
-            raise PrefDataError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.method not in AGENT_METHODS:
+            raise PrefDataError(f"method must be one of {', '.join(AGENT_METHODS)}, got {self.method!r}")
         if self.method != "pebble" and self.baseline == "sac":
             raise PrefDataError(f"--method {self.method} changes how the learned reward is used; "
                                 "--baseline sac has none")
-        RuneSchedule(self.rune_beta0, self.rune_rho)
+        AGENT_METHODS[self.method].check(self)
+        RuneSchedule(self.rune_beta0, self.rune_rho)  # checked whichever method runs: the settings are recorded
         if self.meta_every is not None and self.meta_every < 1:
             raise PrefDataError(f"meta_every must be >= 1, got {self.meta_every}")
 
@@ -249,7 +259,7 @@ PAPER_FEEDBACK = {
     "door-open": (4000, 20, 5000), "drawer-open": (4000, 20, 5000), "sweep-into": (10000, 50, 5000),
 }
 PRESETS = ("cpu", "paper")
-METHODS = ("pebble", "rune", "mrn")
+METHODS = tuple(AGENT_METHODS)
 
 
 def preset(name: str, env: str) -> dict:
@@ -342,9 +352,16 @@ class Finetune(OffPolicyLoop):
         self.reward_stats = (0.0, 1.0)
         """(mean, std) the agent's reward is standardised with (set at every relabelling)."""
         self.pool: ReplayBuffer | None = None
+        self.method = AGENT_METHODS[c.method](c)
+        self.pool_pairs = PoolPairStore()
+        """Answered agent-against-pool queries (pool_queries)."""
+        self.query_pool: EpisodeSet | None = None
+        """How the agent uses the learned reward (eval.online.methods)."""
         if c.baseline == "none":
             self.reward = self._make_reward(obs_dim, act_dim, streams)
             self.reward.min_steps = c.reward_min_steps
+            if c.pool_queries > 0:
+                self.query_pool = self._dataset_pool()
             if c.pool_ratio > 0:
                 self.pool = self._pool_buffer()
                 self.relabel_pool()
@@ -391,8 +408,8 @@ class Finetune(OffPolicyLoop):
         write_curve(self.out / CURVE, self.curve)
         name = "SAC (true reward)" if self.config.baseline == "sac" else (
             "PEBBLE" + (f" + MCP ({self.config.mixup})" if parse_mixup(self.config.mixup).enabled else ""))
-        if self.config.method != "pebble":
-            name += f" + {self.config.method.upper()}"
+        if self.method.title:
+            name += f" + {self.method.title}"
         plot_curves([(name, self.curve)], self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}",
                     references=[("random policy", self.random_policy)] if self.random_policy else [],
                     learned_axis=self.reward is not None)
@@ -406,7 +423,8 @@ class Finetune(OffPolicyLoop):
             "curve": [asdict(p) for p in self.curve], "train_returns": self.train_returns,
             "heldout": [e._asdict() for e in self.heldout], "random_policy": self.random_policy,
             "wall_s": self.wall_s(), "agent": self.agent.state_dict(), "buffer": self.buffer.arrays(),
-            "labels": self.store.state(), "sessions": self.store.sessions, "entropy": self.entropy.stats.state_dict(),
+            "labels": self.store.state(), "pool_labels": self.pool_pairs.state(),
+            "sessions": self.store.sessions, "entropy": self.entropy.stats.state_dict(),
             "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
             "reward": None if self.reward is None else self.reward.state_dict(),
             "reward_stats": list(self.reward_stats),
@@ -432,6 +450,8 @@ class Finetune(OffPolicyLoop):
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_arrays(state["buffer"])
         self.store.load_state(state["labels"], state["sessions"])
+        if "pool_labels" in state:
+            self.pool_pairs.load_state(state["pool_labels"])
         self.entropy.stats.load_state_dict(state["entropy"])
         for k, s in state["rng"].items():
             self.rng[k].bit_generator.state = s
@@ -500,13 +520,24 @@ class Finetune(OffPolicyLoop):
         # Before the first episode ends, the running one's return scaled to a full episode stands in.
         mean_return = float(np.mean(recent)) if recent else running_return * self.T / max(running_steps, 1)
         uniform = c.from_scratch and self.n_sessions == 0
-        labels = run_session(window, usable, n, self.H, self.T, self.annotator, mean_return, self.rng["query"],
-                             self.rng["teacher"], None if uniform else self.learned.model, self.step, c.query,
+        n_pool = int(round(c.pool_queries * n)) if self.query_pool is not None else 0
+        model = None if uniform else self.learned.model
+        labels = run_session(window, usable, n - n_pool, self.H, self.T, self.annotator, mean_return,
+                             self.rng["query"], self.rng["teacher"], model, self.step, c.query,
                              c.init_factor, MEAN_RETURN_SOURCE, obs_keys=self.env.obs_keys)
         self.store.add(labels)
+        answered = len(labels.pairs)
+        if n_pool:
+            assert self.query_pool is not None
+            mixed = run_pool_session(window, usable, self.query_pool, n_pool, self.H, self.T, self.annotator,
+                                     mean_return, self.rng["query"], self.rng["teacher"], model, c.query,
+                                     c.init_factor, obs_keys=self.env.obs_keys)
+            self.pool_pairs.add(mixed)
+            answered += len(mixed.answered)
+            self.store.sessions[-1].update({"n_pool_queries": n_pool, "n_pool_labels": len(mixed.answered)})
         self.queries_used += n
         update = {"n_pairs": 0, "stopped": "no answered query"}
-        if len(self.store):
+        if len(self.store) + len(self.pool_pairs):
             update = self.learned.update(*self._training_pairs(), self.H)
             self.relabel()
         self.store.sessions[-1]["reward_update"] = update
@@ -516,7 +547,7 @@ class Finetune(OffPolicyLoop):
                 self.agent.update(self.buffer.sample(self.sac_config.batch_size, self.rng["sample"]))
         self.n_sessions += 1
         self.next_session += c.interval
-        self.log(f"session {self.n_sessions}: {n} queries, {len(labels.pairs)} answered "
+        self.log(f"session {self.n_sessions}: {n} queries ({n_pool} against the pool), {answered} answered "
                  f"(threshold mean return {mean_return:.1f}); reward update {update}")
 
     def _training_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -524,11 +555,18 @@ class Finetune(OffPolicyLoop):
         ones in the buffer, then (offline_labels='keep') the reward run's own after them."""
         start, label = self.store.pair_starts(self.buffer), self.store.pairs.label
         obs, act = self.buffer.obs, self.buffer.transitions.act[:self.buffer.size]
+        n_buffer = len(obs)
+        if len(self.pool_pairs):  # agent against pool: the pool's steps laid after the buffer's
+            start = np.concatenate([start, self.pool_pairs.pair_starts(self.buffer, n_buffer)])
+            label = np.concatenate([label, self.pool_pairs.arrays["label"]])
         if self.offline is not None:
             o = self.offline
-            start = np.concatenate([start, o.start + len(obs)])
+            start = np.concatenate([start, o.start + n_buffer])
             label = np.concatenate([label, o.label])
             obs, act = np.concatenate([obs, o.obs]), np.concatenate([act, o.act])
+        elif len(self.pool_pairs):
+            assert self.query_pool is not None
+            obs, act = np.concatenate([obs, self.query_pool.obs]), np.concatenate([act, self.query_pool.act])
         return obs, act, start, label
 
     # -- the agent's reward: mean - k * std over the members, standardised (pessimism, standardize)
@@ -581,16 +619,25 @@ class Finetune(OffPolicyLoop):
             r = (r - np.float32(self.reward_stats[0])) / np.float32(self.reward_stats[1])
         self.pool.reward[:self.pool.size] = r
 
-    def _pool_buffer(self) -> ReplayBuffer:
+    def _dataset_pool(self, setting: str = "pool_queries") -> EpisodeSet:
+        """The reward run's dataset pool (true rewards), which ``setting`` needs."""
         from prefdata.format import load as load_dataset
 
         base = self.learned.base or {}
         path = (base.get("dataset") or {}).get("path")
         if not path or not Path(path).is_file():
-            raise PrefDataError(f"pool_ratio needs the reward run's dataset, but {path} is not there")
+            raise PrefDataError(f"{setting} needs the reward run's dataset, but {path} is not there")
         with load_dataset(path) as ds:
+            if ds.segment_length != self.H and setting == "pool_queries":
+                raise PrefDataError(f"{path}: segments of {ds.segment_length} steps, the online run uses {self.H}; "
+                                    "give --segment-length to match")
             pool = ds.pool
-            return ReplayBuffer.from_episodes(pool.obs, pool.act, pool.offsets)
+            return EpisodeSet(obs=pool.obs, act=pool.act, reward=pool.reward, offsets=pool.offsets,
+                              source_policy=pool.source_policy, source_seed=pool.source_seed)
+
+    def _pool_buffer(self) -> ReplayBuffer:
+        pool = self._dataset_pool("pool_ratio")
+        return ReplayBuffer.from_episodes(pool.obs, pool.act, pool.offsets)
 
     def sample_batch(self):
         """One SAC batch: ``round(pool_ratio * B)`` transitions from the pool, the rest from the
@@ -605,24 +652,14 @@ class Finetune(OffPolicyLoop):
 
     def sac_update(self) -> None:
         c = self.config
-        if c.method == "mrn" and self.meta_due():
-            # seed kind 3 is MRN's meta-steps (1 and 2 are training and evaluation episodes)
-            loss = online_meta_step(self.agent, self.learned, self.buffer, self.store, c.queries,
-                                    self.sac_config.batch_size, np.random.SeedSequence([c.seed, 3, self.step]))
-            self.log(f"MRN meta-step: outer loss {loss:.4f}")
+        self.method.before_update(self)
         batch = self.sample_batch()
         if c.from_scratch and self.n_sessions == 0:
             intrinsic = self.entropy(batch.obs, torch.from_numpy(self.buffer.obs))
             batch = batch._replace(reward=intrinsic[:, None])
-        elif c.method == "rune":
-            batch = with_bonus(batch, self.learned.ensemble, RuneSchedule(c.rune_beta0, c.rune_rho).weight(self.step))
+        else:
+            batch = self.method.batch(self, batch)
         self.agent.update(batch)
-
-    def meta_due(self) -> bool:
-        """MRN's meta-steps come every meta_every steps once labels exist, while the feedback budget
-        lasts (as the reference code)."""
-        every = self.config.meta_every or meta_every(self.spec.name)
-        return self.step % every == 0 and len(self.store) > 0 and self.queries_used < self.config.feedback
 
     # -- the loop
     def run(self) -> str:
@@ -710,7 +747,7 @@ class Finetune(OffPolicyLoop):
         last = self.curve[-1]
         summary = {
             "done": True, "env": self.spec.name, "env_id": self.spec.env_id, "steps": self.step,
-            "episodes": self.episode, "queries": self.queries_used, "labels": len(self.store),
+            "episodes": self.episode, "queries": self.queries_used, "labels": len(self.store), "pool_labels": len(self.pool_pairs),
             "sessions": self.store.sessions, "final_eval_return": last.eval_return,
             "final_eval_success": last.eval_success, "best_eval_return": max(p.eval_return for p in self.curve),
             "random_policy": self.random_policy, "wall_s": round(self.wall_s(), 1),

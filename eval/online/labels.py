@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.online.feedback import SessionLabels
+from eval.online.feedback import PoolPairLabels, SessionLabels
 from eval.online.replay import OnlineBuffer
 from prefdata.common.errors import PrefDataError
 from prefdata.episodes import EpisodeSet
@@ -93,3 +93,43 @@ class LabelStore:
         }
         return write_dataset(path, pool, heldout, pool_episode.astype(np.int64), self.seg_start, self.pairs, full,
                              force=force)
+
+
+class PoolPairStore:
+    """The answered queries of an agent segment against a pool segment (``pool_queries``), over all
+    sessions: agent_episode, agent_start (K,) int64 (replay-buffer episodes), pool_step (K,) int64,
+    label, oracle_label (K, 2), corrupted (K,) bool; ``asked``: queries asked in all."""
+
+    FIELDS = ("agent_episode", "agent_start", "pool_step", "label", "oracle_label", "corrupted")
+
+    def __init__(self) -> None:
+        self.arrays: dict[str, np.ndarray] = {
+            "agent_episode": np.zeros(0, np.int64), "agent_start": np.zeros(0, np.int64),
+            "pool_step": np.zeros(0, np.int64), "label": np.zeros((0, 2), np.float32),
+            "oracle_label": np.zeros((0, 2), np.float32), "corrupted": np.zeros(0, bool)}
+        self.asked = 0
+
+    def __len__(self) -> int:
+        return len(self.arrays["label"])
+
+    def add(self, session: PoolPairLabels) -> None:
+        k = session.answered
+        new = {"agent_episode": session.agent_episode[k], "agent_start": session.agent_start[k],
+               "pool_step": session.pool_step[k], "label": session.label, "oracle_label": session.oracle_label,
+               "corrupted": session.corrupted}
+        self.arrays = {f: np.concatenate([self.arrays[f], np.asarray(new[f], self.arrays[f].dtype)]) for f in self.FIELDS}
+        self.asked += len(session.agent_episode)
+
+    def pair_starts(self, buffer: OnlineBuffer, pool_offset: int) -> np.ndarray:
+        """(K, 2) int64 flat steps of each pair's two segments: the agent's in the buffer, the pool's
+        at ``pool_offset`` + its pool step (the pool laid after the buffer's steps)."""
+        starts, _ = buffer.episode_bounds()
+        a = self.arrays
+        return np.stack([starts[a["agent_episode"]] + a["agent_start"], pool_offset + a["pool_step"]], axis=1)
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {**self.arrays, "asked": np.array([self.asked], np.int64)}
+
+    def load_state(self, arrays: dict[str, np.ndarray]) -> None:
+        self.arrays = {f: np.asarray(arrays[f], self.arrays[f].dtype) for f in self.FIELDS}
+        self.asked = int(np.asarray(arrays["asked"])[0])
