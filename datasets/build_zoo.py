@@ -1,6 +1,7 @@
 """Copy chosen snapshots of finished train-policy runs into the embedded zoo and write its card.
 
     python datasets/build_zoo.py [ENV ...]     (default: every task with a run under runs/zoo/)
+    python datasets/build_zoo.py --reevaluate ENV ...   (the shipped snapshots again, 10 episodes each)
 
 Per task it keeps at least eight (``choose``): the untrained actor, the best snapshot by return, the
 best by success rate (Meta-world), and snapshots whose evaluated returns lie closest to evenly spaced
@@ -243,6 +244,13 @@ def write_card(info: dict, index: dict) -> None:
         for s in d["all_snapshots"]:
             out.append(f"| {s['train_step']} | {s['eval_return']:.1f} | {s['eval_return_std']:.1f} | "
                        f"{s['eval_success']:.2f} | {'yes' if s['train_step'] in kept else ''} |")
+        if d.get("reevaluated"):
+            out += ["", f"The shipped snapshots evaluated again over {d['reevaluated'][0]['episodes']} deterministic "
+                    "episodes (the expert runs' count; `python datasets/build_zoo.py --reevaluate "
+                    f"{env}`, on {d['reevaluated'][0]['cpu']}):", "",
+                    "| step | return | std | success |", "|---:|---:|---:|---:|"]
+            out += [f"| {r['train_step']} | {r['return_mean']:.1f} | {r['return_std']:.1f} | {r['success_rate']:.2f} |"
+                    for r in d["reevaluated"]]
         sp = d["spread"]
         out += ["", f"Segment returns (H = {sp['H']}) of a default-mix pool of {sp['episodes']} episodes, "
                 f"quantiles 0/10/25/50/75/90/100 %: {sp['quantiles']}.",
@@ -254,5 +262,27 @@ def write_card(info: dict, index: dict) -> None:
     CARD.write_text("\n".join(out))
 
 
+def reevaluate_shipped(envs: list[str], episodes: int = 10) -> None:
+    """Evaluate each task's shipped snapshots again over ``episodes`` episodes and rewrite the card."""
+    from prefdata.train_policy import cpu_name
+
+    index = json.loads((ZOO / "index.json").read_text())
+    info_path = ROOT / "datasets" / "zoo-card.json"
+    info = json.loads(info_path.read_text())
+    for env in envs:
+        rows = []
+        for s in index[env]:
+            stats = reevaluate(env, ZOO / s["file"], episodes)
+            rows.append({"train_step": s["train_step"], "episodes": episodes, "cpu": cpu_name(),
+                         **{k: float(stats[k]) for k in ("return_mean", "return_std", "success_rate")}})
+            print(f"{env} step {s['train_step']}: {stats['return_mean']:.1f} +- {stats['return_std']:.1f}")
+        info[env]["reevaluated"] = rows
+    info_path.write_text(json.dumps({k: info[k] for k in env_names() if k in info}, indent=1) + "\n")
+    write_card({k: info[k] for k in env_names() if k in info}, index)
+
+
 if __name__ == "__main__":
-    main(sys.argv[1:] or [e for e in env_names() if (RUNS / e / "snapshots.json").exists()])
+    if sys.argv[1:2] == ["--reevaluate"]:
+        reevaluate_shipped(sys.argv[2:])
+    else:
+        main(sys.argv[1:] or [e for e in env_names() if (RUNS / e / "snapshots.json").exists()])
