@@ -35,12 +35,16 @@ CARD = ROOT / "datasets" / "zoo-card.md"
 FIGURES = ROOT / "docs" / "figures" / "zoo"
 # How a run's budget changed while it ran (the command shown is the final one; snapshot steps follow it).
 NOTES = {
-    "cheetah": "The expert run (fast agent, 256x256) is still training: the card shows its snapshots so far, "
-               "and the run continues from its committed agent state (datasets/zoo-runs/cheetah-expert, "
-               "--resume --warm-start).",
+    "cheetah": "The expert run (fast agent, 256x256) was planned for 1M steps and stopped at 350k once its "
+               "best snapshot (641 +- 14) passed the 600 target; its state is committed in "
+               "datasets/zoo-runs/cheetah-expert for a later --resume --warm-start. The 30% gap between the "
+               "125k and 175k snapshots is a jump of the run between two snapshots (every 25k steps): no "
+               "snapshot of this run can fill it.",
     "quadruped": "A first run (64x64, batch 128, 120k steps) did not clearly beat the random policy (best 270 "
                  "+- 201 against 204 +- 240); it was replaced by this 128x128 run, trained to 200000 steps and "
-                 "then resumed to 360000 with the command below.",
+                 "then resumed to 360000 with the command below. An expert run (256x256, 2M steps, "
+                 "datasets/zoo-runs/quadruped-expert) is training across sessions; it replaces these "
+                 "snapshots once it passes them.",
     "sweep-into": "Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
                   "80000 steps with the command below, as it had not clearly beaten the random policy.",
 }
