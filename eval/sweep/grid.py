@@ -203,7 +203,7 @@ def read_grid(path: str | os.PathLike, out: str | os.PathLike | None = None) -> 
 
 def parse_grid(doc: dict, default_name: str = "sweep", out: str | os.PathLike | None = None,
                source: Path | None = None) -> Grid:
-    _check_keys("the grid file", doc, {"sweep", "datasets", "grid", "train", "eval", "policy"})
+    _check_keys("the grid file", doc, {"sweep", "datasets", "grid", "train", "eval", "policy", "offline"})
     sweep = doc.get("sweep", {})
     _check_keys("[sweep]", sweep, _SWEEP_KEYS)
     name = str(sweep.get("name", default_name))
@@ -227,6 +227,10 @@ def parse_grid(doc: dict, default_name: str = "sweep", out: str | os.PathLike | 
         if not isinstance(doc["policy"], dict):
             raise PrefDataError("grid: [policy] must be a table of reward-eval policy settings")
         fixed["policy"] = doc["policy"]
+    if "offline" in doc:  # the online cell's offline reward (eval.sweep.online)
+        if "offline" in fixed or "offline" in axes:
+            raise PrefDataError("grid: 'offline' is the [offline] table, not a training setting")
+        fixed["offline"] = doc["offline"]
     clash = sorted(set(fixed) & set(axes))
     if clash:
         raise PrefDataError(f"grid: {', '.join(clash)} both fixed in [train] and an axis in [grid]; keep one")

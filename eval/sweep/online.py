@@ -1,0 +1,110 @@
+"""A sweep cell that runs PEBBLE online (``pebble-finetune``): from scratch, or fine-tuning from a
+reward trained offline on the cell's dataset, so that the online benchmarks (docs/pebble.md) are
+grids run by ``reward-sweep``, resumable, one cell per seed and setting.
+
+A ``learner`` axis names the reward learner as the robustness grids do (``pebble``, ``mcp``,
+``rime``, ``pebble+beta=8``, ...) or ``sac`` for SAC on the true reward. A grid with
+``cell = "eval.sweep.online"`` sets ``pebble-finetune``'s settings (fields of
+``eval.online.finetune.FinetuneConfig``: steps, feedback, queries, mixup, reward_method, pessimism,
+pool_ratio, pool_queries, baseline, ...) in ``[train]`` or as ``[grid]`` axes; the online teacher is
+``online_teacher`` (the grid's ``teacher`` axis labels the cell's dataset, as everywhere). With an
+``[offline]`` table (fields of ``reward_learning.TrainConfig``) the cell first trains that reward on
+its dataset and fine-tunes from it; without one the run starts from scratch and the dataset only
+names the task (its env). ``baseline = "sac"``: SAC on the true reward, the upper line.
+
+Returned metrics: ``final_return``, ``best_return``, ``final_success`` (Meta-world), the last
+evaluation's ``reward_spearman`` and ``ensemble_std``, ``queries``, ``labels``, ``pool_labels``,
+``wall_s``, and ``return_at_NNNNNNN``: the true evaluation return at every evaluation step, for the
+learning curves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+from prefdata.common.errors import PrefDataError
+
+_SET_BY_CELL = ("env", "reward", "teacher", "command", "threads")
+"""FinetuneConfig fields the cell sets itself: the env from the dataset, the reward from the
+[offline] table, the teacher from online_teacher, one thread per cell."""
+
+
+def resolve(params: dict) -> dict:
+    """``{"online": FinetuneConfig fields, "offline": TrainConfig fields or None}``, defaults filled in."""
+    from eval.online.finetune import FinetuneConfig
+    from eval.sweep.cell import _build
+    from eval.sweep.robustness import split_learner
+    from reward_learning.trainer import TrainConfig
+
+    params = dict(params)
+    offline = params.pop("offline", None)
+    teacher = params.pop("online_teacher", "mistake")
+    learner = params.pop("learner", None)
+    if learner is not None:  # as the robustness grids name learners; 'sac': the true-reward line
+        taken = sorted({"baseline", "reward_method", "mixup"} & set(params))
+        if taken:
+            raise PrefDataError(f"grid: a learner axis sets {', '.join(taken)}; give one or the other")
+        if learner == "sac":
+            params["baseline"] = "sac"
+        else:
+            params["reward_method"], params["mixup"] = split_learner(learner)
+    for key in ("eval", "policy"):
+        if key in params:
+            raise PrefDataError(f"grid: the online cell has no [{key}] table")
+    clash = sorted(set(params) & set(_SET_BY_CELL))
+    if clash:
+        raise PrefDataError(f"grid: {', '.join(clash)} is set by the online cell (the env comes from the dataset, "
+                            "the reward from [offline], the teacher from online_teacher)")
+    # the env and the reward are placeholders here: the dataset and the offline run give them in run()
+    probe = _build(FinetuneConfig, {**params, "env": "walker", "teacher": teacher, "threads": 1,
+                                    "reward": "offline-run" if offline is not None else None},
+                   "[train]/[grid]")
+    online = {k: v for k, v in dataclasses.asdict(probe).items() if k not in ("env", "reward", "command")}
+    if offline is not None:
+        if not isinstance(offline, dict):
+            raise PrefDataError("grid: [offline] must be a table of reward-train settings")
+        seed = online["seed"]
+        offline = dataclasses.asdict(_build(TrainConfig, {"seed": seed, **offline, "threads": 1,
+                                                          "command": "reward-sweep"}, "[offline]"))
+    return {"online": online, "offline": offline}
+
+
+def run(dataset: Path, config: dict, workdir: Path) -> dict:
+    """Train the offline reward (resuming), run or resume the online run, return the metrics."""
+    from eval.online.finetune import FinetuneConfig, finetune
+    from prefdata.format import PreferenceDataset
+    from reward_learning.trainer import TrainConfig, train
+
+    with PreferenceDataset(dataset) as ds:
+        env = str(ds.attrs.get("env"))
+    reward = None
+    if config["offline"] is not None:
+        reward = str(train(dataset, TrainConfig(**config["offline"]), workdir / "reward", resume=True))
+    online = dict(config["online"])
+    if online.get("sac_hidden") is not None:
+        online["sac_hidden"] = tuple(online["sac_hidden"])
+    fc = FinetuneConfig(**online, env=env, reward=reward, command="reward-sweep (eval.sweep.online)")
+    out = workdir / "online"
+    summary = finetune(fc, out, resume=(out / "config.json").exists())
+    import csv
+
+    with open(out / "curve.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    last = rows[-1] if rows else {}
+
+    def num(row: dict, key: str) -> float:
+        try:
+            return float(row.get(key, "nan"))
+        except ValueError:
+            return math.nan
+
+    metrics = {"final_return": float(summary["final_eval_return"]), "best_return": float(summary["best_eval_return"]),
+               "final_success": float(summary["final_eval_success"]), "reward_spearman": num(last, "reward_spearman"),
+               "ensemble_std": num(last, "ensemble_std"), "queries": float(summary["queries"]),
+               "labels": float(summary["labels"]), "pool_labels": float(summary.get("pool_labels", 0)),
+               "wall_s": float(summary["wall_s"])}
+    for row in rows:
+        metrics[f"return_at_{int(float(row['step'])):07d}"] = num(row, "eval_return")
+    return metrics

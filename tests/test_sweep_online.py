@@ -1,0 +1,97 @@
+"""The online sweep cell (eval.sweep.online): pebble-finetune runs as grid cells, from scratch and
+from a reward trained offline on the cell's dataset, through the reward-sweep command."""
+
+import json
+import subprocess
+
+import pytest
+
+from eval.sweep.online import resolve
+from prefdata.common.errors import PrefDataError
+
+pytestmark = pytest.mark.slow
+
+TINY = """
+[sweep]
+name = "online-tiny"
+out = "sweep"
+cell = "eval.sweep.online"
+
+[[datasets]]
+env = "walker"
+n = 30
+episodes = 2
+heldout = 1
+segment_length = 20
+
+[grid]
+seed = [0]
+baseline = ["none", "sac"]
+data_seed = ["seed"]
+
+[train]
+steps = 900
+seed_steps = 200
+unsup_steps = 100
+interval = 300
+queries = 5
+feedback = 10
+segment_length = 20
+sac_hidden = [16, 16]
+sac_batch = 32
+eval_every = 450
+eval_episodes = 1
+reward_epochs = 2
+reward_hidden = 16
+reward_layers = 1
+"""
+
+
+def _sweep(tmp_path, text):
+    (tmp_path / "g.toml").write_text(text)
+    r = subprocess.run(["reward-sweep", "g.toml", "--workers", "1"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return [json.loads(x) for x in (tmp_path / "sweep" / "results.jsonl").read_text().splitlines()]
+
+
+def test_from_scratch_and_the_true_reward_line_as_cells(tmp_path):
+    records = _sweep(tmp_path, TINY)
+    done = [r for r in records if r.get("status") == "done"]
+    assert len(done) == 2
+    by = {r["axes"]["baseline"]: r["metrics"] for r in done}
+    for m in by.values():
+        assert set(m) >= {"final_return", "best_return", "return_at_0000450", "return_at_0000900", "wall_s"}
+        assert m["final_return"] == pytest.approx(m["return_at_0000900"], abs=1e-3)  # curve.csv keeps 4 decimals
+    assert by["none"]["queries"] == 10 and by["sac"]["queries"] == 0
+
+
+def test_an_offline_table_trains_the_reward_first_and_fine_tunes_from_it(tmp_path):
+    text = TINY.replace('baseline = ["none", "sac"]', 'pool_queries = [0.4]') + """
+[offline]
+hidden = 16
+layers = 1
+epochs = 2
+"""
+    records = _sweep(tmp_path, text)
+    (cell,) = [r for r in records if r.get("status") == "done"]
+    assert cell["metrics"]["pool_labels"] > 0
+    folder = next((tmp_path / "sweep" / "cells").iterdir())
+    summary = json.loads(next(folder.rglob("online/summary.json")).read_text())
+    assert summary["started_from"]["dataset"]["path"].endswith(".h5")
+
+
+def test_settings_the_cell_owns_are_refused():
+    with pytest.raises(PrefDataError, match="set by the online cell"):
+        resolve({"env": "cheetah"})
+    with pytest.raises(PrefDataError, match="pool_queries needs a reward run"):
+        resolve({"pool_queries": 0.5})
+    assert resolve({"online_teacher": "oracle"})["online"]["teacher"] == "oracle"
+
+
+def test_a_learner_axis_names_the_reward_learner_or_the_true_reward_line():
+    mcp = resolve({"learner": "mcp"})["online"]
+    assert (mcp["reward_method"], mcp["mixup"], mcp["baseline"]) == ("pebble", "mcp", "none")
+    assert resolve({"learner": "rime"})["online"]["reward_method"] == "rime"
+    assert resolve({"learner": "sac"})["online"]["baseline"] == "sac"
+    with pytest.raises(PrefDataError, match="give one or the other"):
+        resolve({"learner": "mcp", "mixup": "beta=8"})
