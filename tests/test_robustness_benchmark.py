@@ -83,7 +83,7 @@ def test_tiny_grid_runs_and_reports(tmp_path):
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr[-2000:]
     text = (tmp_path / "docs" / "results.md").read_text()
-    assert "Memorisation" in text and "| synthetic | 60 | mistake,eps=0.3 |" in text
+    assert "Memorisation" in text and "| synthetic 2x8 | 60 | mistake,eps=0.3 |" in text  # the task with its members' size
     assert "(docs/figures" not in text and "](figures/memorized_frac.png)" in text
     png = (tmp_path / "docs" / "figures" / "memorized_frac.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000

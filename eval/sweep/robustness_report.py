@@ -82,7 +82,10 @@ def done_records(paths: Sequence[Path]) -> list[dict]:
                 continue
             check(r, ROBUSTNESS_RECORD, f"{path} (record {n})")
             axes, pool = r["axes"], r["dataset"].get("pool") or {}
-            out.append({"grid": path.parent.name, "env": pool.get("env") or r["dataset"].get("name"),
+            train = (r.get("config") or {}).get("train") or {}
+            scale = f"{train.get('layers', '?')}x{train.get('hidden', '?')}"
+            env = pool.get("env") or r["dataset"].get("name")
+            out.append({"grid": path.parent.name, "env": f"{env} {scale}", "scale": scale,
                         "n": pool.get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
                         "seed": int(axes["seed"]), "wall_s": float(r.get("wall_s", math.nan)), **r["metrics"]})
     return out
@@ -165,7 +168,11 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
             n = max(n, count)
         lines.append("| " + " | ".join(head + cells) + f" | {n} |")
     lines += ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
-    lines += aggregate_lines(table, learners, higher, rng)
+    scales = sorted({key[0].rsplit(" ", 1)[-1] for key in table})
+    for scale in scales:  # the aggregates never mix network sizes
+        if len(scales) > 1:
+            lines += [f"Members of {scale}:", ""]
+        lines += aggregate_lines({k: v for k, v in table.items() if k[0].endswith(f" {scale}")}, learners, higher, rng)
     return "\n".join(lines)
 
 
