@@ -54,8 +54,14 @@ def _sweep(tmp_path, text):
     return [json.loads(x) for x in (tmp_path / "sweep" / "results.jsonl").read_text().splitlines()]
 
 
-def test_from_scratch_and_the_true_reward_line_as_cells(tmp_path):
-    records = _sweep(tmp_path, TINY)
+@pytest.fixture(scope="module")
+def scratch(tmp_path_factory):
+    d = tmp_path_factory.mktemp("online-sweep")
+    return d, _sweep(d, TINY)
+
+
+def test_from_scratch_and_the_true_reward_line_as_cells(scratch):
+    _, records = scratch
     done = [r for r in records if r.get("status") == "done"]
     assert len(done) == 2
     by = {r["axes"]["baseline"]: r["metrics"] for r in done}
@@ -95,3 +101,19 @@ def test_a_learner_axis_names_the_reward_learner_or_the_true_reward_line():
     assert resolve({"learner": "sac"})["online"]["baseline"] == "sac"
     with pytest.raises(PrefDataError, match="give one or the other"):
         resolve({"learner": "mcp", "mixup": "beta=8"})
+
+
+def test_the_report_draws_the_curves_and_pairs_the_settings_by_seed(scratch):
+    d, _ = scratch
+    cmd = ["python", "-m", "eval.sweep.online_report", "sweep/results.jsonl", "--out", "report/online.md",
+           "--figure", "report/curves.png", "--reference", "baseline=none"]
+    r = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    text = (d / "report" / "online.md").read_text()
+    assert "| baseline=sac | 1 |" in text and "| baseline=none | 1 |" in text
+    assert "Final return minus `baseline=none`" in text and "](curves.png)" in text
+    assert (d / "report" / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    again = subprocess.run(cmd, cwd=d, capture_output=True, text=True)  # no --force: refused, nothing lost
+    assert again.returncode == 2 and "already exists" in again.stderr and (d / "report" / "online.md").read_text() == text
+    bad = subprocess.run(cmd[:-1] + ["learner=nothing", "--force"], cwd=d, capture_output=True, text=True)
+    assert bad.returncode == 2 and "not a setting" in bad.stderr

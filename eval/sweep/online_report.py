@@ -1,0 +1,172 @@
+"""The report of the online benchmark grids (``cell = "eval.sweep.online"``): learning curves of the
+true evaluation return with 95% CIs over seeds, and a table of final returns with paired
+differences against a reference setting.
+
+    python -m eval.sweep.online_report runs/sweeps/figure2-walker/results.jsonl \\
+        --out docs/results/online/figure2-walker.md --figure docs/figures/online/figure2-walker.png \\
+        --reference "learner=pebble"
+
+A setting is a cell's grid axes other than its seed (``learner=mcp``, ``baseline=sac``,
+``pool_queries=0.5``), prefixed by the grid's name when several logs are read. Every interval is a
+percentile bootstrap of the mean over seeds (10000 resamples, seeded); differences against the
+reference are paired by seed, with Wilcoxon's signed-rank p and Holm's adjustment over the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shlex
+import sys
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from eval.aggregate import wilcoxon_p
+from eval.results_log import fmt, load_results
+from eval.sweep.robustness_report import holm
+from prefdata.common.atomic import atomic_path, check_writable
+from prefdata.common.cli import example, run_cli
+from prefdata.common.errors import PrefDataError
+
+RESAMPLES = 10_000
+_HIDDEN_AXES = ("seed", "data_seed", "dataset")
+
+
+def done_records(paths: Sequence[Path]) -> list[dict]:
+    """The finished cells: setting, seed, metrics, and the curve as {step: return}."""
+    out = []
+    for path in paths:
+        if not path.exists():
+            raise PrefDataError(f"{path}: no such results log")
+        for r in load_results(path):
+            if r.get("status") != "done":
+                continue
+            axes = {k: v for k, v in r["axes"].items() if k not in _HIDDEN_AXES}
+            name = ", ".join(f"{k}={v}" for k, v in axes.items()) or "default"
+            if len(paths) > 1:
+                name = f"{path.parent.name}: {name}"
+            m = r["metrics"]
+            curve = {int(k.rsplit("_", 1)[1]): float(v) for k, v in m.items() if k.startswith("return_at_")}
+            out.append({"setting": name, "seed": int(r["axes"]["seed"]), "metrics": m, "curve": curve})
+    return out
+
+
+def mean_ci(x: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float]:
+    """Mean and its 95% percentile-bootstrap interval (NaN bounds under two values)."""
+    x = np.asarray(x, float)
+    if len(x) == 0:
+        return math.nan, math.nan, math.nan
+    if len(x) < 2:
+        return float(x.mean()), math.nan, math.nan
+    means = x[rng.integers(len(x), size=(RESAMPLES, len(x)))].mean(axis=1)
+    return float(x.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+
+
+def by_setting(records: list[dict]) -> dict[str, dict[int, dict]]:
+    table: dict[str, dict[int, dict]] = defaultdict(dict)
+    for r in records:
+        table[r["setting"]][r["seed"]] = r
+    return table
+
+
+def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.random.Generator) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, seeds in table.items():
+        steps = sorted(set.intersection(*(set(r["curve"]) for r in seeds.values())))
+        stats = [mean_ci(np.array([r["curve"][s] for r in seeds.values()]), rng) for s in steps]
+        mean = [m for m, _, _ in stats]
+        line, = ax.plot(steps, mean, marker="o", markersize=3, label=f"{name} ({len(seeds)} seeds)")
+        lo, hi = [a for _, a, _ in stats], [b for _, _, b in stats]
+        if all(math.isfinite(v) for v in lo + hi):
+            ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("true evaluation return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out, True) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+    return out
+
+
+def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str | None, command: str,
+                 force: bool = False) -> Path:
+    for target in (out, figure):
+        check_writable(target, force)
+    records = done_records(logs)
+    if not records:
+        raise PrefDataError("online report: no finished cells in " + ", ".join(map(str, logs)))
+    table = by_setting(records)
+    if reference is not None and reference not in table:
+        raise PrefDataError(f"--reference {reference!r} is not a setting of these logs; they have: "
+                            + ", ".join(table))
+    rng = np.random.default_rng(0)
+    plot(table, figure, ", ".join(p.parent.name for p in logs), rng)
+    lines = ["# Online runs: true return over seeds", "",
+             f"Written by `{command}` ({len(records)} finished cells). Intervals: 95% percentile bootstrap "
+             "of the mean over seeds.", "",
+             "| setting | seeds | final return | best return | wall time a cell (min) |", "|---|---:|---|---|---:|"]
+    for name, seeds in table.items():
+        final = mean_ci(np.array([r["metrics"]["final_return"] for r in seeds.values()]), rng)
+        best = mean_ci(np.array([r["metrics"]["best_return"] for r in seeds.values()]), rng)
+        wall = np.mean([r["metrics"].get("wall_s", math.nan) for r in seeds.values()]) / 60
+        lines.append(f"| {name} | {len(seeds)} | {fmt(final[0], 1)} [{fmt(final[1], 1)}, {fmt(final[2], 1)}] | "
+                     f"{fmt(best[0], 1)} [{fmt(best[1], 1)}, {fmt(best[2], 1)}] | {fmt(wall, 1)} |")
+    if reference is not None:
+        rows, pvals = [], []
+        for name, seeds in table.items():
+            if name == reference:
+                continue
+            common = sorted(set(seeds) & set(table[reference]))
+            d = np.array([seeds[s]["metrics"]["final_return"] - table[reference][s]["metrics"]["final_return"]
+                          for s in common])
+            p = wilcoxon_p(d)
+            pvals.append(p)
+            rows.append((name, mean_ci(d, rng), p, len(d)))
+        lines += ["", f"Final return minus `{reference}`, paired by seed: mean [95% CI] (Wilcoxon p; Holm-adjusted "
+                  f"over the {len(pvals)} comparisons).", "", "| setting | paired seeds | difference | p | Holm |",
+                  "|---|---:|---|---:|---:|"]
+        for (name, (m, lo, hi), p, n), adj in zip(rows, holm(pvals)):
+            lines.append(f"| {name} | {n} | {fmt(m, 1)} [{fmt(lo, 1)}, {fmt(hi, 1)}] | {fmt(p, 3)} | {fmt(adj, 3)} |")
+    lines += ["", f"![learning curves]({os.path.relpath(figure, out.parent)})", ""]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out, force) as tmp:
+        Path(tmp).write_text("\n".join(lines))
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m eval.sweep.online_report", description=__doc__.split("\n")[0],
+        epilog=example("python -m eval.sweep.online_report runs/sweeps/figure2-walker/results.jsonl "
+                       "--out /tmp/online.md --figure /tmp/online.png --reference learner=pebble"))
+    parser.add_argument("logs", nargs="+", type=Path, help="results.jsonl of online sweeps")
+    parser.add_argument("--out", type=Path, required=True, help="the report (markdown)")
+    parser.add_argument("--figure", type=Path, required=True, help="the learning curves (PNG)")
+    parser.add_argument("--reference", default=None, help="the setting the others are compared with, paired by seed")
+    parser.add_argument("--force", action="store_true", help="replace an existing report and figure")
+
+    def run(args: argparse.Namespace) -> int:
+        command = " ".join([parser.prog, shlex.join(sys.argv[1:] if argv is None else list(argv))])
+        write_report(args.logs, args.out, args.figure, args.reference, command, args.force)
+        print(args.out)
+        return 0
+
+    parser.set_defaults(func=run)
+    return run_cli(parser, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
