@@ -94,3 +94,18 @@ def test_report_refuses_a_missing_log(tmp_path):
                          capture_output=True, text=True)
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "nope.jsonl" in out.stderr
     assert not any(tmp_path.iterdir())
+
+
+def test_the_noise_figure_draws_each_learner_against_eps(tmp_path):
+    from eval.sweep.robustness_report import plot_noise, teacher_eps
+
+    assert teacher_eps("mistake,eps=0.2") == ("mistake", 0.2)
+    assert teacher_eps("oracle") is None and teacher_eps("stochastic,beta=1") is None
+    rng = np.random.default_rng(0)
+    records = [{"env": "walker 3x256", "n": 100, "teacher": f"mistake,eps={eps}", "learner": learner, "seed": seed,
+                "spearman_episode": 0.9 - eps + 0.01 * rng.standard_normal(), "accuracy_oracle": 0.9 - eps / 2,
+                "ece": 0.05 + eps} for eps in (0, 0.1, 0.2, 0.3) for learner in ("pebble", "mcp") for seed in range(4)]
+    (path,) = plot_noise(records, tmp_path)
+    assert path.name == "noise.png" and path.read_bytes()[:4] == b"\x89PNG"
+    two_levels = [r for r in records if r["teacher"] in ("mistake,eps=0", "mistake,eps=0.1")]
+    assert plot_noise(two_levels, tmp_path / "none") == []

@@ -258,7 +258,71 @@ def cost_section(records: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-FIGURES = ("memorized_frac.png", "paired_spearman_episode.png")
+FIGURES = ("memorized_frac.png", "paired_spearman_episode.png", "noise.png")
+NOISE_METRICS = (("spearman_episode", "Spearman (episodes)"), ("accuracy_oracle", "accuracy vs oracle"),
+                 ("ece", "ECE (lower is better)"))
+
+
+def teacher_eps(teacher: str) -> tuple[str, float] | None:
+    """``"mistake,eps=0.2"`` -> ("mistake", 0.2); None for a teacher spec without an eps."""
+    name, *options = [part.strip() for part in str(teacher).split(",")]
+    rest = [o for o in options if not o.startswith("eps=")]
+    eps = [o.split("=", 1)[1] for o in options if o.startswith("eps=")]
+    if len(eps) != 1:
+        return None
+    try:
+        return ",".join([name, *rest]), float(eps[0])
+    except ValueError:
+        return None
+
+
+def plot_noise(records: list[dict], out: Path, force: bool = False) -> list[Path]:
+    """Spearman, oracle accuracy and ECE against the teacher's eps, one row per (task, teacher) with at
+    least three noise levels, one line per learner: mean over seeds with its 95% bootstrap CI (the
+    paper's Figure 11, offline)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    groups: dict[tuple, dict[str, dict[float, list[dict]]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for r in records:
+        parsed = teacher_eps(r["teacher"])
+        if parsed is not None:
+            groups[(r["env"], r["n"], parsed[0])][r["learner"]][parsed[1]].append(r)
+    rows_of = [(k, v) for k, v in groups.items() if len({e for by in v.values() for e in by}) >= 3]
+    if not rows_of:
+        return []
+    learners = _learners(records)
+    rng = np.random.default_rng(0)
+    fig, axes = plt.subplots(len(rows_of), len(NOISE_METRICS), figsize=(4.2 * len(NOISE_METRICS), 3.2 * len(rows_of)),
+                             squeeze=False)
+    for row, ((env, n, family), by_learner) in zip(axes, rows_of):
+        for ax, (metric, label) in zip(row, NOISE_METRICS):
+            for learner in [x for x in learners if x in by_learner]:
+                levels = sorted(by_learner[learner])
+                stats_at = []
+                for eps in levels:
+                    v = np.array([float(r.get(metric, math.nan)) for r in by_learner[learner][eps]])
+                    v = v[np.isfinite(v)]
+                    lo, hi = bootstrap_ci(v, rng)
+                    stats_at.append((float(v.mean()) if len(v) else math.nan, lo, hi))
+                color = f"C{learners.index(learner) % 10}"
+                ax.plot(levels, [m for m, _, _ in stats_at], marker="o", markersize=3, color=color, label=learner)
+                lo_hi = [(lo, hi) for _, lo, hi in stats_at]
+                if all(math.isfinite(a) and math.isfinite(b) for a, b in lo_hi):
+                    ax.fill_between(levels, [a for a, _ in lo_hi], [b for _, b in lo_hi], color=color, alpha=0.15)
+            ax.set_title(f"{env}, {n} labels, {family}", fontsize=9)
+            ax.set_xlabel("teacher eps")
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        row[0].legend(fontsize=6)
+    fig.tight_layout()
+    path = out / FIGURES[2]
+    with atomic_path(path, force) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return [path]
 
 
 def plot_memorisation(records: list[dict], out: Path, force: bool = False) -> list[Path]:
@@ -348,7 +412,8 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
         raise PrefDataError("robustness report: no finished cells in " + ", ".join(map(str, logs)))
     figures.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
-    pictures = plot_memorisation(records, figures, force) + plot_differences(records, figures, force)
+    pictures = (plot_memorisation(records, figures, force) + plot_differences(records, figures, force)
+                + plot_noise(records, figures, force))
     parts = ["# Robustness of reward learners to corrupted preferences, offline", "",
              f"Written by `{command}` from {', '.join(f'`{p}`' for p in logs)} ({len(records)} finished cells). "
              "Every number is measured; regenerate with the same command.", ""]
