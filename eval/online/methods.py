@@ -10,7 +10,7 @@ run calls both on every update once labels exist; PEBBLE's own method leaves bot
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
@@ -18,9 +18,11 @@ from eval.online.mrn import meta_every, online_meta_step
 from eval.online.rune import RuneSchedule, with_bonus
 from prefdata.rl.buffer import Batch
 
-if TYPE_CHECKING:
-    from eval.online.finetune import Finetune as Run
-    from eval.online.finetune import FinetuneConfig
+Run = Any
+"""An online run (eval.online.finetune.Finetune, which imports this module: typed loosely here so
+that the two modules do not import each other)."""
+FinetuneConfig = Any
+"""Its settings (eval.online.finetune.FinetuneConfig)."""
 
 
 class AgentMethod:
