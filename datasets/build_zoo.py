@@ -40,11 +40,12 @@ NOTES = {
                "datasets/zoo-runs/cheetah-expert for a later --resume --warm-start. The 30% gap between the "
                "125k and 175k snapshots is a jump of the run between two snapshots (every 25k steps): no "
                "snapshot of this run can fill it.",
-    "quadruped": "A first run (64x64, batch 128, 120k steps) did not clearly beat the random policy (best 270 "
-                 "+- 201 against 204 +- 240); it was replaced by this 128x128 run, trained to 200000 steps and "
-                 "then resumed to 360000 with the command below. An expert run (256x256, 2M steps, "
-                 "datasets/zoo-runs/quadruped-expert) is training across sessions; it replaces these "
-                 "snapshots once it passes them.",
+    "quadruped": "The shipped snapshots come from the expert run (fast agent, 256x256, 2M steps planned, "
+                 "datasets/zoo-runs/quadruped-expert): trained to 160k steps, then continued from its committed "
+                 "agent state with --resume --warm-start (an empty replay buffer refilled by the policy), "
+                 "snapshot every 50k steps; the card shows its snapshots so far and it keeps training across "
+                 "sessions. Before it: a 64x64 run (120k steps, best 270 +- 201 against the random 204 +- 240) "
+                 "and a 128x128 run to 360k steps (best 629).",
     "sweep-into": "Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
                   "80000 steps with the command below, as it had not clearly beaten the random policy.",
 }
