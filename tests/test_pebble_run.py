@@ -170,3 +170,23 @@ def test_metaworld_run_measures_success(tmp_path):
     with load_dataset(out / "labels.h5") as ds:
         assert ds.segment_length == 25 and ds.pool.success is not None and ds.heldout.success is not None
     assert summary["queries"] == 10
+
+
+def test_pool_queries_resume_after_a_pause_equals_the_uninterrupted_run(scratch_run, tmp_path):
+    """Fine-tuning with agent-against-pool queries: a run paused between its two sessions and
+    resumed ends with the same curve, reward weights and pool labels as the uninterrupted one."""
+    run = reward_learning.train(scratch_run / "labels.h5", TrainConfig(hidden=32, layers=2, epochs=3, val_fraction=0.0),
+                                tmp_path / "offline")
+    settings = dict(reward=str(run), steps=1500, interval=250, feedback=20, pool_queries=0.5, pool_ratio=0.25,
+                    checkpoint_every=100)
+    whole = finetune(tiny_config(**settings), tmp_path / "whole")
+    assert whole["pool_labels"] > 0 and [s["n_pool_queries"] for s in whole["sessions"]] == [5, 5]
+    out = tmp_path / "paused"
+    assert finetune(tiny_config(**settings, pause_after=1000), out)["done"] is False
+    finetune(tiny_config(**settings), out, resume=True)
+    assert _curve_rows(out / "curve.csv") == _curve_rows(tmp_path / "whole" / "curve.csv")
+    a = reward_learning.load(out / "reward").model.state_dict()
+    b = reward_learning.load(tmp_path / "whole" / "reward").model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    pa, pb = (load_state(p / "checkpoint.safetensors")["pool_labels"] for p in (out, tmp_path / "whole"))
+    assert all(np.array_equal(pa[k], pb[k]) for k in pb)
