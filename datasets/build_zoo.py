@@ -46,7 +46,14 @@ NOTES = {
                  "snapshot every 50k steps; the card shows its snapshots so far and it keeps training across "
                  "sessions. Before it: a 64x64 run (120k steps, best 270 +- 201 against the random 204 +- 240) "
                  "and a 128x128 run to 360k steps (best 629).",
-    "sweep-into": "Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
+    **{task: "Expert runs (fast agent, 2x256, batch 256, 300k steps a task, 10 evaluation episodes per snapshot; "
+              "`EXPERT=1 EXPERT_ONLY=metaworld bash datasets/zoo-train.sh`) are training across sessions in the order "
+              "drawer-open, button-press, door-open, window-open, door-unlock, sweep-into; each replaces this task's "
+              "snapshots when done. The paper's 3x256 ran at about 42-45 steps a second here against about 90 for "
+              "2x256, so 2x256 is the largest that fits the budget."
+       for task in ("window-open", "door-unlock", "button-press", "door-open", "drawer-open")},
+    "sweep-into": "The expert runs of the other Meta-world tasks apply here too (2x256, 300k steps, last in their "
+                  "order). Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
                   "80000 steps with the command below, as it had not clearly beaten the random policy.",
 }
 
