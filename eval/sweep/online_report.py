@@ -27,12 +27,11 @@ import numpy as np
 
 from eval.aggregate import wilcoxon_p
 from eval.results_log import fmt, load_results
-from eval.sweep.robustness_report import holm
+from eval.sweep.robustness_report import bootstrap_ci, holm, save_figure
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
 
-RESAMPLES = 10_000
 _HIDDEN_AXES = ("seed", "data_seed", "dataset")
 
 
@@ -60,10 +59,7 @@ def mean_ci(x: np.ndarray, rng: np.random.Generator) -> tuple[float, float, floa
     x = np.asarray(x, float)
     if len(x) == 0:
         return math.nan, math.nan, math.nan
-    if len(x) < 2:
-        return float(x.mean()), math.nan, math.nan
-    means = x[rng.integers(len(x), size=(RESAMPLES, len(x)))].mean(axis=1)
-    return float(x.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+    return (float(x.mean()), *bootstrap_ci(x, rng))
 
 
 def by_setting(records: list[dict]) -> dict[str, dict[int, dict]]:
@@ -93,12 +89,8 @@ def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.rando
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out, True) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, force=True, dpi=100)  # check_writable ran before any work
 
 
 def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str | None, command: str,

@@ -258,6 +258,17 @@ def cost_section(records: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def save_figure(fig, path: Path, force: bool = False, dpi: int = 110) -> Path:
+    """Lay out, write ``path`` atomically as PNG and close the figure."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    with atomic_path(path, force) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 FIGURES = ("memorized_frac.png", "paired_spearman_episode.png", "noise.png")
 NOISE_METRICS = (("spearman_episode", "Spearman (episodes)"), ("accuracy_oracle", "accuracy vs oracle"),
                  ("ece", "ECE (lower is better)"))
@@ -317,12 +328,7 @@ def plot_noise(records: list[dict], out: Path, force: bool = False) -> list[Path
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
         row[0].legend(fontsize=6)
-    fig.tight_layout()
-    path = out / FIGURES[2]
-    with atomic_path(path, force) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return [path]
+    return [save_figure(fig, out / FIGURES[2], force)]
 
 
 def plot_memorisation(records: list[dict], out: Path, force: bool = False) -> list[Path]:
@@ -355,12 +361,7 @@ def plot_memorisation(records: list[dict], out: Path, force: bool = False) -> li
     for ax in axes.flat[len(cells):]:
         ax.axis("off")
     axes[0, 0].set_ylabel("memorized_frac")
-    fig.tight_layout()
-    path = out / FIGURES[0]
-    with atomic_path(path, force) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return [path]
+    return [save_figure(fig, out / FIGURES[0], force)]
 
 
 def plot_differences(records: list[dict], out: Path, force: bool = False) -> list[Path]:
@@ -393,12 +394,7 @@ def plot_differences(records: list[dict], out: Path, force: bool = False) -> lis
     ax.set_xticklabels([f"{c[0]}\n{c[2]}" for c in cells], fontsize=7)
     ax.set_ylabel(f"{metric}: learner - PEBBLE")
     ax.legend(fontsize=7, ncol=3)
-    fig.tight_layout()
-    path = out / FIGURES[1]
-    with atomic_path(path, force) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return [path]
+    return [save_figure(fig, out / FIGURES[1], force)]
 
 
 def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | None, command: str,
