@@ -26,8 +26,8 @@ sys.path.insert(0, str(ROOT))
 
 from prefdata.envs import env_names, env_spec  # noqa: E402
 from prefdata.generate import sample_segments  # noqa: E402
-from prefdata.rollouts import SimulatorSource, zoo_dir  # noqa: E402
 from prefdata.rl.agent import SAC_PRESETS  # noqa: E402
+from prefdata.rollouts import SimulatorSource, zoo_dir  # noqa: E402
 
 RUNS = ROOT / "runs" / "zoo"
 ZOO = zoo_dir()
@@ -55,6 +55,19 @@ NOTES = {
     "sweep-into": "The expert runs of the other Meta-world tasks apply here too (2x256, 300k steps, last in their "
                   "order). Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
                   "80000 steps with the command below, as it had not clearly beaten the random policy.",
+}
+
+# Notes for the dense reruns (`DENSE=1 bash datasets/zoo-train.sh`), used where a task's run is one.
+DENSE_NOTES = {
+    "walker": "A rerun with the fast agent (256x256, batch 256) and a snapshot every 5k steps, so that consecutive "
+              "kept returns are at most 15% of the best apart; it replaces the first zoo's 120k-step run "
+              "(--sac small, 5 snapshots, best 956 +- 19 over 5 episodes, 960 +- 19 over 10).",
+    "cheetah": "A rerun of the expert run (same seed and settings, 350k steps) with a snapshot every 5k steps "
+               "instead of every 25k: the expert run jumped from 253 to 476 between two of its snapshots.",
+    "quadruped": "A rerun of the expert run's path with a snapshot every 5k steps instead of every 50k: 160k steps, "
+                 "then a warm start from that step's agent state (as the expert run, interrupted there, was "
+                 "continued), to 700k steps. The expert run jumped from 640 to 892 between two of its snapshots; "
+                 "it reached 939.9 +- 41.5 at 850k (datasets/zoo-runs/quadruped-expert).",
 }
 
 
@@ -115,6 +128,17 @@ def reevaluate(env: str, path: Path, episodes: int = 10, seed: int = 0) -> dict:
     return stats
 
 
+def scripted_expert(env: str, episodes: int = 10, seed: int = 0) -> dict:
+    """Meta-world's scripted policy (no noise) on the snapshots' evaluation episodes."""
+    from prefdata.envs import make_env
+    from prefdata.rl.evaluation import evaluate
+    from prefdata.rollouts import expert_behaviour
+
+    simulator = make_env(env)
+    stats, _ = evaluate(simulator, expert_behaviour(simulator.spec, 0.0), episodes, seed)
+    return stats
+
+
 def plot_curve(env: str, snapshots: list[dict], kept: list[dict], out: Path) -> Path:
     import matplotlib
 
@@ -162,6 +186,47 @@ def log_summary(run: Path) -> list[str]:
     return keep + checkpoints[-1:]
 
 
+def task_run(env: str) -> Path:
+    """The run a task's snapshots come from: its dense rerun, else its expert run, else the first zoo's."""
+    return next(run for run in (RUNS / f"{env}-dense", RUNS / f"{env}-expert", RUNS / env)
+                if (run / "snapshots.json").exists() or run == RUNS / env)
+
+
+def task_snapshots(env: str) -> tuple[Path, list[dict], list[str]]:
+    """The task's run, its snapshots (each with ``source``, the file's path) and notes on replays.
+
+    A replay (``runs/zoo/ENV-fine*``) is the same run trained again to an earlier step with more
+    snapshots: the same seed and settings give the same weights, so its snapshots fill the run's
+    curve between two of its own. Every step the two share must carry the same evaluation returns,
+    else the replay is refused."""
+    run = task_run(env)
+    by_step = {s["train_step"]: {**s, "source": run / s["file"]}
+               for s in json.loads((run / "snapshots.json").read_text())}
+    notes = []
+    for replay in sorted(RUNS.glob(f"{env}-fine*")):
+        if not (replay / "snapshots.json").exists():
+            continue
+        added, shared = [], 0
+        for s in json.loads((replay / "snapshots.json").read_text()):
+            step = s["train_step"]
+            if step in by_step:
+                own = by_step[step]
+                if (own["eval_return"], own["eval_return_std"]) != (s["eval_return"], s["eval_return_std"]):
+                    raise SystemExit(f"{replay} is not a replay of {run}: their snapshots at step {step} evaluate "
+                                     f"to {s['eval_return']} and {own['eval_return']}")
+                shared += 1
+            else:
+                by_step[step] = {**s, "source": replay / s["file"]}
+                added.append(step)
+        if added:
+            every = int(min(np.diff(sorted(added)), default=0))
+            notes.append(f"Snapshots at {len(added)} more steps ({min(added)} to {max(added)}) come from a replay of this "
+                         f"run (runs/zoo/{replay.name}: the same seed and settings to step {max(added)}, a snapshot "
+                         f"every {every} steps), whose {shared} snapshots at steps this run also evaluated gave the "
+                         "same returns to the last digit.")
+    return run, [by_step[k] for k in sorted(by_step)], notes
+
+
 def main(envs: list[str]) -> None:
     ZOO.mkdir(parents=True, exist_ok=True)
     index_path = ZOO / "index.json"
@@ -169,13 +234,12 @@ def main(envs: list[str]) -> None:
     info_path = ROOT / "datasets" / "zoo-card.json"
     info = json.loads(info_path.read_text()) if info_path.exists() else {}
     for env in envs:
-        run = RUNS / f"{env}-expert" if (RUNS / f"{env}-expert" / "snapshots.json").exists() else RUNS / env
-        snapshots = json.loads((run / "snapshots.json").read_text())
+        run, snapshots, replays = task_snapshots(env)
         chosen = choose(snapshots)
         for old in ZOO.glob(f"{env}-step*.safetensors"):
             old.unlink()
         for s in chosen:
-            shutil.copy(run / s["file"], ZOO / Path(s["file"]).name)
+            shutil.copy(s["source"], ZOO / Path(s["file"]).name)
         index[env] = [{"file": Path(s["file"]).name, "train_step": s["train_step"],
                        "eval_return": s["eval_return"], "eval_success": s["eval_success"]} for s in chosen]
         index_path.write_text(json.dumps({k: index[k] for k in env_names() if k in index}, indent=1) + "\n")
@@ -183,8 +247,10 @@ def main(envs: list[str]) -> None:
         info[env] = {"config": config, "random": json.loads((run / "random_baseline.json").read_text()),
                      "all_snapshots": [{k: s[k] for k in ("train_step", "eval_return", "eval_return_std",
                                                            "eval_success")} for s in snapshots],
-                     "log": log_summary(run),
+                     "log": log_summary(run), "replays": replays, "finished": not (run / "INCOMPLETE").exists(),
                      "spread": segment_spread(env, 2 * (len(chosen) + 3))}
+        if env_spec(env).domain == "metaworld":
+            info[env]["scripted_expert"] = scripted_expert(env, config["eval_episodes"], config["seed"])
         info_path.write_text(json.dumps({k: info[k] for k in env_names() if k in info}, indent=1) + "\n")
         info[env]["largest_gap"] = largest_gap(chosen)
         plot_curve(env, snapshots, chosen, FIGURES / f"{env}.png")
@@ -207,7 +273,7 @@ def preset_options(config: dict) -> str:
     return out
 
 
-def training_facts(log: list[str]) -> str:
+def training_facts(log: list[str], finished: bool = False) -> str:
     """Wall time and CPU as train-policy logged them (runs of this round), else an empty string."""
     import re
 
@@ -216,7 +282,7 @@ def training_facts(log: list[str]) -> str:
     wall = [float(m.group(1)) for ln in log for m in [re.search(r"wall (\d+) s in all", ln)] if m]
     parts = []
     if wall:
-        parts.append(f"{wall[-1] / 3600:.2f} h of training wall time so far")
+        parts.append(f"{wall[-1] / 3600:.2f} h of training wall time" + ("" if finished else " so far"))
     if cpu:
         parts.append(f"on {cpu}")
     return (", ".join(parts) + ".") if parts else ""
@@ -243,8 +309,9 @@ def write_card(info: dict, index: dict) -> None:
                 f"--checkpoint-every {c['checkpoint_every']} --out {c['out']}`",
                 f"(SAC {'x'.join(map(str, c['sac']['hidden']))}, batch {c['sac']['batch_size']}, "
                 f"lr {c['sac']['actor_lr']:g}, {c['random_steps']} random steps first).",
-                *([NOTES[env]] if env in NOTES else []),
-                *([training_facts(d["log"])] if training_facts(d["log"]) else []),
+                *([note] if (note := (DENSE_NOTES if c["out"].endswith("-dense") else NOTES).get(env)) else []),
+                *d.get("replays", []),
+                *([facts] if (facts := training_facts(d["log"], d.get("finished", False))) else []),
                 *([f"Largest gap between consecutive kept returns: {100 * d['largest_gap']:.0f}% of the best."]
                   if "largest_gap" in d else []),
                 *([f"![{env} learning curve](../docs/figures/zoo/{env}.png)"] if (FIGURES / f"{env}.png").exists() else []),
@@ -252,6 +319,16 @@ def write_card(info: dict, index: dict) -> None:
                 f"Random policy: return {d['random']['return_mean']:.1f} +- {d['random']['return_std']:.1f}, "
                 f"success {d['random']['success_rate']:.2f}.", "",
                 "| step | eval return | std | success | in zoo |", "|---:|---:|---:|---:|:-:|"]
+        if "scripted_expert" in d:
+            top = max(d["all_snapshots"], key=lambda s: (s["eval_success"], s["eval_return"]))
+            ex = d["scripted_expert"]
+            supplies = ex["success_rate"] > top["eval_success"] or (
+                ex["success_rate"] == top["eval_success"] and ex["return_mean"] > top["eval_return"])
+            out += ["", f"Best SAC success: {top['eval_success']:.2f} (step {top['train_step']}, return "
+                    f"{top['eval_return']:.1f}). Meta-world's scripted expert on the same {ex['episodes']} episodes: "
+                    f"success {ex['success_rate']:.2f}, return {ex['return_mean']:.1f} +- {ex['return_std']:.1f}; "
+                    + ("it still supplies the top of the pools' range." if supplies else
+                       "SAC's best snapshot reaches it, so the top of the range no longer depends on it.")]
         kept = {s["train_step"] for s in index.get(env, [])}
         for s in d["all_snapshots"]:
             out.append(f"| {s['train_step']} | {s['eval_return']:.1f} | {s['eval_return_std']:.1f} | "
@@ -297,4 +374,4 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["--reevaluate"]:
         reevaluate_shipped(sys.argv[2:])
     else:
-        main(sys.argv[1:] or [e for e in env_names() if (RUNS / e / "snapshots.json").exists()])
+        main(sys.argv[1:] or [e for e in env_names() if (task_run(e) / "snapshots.json").exists()])

@@ -20,6 +20,33 @@ expert() {  # env steps [extra train-policy options]
   "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac cpu --seed 0 --snapshots 41 \
     --eval-episodes 10 --checkpoint-every 10000 --out "$out" "${again[@]}" "${@:3}"
 }
+# Dense reruns (snapshots every 5k steps, so that consecutive zoo returns are at most 15% of the best
+# apart). The expert runs' snapshots every 25k-50k steps left jumps of 26-30% where a curve climbs
+# fast (cheetah 150k -> 175k, quadruped 500k -> 550k). cheetah: the same seed and settings as its
+# expert run, to the same 350k steps (the buffer never wraps, so a smaller --steps changes nothing but
+# the snapshot marks). walker: the fast agent, 200k steps, a new run (the first zoo's was --sac small).
+# quadruped: its expert run's path, 160k steps, then a warm start from that step's agent state (the
+# expert run was interrupted there), to 700k steps.
+dense() {  # env steps snapshots [extra train-policy options]
+  local out="runs/zoo/$1-dense" again=()
+  [ -f "$out/config.json" ] && again=(--resume)
+  [ -f "$out/config.json" ] && [ ! -f "$out/checkpoint.safetensors" ] && again+=(--warm-start)
+  "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac cpu --seed 0 --snapshots "$3" \
+    --eval-episodes 10 --checkpoint-every 10000 --out "$out" "${again[@]}" "${@:4}"
+}
+if [ "${DENSE:-0}" = 1 ]; then
+  dense walker 200000 41
+  dense cheetah 350000 71
+  q=runs/zoo/quadruped-dense
+  if ! grep -qs "warm start" "$q/train.log"; then  # first 160k steps (a killed first stage resumes)
+    done_steps=$(grep -o "checkpoint step [0-9]*" "$q/train.log" 2>/dev/null | tail -n 1 | grep -o "[0-9]*$" || true)
+    left=$((160000 - ${done_steps:-0}))
+    [ "$left" -gt 0 ] && dense quadruped 700000 141 --pause-after "$left"
+    rm -f "$q/checkpoint.safetensors"  # the next call warm-starts from agent.safetensors, as the expert run did
+  fi
+  dense quadruped 700000 141
+  exit 0
+fi
 # EXPERT=1 bash datasets/zoo-train.sh   (one task per process: EXPERT_ONLY=cheetah, side by side)
 if [ "${EXPERT:-0}" = 1 ] && [ -n "${EXPERT_ONLY:-}" ]; then
   case "$EXPERT_ONLY" in
@@ -28,9 +55,10 @@ if [ "${EXPERT:-0}" = 1 ] && [ -n "${EXPERT_ONLY:-}" ]; then
     # Meta-world: 2 x 256, batch 256 (the cpu preset), the largest that fits the budget. The paper's
     # 3 x 256 with batch 512 ran at 45 steps a second on the 2-core Xeon (the other core busy), 3 x 256
     # with batch 256 at about 42 once past the random steps, 2 x 256 at about 100: 300k steps a task
-    # are 50 minutes instead of 2 hours. The easiest tasks first, so that two reach their target soonest.
+    # are 50 minutes instead of 2 hours. door-open second: the robustness benchmark's Meta-world task, whose
+    # pools must come from the new zoo before its grid runs.
     metaworld)
-      for task in drawer-open button-press door-open window-open door-unlock sweep-into; do
+      for task in drawer-open door-open button-press window-open door-unlock sweep-into; do
         expert "$task" 300000
       done ;;
   esac
