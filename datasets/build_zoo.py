@@ -48,7 +48,7 @@ NOTES = {
                  "and a 128x128 run to 360k steps (best 629).",
     **{task: "Expert runs (fast agent, 2x256, batch 256, 300k steps a task, 10 evaluation episodes per snapshot; "
               "`EXPERT=1 EXPERT_ONLY=metaworld bash datasets/zoo-train.sh`) are training across sessions in the order "
-              "drawer-open, button-press, door-open, window-open, door-unlock, sweep-into; each replaces this task's "
+              "drawer-open, door-open, button-press, window-open, door-unlock, sweep-into; each replaces this task's "
               "snapshots when done. The paper's 3x256 ran at about 42-45 steps a second here against about 90 for "
               "2x256, so 2x256 is the largest that fits the budget."
        for task in ("window-open", "door-unlock", "button-press", "door-open", "drawer-open")},
@@ -56,6 +56,17 @@ NOTES = {
                   "order). Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
                   "80000 steps with the command below, as it had not clearly beaten the random policy.",
 }
+
+# Notes for the Meta-world expert runs (`EXPERT=1 EXPERT_ONLY=metaworld bash datasets/zoo-train.sh`).
+METAWORLD_EXPERT = ("An expert run: the fast agent at 2x256, batch 256, 300k steps, 10 evaluation episodes per snapshot. "
+                    "The paper's 3x256 ran at about 42-45 steps a second here against about 90 for 2x256, so 2x256 is "
+                    "the largest that fits the budget.")
+EXPERT_NOTES = {
+    "drawer-open": METAWORLD_EXPERT + " SAC learned to reach the handle and hold it (about 5 of the 10 reward a step, "
+                   "the caging term) but not to pull: at 232.5k steps its handle stayed 0.19 m from the target, of "
+                   "the drawer's 0.2 m travel, in each of 3 episodes checked, and no snapshot after 15k steps succeeded once.",
+}
+
 
 # Notes for the dense reruns (`DENSE=1 bash datasets/zoo-train.sh`), used where a task's run is one.
 DENSE_NOTES = {
@@ -259,6 +270,15 @@ def main(envs: list[str]) -> None:
     write_card({k: info[k] for k in env_names() if k in info}, index)
 
 
+def run_note(env: str, out: str) -> str | None:
+    """How the task's run came about, by the kind of run its snapshots come from."""
+    if out.endswith("-dense"):
+        return DENSE_NOTES.get(env)
+    if out.endswith("-expert") and env_spec(env).domain == "metaworld":
+        return EXPERT_NOTES.get(env, METAWORLD_EXPERT)
+    return NOTES.get(env)
+
+
 def preset_options(config: dict) -> str:
     """``--sac PRESET`` (the preset whose sizes the run used) and any --hidden / --batch-size on top."""
     sac = config["sac"]
@@ -309,7 +329,7 @@ def write_card(info: dict, index: dict) -> None:
                 f"--checkpoint-every {c['checkpoint_every']} --out {c['out']}`",
                 f"(SAC {'x'.join(map(str, c['sac']['hidden']))}, batch {c['sac']['batch_size']}, "
                 f"lr {c['sac']['actor_lr']:g}, {c['random_steps']} random steps first).",
-                *([note] if (note := (DENSE_NOTES if c["out"].endswith("-dense") else NOTES).get(env)) else []),
+                *([note] if (note := run_note(env, c["out"])) else []),
                 *d.get("replays", []),
                 *([facts] if (facts := training_facts(d["log"], d.get("finished", False))) else []),
                 *([f"Largest gap between consecutive kept returns: {100 * d['largest_gap']:.0f}% of the best."]
@@ -319,6 +339,10 @@ def write_card(info: dict, index: dict) -> None:
                 f"Random policy: return {d['random']['return_mean']:.1f} +- {d['random']['return_std']:.1f}, "
                 f"success {d['random']['success_rate']:.2f}.", "",
                 "| step | eval return | std | success | in zoo |", "|---:|---:|---:|---:|:-:|"]
+        kept = {s["train_step"] for s in index.get(env, [])}
+        for s in d["all_snapshots"]:
+            out.append(f"| {s['train_step']} | {s['eval_return']:.1f} | {s['eval_return_std']:.1f} | "
+                       f"{s['eval_success']:.2f} | {'yes' if s['train_step'] in kept else ''} |")
         if "scripted_expert" in d:
             top = max(d["all_snapshots"], key=lambda s: (s["eval_success"], s["eval_return"]))
             ex = d["scripted_expert"]
@@ -329,10 +353,6 @@ def write_card(info: dict, index: dict) -> None:
                     f"success {ex['success_rate']:.2f}, return {ex['return_mean']:.1f} +- {ex['return_std']:.1f}; "
                     + ("it still supplies the top of the pools' range." if supplies else
                        "SAC's best snapshot reaches it, so the top of the range no longer depends on it.")]
-        kept = {s["train_step"] for s in index.get(env, [])}
-        for s in d["all_snapshots"]:
-            out.append(f"| {s['train_step']} | {s['eval_return']:.1f} | {s['eval_return_std']:.1f} | "
-                       f"{s['eval_success']:.2f} | {'yes' if s['train_step'] in kept else ''} |")
         if d.get("reevaluated"):
             out += ["", f"The shipped snapshots evaluated again over {d['reevaluated'][0]['episodes']} deterministic "
                     "episodes (the expert runs' count; `python datasets/build_zoo.py --reevaluate "
