@@ -41,11 +41,10 @@ NOTES = {
                "125k and 175k snapshots is a jump of the run between two snapshots (every 25k steps): no "
                "snapshot of this run can fill it.",
     "quadruped": "The shipped snapshots come from the expert run (fast agent, 256x256, 2M steps planned, "
-                 "datasets/zoo-runs/quadruped-expert): trained to 160k steps, then continued from its committed "
-                 "agent state with --resume --warm-start (an empty replay buffer refilled by the policy), "
-                 "snapshot every 50k steps; the card shows its snapshots so far and it keeps training across "
-                 "sessions. Before it: a 64x64 run (120k steps, best 270 +- 201 against the random 204 +- 240) "
-                 "and a 128x128 run to 360k steps (best 629).",
+                 "datasets/zoo-runs/quadruped-expert): stopped at 160k steps and resumed exactly (--resume: the "
+                 "checkpoint with its replay buffer), snapshot every 50k steps; stopped for good at 850k (939.9 +- "
+                 "41.5), its targets met from 550k on. Before it: a 64x64 run (120k steps, best 270 +- 201 against "
+                 "the random 204 +- 240) and a 128x128 run to 360k steps (best 629).",
     **{task: "Expert runs (fast agent, 2x256, batch 256, 300k steps a task, 10 evaluation episodes per snapshot; "
               "`EXPERT=1 EXPERT_ONLY=metaworld bash datasets/zoo-train.sh`) are training across sessions in the order "
               "drawer-open, door-open, button-press, window-open, door-unlock, sweep-into; each replaces this task's "
@@ -75,10 +74,9 @@ DENSE_NOTES = {
               "(--sac small, 5 snapshots, best 956 +- 19 over 5 episodes, 960 +- 19 over 10).",
     "cheetah": "A rerun of the expert run (same seed and settings, 350k steps) with a snapshot every 5k steps "
                "instead of every 25k: the expert run jumped from 253 to 476 between two of its snapshots.",
-    "quadruped": "A rerun of the expert run's path with a snapshot every 5k steps instead of every 50k: 160k steps, "
-                 "then a warm start from that step's agent state (as the expert run, interrupted there, was "
-                 "continued), to 700k steps. The expert run jumped from 640 to 892 between two of its snapshots; "
-                 "it reached 939.9 +- 41.5 at 850k (datasets/zoo-runs/quadruped-expert).",
+    "quadruped": "A rerun of the expert run (same seed and settings, to 700k steps) with a snapshot every 5k steps "
+                 "instead of every 50k: the expert run jumped from 640 to 892 between two of its snapshots; it "
+                 "reached 939.9 +- 41.5 at 850k (datasets/zoo-runs/quadruped-expert).",
 }
 
 
@@ -198,9 +196,16 @@ def log_summary(run: Path) -> list[str]:
 
 
 def task_run(env: str) -> Path:
-    """The run a task's snapshots come from: its dense rerun, else its expert run, else the first zoo's."""
-    return next(run for run in (RUNS / f"{env}-dense", RUNS / f"{env}-expert", RUNS / env)
-                if (run / "snapshots.json").exists() or run == RUNS / env)
+    """The run a task's snapshots come from: its dense rerun once finished, else its expert run (which
+    may still be training: its snapshots so far), else the first zoo's."""
+    dense, expert = RUNS / f"{env}-dense", RUNS / f"{env}-expert"
+    if (dense / "snapshots.json").exists() and (dense / "summary.json").exists() and not (dense / "INCOMPLETE").exists():
+        return dense
+    return expert if (expert / "snapshots.json").exists() else RUNS / env
+
+
+# Settings a replay may differ in from its run: none of them changes the training path.
+REPLAY_MAY_DIFFER = {"steps", "n_snapshots", "checkpoint_every", "out", "pause_after"}
 
 
 def task_snapshots(env: str) -> tuple[Path, list[dict], list[str]]:
@@ -208,33 +213,43 @@ def task_snapshots(env: str) -> tuple[Path, list[dict], list[str]]:
 
     A replay (``runs/zoo/ENV-fine*``) is the same run trained again to an earlier step with more
     snapshots: the same seed and settings give the same weights, so its snapshots fill the run's
-    curve between two of its own. Every step the two share must carry the same evaluation returns,
-    else the replay is refused."""
+    curve between two of its own. The replay is refused unless its settings equal the run's (but
+    for steps, snapshot count, checkpoint interval and folder) and it shares at least one trained
+    step (after step 0) with the run, every shared step with the same evaluation returns."""
     run = task_run(env)
     by_step = {s["train_step"]: {**s, "source": run / s["file"]}
                for s in json.loads((run / "snapshots.json").read_text())}
+    config = json.loads((run / "config.json").read_text())
     notes = []
     for replay in sorted(RUNS.glob(f"{env}-fine*")):
         if not (replay / "snapshots.json").exists():
             continue
+        theirs = json.loads((replay / "config.json").read_text())
+        differ = sorted(k for k in set(config) | set(theirs) if k not in REPLAY_MAY_DIFFER and config.get(k) != theirs.get(k))
+        if differ:
+            raise SystemExit(f"{replay} is not a replay of {run}: {', '.join(differ)} differ")
+        rows = json.loads((replay / "snapshots.json").read_text())
         added, shared = [], 0
-        for s in json.loads((replay / "snapshots.json").read_text()):
+        for s in rows:
             step = s["train_step"]
             if step in by_step:
                 own = by_step[step]
                 if (own["eval_return"], own["eval_return_std"]) != (s["eval_return"], s["eval_return_std"]):
                     raise SystemExit(f"{replay} is not a replay of {run}: their snapshots at step {step} evaluate "
                                      f"to {s['eval_return']} and {own['eval_return']}")
-                shared += 1
+                shared += step > 0
             else:
                 by_step[step] = {**s, "source": replay / s["file"]}
                 added.append(step)
+        if not shared:
+            raise SystemExit(f"{replay} shares no trained step with {run}, so nothing shows it is a replay of it")
         if added:
-            every = int(min(np.diff(sorted(added)), default=0))
+            steps = sorted(s["train_step"] for s in rows)
+            every = int(min(np.diff(steps)))
             notes.append(f"Snapshots at {len(added)} more steps ({min(added)} to {max(added)}) come from a replay of this "
-                         f"run (runs/zoo/{replay.name}: the same seed and settings to step {max(added)}, a snapshot "
-                         f"every {every} steps), whose {shared} snapshots at steps this run also evaluated gave the "
-                         "same returns to the last digit.")
+                         f"run (runs/zoo/{replay.name}: the same seed and settings to step {steps[-1]}, a snapshot "
+                         f"every {every} steps), whose {shared} snapshots at trained steps this run also evaluated "
+                         "gave the same returns to the last digit.")
     return run, [by_step[k] for k in sorted(by_step)], notes
 
 

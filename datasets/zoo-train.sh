@@ -16,7 +16,9 @@ train() {  # env steps [extra train-policy options]
 expert() {  # env steps [extra train-policy options]
   local out="runs/zoo/$1-expert" again=()
   [ -f "$out/config.json" ] && again=(--resume)
-  [ -f "$out/config.json" ] && [ ! -f "$out/checkpoint.safetensors" ] && again+=(--warm-start)
+  # --warm-start only where the agent state travelled without the checkpoint (a run killed before its
+  # first checkpoint has neither, and --resume alone starts it over).
+  [ -f "$out/agent.safetensors" ] && [ ! -f "$out/checkpoint.safetensors" ] && again+=(--warm-start)
   "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac cpu --seed 0 --snapshots 41 \
     --eval-episodes 10 --checkpoint-every 10000 --out "$out" "${again[@]}" "${@:3}"
 }
@@ -25,25 +27,20 @@ expert() {  # env steps [extra train-policy options]
 # fast (cheetah 150k -> 175k, quadruped 500k -> 550k). cheetah: the same seed and settings as its
 # expert run, to the same 350k steps (the buffer never wraps, so a smaller --steps changes nothing but
 # the snapshot marks). walker: the fast agent, 200k steps, a new run (the first zoo's was --sac small).
-# quadruped: its expert run's path, 160k steps, then a warm start from that step's agent state (the
-# expert run was interrupted there), to 700k steps.
+# quadruped: the expert run's path (it was stopped at 160k and resumed exactly, from its checkpoint with
+# the replay buffer, which equals the uninterrupted run), to 700k steps.
 dense() {  # env steps snapshots [extra train-policy options]
   local out="runs/zoo/$1-dense" again=()
   [ -f "$out/config.json" ] && again=(--resume)
-  [ -f "$out/config.json" ] && [ ! -f "$out/checkpoint.safetensors" ] && again+=(--warm-start)
+  # --warm-start only where the agent state travelled without the checkpoint (a run killed before its
+  # first checkpoint has neither, and --resume alone starts it over).
+  [ -f "$out/agent.safetensors" ] && [ ! -f "$out/checkpoint.safetensors" ] && again+=(--warm-start)
   "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac cpu --seed 0 --snapshots "$3" \
     --eval-episodes 10 --checkpoint-every 10000 --out "$out" "${again[@]}" "${@:4}"
 }
 if [ "${DENSE:-0}" = 1 ]; then
   dense walker 200000 41
   dense cheetah 350000 71
-  q=runs/zoo/quadruped-dense
-  if ! grep -qs "warm start" "$q/train.log"; then  # first 160k steps (a killed first stage resumes)
-    done_steps=$(grep -o "checkpoint step [0-9]*" "$q/train.log" 2>/dev/null | tail -n 1 | grep -o "[0-9]*$" || true)
-    left=$((160000 - ${done_steps:-0}))
-    [ "$left" -gt 0 ] && dense quadruped 700000 141 --pause-after "$left"
-    rm -f "$q/checkpoint.safetensors"  # the next call warm-starts from agent.safetensors, as the expert run did
-  fi
   dense quadruped 700000 141
   exit 0
 fi

@@ -62,7 +62,7 @@ def test_largest_gap_is_a_share_of_the_best(build_zoo):
     assert build_zoo.largest_gap(snapshots([5])) == 0.0
 
 
-def test_task_run_prefers_the_dense_rerun_then_the_expert_run(build_zoo, tmp_path, monkeypatch):
+def test_task_run_prefers_a_finished_dense_rerun_then_the_expert_run(build_zoo, tmp_path, monkeypatch):
     monkeypatch.setattr(build_zoo, "RUNS", tmp_path)
     assert build_zoo.task_run("walker") == tmp_path / "walker"
     for name in ("walker-expert", "walker-dense"):
@@ -71,31 +71,45 @@ def test_task_run_prefers_the_dense_rerun_then_the_expert_run(build_zoo, tmp_pat
     (tmp_path / "walker-expert" / "snapshots.json").write_text(json.dumps([]))
     assert build_zoo.task_run("walker") == tmp_path / "walker-expert"
     (tmp_path / "walker-dense" / "snapshots.json").write_text(json.dumps([]))
+    (tmp_path / "walker-dense" / "INCOMPLETE").write_text("training")
+    assert build_zoo.task_run("walker") == tmp_path / "walker-expert"  # a rerun still training does not take over
+    (tmp_path / "walker-dense" / "INCOMPLETE").unlink()
+    (tmp_path / "walker-dense" / "summary.json").write_text(json.dumps({"done": True}))
     assert build_zoo.task_run("walker") == tmp_path / "walker-dense"
 
 
-def write_run(folder: Path, rows: list[tuple[int, float]]) -> None:
+def write_run(folder: Path, rows: list[tuple[int, float]], **config) -> None:
     folder.mkdir(parents=True)
     (folder / "snapshots.json").write_text(json.dumps([
         {"train_step": step, "eval_return": r, "eval_return_std": 1.0, "eval_success": 0.0,
          "file": f"snapshots/walker-step{step}.safetensors"} for step, r in rows]))
+    settings = {"env": "walker", "seed": 0, "steps": rows[-1][0], "n_snapshots": len(rows), "out": str(folder),
+                "sac": {"hidden": [256, 256], "batch_size": 256}}
+    (folder / "config.json").write_text(json.dumps({**settings, **config}))
 
 
 def test_a_replay_fills_the_run_between_its_snapshots(build_zoo, tmp_path, monkeypatch):
     monkeypatch.setattr(build_zoo, "RUNS", tmp_path)
     write_run(tmp_path / "walker-dense", [(0, 10.0), (5000, 300.0), (10000, 700.0)])
-    write_run(tmp_path / "walker-fine", [(4000, 250.0), (5000, 300.0), (6000, 420.0), (8000, 560.0)])
+    (tmp_path / "walker-dense" / "summary.json").write_text("{}")
+    write_run(tmp_path / "walker-fine", [(0, 10.0), (4000, 250.0), (5000, 300.0), (6000, 420.0), (7000, 560.0)])
     run, merged, notes = build_zoo.task_snapshots("walker")
     assert run == tmp_path / "walker-dense"
-    assert [s["train_step"] for s in merged] == [0, 4000, 5000, 6000, 8000, 10000]
+    assert [s["train_step"] for s in merged] == [0, 4000, 5000, 6000, 7000, 10000]
     assert merged[2]["source"] == run / "snapshots/walker-step5000.safetensors"  # the run's own file
     assert merged[3]["source"] == tmp_path / "walker-fine" / "snapshots/walker-step6000.safetensors"
-    assert len(notes) == 1 and "3 more steps (4000 to 8000)" in notes[0] and "every 2000 steps" in notes[0]
+    assert len(notes) == 1
+    assert "3 more steps (4000 to 7000)" in notes[0] and "every 1000 steps" in notes[0] and "whose 1 snapshots" in notes[0]
 
 
-def test_a_replay_that_evaluates_differently_is_refused(build_zoo, tmp_path, monkeypatch):
+@pytest.mark.parametrize("replay_rows, config, match", [
+    ([(0, 10.0), (4000, 250.0), (5000, 301.0)], {}, "evaluate"),  # a shared step that evaluates differently
+    ([(0, 10.0), (4000, 250.0)], {}, "shares no trained step"),  # step 0 alone proves nothing
+    ([(0, 10.0), (4000, 250.0), (5000, 300.0)], {"sac": {"hidden": [64, 64], "batch_size": 256}}, "sac differ"),
+])
+def test_a_replay_that_may_not_be_one_is_refused(build_zoo, tmp_path, monkeypatch, replay_rows, config, match):
     monkeypatch.setattr(build_zoo, "RUNS", tmp_path)
-    write_run(tmp_path / "walker-dense", [(0, 10.0), (5000, 300.0)])
-    write_run(tmp_path / "walker-fine", [(4000, 250.0), (5000, 301.0)])
-    with pytest.raises(SystemExit, match="not a replay"):
+    write_run(tmp_path / "walker-expert", [(0, 10.0), (5000, 300.0)])
+    write_run(tmp_path / "walker-fine", replay_rows, **config)
+    with pytest.raises(SystemExit, match=match):
         build_zoo.task_snapshots("walker")
