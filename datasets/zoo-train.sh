@@ -13,15 +13,16 @@ train() {  # env steps [extra train-policy options]
 # evaluation episodes per snapshot, 41 snapshots per run so that the card can keep at least eight
 # evenly spread returns. Long: several sessions; each session resumes with --resume (same machine)
 # or, where only the committed agent.safetensors travelled, --resume --warm-start.
-expert() {  # env steps [extra train-policy options]
-  local out="runs/zoo/$1-expert" again=()
+long_run() {  # kind env steps snapshots [extra train-policy options]; the run folder is runs/zoo/ENV-KIND
+  local out="runs/zoo/$2-$1" again=()
   [ -f "$out/config.json" ] && again=(--resume)
   # --warm-start only where the agent state travelled without the checkpoint (a run killed before its
   # first checkpoint has neither, and --resume alone starts it over).
   [ -f "$out/agent.safetensors" ] && [ ! -f "$out/checkpoint.safetensors" ] && again+=(--warm-start)
-  "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac cpu --seed 0 --snapshots 41 \
-    --eval-episodes 10 --checkpoint-every 10000 --out "$out" "${again[@]}" "${@:3}"
+  "$PY" -m prefdata.cli train-policy --env "$2" --steps "$3" --sac cpu --seed 0 --snapshots "$4" \
+    --eval-episodes 10 --checkpoint-every 10000 --out "$out" "${again[@]}" "${@:5}"
 }
+expert() { long_run expert "$1" "$2" 41 "${@:3}"; }  # env steps [extra train-policy options]
 # Dense reruns (snapshots every 5k steps, so that consecutive zoo returns are at most 15% of the best
 # apart). The expert runs' snapshots every 25k-50k steps left jumps of 26-30% where a curve climbs
 # fast (cheetah 150k -> 175k, quadruped 500k -> 550k). cheetah: the same seed and settings as its
@@ -29,15 +30,7 @@ expert() {  # env steps [extra train-policy options]
 # the snapshot marks). walker: the fast agent, 200k steps, a new run (the first zoo's was --sac small).
 # quadruped: the expert run's path (it was stopped at 160k and resumed exactly, from its checkpoint with
 # the replay buffer, which equals the uninterrupted run), to 700k steps.
-dense() {  # env steps snapshots [extra train-policy options]
-  local out="runs/zoo/$1-dense" again=()
-  [ -f "$out/config.json" ] && again=(--resume)
-  # --warm-start only where the agent state travelled without the checkpoint (a run killed before its
-  # first checkpoint has neither, and --resume alone starts it over).
-  [ -f "$out/agent.safetensors" ] && [ ! -f "$out/checkpoint.safetensors" ] && again+=(--warm-start)
-  "$PY" -m prefdata.cli train-policy --env "$1" --steps "$2" --sac cpu --seed 0 --snapshots "$3" \
-    --eval-episodes 10 --checkpoint-every 10000 --out "$out" "${again[@]}" "${@:4}"
-}
+dense() { long_run dense "$@"; }  # env steps snapshots [extra train-policy options]
 if [ "${DENSE:-0}" = 1 ]; then
   dense walker 200000 41
   dense cheetah 350000 71
