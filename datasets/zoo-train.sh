@@ -15,6 +15,9 @@ train() {  # env steps [extra train-policy options]
 # or, where only the committed agent.safetensors travelled, --resume --warm-start.
 long_run() {  # kind env steps snapshots [extra train-policy options]; the run folder is runs/zoo/ENV-KIND
   local out="runs/zoo/$2-$1" again=()
+  # A finished run (its committed copy included) is left as it is: --resume without its checkpoint
+  # would train it again from step 0.
+  [ -f "$out/summary.json" ] && [ ! -f "$out/INCOMPLETE" ] && return 0
   [ -f "$out/config.json" ] && again=(--resume)
   # --warm-start only where the agent state travelled without the checkpoint (a run killed before its
   # first checkpoint has neither, and --resume alone starts it over).
