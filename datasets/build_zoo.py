@@ -72,11 +72,6 @@ DENSE_NOTES = {
     "walker": "A rerun with the fast agent (256x256, batch 256) and a snapshot every 5k steps, so that consecutive "
               "kept returns are at most 15% of the best apart; it replaces the first zoo's 120k-step run "
               "(--sac small, 5 snapshots, best 956 +- 19 over 5 episodes, 960 +- 19 over 10).",
-    "cheetah": "A rerun of the expert run (same seed and settings, 350k steps) with a snapshot every 5k steps "
-               "instead of every 25k: the expert run jumped from 253 to 476 between two of its snapshots.",
-    "quadruped": "A rerun of the expert run (same seed and settings, to 700k steps) with a snapshot every 5k steps "
-                 "instead of every 50k: the expert run jumped from 640 to 892 between two of its snapshots; it "
-                 "reached 939.9 +- 41.5 at 850k (datasets/zoo-runs/quadruped-expert).",
 }
 
 

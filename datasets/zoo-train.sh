@@ -27,17 +27,20 @@ long_run() {  # kind env steps snapshots [extra train-policy options]; the run f
 }
 expert() { long_run expert "$1" "$2" 41 "${@:3}"; }  # env steps [extra train-policy options]
 # Dense reruns (snapshots every 5k steps, so that consecutive zoo returns are at most 15% of the best
-# apart). The expert runs' snapshots every 25k-50k steps left jumps of 26-30% where a curve climbs
-# fast (cheetah 150k -> 175k, quadruped 500k -> 550k). cheetah: the same seed and settings as its
-# expert run, to the same 350k steps (the buffer never wraps, so a smaller --steps changes nothing but
-# the snapshot marks). walker: the fast agent, 200k steps, a new run (the first zoo's was --sac small).
-# quadruped: the expert run's path (it was stopped at 160k and resumed exactly, from its checkpoint with
-# the replay buffer, which equals the uninterrupted run), to 700k steps.
+# apart). walker: the fast agent, 200k steps, a new run (the first zoo's was --sac small).
 dense() { long_run dense "$@"; }  # env steps snapshots [extra train-policy options]
+# Replays (runs/zoo/ENV-fine): the expert run's snapshots every 25k-50k steps left jumps of 26-30%
+# where a curve climbs fast (cheetah 150k -> 175k, quadruped 500k -> 550k). A replay is the same seed
+# and settings trained again only to just past the jump, with a snapshot every 5k steps; train-policy
+# is deterministic and the buffer never wraps, so it follows the expert run's path, and build_zoo.py
+# fills the expert run's curve with the replay's snapshots after checking the steps both evaluated.
+# (quadruped's expert run was stopped at 160k and resumed exactly, from its checkpoint with the
+# replay buffer, which equals the uninterrupted run.)
+fine() { long_run fine "$@"; }  # env steps snapshots
 if [ "${DENSE:-0}" = 1 ]; then
   dense walker 200000 41
-  dense cheetah 350000 71
-  dense quadruped 700000 141
+  fine cheetah 180000 37
+  fine quadruped 560000 113
   exit 0
 fi
 # EXPERT=1 bash datasets/zoo-train.sh   (one task per process: EXPERT_ONLY=cheetah, side by side)
