@@ -37,9 +37,9 @@ FIGURES = ROOT / "docs" / "figures" / "zoo"
 NOTES = {
     "cheetah": "The expert run (fast agent, 256x256) was planned for 1M steps and stopped at 350k once its "
                "best snapshot (641 +- 14) passed the 600 target; its state is committed in "
-               "datasets/zoo-runs/cheetah-expert for a later --resume --warm-start. The 30% gap between the "
-               "125k and 175k snapshots is a jump of the run between two snapshots (every 25k steps): no "
-               "snapshot of this run can fill it.",
+               "datasets/zoo-runs/cheetah-expert for a later --resume --warm-start. Its snapshots every 25k "
+               "steps left a 30% gap where the curve climbs fastest (253 at 150k, 476 at 175k); a replay to "
+               "180k with a snapshot every 5k fills it.",
     "quadruped": "The shipped snapshots come from the expert run (fast agent, 256x256, 2M steps planned, "
                  "datasets/zoo-runs/quadruped-expert): stopped at 160k steps and resumed exactly (--resume: the "
                  "checkpoint with its replay buffer), snapshot every 50k steps; stopped for good at 850k (939.9 +- "
