@@ -342,7 +342,7 @@ def write_card(info: dict, index: dict) -> None:
                 *([note] if (note := run_note(env, c["out"])) else []),
                 *d.get("replays", []),
                 *([facts] if (facts := training_facts(d["log"], d.get("finished", False))) else []),
-                *([f"Largest gap between consecutive kept returns: {100 * d['largest_gap']:.0f}% of the best."]
+                *([f"Largest gap between consecutive kept returns: {100 * d['largest_gap']:.1f}% of the best."]
                   if "largest_gap" in d else []),
                 *([f"![{env} learning curve](../docs/figures/zoo/{env}.png)"] if (FIGURES / f"{env}.png").exists() else []),
                 "",
