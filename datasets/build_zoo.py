@@ -64,6 +64,11 @@ EXPERT_NOTES = {
     "drawer-open": METAWORLD_EXPERT + " SAC learned to reach the handle and hold it (about 5 of the 10 reward a step, "
                    "the caging term) but not to pull: at 232.5k steps its handle stayed 0.19 m from the target, of "
                    "the drawer's 0.2 m travel, in each of 3 episodes checked, and no snapshot after 15k steps succeeded once.",
+    "door-unlock": METAWORLD_EXPERT + " Its last 40k steps ran in a later session, on another machine of the same "
+                   "kind (a Xeon about half as fast: 15-30 steps a second against 70), continued with --resume "
+                   "--warm-start from the 260k agent state: the replay buffer started empty, and success fell to 0.4 "
+                   "over the next 10k steps before it came back to 0.8 at 277.5k-285k. The best snapshot (success "
+                   "1.0 at 225k) is from before the warm start; the wall time counts both sessions.",
 }
 
 

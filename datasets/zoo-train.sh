@@ -14,7 +14,13 @@ train() {  # env steps [extra train-policy options]
 # evenly spread returns. Long: several sessions; each session resumes with --resume (same machine)
 # or, where only the committed agent.safetensors travelled, --resume --warm-start.
 long_run() {  # kind env steps snapshots [extra train-policy options]; the run folder is runs/zoo/ENV-KIND
-  local out="runs/zoo/$2-$1" again=()
+  local out="runs/zoo/$2-$1" again=() committed="datasets/zoo-runs/$2-$1"
+  # A new checkout has no runs/: the run's committed state stands in for it (a finished run is
+  # skipped; an unfinished one is copied, marker included, and continued with --warm-start below).
+  if [ ! -e "$out" ] && [ -f "$committed/config.json" ]; then
+    [ -f "$committed/summary.json" ] && [ ! -f "$committed/INCOMPLETE" ] && return 0
+    mkdir -p runs/zoo && cp -r "$committed" "$out"
+  fi
   # A finished run (its committed copy included) is left as it is: --resume without its checkpoint
   # would train it again from step 0.
   [ -f "$out/summary.json" ] && [ ! -f "$out/INCOMPLETE" ] && return 0

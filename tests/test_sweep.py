@@ -198,3 +198,47 @@ def test_file_datasets_are_used_as_they_are_or_relabelled(tmp_path):
     doc["grid"] = {"data_seed": [0, 1]}  # no teacher: the file's labels do not depend on a seed
     with pytest.raises(PrefDataError, match="identical"):
         parse_grid(doc, out=tmp_path / "c")
+
+
+def test_adopted_results_log_skips_its_done_cells_in_a_new_folder(tmp_path, capsys):
+    """A results log committed from one checkout lets a fresh sweep folder skip the cells it holds."""
+    path = toy_grid(tmp_path, seeds=(0, 1))
+    first = read_grid(path, out=tmp_path / "first")
+    run_sweep(first)
+    log = tmp_path / "committed.jsonl"
+    lines = (first.out / "results.jsonl").read_text().splitlines()
+    done_first = json.loads(lines[0])
+    log.write_text(lines[0] + "\n" + json.dumps({**json.loads(lines[1]), "status": "pending"}) + "\n")
+
+    out = tmp_path / "second"
+    assert main(["adopt", str(path), str(log), "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["adopted"], summary["done"], summary["pending"]) == (1, 1, len(first.cells) - 1)
+    grid = read_grid(path, out=out)
+    adopted = json.loads((cell_dir(grid, grid.cells[0]) / RESULT).read_text())
+    assert adopted["adopted_from"] == str(log)
+    assert adopted["metrics"] == done_first["metrics"] and adopted["pid"] == done_first["pid"]
+
+    stamp = (cell_dir(grid, grid.cells[0]) / RESULT).stat().st_mtime_ns
+    records = run_sweep(grid, workers=1)
+    assert all(r["status"] == "done" for r in records.values())
+    assert (cell_dir(grid, grid.cells[0]) / RESULT).stat().st_mtime_ns == stamp  # not run again
+    assert records[grid.cells[1].key]["metrics"] == json.loads(lines[1])["metrics"]  # deterministic
+    assert main(["adopt", str(path), str(log), "--out", str(out), "--json"]) == 0  # twice: nothing new
+    assert json.loads(capsys.readouterr().out)["already_done"] == 1
+
+
+@pytest.mark.parametrize("text, message", [("{not json\n", "bad.jsonl:1: not a JSON line"),
+                                           ('{"status": "pending"}\n', "(record 1): no field key"),
+                                           ('{"key": "k", "status": "done", "axes": {"seed": 0}, "dataset": {}}\n',
+                                            "(record 1): no field metrics")])
+def test_adopt_refuses_a_bad_log_before_writing(tmp_path, capsys, text, message):
+    path = toy_grid(tmp_path)
+    log = tmp_path / "bad.jsonl"
+    log.write_text(text)
+    assert main(["adopt", str(path), str(log), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+    assert main(["adopt", str(path), str(tmp_path / "missing.jsonl"), "--out", str(tmp_path / "out")]) == 2
+    assert not (tmp_path / "out").exists()

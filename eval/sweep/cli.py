@@ -98,6 +98,25 @@ def cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_adopt(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from eval.sweep.grid import read_grid
+    from eval.sweep.run import adopt_results, counts, load_records
+
+    grid = read_grid(args.grid, out=args.out)
+    check_output_folder(grid.out)
+    n = adopt_results(grid, Path(args.log))
+    summary = {**n, **counts(load_records(grid)), "cells": len(grid.cells), "out": str(grid.out)}
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"adopted {n['adopted']} done cells from {args.log} ({n['already_done']} already done here, "
+              f"{n['not_in_grid']} not in this grid); sweep {grid.name}: {summary['done']} of "
+              f"{summary['cells']} cells done ({grid.out})")
+    return 0
+
+
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("grid", metavar="GRID.toml", help="the grid file")
     p.add_argument("--out", default=None, metavar="DIR", help="the sweep's folder (default: [sweep] out, else runs/sweeps/NAME)")
@@ -108,12 +127,15 @@ def build_run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="reward-sweep",
         usage="%(prog)s [-h] [--version] GRID.toml [--engine {local,ray}] [--workers N] [--out DIR] [--json]\n"
-              "       %(prog)s status GRID.toml [--out DIR] [--json]",
+              "       %(prog)s status GRID.toml [--out DIR] [--json]\n"
+              "       %(prog)s adopt GRID.toml RESULTS.jsonl [--out DIR] [--json]",
         description="Run the cells of a grid (datasets x teachers x mixup settings x seeds x ...) that are "
                     "not done yet, each a reward-model training run and its evaluation, and write "
                     "results.jsonl, table.md, table.json and plots in the sweep's folder. Run it again "
                     "after a kill to resume.\n\n'reward-sweep status GRID.toml' shows progress and the "
-                    "table so far without running anything. Grid format: docs/sweeps.md.",
+                    "table so far without running anything; 'reward-sweep adopt GRID.toml RESULTS.jsonl' marks "
+                    "done the cells a results log from an earlier run records as done. Grid format: "
+                    "docs/sweeps.md.",
         epilog=example("reward-sweep datasets/grids/beta-grid-small.toml --workers 2"))
     _add_common(p)
     add_config_options(p, SweepArgs, skip=("grid", "out", "json"), choices={"engine": ("local", "ray")})
@@ -130,10 +152,27 @@ def build_status_parser() -> argparse.ArgumentParser:
     return p
 
 
+def build_adopt_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="reward-sweep adopt",
+        description="Mark done the cells that a results log (results.jsonl, from an earlier run of the same "
+                    "grid on another machine or checkout) records as done, so that the next run skips them. "
+                    "Cells are matched by the content key of their whole config; cells already done here "
+                    "are kept.",
+        epilog=example("reward-sweep adopt datasets/grids/finetune-walker.toml "
+                       "docs/results/online/finetune-walker/results.jsonl"))
+    _add_common(p)
+    p.add_argument("log", metavar="RESULTS.jsonl", help="the results log to adopt done cells from")
+    p.set_defaults(func=cmd_adopt)
+    return p
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "status":
         return run_cli(build_status_parser(), argv[1:])
+    if argv and argv[0] == "adopt":
+        return run_cli(build_adopt_parser(), argv[1:])
     return run_cli(build_run_parser(), argv)
 
 

@@ -30,12 +30,14 @@ from typing import Any
 
 from tqdm import tqdm
 
+from eval.results_log import load_results
 from eval.sweep.data import dataset_path, ensure_dataset
 from eval.sweep.engine import Outcome, open_engine
 from eval.sweep.grid import Cell, DatasetSpec, Grid, load_cell_module
 from eval.sweep.report import write_plots, write_tables
 from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
+from prefdata.common.readers import check
 from prefdata.common.runfolder import RunFolder
 from prefdata.common.runfolder import write_json as write_json_file
 
@@ -255,6 +257,43 @@ def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool) 
         bar.close()
     write_outputs(grid, records, plots=True)
     return records
+
+
+def read_results_log(path: Path) -> list[dict]:
+    """The records of a results.jsonl, checked as the reports check them, each with its cell's key."""
+    records = load_results(path)
+    for n, r in enumerate(records, 1):
+        check(r, {"key": str}, f"{path} (record {n})")
+    return records
+
+
+def adopt_results(grid: Grid, log: Path) -> dict[str, int]:
+    """Mark done the cells of ``grid`` that a results log (one committed from an earlier run of the
+    same grid, say) records as done: their result.json is that record, with ``adopted_from`` added,
+    so the next run skips them. A cell is matched by its key, the content hash of its whole config,
+    so a record from a cell whose settings have changed since matches nothing. Cells already done
+    here are left as they are. Everything is checked before anything is written."""
+    done = {r["key"]: r for r in read_results_log(log) if r.get("status") == "done"}
+    grid.out.mkdir(parents=True, exist_ok=True)
+    with sweep_lock(grid.out):
+        records = load_records(grid)
+        keys = {c.key for c in grid.cells}
+        adopt = [c for c in grid.cells if c.key in done and records[c.key]["status"] != "done"]
+        for cell in adopt:
+            folder = cell_folder(cell_dir(grid, cell))
+            folder.check_is_folder()
+            folder.check_no_links()
+        for cell in adopt:
+            folder = cell_folder(cell_dir(grid, cell))
+            if not folder.is_ours():
+                folder.create("the cell has not finished; rerun `reward-sweep` to run it")
+            write_json(folder / CONFIG, _describe(cell))
+            records[cell.key] = {**done[cell.key], "adopted_from": str(log)}
+            folder.finish(records[cell.key], indent=1, allow_nan=True)
+            (folder / ERROR).unlink(missing_ok=True)
+        write_outputs(grid, records)
+    return {"adopted": len(adopt), "already_done": sum(1 for k in done if k in keys) - len(adopt),
+            "not_in_grid": sum(1 for k in done if k not in keys)}
 
 
 def counts(records: dict[str, dict]) -> dict[str, int]:
