@@ -171,3 +171,16 @@ def test_bad_settings_are_refused():
         FinetuneConfig(env="walkr")
     with pytest.raises(PrefDataError, match="takes no --reward"):
         FinetuneConfig(baseline="sac", reward="runs/x")
+
+
+def test_labels_that_fit_count_the_sessions_before_the_last_step():
+    from eval.online.finetune import FinetuneConfig
+
+    # From a reward run the first session waits one interval: 11k, 21k, ..., 91k fit in 100k steps.
+    tuned = dict(env="walker", reward="rm", feedback=200, queries=20, interval=10000)
+    assert FinetuneConfig(steps=100_000, **tuned).labels_that_fit() == 180
+    assert FinetuneConfig(steps=101_001, **tuned).labels_that_fit() == 200  # the tenth at 101k
+    assert FinetuneConfig(steps=11_000, **tuned).labels_that_fit() == 0
+    scratch = FinetuneConfig(env="walker", steps=100_000, feedback=700, queries=70, interval=10000)
+    assert (scratch.first_session(), scratch.labels_that_fit()) == (5000, 700)
+    assert FinetuneConfig(env="walker", baseline="sac").labels_that_fit() == 0

@@ -245,6 +245,14 @@ class FinetuneConfig:
         """The step of the first feedback session."""
         return self.seed_steps + (self.unsup_steps if self.from_scratch else self.interval)
 
+    def labels_that_fit(self) -> int:
+        """The queries the run can ask: sessions fall at ``first_session() + k * interval`` while the
+        step is below ``steps``, ``queries`` each, until ``feedback`` is spent (0 for a SAC baseline)."""
+        if self.baseline == "sac" or self.steps <= self.first_session():
+            return 0
+        sessions = -(-(self.steps - self.first_session()) // self.interval)
+        return min(self.feedback, sessions * self.queries)
+
     def identity(self) -> dict:
         """The fields that define what is learned."""
         d = asdict(self)
@@ -672,6 +680,10 @@ class Finetune(OffPolicyLoop):
             self.random_policy, _ = evaluate(self.eval_env, random_behaviour(self.env.act_dim), c.eval_episodes,
                                              c.seed, record_physics=True)
             self.log(f"random policy: return {self.random_policy['return_mean']:.1f}")
+        fit = c.labels_that_fit()
+        if self.step == 0 and c.baseline == "none" and fit < c.feedback:
+            self.log(f"note: {fit} of the {c.feedback} queries fit in {c.steps} steps (sessions of {c.queries} "
+                     f"from step {c.first_session()}, every {c.interval}); the rest are never asked")
         begin = self.step
         bar = tqdm(total=c.steps, initial=self.step, disable=not self.progress, unit="step",
                    desc=f"pebble {self.spec.name}")
