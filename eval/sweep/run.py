@@ -58,6 +58,15 @@ def cell_folder(path: Path) -> RunFolder:
     return RunFolder(path, "sweep-cell", (CONFIG, WORK, ERROR), summary=RESULT)
 
 
+def open_cell(grid: Grid, cell: Cell) -> RunFolder:
+    """A cell's run folder, made (marker, INCOMPLETE) where it is not one yet, with its cell.json."""
+    folder = cell_folder(cell_dir(grid, cell))
+    if not folder.is_ours():
+        folder.create("the cell has not finished; rerun `reward-sweep` to run it")
+    write_json(folder / CONFIG, _describe(cell))
+    return folder
+
+
 def read_json(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text())
@@ -218,10 +227,7 @@ def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool) 
     records = load_records(grid)
     todo = [c for c in grid.cells if records[c.key]["status"] != "done"]
     for cell in todo:
-        folder = cell_folder(cell_dir(grid, cell))
-        if not folder.is_ours():
-            folder.create("the cell has not finished; rerun `reward-sweep` to run it")
-        write_json(folder / CONFIG, _describe(cell))
+        open_cell(grid, cell)
     with open_engine(engine, workers) as run:
         groups = _dataset_groups(grid, todo)
         failed_data: set[str] = set()
@@ -284,10 +290,7 @@ def adopt_results(grid: Grid, log: Path) -> dict[str, int]:
             folder.check_is_folder()
             folder.check_no_links()
         for cell in adopt:
-            folder = cell_folder(cell_dir(grid, cell))
-            if not folder.is_ours():
-                folder.create("the cell has not finished; rerun `reward-sweep` to run it")
-            write_json(folder / CONFIG, _describe(cell))
+            folder = open_cell(grid, cell)
             records[cell.key] = {**done[cell.key], "adopted_from": str(log)}
             folder.finish(records[cell.key], indent=1, allow_nan=True)
             (folder / ERROR).unlink(missing_ok=True)
