@@ -45,15 +45,6 @@ NOTES = {
                  "checkpoint with its replay buffer), snapshot every 50k steps; stopped for good at 850k (939.9 +- "
                  "41.5), its targets met from 550k on. Before it: a 64x64 run (120k steps, best 270 +- 201 against "
                  "the random 204 +- 240) and a 128x128 run to 360k steps (best 629).",
-    **{task: "Expert runs (fast agent, 2x256, batch 256, 300k steps a task, 10 evaluation episodes per snapshot; "
-              "`EXPERT=1 EXPERT_ONLY=metaworld bash datasets/zoo-train.sh`) are training across sessions in the order "
-              "drawer-open, door-open, button-press, window-open, door-unlock, sweep-into; each replaces this task's "
-              "snapshots when done. The paper's 3x256 ran at about 42-45 steps a second here against about 90 for "
-              "2x256, so 2x256 is the largest that fits the budget."
-       for task in ("window-open", "door-unlock", "button-press", "door-open", "drawer-open")},
-    "sweep-into": "The expert runs of the other Meta-world tasks apply here too (2x256, 300k steps, last in their "
-                  "order). Trained to 40000 steps first (snapshots up to 40000), then the same run resumed to "
-                  "80000 steps with the command below, as it had not clearly beaten the random policy.",
 }
 
 # Notes for the Meta-world expert runs (`EXPERT=1 EXPERT_ONLY=metaworld bash datasets/zoo-train.sh`).
@@ -69,6 +60,10 @@ EXPERT_NOTES = {
                    "--warm-start from the 260k agent state: the replay buffer started empty, and success fell to 0.4 "
                    "over the next 10k steps before it came back to 0.8 at 277.5k-285k. The best snapshot (success "
                    "1.0 at 225k) is from before the warm start; the wall time counts both sessions.",
+    "sweep-into": METAWORLD_EXPERT + " It ran across two sessions on a Xeon about half as fast as the one of the "
+                  "other tasks (24-34 steps a second against 66-90): stopped at 160k steps and resumed exactly "
+                  "(--resume: the checkpoint with its replay buffer); the wall time counts both sessions. It "
+                  "replaces the first zoo's 64x64 run (80k steps, best success 0.4).",
 }
 
 
