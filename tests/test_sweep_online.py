@@ -117,3 +117,11 @@ def test_the_report_draws_the_curves_and_pairs_the_settings_by_seed(scratch):
     assert again.returncode == 2 and "already exists" in again.stderr and (d / "report" / "online.md").read_text() == text
     bad = subprocess.run(cmd[:-1] + ["learner=nothing", "--force"], cwd=d, capture_output=True, text=True)
     assert bad.returncode == 2 and "not a setting" in bad.stderr
+    named = subprocess.run(cmd + ["--name", "baseline=sac", "SAC, true reward", "--name", "baseline=none", "PEBBLE",
+                                  "--force"], cwd=d, capture_output=True, text=True)
+    assert named.returncode == 0, named.stderr[-2000:]
+    text = (d / "report" / "online.md").read_text()
+    assert "| SAC, true reward | 1 |" in text and "Final return minus `PEBBLE`" in text and "baseline=sac |" not in text
+    unknown = subprocess.run(cmd + ["--name", "baseline=nothing", "x", "--force"], cwd=d, capture_output=True, text=True)
+    assert unknown.returncode == 2 and "--name 'baseline=nothing' is not a setting" in unknown.stderr
+    assert (d / "report" / "online.md").read_text() == text  # refused before anything was written

@@ -69,7 +69,8 @@ def by_setting(records: list[dict]) -> dict[str, dict[int, dict]]:
     return table
 
 
-def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.random.Generator) -> Path:
+def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.random.Generator,
+         names: dict[str, str] | None = None) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -80,7 +81,7 @@ def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.rando
         steps = sorted(set.intersection(*(set(r["curve"]) for r in seeds.values())))
         stats = [mean_ci(np.array([r["curve"][s] for r in seeds.values()]), rng) for s in steps]
         mean = [m for m, _, _ in stats]
-        line, = ax.plot(steps, mean, marker="o", markersize=3, label=f"{name} ({len(seeds)} seeds)")
+        line, = ax.plot(steps, mean, marker="o", markersize=3, label=f"{(names or {}).get(name, name)} ({len(seeds)} seeds)")
         lo, hi = [a for _, a, _ in stats], [b for _, _, b in stats]
         if all(math.isfinite(v) for v in lo + hi):
             ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
@@ -94,7 +95,8 @@ def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.rando
 
 
 def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str | None, command: str,
-                 force: bool = False) -> Path:
+                 force: bool = False, names: dict[str, str] | None = None) -> Path:
+    """``names`` maps a setting (as the logs name it) to the name the report and the figure show."""
     for target in (out, figure):
         check_writable(target, force)
     records = done_records(logs)
@@ -104,8 +106,13 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
     if reference is not None and reference not in table:
         raise PrefDataError(f"--reference {reference!r} is not a setting of these logs; they have: "
                             + ", ".join(table))
+    names = dict(names or {})
+    for setting in names:
+        if setting not in table:
+            raise PrefDataError(f"--name {setting!r} is not a setting of these logs; they have: " + ", ".join(table))
+    show = {name: names.get(name, name) for name in table}
     rng = np.random.default_rng(0)
-    plot(table, figure, ", ".join(p.parent.name for p in logs), rng)
+    plot(table, figure, ", ".join(p.parent.name for p in logs), rng, names)
     lines = ["# Online runs: true return over seeds", "",
              f"Written by `{command}` ({len(records)} finished cells). Intervals: 95% percentile bootstrap "
              "of the mean over seeds.", "",
@@ -114,7 +121,7 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
         final = mean_ci(np.array([r["metrics"]["final_return"] for r in seeds.values()]), rng)
         best = mean_ci(np.array([r["metrics"]["best_return"] for r in seeds.values()]), rng)
         wall = np.mean([r["metrics"].get("wall_s", math.nan) for r in seeds.values()]) / 60
-        lines.append(f"| {name} | {len(seeds)} | {fmt(final[0], 1)} [{fmt(final[1], 1)}, {fmt(final[2], 1)}] | "
+        lines.append(f"| {show[name]} | {len(seeds)} | {fmt(final[0], 1)} [{fmt(final[1], 1)}, {fmt(final[2], 1)}] | "
                      f"{fmt(best[0], 1)} [{fmt(best[1], 1)}, {fmt(best[2], 1)}] | {fmt(wall, 1)} |")
     if reference is not None:
         rows, pvals = [], []
@@ -127,11 +134,11 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
             p = wilcoxon_p(d)
             pvals.append(p)
             rows.append((name, mean_ci(d, rng), p, len(d)))
-        lines += ["", f"Final return minus `{reference}`, paired by seed: mean [95% CI] (Wilcoxon p; Holm-adjusted "
+        lines += ["", f"Final return minus `{show[reference]}`, paired by seed: mean [95% CI] (Wilcoxon p; Holm-adjusted "
                   f"over the {len(pvals)} comparisons).", "", "| setting | paired seeds | difference | p | Holm |",
                   "|---|---:|---|---:|---:|"]
         for (name, (m, lo, hi), p, n), adj in zip(rows, holm(pvals)):
-            lines.append(f"| {name} | {n} | {fmt(m, 1)} [{fmt(lo, 1)}, {fmt(hi, 1)}] | {fmt(p, 3)} | {fmt(adj, 3)} |")
+            lines.append(f"| {show[name]} | {n} | {fmt(m, 1)} [{fmt(lo, 1)}, {fmt(hi, 1)}] | {fmt(p, 3)} | {fmt(adj, 3)} |")
     lines += ["", f"![learning curves]({os.path.relpath(figure, out.parent)})", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out, force) as tmp:
@@ -148,11 +155,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="the report (markdown)")
     parser.add_argument("--figure", type=Path, required=True, help="the learning curves (PNG)")
     parser.add_argument("--reference", default=None, help="the setting the others are compared with, paired by seed")
+    parser.add_argument("--name", nargs=2, action="append", default=[], metavar=("SETTING", "NAME"),
+                        help="show SETTING (as the logs name it) as NAME in the tables and the legend; repeatable")
     parser.add_argument("--force", action="store_true", help="replace an existing report and figure")
 
     def run(args: argparse.Namespace) -> int:
         command = " ".join([parser.prog, shlex.join(sys.argv[1:] if argv is None else list(argv))])
-        write_report(args.logs, args.out, args.figure, args.reference, command, args.force)
+        write_report(args.logs, args.out, args.figure, args.reference, command, args.force, dict(args.name))
         print(args.out)
         return 0
 
