@@ -70,7 +70,7 @@ def by_setting(records: list[dict]) -> dict[str, dict[int, dict]]:
 
 
 def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.random.Generator,
-         names: dict[str, str] | None = None) -> Path:
+         show: dict[str, str]) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -81,7 +81,7 @@ def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.rando
         steps = sorted(set.intersection(*(set(r["curve"]) for r in seeds.values())))
         stats = [mean_ci(np.array([r["curve"][s] for r in seeds.values()]), rng) for s in steps]
         mean = [m for m, _, _ in stats]
-        line, = ax.plot(steps, mean, marker="o", markersize=3, label=f"{(names or {}).get(name, name)} ({len(seeds)} seeds)")
+        line, = ax.plot(steps, mean, marker="o", markersize=3, label=f"{show[name]} ({len(seeds)} seeds)")
         lo, hi = [a for _, a, _ in stats], [b for _, _, b in stats]
         if all(math.isfinite(v) for v in lo + hi):
             ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
@@ -112,7 +112,7 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
             raise PrefDataError(f"--name {setting!r} is not a setting of these logs; they have: " + ", ".join(table))
     show = {name: names.get(name, name) for name in table}
     rng = np.random.default_rng(0)
-    plot(table, figure, ", ".join(p.parent.name for p in logs), rng, names)
+    plot(table, figure, ", ".join(p.parent.name for p in logs), rng, show)
     lines = ["# Online runs: true return over seeds", "",
              f"Written by `{command}` ({len(records)} finished cells). Intervals: 95% percentile bootstrap "
              "of the mean over seeds.", "",
