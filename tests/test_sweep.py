@@ -123,6 +123,33 @@ def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, c
     assert not (cell_dir(grid, failed[0]) / "error.json").exists()
 
 
+def test_reordering_the_axes_keeps_the_finished_cells(tmp_path, capsys):
+    """Folder names follow the axis order, cell keys do not: a reordered grid finds its cells by key."""
+    path = toy_grid(tmp_path, seeds=(0,), teachers=["oracle"])
+    text = path.read_text()
+    assert "seed = [0]\n" in text
+    path.write_text(text.replace("seed = [0]\n", "seed = [0]\nlr = [0.05]\n"))
+    out = tmp_path / "out"
+    first = read_grid(path, out=out)
+    run_sweep(first, workers=1)
+    stamps = {c.key: (cell_dir(first, c) / RESULT).stat().st_mtime_ns for c in first.cells}
+    swapped = tmp_path / "swapped.toml"
+    swapped.write_text(text.replace("seed = [0]\n", "lr = [0.05]\nseed = [0]\n"))
+    second = read_grid(swapped, out=out)
+    assert list(second.cells[0].axes)[-2:] == ["lr", "seed"] and second.cells[0].label != first.cells[0].label
+    assert {c.key for c in second.cells} == set(stamps)
+    assert main(["status", str(swapped), "--out", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["done"] == 1
+    run_sweep(second, workers=1)
+    assert {c.key: (cell_dir(second, c) / RESULT).stat().st_mtime_ns for c in second.cells} == stamps
+    assert len(list((out / "cells").iterdir())) == 1
+
+    # Two folders with one key: which one holds the cell is not guessed.
+    (out / "cells" / second.cells[0].dirname.replace("lr=", "lr=0")).mkdir()
+    with pytest.raises(PrefDataError, match="share the key"):
+        load_records(second)
+
+
 @pytest.mark.slow
 def test_a_worker_that_dies_fails_only_its_cell(tmp_path, monkeypatch):
     monkeypatch.setenv(sweep_toy_cell.CRASH, "0")
