@@ -21,6 +21,7 @@ process, interleaved (medians of repeats), since the machine is shared and noisy
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -185,7 +186,7 @@ def cmd_speed(args) -> None:
                                     threads=threads, val_fraction=0.1 if args.dataset else 0.0, epochs=10**6,
                                     max_steps=args.steps, device=args.device, schedule=args.schedule,
                                     metrics_every=args.metrics_every)
-            ref_t, our_t, ref_cpu, our_cpu = [], [], [], []
+            ref_t, our_t, ref_cpu, our_cpu, one_t = [], [], [], [], []
             for rep in range(args.repeats):
                 torch.set_num_threads(threads)
                 ref = ReferenceTrainer(seg0, seg1, label, args.hidden, args.layers, 3, 3e-4, args.batch, beta, rep,
@@ -201,14 +202,23 @@ def cmd_speed(args) -> None:
                     rl.train(data, config, Path(d) / "run")
                     our_t.append((time.perf_counter() - t) / args.steps)
                     our_cpu.append((time.process_time() - c) / args.steps)
+                with tempfile.TemporaryDirectory(dir=tmp) as d:  # the run's fixed cost: the same run, one step
+                    t = time.perf_counter()
+                    rl.train(data, dataclasses.replace(config, max_steps=1), Path(d) / "run")
+                    one_t.append(time.perf_counter() - t)
             rows = 2 * args.batch * H * (2 if beta else 1)
             flops = step_flops(rows, OBS + ACT, args.hidden, args.layers, 3)
             r, o = statistics.median(ref_t), statistics.median(our_t)
             rc, oc = statistics.median(ref_cpu), statistics.median(our_cpu)
+            # The step alone: a whole run's time less the same run stopped after one step, per further step
+            # (the run's fixed cost, opening the file, hashing it, writing weights and metrics, is paid once).
+            step = (args.steps * o - statistics.median(one_t)) / (args.steps - 1) if args.steps > 1 else o
             results.append({"device": args.device, "metrics_every": args.metrics_every, "threads": threads, "mixup": mixup, "step_gflop": round(flops / 1e9, 1),
                             "sgemm_gflops_wall": round(rate, 1), "sgemm_gflops_cpu": round(cpu_rate, 1),
                             "ref_ms_per_step": round(1e3 * r, 1), "ours_ms_per_step": round(1e3 * o, 1),
-                            "speedup_wall": round(r / o, 3),
+                            "speedup_wall": round(r / o, 3), "ours_step_ms": round(1e3 * step, 1),
+                            "speedup_step": round(r / step, 3),
+                            "ours_step_pct_sgemm_wall": round(100 * flops / step / 1e9 / rate, 1),
                             "ref_pct_sgemm_wall": round(100 * flops / r / 1e9 / rate, 1),
                             "ours_pct_sgemm_wall": round(100 * flops / o / 1e9 / rate, 1),
                             "ref_cpu_ms": round(1e3 * rc, 1), "ours_cpu_ms": round(1e3 * oc, 1),
@@ -218,7 +228,9 @@ def cmd_speed(args) -> None:
             print(json.dumps(results[-1]), flush=True)
             print(f"{device_name(args.device)}, metrics every {args.metrics_every} epoch(s), {threads} thread(s), mixup {mixup}: member loop "
                   f"{1e3 * r:.1f} ms, ours {1e3 * o:.1f} ms a step: ratio {r / o:.2f}x; ours at "
-                  f"{results[-1]['ours_pct_sgemm_wall']}% of sgemm ({rate:.0f} GFLOP/s)", flush=True)
+                  f"{results[-1]['ours_pct_sgemm_wall']}% of sgemm ({rate:.0f} GFLOP/s); the step alone (run less its "
+                  f"fixed cost) {1e3 * step:.1f} ms: ratio {r / step:.2f}x, {results[-1]['ours_step_pct_sgemm_wall']}% "
+                  f"of sgemm", flush=True)
     print(f"load average at the end: {os.getloadavg()}")
     print("ours = whole reward_learning.train() calls (dataset open, hashing, checkpoints, weights)")
 

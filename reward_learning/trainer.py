@@ -60,17 +60,26 @@ corrupted ones are all looked at, the clean ones only estimate an accuracy (stan
 
 @contextlib.contextmanager
 def torch_settings(threads: int, device: torch.device) -> Iterator[None]:
-    """Thread count and deterministic algorithms for the run, restored afterwards."""
+    """Thread count and deterministic algorithms for the run, restored afterwards.
+
+    Deterministic mode also fills every new tensor's memory with NaN by default, a debugging aid
+    that cost 6% of a 3 x 256 step (``aten::fill_`` inside every ``empty``); no kernel the run uses
+    reads memory it did not write, so it is turned off for the run (weights unchanged bit for bit:
+    ``benchmarks/bit_identity.py``)."""
+    fill: Any = torch.utils.deterministic  # a module whose setting is a property
     old_threads, old_det = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    old_fill = fill.fill_uninitialized_memory
     if device.type == "cuda":
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
     torch.set_num_threads(threads)
     torch.use_deterministic_algorithms(True)
+    fill.fill_uninitialized_memory = False
     try:
         yield
     finally:
         torch.set_num_threads(old_threads)
         torch.use_deterministic_algorithms(old_det)
+        fill.fill_uninitialized_memory = old_fill
 
 
 def resolve_device(name: str) -> torch.device:

@@ -260,3 +260,18 @@ def test_memorisation_looks_at_every_corrupted_pair(noisy, tmp_path, monkeypatch
     assert [r["memorized_frac"] for r in full] == [r["memorized_frac"] for r in sub]
     assert all(0 < r["memorized_frac"] < 1 for r in full)
     assert [r["train_acc_clean"] for r in full] != [r["train_acc_clean"] for r in sub]
+
+
+def test_run_settings_are_restored_afterwards():
+    """A run turns on deterministic algorithms and turns off their NaN fill of new memory (a cost,
+    not a check any kernel needs), then gives the caller's settings back."""
+    from reward_learning.trainer import torch_settings
+
+    before = (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled(),
+              torch.utils.deterministic.fill_uninitialized_memory)
+    with torch_settings(1, torch.device("cpu")):
+        assert torch.are_deterministic_algorithms_enabled()
+        assert torch.utils.deterministic.fill_uninitialized_memory is False
+        assert torch.get_num_threads() == 1
+    assert (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled(),
+            torch.utils.deterministic.fill_uninitialized_memory) == before
