@@ -109,3 +109,35 @@ def test_the_noise_figure_draws_each_learner_against_eps(tmp_path):
     assert path.name == "noise.png" and path.read_bytes()[:4] == b"\x89PNG"
     two_levels = [r for r in records if r["teacher"] in ("mistake,eps=0", "mistake,eps=0.1")]
     assert plot_noise(two_levels, tmp_path / "none") == []
+
+
+def _record(learner: str, seed: int, **metrics) -> dict:
+    return {"status": "done", "axes": {"teacher": "mistake,eps=0.2", "learner": learner, "seed": seed},
+            "dataset": {"name": "walker", "pool": {"env": "walker", "n": 100}}, "wall_s": 60.0,
+            "config": {"train": {"layers": 3, "hidden": 64}}, "metrics": metrics}
+
+
+def test_a_policy_log_gets_its_own_section_and_is_not_pooled(tmp_path):
+    """Same (task, labels, teacher) in both logs: the policy grid's cells stay out of the robustness
+    tables and the robustness grid's stay out of the policy section; the paired differences are the
+    ones planted (MCP: +10 score, -0.1 Spearman on every seed)."""
+    (tmp_path / "rob").mkdir()
+    (tmp_path / "pol").mkdir()
+    rob = [_record("pebble", s, spearman_episode=0.9, memorized_frac=0.5) for s in range(5)]
+    pol = [_record(learner, s, spearman_episode=(0.5 if learner == "pebble" else 0.4) + 0.01 * s,
+                   policy_score=(50.0 if learner == "pebble" else 60.0) + s, policy_return=400.0 + s,
+                   memorized_frac=0.7) for learner in ("pebble", "mcp") for s in range(5)]
+    (tmp_path / "rob" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rob))
+    (tmp_path / "pol" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in pol))
+    out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "rob/results.jsonl", "--policy",
+                          "pol/results.jsonl", "--out", "r.md", "--figures", "figs"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    text = (tmp_path / "r.md").read_text()
+    tables, section = text.split("## What the reward trains")
+    assert "0.70" not in tables.split("### Memorisation")[1].split("###")[0]  # policy cells not in the tables
+    assert "| walker 3x64 | 100 | mistake,eps=0.2 | pebble | 5 | 0.520 | 52.0 | 402.0 | (baseline)" in section
+    mcp = next(line for line in section.splitlines() if "| mcp |" in line)
+    assert "| 0.420 | 62.0 | 402.0 |" in mcp and "-0.100 [-0.100, -0.100]" in mcp and "10.0 [10.0, 10.0]" in mcp
+    assert "rank correlation between the reward's Spearman and its policy's score" in section
+    assert "`rob/results.jsonl`, `pol/results.jsonl` (15 finished cells)" in tables

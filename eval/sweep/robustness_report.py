@@ -1,7 +1,12 @@
 """The robustness benchmark's report: sweep results logs in, ``docs/results.md`` and its figures out.
 
     python -m eval.sweep.robustness_report LOG.jsonl [LOG.jsonl ...] --out docs/results.md \
-        --figures docs/figures/robustness [--notes datasets/grids/robustness-notes.md] [--force]
+        --figures docs/figures/robustness [--notes datasets/grids/robustness-notes.md] \
+        [--policy POLICY_LOG.jsonl] [--force]
+
+A ``--policy`` log (a grid with a ``[policy]`` table: every cell's reward also trains IQL on the
+pool) gets its own section, the same paired statistics on the policy's score beside the reward's
+Spearman: its cells are never pooled with the robustness tables' cells, which share their keys.
 
 Statistics (all over paired seeds: the same dataset, split, initial weights and batch order):
 - per cell (task x teacher) and learner: the mean of learner minus PEBBLE, its 95% percentile
@@ -258,6 +263,66 @@ def cost_section(records: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+POLICY_METRICS = (("spearman_episode", "Spearman (episodes)", 3), ("policy_score", "policy score", 1),
+                  ("policy_return", "policy return", 1))
+"""The columns of the policy section (key, title, decimals): the reward's ranking, then what it trained."""
+
+
+def policy_section(records: list[dict], rng: np.random.Generator) -> str:
+    """Do a learner's gains in ranking carry into the policy its reward trains? Per (env, labels,
+    teacher) cell of a policy grid: each metric's mean per learner, and each learner minus PEBBLE
+    paired by seed (mean [95% bootstrap CI], Wilcoxon p, Holm over the table's comparisons); then
+    the rank correlation between Spearman and policy score over every cell run."""
+    learners = _learners(records)
+    others = [x for x in learners if x != BASELINE]
+    tables = {key: paired(records, key) for key, _, _ in POLICY_METRICS}
+    cells = list(tables["policy_score"])
+    lines = ["## What the reward trains: IQL on the pool relabelled by the learned reward", "",
+             "`reward-eval policy` (docs/evaluation.md) on every cell's reward: the score is 100 x (R - R_random) / "
+             "(R_best - R_random) with R the deterministic policy's mean return over 10 fixed-seed episodes, "
+             "after the grid's IQL updates. Mean over seeds per learner, then each learner minus PEBBLE paired by "
+             "seed: mean [95% bootstrap CI] (Wilcoxon p; Holm-adjusted over the comparisons of this table).", ""]
+    if not cells:
+        return "\n".join(lines + ["No finished cell reports a policy score.", ""])
+    lines += ["| env | labels | teacher | learner | seeds | " + " | ".join(t for _, t, _ in POLICY_METRICS) + " | "
+              + " | ".join(f"{t} minus PEBBLE" for _, t, _ in POLICY_METRICS) + " |",
+              "|---" * (5 + 2 * len(POLICY_METRICS)) + "|"]
+    rows, pvals = [], []
+    for cell in cells:
+        for learner in learners:
+            means, diffs = [], []
+            for key, _, _ in POLICY_METRICS:
+                v = list(tables[key].get(cell, {}).get(learner, {}).values())
+                means.append(float(np.mean(v)) if v else math.nan)
+                if learner != BASELINE:
+                    d = difference(tables[key].get(cell, {}), learner)
+                    diffs.append((float(d.mean()) if len(d) else math.nan, *bootstrap_ci(d, rng), wilcoxon_p(d)))
+                    pvals.append(diffs[-1][-1])
+            seeds = len(tables["policy_score"][cell].get(learner, {}))
+            rows.append((cell, learner, seeds, means, diffs))
+    adjusted = iter(holm(pvals))
+    for cell, learner, seeds, means, diffs in rows:
+        shown = []
+        for (mean, lo, hi, p), (_, _, k) in zip(diffs, POLICY_METRICS):
+            adj = next(adjusted)
+            mark = "**" if math.isfinite(adj) and adj < 0.05 else ""
+            shown.append(f"{mark}{fmt(mean, k)}{mark} [{fmt(lo, k)}, {fmt(hi, k)}] (p {fmt(p, 3)}; {fmt(adj, 2)})")
+        shown = shown or ["(baseline)"] * len(POLICY_METRICS)
+        lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | {learner} | {seeds} | "
+                     + " | ".join(fmt(m, k) for m, (_, _, k) in zip(means, POLICY_METRICS)) + " | "
+                     + " | ".join(shown) + " |")
+    lines += ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
+    both = [(r["spearman_episode"], r["policy_score"]) for r in records
+            if all(isinstance(r.get(k), (int, float)) and math.isfinite(r[k]) for k in ("spearman_episode", "policy_score"))]
+    if len(both) >= 3:
+        rho, p = stats.spearmanr(*zip(*both))
+        lines += [f"Over the {len(both)} cells run (every learner and seed), the rank correlation between the reward's "
+                  f"Spearman and its policy's score is {fmt(float(rho), 3)} (p {fmt(float(p), 3)}).", ""]
+    if others and all(len(tables["policy_score"][c].get(x, {})) < 2 for c in cells for x in others):
+        lines += ["Fewer than two paired seeds per learner so far: no interval yet.", ""]
+    return "\n".join(lines)
+
+
 def save_figure(fig, path: Path, force: bool = False, dpi: int = 110) -> Path:
     """Lay out, write ``path`` atomically as PNG and close the figure."""
     import matplotlib.pyplot as plt
@@ -398,7 +463,7 @@ def plot_differences(records: list[dict], out: Path, force: bool = False) -> lis
 
 
 def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | None, command: str,
-                 force: bool = False) -> Path:
+                 force: bool = False, policy: Sequence[Path] = ()) -> Path:
     for target in [out] + [figures / name for name in FIGURES]:
         check_writable(target, force)
     if notes is not None and not notes.is_file():
@@ -406,12 +471,14 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
     records = done_records(logs)
     if not records:
         raise PrefDataError("robustness report: no finished cells in " + ", ".join(map(str, logs)))
+    policy_records = done_records(policy) if policy else []
     figures.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
     pictures = (plot_memorisation(records, figures, force) + plot_differences(records, figures, force)
                 + plot_noise(records, figures, force))
     parts = ["# Robustness of reward learners to corrupted preferences, offline", "",
-             f"Written by `{command}` from {', '.join(f'`{p}`' for p in logs)} ({len(records)} finished cells). "
+             f"Written by `{command}` from {', '.join(f'`{p}`' for p in [*logs, *policy])} "
+             f"({len(records) + len(policy_records)} finished cells). "
              "Every number is measured; regenerate with the same command.", ""]
     if notes is not None:
         parts += [notes.read_text().rstrip(), ""]
@@ -420,6 +487,8 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
         if any(math.isfinite(float(r.get(key, math.nan))) for r in records):
             parts.append(metric_section(records, key, title, higher, rng))
     parts.append(checkpoint_section(records))
+    if policy:
+        parts.append(policy_section(policy_records, rng))
     parts += ["## Figures", ""] + [f"![{p.stem}]({os.path.relpath(p, out.parent)})" for p in pictures]
     with atomic_path(out, force) as tmp:
         Path(tmp).write_text("\n".join(parts) + "\n")
@@ -435,11 +504,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the report (default: docs/results.md)")
     parser.add_argument("--figures", type=Path, default=Path("docs/figures/robustness"), help="folder of the figures")
     parser.add_argument("--notes", type=Path, default=None, help="markdown placed before the tables (the reading)")
+    parser.add_argument("--policy", type=Path, action="append", default=[],
+                        help="results.jsonl of a grid with a [policy] table, reported in its own section (repeatable)")
     parser.add_argument("--force", action="store_true", help="replace an existing report and figures")
 
     def run(args: argparse.Namespace) -> int:
         command = " ".join([parser.prog, shlex.join(sys.argv[1:] if argv is None else list(argv))])
-        write_report(args.logs, args.out, args.figures, args.notes, command, args.force)
+        write_report(args.logs, args.out, args.figures, args.notes, command, args.force, args.policy)
         print(args.out)
         return 0
 
