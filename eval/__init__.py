@@ -3,9 +3,26 @@
 ``eval.evaluate(run_dir, dataset_path)`` returns every metric as a dict (see ``eval.evaluation``);
 ``eval.compare_results(results)`` aggregates results over seeds (see ``eval.compare``); the command
 line is ``reward-eval`` (``python -m eval.cli``). Online PEBBLE fine-tuning lives in ``eval.online``.
+
+The five names are imported on first use, so that ``python -m eval.sweep.robustness_report`` and the
+other tools that need neither PyTorch nor the evaluation do not import them.
 """
 
-from eval.compare import CompareConfig, compare_results
-from eval.evaluation import EvalConfig, evaluate, evaluate_model
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from eval.compare import CompareConfig, compare_results
+    from eval.evaluation import EvalConfig, evaluate, evaluate_model
 
 __all__ = ["CompareConfig", "EvalConfig", "compare_results", "evaluate", "evaluate_model"]
+_HOME = {"CompareConfig": "eval.compare", "compare_results": "eval.compare", "EvalConfig": "eval.evaluation",
+         "evaluate": "eval.evaluation", "evaluate_model": "eval.evaluation"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _HOME:
+        return getattr(importlib.import_module(_HOME[name]), name)
+    raise AttributeError(f"module 'eval' has no attribute {name!r}")

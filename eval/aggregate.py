@@ -28,7 +28,15 @@ Scores = Sequence[np.ndarray]
 
 
 def iqm_over_tasks(scores: Scores) -> float:
-    return float(stats.trim_mean(np.concatenate(scores), 0.25))
+    """scipy's ``trim_mean(x, 0.25)`` written out for finite floats (the same partition and mean, so
+    the same bits): the bootstrap calls it thousands of times and scipy's argument handling cost
+    2 ms a call, 90% of the robustness report's time."""
+    x = np.concatenate(scores)
+    if x.size == 0 or x.dtype.kind != "f" or not np.isfinite(x).all():
+        return float(stats.trim_mean(x, 0.25))
+    low = int(0.25 * x.size)
+    high = x.size - low
+    return float(np.mean(np.partition(x, (low, high - 1))[low:high]))
 
 
 def probability_of_improvement(x: Scores, y: Scores, lower_is_better: bool = False) -> float:

@@ -40,3 +40,13 @@ def test_compare_pairs_seeds_and_aggregates_over_tasks():
     assert row["prob_improvement"] > 0.9 and row["iqm_ci"][0] <= row["iqm"] <= row["iqm_ci"][1]
     assert across["coteach"]["metrics"]["ece"]["prob_improvement"] == 0.5  # equal everywhere
     assert "across tasks" in format_table(out)
+
+
+def test_iqm_is_scipys_trim_mean_bit_for_bit():
+    from scipy import stats
+
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        scores = [rng.standard_normal(rng.integers(1, 9)) for _ in range(rng.integers(1, 6))]
+        assert iqm_over_tasks(scores) == float(stats.trim_mean(np.concatenate(scores), 0.25))
+    assert np.isnan(iqm_over_tasks([np.array([1.0, np.nan])]))  # NaN goes to scipy, which propagates it

@@ -123,6 +123,7 @@ def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, c
     assert not (cell_dir(grid, failed[0]) / "error.json").exists()
 
 
+@pytest.mark.slow
 def test_reordering_the_axes_keeps_the_finished_cells(tmp_path, capsys):
     """Folder names follow the axis order, cell keys do not: a reordered grid finds its cells by key."""
     path = toy_grid(tmp_path, seeds=(0,), teachers=["oracle"])
@@ -227,6 +228,7 @@ def test_file_datasets_are_used_as_they_are_or_relabelled(tmp_path):
         parse_grid(doc, out=tmp_path / "c")
 
 
+@pytest.mark.slow
 def test_adopted_results_log_skips_its_done_cells_in_a_new_folder(tmp_path, capsys):
     """A results log committed from one checkout lets a fresh sweep folder skip the cells it holds."""
     path = toy_grid(tmp_path, seeds=(0, 1))
