@@ -15,9 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.metrics import brier_score_loss, log_loss
 
+from eval.config import DEFAULT_BINS
 from prefdata.common.errors import PrefDataError
-
-DEFAULT_BINS = 10
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-from eval.evaluation import EvalConfig
+from eval.config import EvalConfig
 from prefdata.common.cli import example, positive_int, print_json, run_cli, seed_int
 from prefdata.common.errors import PrefDataError
 from prefdata.common.options import add_config_options, config_values
@@ -74,11 +74,11 @@ def write_run_plots(r: dict[str, Any], out_dir: Path, force: bool) -> list[Path]
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from eval.evaluation import evaluate
-
     config = EvalConfig(**config_values(args, _EVAL_OPTIONS))
     check_plots(args.plots, RUN_PLOTS, args.force)
     check_pairs_fit(args.dataset, args.n_pairs)
+    from eval.evaluation import evaluate  # PyTorch: after the checks that need none
+
     result = evaluate(args.run, args.dataset, config, epoch=args.epoch)
     if args.plots:
         result["plots"] = [str(p) for p in write_run_plots(result, Path(args.plots), args.force)]

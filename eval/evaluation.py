@@ -17,14 +17,15 @@
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import reward_learning
-from eval.calibration import DEFAULT_BINS, probabilistic_scores, reliability
+from eval.calibration import probabilistic_scores, reliability
+from eval.config import EvalConfig
 from eval.epic import epic_distance, state_action
 from eval.metrics import pair_accuracy, return_correlations, step_spearman
 from eval.pairs import EvalPairs, heldout_pairs, require_heldout
@@ -45,27 +46,6 @@ def _synthetic_reward(obs: np.ndarray, act: np.ndarray) -> np.ndarray:
 TRUE_REWARDS = {"synthetic": _synthetic_reward}
 """The true reward as a function of (obs, act), by the dataset's env: what EPIC needs. The simulators'
 rewards are read off their physics and are known only on the stored steps."""
-
-
-@dataclass(frozen=True)
-class EvalConfig:
-    """Settings of one evaluation (recorded in its output)."""
-
-    n_pairs: int = 2000
-    """Fresh pairs cut from the held-out episodes for accuracy and calibration."""
-    pair_seed: int = 0
-    """Seed of the pairs' segments and of the teacher's draws on them; the same for every run, so
-    runs on one dataset are judged on identical pairs."""
-    ece_bins: int = DEFAULT_BINS
-    """Equal-width confidence bins over [0.5, 1] for ECE and the reliability diagram."""
-
-    def __post_init__(self) -> None:
-        if self.n_pairs < 1:
-            raise PrefDataError(f"evaluation: n_pairs must be >= 1, got {self.n_pairs}")
-        if self.ece_bins < 1:
-            raise PrefDataError(f"evaluation: ece_bins must be >= 1, got {self.ece_bins}")
-        if self.pair_seed < 0:
-            raise PrefDataError(f"evaluation: pair_seed must be >= 0, got {self.pair_seed}")
 
 
 def predict_steps(model: RewardModelProtocol, episodes: EpisodeSet) -> np.ndarray:
