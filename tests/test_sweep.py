@@ -145,10 +145,13 @@ def test_reordering_the_axes_keeps_the_finished_cells(tmp_path, capsys):
     assert {c.key: (cell_dir(second, c) / RESULT).stat().st_mtime_ns for c in second.cells} == stamps
     assert len(list((out / "cells").iterdir())) == 1
 
-    # Two folders with one key: which one holds the cell is not guessed.
-    (out / "cells" / second.cells[0].dirname.replace("lr=", "lr=0")).mkdir()
+    # Two folders with one key: which one holds the cell is not guessed, even when one has the name
+    # the grid's order gives today.
+    (out / "cells" / second.cells[0].dirname).mkdir()
     with pytest.raises(PrefDataError, match="share the key"):
         load_records(second)
+    with pytest.raises(PrefDataError, match="share the key"):
+        load_records(first)
 
 
 @pytest.mark.slow

@@ -78,14 +78,11 @@ def cell_dir(grid: Grid, cell: Cell) -> Path:
     """The cell's folder. Folders are found by the key suffix of their name, not by the label: the label
     follows the grid's axis order, the key does not, so reordering a grid's axes keeps its finished cells."""
     cells = grid.out / "cells"
-    exact = cells / cell.dirname
-    if exact.exists():
-        return exact
     found = sorted(cells.glob(f"*-{cell.key[:12]}")) if cells.is_dir() else []
-    if len(found) > 1:
+    if len(found) > 1:  # which one holds the cell is not guessed, even when one has today's name
         raise PrefDataError(f"{len(found)} cell folders in {cells} share the key {cell.key[:12]} "
                             f"({', '.join(f.name for f in found)}); keep one")
-    return found[0] if found else exact
+    return found[0] if found else cells / cell.dirname
 
 
 def _describe(cell: Cell) -> dict:
