@@ -133,6 +133,18 @@ def holm(pvalues: Sequence[float]) -> list[float]:
     return adjusted.tolist()
 
 
+def paired_stats(d: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """Mean, 95% bootstrap CI and Wilcoxon p of paired differences (NaN where there are none)."""
+    lo, hi = bootstrap_ci(d, rng)
+    return float(d.mean()) if len(d) else math.nan, lo, hi, wilcoxon_p(d)
+
+
+def paired_text(mean: float, lo: float, hi: float, p: float, adjusted: float, digits: int = 3) -> str:
+    """A table entry: mean [CI] (p; Holm-adjusted p), bold when the adjusted p is below 0.05."""
+    mark = "**" if math.isfinite(adjusted) and adjusted < 0.05 else ""
+    return f"{mark}{fmt(mean, digits)}{mark} [{fmt(lo, digits)}, {fmt(hi, digits)}] (p {fmt(p, 3)}; {fmt(adjusted, 2)})"
+
+
 def _learners(records: list[dict]) -> list[str]:
     seen: list[str] = []
     for r in records:
@@ -152,10 +164,9 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
         stats_of = []
         for learner in learners:
             d = difference(by_learner, learner)
-            lo, hi = bootstrap_ci(d, rng)
-            p = wilcoxon_p(d)
+            mean, lo, hi, p = paired_stats(d, rng)
             pvals.append(p)
-            stats_of.append((float(d.mean()) if len(d) else math.nan, lo, hi, p, len(d)))
+            stats_of.append((mean, lo, hi, p, len(d)))
         rows.append((head, stats_of))
     adjusted = iter(holm(pvals))
     better = "higher" if higher else "lower"
@@ -167,9 +178,7 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
     for head, stats_of in rows:
         cells, n = [], 0
         for mean, lo, hi, p, count in stats_of:
-            adj = next(adjusted)
-            mark = "**" if math.isfinite(adj) and adj < 0.05 else ""
-            cells.append(f"{mark}{fmt(mean)}{mark} [{fmt(lo)}, {fmt(hi)}] (p {fmt(p, 3)}; {fmt(adj, 2)})")
+            cells.append(paired_text(mean, lo, hi, p, next(adjusted)))
             n = max(n, count)
         lines.append("| " + " | ".join(head + cells) + f" | {n} |")
     lines += ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
@@ -295,18 +304,13 @@ def policy_section(records: list[dict], rng: np.random.Generator) -> str:
                 v = list(tables[key].get(cell, {}).get(learner, {}).values())
                 means.append(float(np.mean(v)) if v else math.nan)
                 if learner != BASELINE:
-                    d = difference(tables[key].get(cell, {}), learner)
-                    diffs.append((float(d.mean()) if len(d) else math.nan, *bootstrap_ci(d, rng), wilcoxon_p(d)))
+                    diffs.append(paired_stats(difference(tables[key].get(cell, {}), learner), rng))
                     pvals.append(diffs[-1][-1])
             seeds = len(tables["policy_score"][cell].get(learner, {}))
             rows.append((cell, learner, seeds, means, diffs))
     adjusted = iter(holm(pvals))
     for cell, learner, seeds, means, diffs in rows:
-        shown = []
-        for (mean, lo, hi, p), (_, _, k) in zip(diffs, POLICY_METRICS):
-            adj = next(adjusted)
-            mark = "**" if math.isfinite(adj) and adj < 0.05 else ""
-            shown.append(f"{mark}{fmt(mean, k)}{mark} [{fmt(lo, k)}, {fmt(hi, k)}] (p {fmt(p, 3)}; {fmt(adj, 2)})")
+        shown = [paired_text(*d, next(adjusted), k) for d, (_, _, k) in zip(diffs, POLICY_METRICS)]
         shown = shown or ["(baseline)"] * len(POLICY_METRICS)
         lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | {learner} | {seeds} | "
                      + " | ".join(fmt(m, k) for m, (_, _, k) in zip(means, POLICY_METRICS)) + " | "
