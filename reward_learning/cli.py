@@ -11,10 +11,11 @@ from dataclasses import fields
 from pathlib import Path
 
 from prefdata.common.cli import example, print_json, run_cli
-from prefdata.common.errors import PrefDataError
+from prefdata.common.errors import PrefDataError, naming
 from prefdata.common.options import add_config_options, config_values, positive_float, unit_float
 from prefdata.common.outputs import check_output_folder
-from reward_learning.trainer import ENSEMBLE_MODES, SCHEDULES, TrainConfig, train
+from prefdata.format import load as load_dataset
+from reward_learning.config import ENSEMBLE_MODES, SCHEDULES, TrainConfig
 
 _KINDS = {"lr": positive_float, "early_stop_acc": unit_float, "val_fraction": unit_float}
 _CHOICES = {"schedule": SCHEDULES, "ensemble": ENSEMBLE_MODES}
@@ -42,9 +43,14 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_train(args: argparse.Namespace) -> int:
     if args.surf is not None:
         raise PrefDataError(f"--surf: SURF's settings are given in --method only, e.g. --method surf,{args.surf}")
+    # The file and the folder first: these refusals need no PyTorch, which the config's methods import.
+    check_output_folder(args.out)
+    with naming(args.dataset), load_dataset(args.dataset):
+        pass
     values = config_values(args, [f.name for f in fields(TrainConfig) if f.name != "command"])
     config = TrainConfig(**values, command=args.command_line)
-    check_output_folder(args.out)
+    from reward_learning.trainer import train
+
     try:
         out = train(args.dataset, config, args.out, resume=args.resume, progress=not args.json, force=args.force)
     except KeyboardInterrupt:

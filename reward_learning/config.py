@@ -1,18 +1,21 @@
 """What defines a reward-model training run, and where one stands: ``TrainConfig`` (every setting of
 ``reward-train``), the step ``Plan`` it implies, and the ``State`` a checkpoint saves. The run folder
 (reward_learning.run) writes them, the trainer (reward_learning.trainer) follows them; this module
-imports neither."""
+imports neither, nor PyTorch until a config is made (the methods compute in PyTorch), so that
+``reward-train`` reads its options and refuses bad files without it."""
 
 from __future__ import annotations
 
 import copy
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from prefdata.common.errors import PrefDataError
-from reward_learning.methods import parse_method
-from reward_learning.methods.base import Method
 from reward_learning.mixup import MixupSpec, parse_mixup
+
+if TYPE_CHECKING:
+    from reward_learning.methods.base import Method
 
 SCHEDULES = ("pebble", "mcp")
 ENSEMBLE_MODES = ("auto", "loop", "batched")
@@ -98,6 +101,8 @@ class TrainConfig:
         # the specs, parsed once here: the run reads these, never the strings again
         self.mixup_spec: MixupSpec = parse_mixup(self.mixup)
         """``mixup`` parsed; its beta=auto is resolved from the dataset's domain (MixupSpec.resolve)."""
+        from reward_learning.methods import parse_method  # the registry's modules import PyTorch
+
         self._method = parse_method(self.method)
 
     def new_method(self) -> Method:

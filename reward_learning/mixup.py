@@ -24,12 +24,15 @@ underconfident model sharpen. It needs only the validation labels, no noise-rate
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from prefdata.common.errors import PrefDataError
 from prefdata.common.spec import parse_spec, unknown_option, value
+
+if TYPE_CHECKING:
+    import torch
 
 DOMAIN_BETA = {"dmc": 8.0, "metaworld": 0.5, "synthetic": 8.0}
 """Default beta per dataset domain (attrs['domain']): the paper's values; synthetic follows DMControl."""
@@ -152,6 +155,6 @@ def mix_pairs(x: torch.Tensor, y: torch.Tensor, lam: torch.Tensor,
     idx_y = perm.reshape(lead + (perm.shape[-1], 1)).expand(y.shape)
     lx = lam.reshape(lam.shape + (1, 1, 1))
     ly = lam.reshape(lam.shape + (1,))
-    x_mix = lx * x + (1 - lx) * torch.gather(x, len(lead), idx_x)
-    y_mix = ly * y + (1 - ly) * torch.gather(y, len(lead), idx_y)
+    x_mix = lx * x + (1 - lx) * x.gather(len(lead), idx_x)
+    y_mix = ly * y + (1 - ly) * y.gather(len(lead), idx_y)
     return x_mix, y_mix

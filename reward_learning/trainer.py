@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from prefdata.common.errors import PrefDataError
+from prefdata.common.errors import PrefDataError, naming
 from prefdata.format import file_hash
 from prefdata.format import load as load_dataset
 from reward_learning import run as runs
@@ -457,12 +457,8 @@ class RunData:
 
 def _read_data(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:
     """Read and check the dataset; errors about its contents name the file."""
-    try:
+    with naming(dataset_path):
         return _read_checked(dataset_path, config, split_rng)
-    except PrefDataError as e:
-        if str(e).startswith(str(dataset_path)):
-            raise
-        raise PrefDataError(f"{dataset_path}: {e}") from None
 
 
 def _read_checked(dataset_path: str | os.PathLike, config: TrainConfig, split_rng: np.random.Generator) -> RunData:

@@ -1,6 +1,8 @@
 """Bad input to reward training: a clear PrefDataError (CLI: exit 2, one line), nothing half-written."""
 
 import shutil
+import subprocess
+import sys
 
 import h5py
 import numpy as np
@@ -152,3 +154,33 @@ def test_cli_trains_and_a_finished_run_resumes_as_a_no_op(data, tmp_path, capsys
     assert (tmp_path / "run" / "weights.safetensors").read_bytes() == before
     info = json.loads((tmp_path / "run" / "config.json").read_text())
     assert info["command"].startswith("reward-train ") and "--mixup beta=8" in info["command"]
+
+
+_WITHOUT_TORCH = """
+import sys
+from {module} import main
+try:
+    code = main({argv!r})
+except SystemExit as e:
+    code = e.code
+print(code, 'torch' in sys.modules)
+"""
+
+
+@pytest.mark.parametrize("module, argv", [
+    ("reward_learning.cli", ["--help"]),
+    ("reward_learning.cli", ["nope.h5", "--out", "run"]),
+    ("reward_learning.cli", ["notes.txt", "--out", "run"]),
+    ("reward_learning.cli", ["nope.h5", "--out", "notes.txt"]),
+    ("eval.cli", ["nope", "--dataset", "nope.h5"]),
+])
+def test_refusals_and_help_come_without_importing_pytorch(tmp_path, module, argv):
+    """A typo gets its answer in about a second: the file and folder checks run before the modules
+    that import PyTorch (several seconds on a small machine) are imported."""
+    (tmp_path / "notes.txt").write_text("mine")
+    done = subprocess.run([sys.executable, "-c", _WITHOUT_TORCH.format(module=module, argv=argv)],
+                          cwd=tmp_path, capture_output=True, text=True)
+    code, imported = done.stdout.split()[-2:]
+    assert code == ("0" if argv == ["--help"] else "2") and imported == "False", done.stderr[-2000:]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    assert (tmp_path / "notes.txt").read_text() == "mine"

@@ -1,5 +1,6 @@
 """The real cell (reward_learning.train, then eval.evaluate) on a tiny grid: one and two local
-workers and Ray tasks give byte-identical tables."""
+workers and Ray tasks give byte-identical tables (each engine runs two cells of its own, beside two
+adopted from the one-worker run, so a cell it got wrong changes the table)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from eval.sweep.run import run_sweep
+from eval.sweep.run import adopt_results, run_sweep
 from eval.sweep.grid import read_grid
 
 GRID = """
@@ -71,10 +72,23 @@ def test_real_cells_train_and_evaluate(local_one):
         "compare_accuracy_oracle.png", "compare_ece.png", "compare_spearman_episode.png"]
 
 
+def _half_adopted(grid_file: Path, local_one, name: str):
+    """A fresh folder of the grid with two of the four cells adopted from the one-worker run (one
+    per mixup setting), so the engine under test runs the other two, two at a time."""
+    grid = read_grid(grid_file, out=grid_file.parent / name)
+    kept = [c.key for c in grid.cells if c.axes["seed"] == 0]
+    log = grid_file.parent / f"{name}-adopt.jsonl"
+    log.write_text("".join(json.dumps({**local_one[1][k], "key": k}) + "\n" for k in kept))
+    assert adopt_results(grid, log)["adopted"] == 2
+    return grid, set(kept)
+
+
 @pytest.mark.slow
 def test_two_local_workers_give_the_same_table(grid_file, local_one):
-    grid = read_grid(grid_file, out=grid_file.parent / "local2")
-    run_sweep(grid, engine="local", workers=2)
+    grid, adopted = _half_adopted(grid_file, local_one, "local2")
+    records = run_sweep(grid, engine="local", workers=2)
+    ran = {k: r for k, r in records.items() if k not in adopted}
+    assert len(ran) == 2 and all("adopted_from" not in r for r in ran.values())
     assert (grid.out / "table.json").read_bytes() == (local_one[0].out / "table.json").read_bytes()
     assert (grid.out / "table.md").read_bytes() == (local_one[0].out / "table.md").read_bytes()
 
@@ -85,10 +99,11 @@ def test_ray_gives_the_same_table(grid_file, local_one, monkeypatch):
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        grid = read_grid(grid_file, out=grid_file.parent / "ray")
+        grid, adopted = _half_adopted(grid_file, local_one, "ray")
         records = run_sweep(grid, engine="ray", workers=2)
         assert ray.is_initialized()  # a session the caller started is left running
     finally:
         ray.shutdown()
-    assert os.getpid() not in {r["pid"] for r in records.values()}  # the cells ran in Ray workers
+    ran = [r for k, r in records.items() if k not in adopted]
+    assert len(ran) == 2 and os.getpid() not in {r["pid"] for r in ran}  # the cells ran in Ray workers
     assert (grid.out / "table.json").read_bytes() == (local_one[0].out / "table.json").read_bytes()

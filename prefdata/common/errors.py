@@ -3,7 +3,25 @@
 The CLI prints its message without a traceback and exits non-zero; library callers can catch it.
 """
 
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+
 
 class PrefDataError(Exception):
     """A problem with the user's input: a path, a parameter, a file's contents. The message says
     what was wrong and, where it helps, what to do."""
+
+
+@contextlib.contextmanager
+def naming(path: str | os.PathLike) -> Iterator[None]:
+    """Errors about a file's contents raised inside name the file first (those that already do are
+    left as they are)."""
+    try:
+        yield
+    except PrefDataError as e:
+        if str(e).startswith(str(path)):
+            raise
+        raise PrefDataError(f"{path}: {e}") from None
