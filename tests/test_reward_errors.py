@@ -173,6 +173,8 @@ print(code, 'torch' in sys.modules)
     ("reward_learning.cli", ["notes.txt", "--out", "run"]),
     ("reward_learning.cli", ["nope.h5", "--out", "notes.txt"]),
     ("eval.cli", ["nope", "--dataset", "nope.h5"]),
+    ("eval.online.cli", ["--help"]),
+    ("eval.online.cli", ["--out", "notes.txt"]),
 ])
 def test_refusals_and_help_come_without_importing_pytorch(tmp_path, module, argv):
     """A typo gets its answer in about a second: the file and folder checks run before the modules
@@ -184,3 +186,10 @@ def test_refusals_and_help_come_without_importing_pytorch(tmp_path, module, argv
     assert code == ("0" if argv == ["--help"] else "2") and imported == "False", done.stderr[-2000:]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
     assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_the_online_configs_method_names_are_the_registrys():
+    from eval.online.config import METHODS
+    from eval.online.methods import AGENT_METHODS
+
+    assert METHODS == tuple(AGENT_METHODS)

@@ -12,11 +12,11 @@ import math
 import sys
 from collections.abc import Sequence
 
-from eval.online.feedback import QUERY_METHODS
-from eval.online.finetune import METHODS, PRESETS, FinetuneConfig, finetune, preset
+from eval.online.config import METHODS, PRESETS, FinetuneConfig, preset
 from prefdata.common.cli import example, print_json, run_cli
 from prefdata.common.options import add_config_options, config_values, finite_float, nonneg_int
 from prefdata.common.outputs import check_output_folder
+from prefdata.queries import QUERY_METHODS
 
 _KINDS = {"seed_steps": nonneg_int, "reward_min_steps": nonneg_int, "unsup_steps": nonneg_int, "reset_updates": nonneg_int,
           "rune_beta0": finite_float, "rune_rho": finite_float}
@@ -61,8 +61,10 @@ def config_from_args(args: argparse.Namespace) -> FinetuneConfig:
 
 
 def cmd_finetune(args: argparse.Namespace) -> int:
+    check_output_folder(args.out)  # before the config's checks, which import PyTorch
     config = config_from_args(args)
-    check_output_folder(args.out)
+    from eval.online.finetune import finetune
+
     summary = finetune(config, args.out, resume=args.resume, force=args.force, progress=args.progress)
     if args.json:
         print_json(summary)

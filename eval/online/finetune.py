@@ -29,20 +29,20 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from eval.online.config import FinetuneConfig
 from eval.online.curve import CurvePoint, plot_curves, write_curve
 from eval.online.entropy import StateEntropyReward
-from eval.online.feedback import QUERY_METHODS, run_pool_session, run_session
+from eval.online.feedback import run_pool_session, run_session
 from eval.online.labels import LabelStore, PoolPairStore
 from eval.online.methods import AGENT_METHODS
 from eval.online.replay import OnlineBuffer
 from eval.online.reward_update import LearnedReward, check_dims
-from eval.online.rune import RuneSchedule
 from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
@@ -52,7 +52,6 @@ from prefdata.rl.evaluation import deterministic, evaluate
 from prefdata.rl.loop import OffPolicyLoop
 from prefdata.rollouts import random_behaviour
 from prefdata.teachers import Annotator, parse_teacher
-from reward_learning.methods import parse_method
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
 
@@ -64,229 +63,6 @@ PICKLE_CHECKPOINT = "checkpoint.pt"
 """Where versions before the pickle-free checkpoint kept theirs: never loaded, removed by --force."""
 KIND = "pebble-finetune"
 MEAN_RETURN_SOURCE = "mean true return of the agent's last 10 finished training episodes"
-_MAY_CHANGE = {"steps", "pause_after", "checkpoint_every", "command"}
-"""Settings a resumed run may change: when to stop or save, not what is learned."""
-
-
-@dataclass
-class FinetuneConfig:
-    """One online run (``pebble-finetune --help``). Defaults are the CPU-sized preset 'cpu';
-    ``preset('paper', env)`` gives the paper's settings (appendix C, Tables 1 and 2)."""
-
-    env: str = "walker"
-    """Task: a short name or full id of prefdata.envs (walker, cheetah, quadruped, door-open, ...)."""
-    reward: str | None = None
-    """A finished reward-train run folder to start from; None: from scratch, with PEBBLE's
-    unsupervised pre-training and a fresh ensemble."""
-    baseline: str = "none"
-    """'none' (train on the learned reward) or 'sac' (train on the TRUE reward, same settings, no feedback)."""
-    teacher: str = "mistake"
-    """B-Pref teacher spec (prefdata.teachers): oracle, mistake, equal, skip, myopic, stochastic, key=value."""
-    feedback: int = 200
-    """Total queries the teacher may be asked (skipped ones count: the teacher was asked)."""
-    queries: int = 20
-    """Queries per feedback session (the last session takes what is left of the budget)."""
-    interval: int = 5000
-    """Environment steps between feedback sessions."""
-    steps: int = 60000
-    """Environment steps in total."""
-    seed_steps: int = 1000
-    """Uniform-random actions before any update (PEBBLE: 1000)."""
-    unsup_steps: int = 4000
-    """Unsupervised pre-training steps after the random ones, from scratch only (PEBBLE: 9000)."""
-    mixup: str = "none"
-    """Reward update: 'none' (PEBBLE) or an MCP spec, e.g. 'beta=8' (DMControl) or 'beta=0.5' (Meta-world)."""
-    reward_method: str = "pebble"
-    """The reward updates' learner, as reward-train --method: NAME[,key=value...] (pebble, smooth, gce, sce,
-    forward with a given eps, coteach, rime, surf; docs/methods.md). Its state carries over sessions."""
-    method: str = "pebble"
-    """The agent's use of the learned reward: 'pebble' (the ensemble mean), 'rune' (plus the ensemble's
-    disagreement as an exploration bonus, eval.online.rune) or 'mrn' (plus Meta-Reward-Net's bi-level
-    reward updates, eval.online.mrn); see docs/methods.md."""
-    rune_beta0: float = 0.05
-    """RUNE: initial weight of the bonus (paper Table 4: 0.05)."""
-    rune_rho: float = 1e-5
-    """RUNE: the weight decays as beta0 * (1 - rho) ** step (paper Table 4: 1e-5)."""
-    meta_every: int | None = None
-    """MRN: environment steps between meta-steps; None: paper Table 5 for the env (walker 1000,
-    quadruped 3000, door-open and sweep-into 10000, others 5000)."""
-    reward_schedule: str | None = None
-    """'pebble' (up to reward_epochs epochs, early stop at 0.97 training accuracy) or 'mcp'
-    (ceil(reward_epochs * n / batch) steps); None: 'pebble' without mixup, 'mcp' with it (as MCP's code)."""
-    reward_epochs: int = 50
-    """PEBBLE's reward_update: epochs per session (see reward_schedule)."""
-    reward_hidden: int = 128
-    """Hidden units of a fresh ensemble (from scratch; paper 256, 4x the cost per update); a reward run
-    keeps its own architecture."""
-    reward_layers: int = 3
-    """Hidden layers of a fresh ensemble."""
-    reward_members: int = 3
-    """Members of a fresh ensemble."""
-    offline_labels: str = "keep"
-    """With a reward run: 'keep' retrains on the run's own dataset plus the online labels at every
-    session (the offline labels are most of what the reward knows); 'drop' fine-tunes it on the
-    online labels only."""
-    reward_min_steps: int = 50
-    """Gradient steps every feedback session's reward update takes at least before the 'pebble'
-    schedule may stop early (PEBBLE's 0.97-accuracy stop fires after 5-17 steps on a few hundred
-    labels); 0: PEBBLE's behaviour. The 'mcp' schedule runs its full budget anyway."""
-    pessimism: float = 0.0
-    """k of the agent's reward, mean - k * std over the ensemble members: a penalty where the
-    members disagree, far from the labelled data. 0: the ensemble mean (PEBBLE)."""
-    standardize: bool = True
-    """Standardise the agent's reward after every relabelling (mean 0, std 1 over the replay buffer
-    and the pool), so its scale does not drift between sessions; step rewards use the same stats."""
-    pool_ratio: float = 0.0
-    """With a reward run: the share of every SAC batch drawn from the reward run's dataset pool,
-    relabelled by the learned reward as the replay buffer is (RLPD's symmetric sampling is 0.5);
-    0: the agent's own transitions only."""
-    pool_queries: float = 0.0
-    """With a reward run: the share of every session's queries that pair a segment of the agent's
-    recent episodes with a segment of the reward run's dataset pool (known behaviour from bad to
-    expert), instead of two agent segments; 0: agent against agent only (PEBBLE)."""
-    sac: str = "small"
-    """SAC preset of prefdata.rl.agent (small, cpu, paper-dmc, paper-quadruped, paper-metaworld)."""
-    sac_hidden: tuple[int, ...] | None = None
-    """Override the preset's hidden layer widths."""
-    sac_batch: int | None = None
-    """Override the preset's batch size."""
-    segment_length: int | None = None
-    """Steps per queried segment; None: the env's (50 DMControl, 25 Meta-world)."""
-    query: str = "disagreement"
-    """'disagreement' (ensemble std of P(second preferred), PEBBLE/MCP), 'entropy' or 'uniform'. The first
-    session from scratch is uniform whatever this says (an untrained ensemble's scores mean nothing; PEBBLE)."""
-    init_factor: int = 10
-    """N_init = init_factor x queries uniform candidates are scored for disagreement (paper: 10)."""
-    query_window: int = 100
-    """Queries are cut from the agent's last this many episodes (B-Pref's reward-model storage)."""
-    reset_critic: bool = True
-    """Reset the critics after the first session (PEBBLE)."""
-    reset_updates: int = 100
-    """Extra SAC updates right after that reset (PEBBLE's reset_update)."""
-    knn_k: int = 5
-    """k of the k-NN state entropy (PEBBLE: 5)."""
-    eval_every: int = 5000
-    """Evaluate the deterministic policy every this many steps (and at the end)."""
-    eval_episodes: int = 10
-    """Episodes per evaluation (paper: 10)."""
-    checkpoint_every: int = 10000
-    """Write the resumable checkpoint at the first episode end after every this many steps."""
-    seed: int = 0
-    """Master seed of everything random in the run."""
-    threads: int = 1
-    """PyTorch intra-op threads (1 is fastest on a shared 2-core machine)."""
-    pause_after: int | None = None
-    """Stop with a checkpoint (as a clean kill) after this many steps in this invocation; resume to go on."""
-    command: str = ""
-    """The command line, recorded in config.json."""
-
-    def __post_init__(self) -> None:  # noqa: C901 (a flat list of independent option checks, each one line)
-        if self.sac_hidden is not None:
-            self.sac_hidden = tuple(int(h) for h in self.sac_hidden)
-        for name in ("feedback", "queries", "interval", "steps", "reward_epochs", "reward_hidden", "reward_layers",
-                     "reward_members", "init_factor", "query_window", "knn_k", "eval_every", "eval_episodes",
-                     "checkpoint_every", "threads"):
-            if int(getattr(self, name)) < 1:
-                raise PrefDataError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("seed_steps", "unsup_steps", "reset_updates", "seed"):
-            if int(getattr(self, name)) < 0:
-                raise PrefDataError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.baseline not in ("none", "sac"):
-            raise PrefDataError(f"baseline must be 'none' or 'sac', got {self.baseline!r}")
-        if self.baseline == "sac" and self.reward is not None:
-            raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward-run")
-        if self.query not in QUERY_METHODS:
-            raise PrefDataError(f"query must be one of {', '.join(QUERY_METHODS)}, got {self.query!r}")
-        if not (0.0 <= self.pool_ratio < 1.0):
-            raise PrefDataError(f"pool_ratio must lie in [0, 1), got {self.pool_ratio}")
-        if self.pool_ratio > 0 and self.reward is None:
-            raise PrefDataError("pool_ratio needs a reward run (--reward-run): its dataset's pool is what joins the "
-                                "replay buffer")
-        if not (0.0 <= self.pool_queries <= 1.0):
-            raise PrefDataError(f"pool_queries must lie in [0, 1], got {self.pool_queries}")
-        if self.pool_queries > 0 and self.reward is None:
-            raise PrefDataError("pool_queries needs a reward run (--reward-run): its dataset's pool is what the "
-                                "agent's segments are compared with")
-        if not (self.pessimism >= 0 and math.isfinite(self.pessimism)):
-            raise PrefDataError(f"pessimism must be a finite number >= 0, got {self.pessimism}")
-        if self.reward_min_steps < 0:
-            raise PrefDataError(f"reward_min_steps must be >= 0, got {self.reward_min_steps}")
-        if self.offline_labels not in ("drop", "keep"):
-            raise PrefDataError(f"offline_labels must be 'drop' or 'keep', got {self.offline_labels!r}")
-        if self.reward_schedule not in (None, "pebble", "mcp"):
-            raise PrefDataError(f"reward_schedule must be 'pebble' or 'mcp', got {self.reward_schedule!r}")
-        if self.pause_after is not None and self.pause_after < 1:
-            raise PrefDataError(f"pause_after must be >= 1, got {self.pause_after}")
-        from prefdata.envs import env_spec
-
-        env_spec(self.env)
-        parse_teacher(self.teacher)
-        if parse_mixup(self.mixup).adapt != "none":
-            raise PrefDataError("mixup: adapt=calibration follows a validation split; the online reward updates "
-                                "train on every label and have none")
-        if parse_method(self.reward_method).needs_validation:
-            raise PrefDataError(f"reward_method {self.reward_method!r} reads a validation split; the online reward "
-                                "updates train on every label and have none (forward: give eps=E)")
-        if self.method not in AGENT_METHODS:
-            raise PrefDataError(f"method must be one of {', '.join(AGENT_METHODS)}, got {self.method!r}")
-        if self.method != "pebble" and self.baseline == "sac":
-            raise PrefDataError(f"--method {self.method} changes how the learned reward is used; "
-                                "--baseline sac has none")
-        AGENT_METHODS[self.method].check(self)
-        RuneSchedule(self.rune_beta0, self.rune_rho)  # checked whichever method runs: the settings are recorded
-        if self.meta_every is not None and self.meta_every < 1:
-            raise PrefDataError(f"meta_every must be >= 1, got {self.meta_every}")
-
-    @property
-    def from_scratch(self) -> bool:
-        return self.reward is None and self.baseline == "none"
-
-    def first_session(self) -> int:
-        """The step of the first feedback session."""
-        return self.seed_steps + (self.unsup_steps if self.from_scratch else self.interval)
-
-    def labels_that_fit(self) -> int:
-        """The queries the run can ask: sessions fall at ``first_session() + k * interval`` while the
-        step is below ``steps``, ``queries`` each, until ``feedback`` is spent (0 for a SAC baseline)."""
-        if self.baseline == "sac" or self.steps <= self.first_session():
-            return 0
-        sessions = -(-(self.steps - self.first_session()) // self.interval)
-        return min(self.feedback, sessions * self.queries)
-
-    def identity(self) -> dict:
-        """The fields that define what is learned."""
-        d = asdict(self)
-        d["sac_hidden"] = None if self.sac_hidden is None else list(self.sac_hidden)
-        return {k: v for k, v in d.items() if k not in _MAY_CHANGE}
-
-
-# Table 2 of the paper: (total feedback, queries per session, steps between sessions).
-PAPER_FEEDBACK = {
-    "walker": (100, 10, 20000), "cheetah": (100, 10, 20000), "quadruped": (1000, 100, 30000),
-    "window-open": (400, 10, 5000), "door-unlock": (1000, 10, 5000), "button-press": (4000, 20, 5000),
-    "door-open": (4000, 20, 5000), "drawer-open": (4000, 20, 5000), "sweep-into": (10000, 50, 5000),
-}
-PRESETS = ("cpu", "paper")
-METHODS = tuple(AGENT_METHODS)
-
-
-def preset(name: str, env: str) -> dict:
-    """The fields a preset sets for an env: 'cpu' is the dataclass defaults; 'paper' the paper's full
-    settings (1M steps, 9000 pre-training steps, Table 1 SAC, Table 2 feedback schedule)."""
-    from prefdata.envs import env_spec
-
-    if name not in PRESETS:
-        raise PrefDataError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
-    if name == "cpu":
-        return {}
-    spec = env_spec(env)
-    total, per_session, interval = PAPER_FEEDBACK[spec.name]
-    sac = "paper-metaworld" if spec.domain == "metaworld" else (
-        "paper-quadruped" if spec.name == "quadruped" else "paper-dmc")
-    return {"steps": 1_000_000, "seed_steps": 1000, "unsup_steps": 9000, "feedback": total, "queries": per_session,
-            "interval": interval, "sac": sac, "reward_epochs": 50, "reward_hidden": 256, "reward_layers": 3,
-            "reward_members": 3, "eval_every": 10000, "eval_episodes": 10, "checkpoint_every": 50000,
-            "query_window": 100, "init_factor": 10, "reset_updates": 100, "knn_k": 5}
 
 
 # ------------------------------------------------------------------------------------------ pieces

@@ -22,7 +22,7 @@ Run = Any
 """An online run (eval.online.finetune.Finetune, which imports this module: typed loosely here so
 that the two modules do not import each other)."""
 FinetuneConfig = Any
-"""Its settings (eval.online.finetune.FinetuneConfig)."""
+"""Its settings (eval.online.config.FinetuneConfig)."""
 
 
 class AgentMethod:

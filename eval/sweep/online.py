@@ -5,7 +5,7 @@ grids run by ``reward-sweep``, resumable, one cell per seed and setting.
 A ``learner`` axis names the reward learner as the robustness grids do (``pebble``, ``mcp``,
 ``rime``, ``pebble+beta=8``, ...) or ``sac`` for SAC on the true reward. A grid with
 ``cell = "eval.sweep.online"`` sets ``pebble-finetune``'s settings (fields of
-``eval.online.finetune.FinetuneConfig``: steps, feedback, queries, mixup, reward_method, pessimism,
+``eval.online.config.FinetuneConfig``: steps, feedback, queries, mixup, reward_method, pessimism,
 pool_ratio, pool_queries, baseline, ...) in ``[train]`` or as ``[grid]`` axes; the online teacher is
 ``online_teacher`` (the grid's ``teacher`` axis labels the cell's dataset, as everywhere). With an
 ``[offline]`` table (fields of ``reward_learning.TrainConfig``) the cell first trains that reward on
