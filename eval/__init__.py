@@ -15,10 +15,11 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from eval.compare import CompareConfig, compare_results
-    from eval.evaluation import EvalConfig, evaluate, evaluate_model
+    from eval.config import EvalConfig
+    from eval.evaluation import evaluate, evaluate_model
 
 __all__ = ["CompareConfig", "EvalConfig", "compare_results", "evaluate", "evaluate_model"]
-_HOME = {"CompareConfig": "eval.compare", "compare_results": "eval.compare", "EvalConfig": "eval.evaluation",
+_HOME = {"CompareConfig": "eval.compare", "compare_results": "eval.compare", "EvalConfig": "eval.config",
          "evaluate": "eval.evaluation", "evaluate_model": "eval.evaluation"}
 
 

@@ -167,23 +167,31 @@ print(code, 'torch' in sys.modules)
 """
 
 
-@pytest.mark.parametrize("module, argv", [
-    ("reward_learning.cli", ["--help"]),
-    ("reward_learning.cli", ["nope.h5", "--out", "run"]),
-    ("reward_learning.cli", ["notes.txt", "--out", "run"]),
-    ("reward_learning.cli", ["nope.h5", "--out", "notes.txt"]),
-    ("eval.cli", ["nope", "--dataset", "nope.h5"]),
-    ("eval.online.cli", ["--help"]),
-    ("eval.online.cli", ["--out", "notes.txt"]),
+@pytest.mark.parametrize("module, argv, said", [
+    ("reward_learning.cli", ["--help"], "usage: reward-train"),
+    ("reward_learning.cli", ["nope.h5", "--out", "run"], "error: nope.h5: no such file"),
+    ("reward_learning.cli", ["./nope.h5", "--out", "run"], "error: nope.h5: no such file"),
+    ("reward_learning.cli", ["notes.txt", "--out", "run"], "error: notes.txt: not a readable HDF5 file"),
+    ("reward_learning.cli", ["nope.h5", "--out", "notes.txt"], "error: --out notes.txt is a file"),
+    ("eval.cli", ["nope", "--dataset", "nope.h5"], "error: nope.h5: no such file"),
+    ("eval.online.cli", ["--help"], "usage: pebble-finetune"),
+    ("eval.online.cli", ["--out", "notes.txt"], "error: --out notes.txt is a file"),
+    ("eval.online.cli", ["--out", "run", "--pessimism", "-1"], "error: pessimism must be a finite number"),
 ])
-def test_refusals_and_help_come_without_importing_pytorch(tmp_path, module, argv):
-    """A typo gets its answer in about a second: the file and folder checks run before the modules
-    that import PyTorch (several seconds on a small machine) are imported."""
+def test_refusals_and_help_come_without_importing_pytorch(tmp_path, module, argv, said):
+    """A typo gets its answer in about a second: the file, folder and setting checks run before the
+    modules that import PyTorch (several seconds on a small machine) are imported."""
     (tmp_path / "notes.txt").write_text("mine")
     done = subprocess.run([sys.executable, "-c", _WITHOUT_TORCH.format(module=module, argv=argv)],
                           cwd=tmp_path, capture_output=True, text=True)
-    code, imported = done.stdout.split()[-2:]
-    assert code == ("0" if argv == ["--help"] else "2") and imported == "False", done.stderr[-2000:]
+    assert done.returncode == 0, done.stderr[-2000:]
+    *printed, last = done.stdout.rstrip("\n").split("\n")
+    code, imported = last.split()
+    if argv == ["--help"]:
+        assert code == "0" and said in "\n".join(printed)
+    else:
+        assert code == "2" and said in done.stderr and done.stderr.count("\n") == 1, done.stderr[-2000:]
+    assert imported == "False"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
@@ -193,3 +201,15 @@ def test_the_online_configs_method_names_are_the_registrys():
     from eval.online.methods import AGENT_METHODS
 
     assert METHODS == tuple(AGENT_METHODS)
+
+
+@pytest.mark.parametrize("package", ["reward_learning", "eval"])
+def test_the_names_imported_on_first_use_are_the_packages_names(package):
+    import importlib
+
+    module = importlib.import_module(package)
+    assert set(module._HOME) == set(module.__all__)
+    for name in module.__all__:
+        assert getattr(module, name).__module__ == module._HOME[name]
+    with pytest.raises(AttributeError, match="laod"):
+        module.laod

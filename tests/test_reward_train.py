@@ -160,21 +160,22 @@ def test_annotator_selection(tmp_path):
              Annotator("carol", parse_teacher("oracle"))]
     data = make_dataset(tmp_path / "crowd.h5", 100, crowd=crowd)
     from prefdata.format import load
+    from reward_learning.batches import read_pairs, split_validation
 
     with load(data) as ds:
-        everyone = rl.batches.read_pairs(ds, "all")
-        alice = rl.batches.read_pairs(ds, "alice")
-        bob = rl.batches.read_pairs(ds, "1")
-        vote = rl.batches.read_pairs(ds, "majority")
+        everyone = read_pairs(ds, "all")
+        alice = read_pairs(ds, "alice")
+        bob = read_pairs(ds, "1")
+        vote = read_pairs(ds, "majority")
         with pytest.raises(PrefDataError, match="dave"):
-            rl.batches.read_pairs(ds, "dave")
+            read_pairs(ds, "dave")
     assert len(everyone) == 300 and len(alice) == len(bob) == len(vote) == 100
     np.testing.assert_array_equal(alice.label, alice.oracle)
     # two oracles out of three outvote bob on every pair
     np.testing.assert_array_equal(vote.label, alice.label)
     np.testing.assert_array_equal(np.sort(vote.group), np.arange(100))
     # the split keeps every label of one segment pair on one side
-    train, val = rl.batches.split_validation(everyone, 0.2, 10_000, np.random.default_rng(0))
+    train, val = split_validation(everyone, 0.2, 10_000, np.random.default_rng(0))
     assert not set(train.group) & set(val.group) and len(val) == 60
 
 

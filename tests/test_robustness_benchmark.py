@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from eval.sweep.robustness import split_learner
-from eval.sweep.robustness_report import holm, matched_smoothing
+from eval.sweep.robustness_report import holm, matched_smoothing, p_text
 
 GRID = """
 [sweep]
@@ -87,6 +87,12 @@ def test_tiny_grid_runs_and_reports(tmp_path):
     assert "(docs/figures" not in text and "](figures/memorized_frac.png)" in text
     png = (tmp_path / "docs" / "figures" / "memorized_frac.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
+
+
+def test_p_values_below_what_the_table_shows_read_as_a_bound():
+    assert p_text(0.0312) == "p 0.031" and p_text(0.001) == "p 0.001"
+    assert p_text(0.0004) == "p < 0.001" and p_text(0.0) == "p < 0.001" and p_text(0.004, 2) == "p < 0.01"
+    assert p_text(float("nan")) == "p –"
 
 
 def test_report_refuses_a_missing_log(tmp_path):

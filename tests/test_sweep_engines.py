@@ -1,6 +1,6 @@
 """The real cell (reward_learning.train, then eval.evaluate) on a tiny grid: one and two local
-workers and Ray tasks give byte-identical tables (each engine runs two cells of its own, beside two
-adopted from the one-worker run, so a cell it got wrong changes the table)."""
+workers and Ray tasks give byte-identical tables (each engine runs some cells of its own, beside the
+others adopted from the one-worker run, so a cell it got wrong changes the table)."""
 
 from __future__ import annotations
 
@@ -72,21 +72,21 @@ def test_real_cells_train_and_evaluate(local_one):
         "compare_accuracy_oracle.png", "compare_ece.png", "compare_spearman_episode.png"]
 
 
-def _half_adopted(grid_file: Path, local_one, name: str):
-    """A fresh folder of the grid with two of the four cells adopted from the one-worker run (one
-    per mixup setting), so the engine under test runs the other two, two at a time."""
+def _adopted(grid_file: Path, local_one, name: str, seeds: tuple[int, ...], mixups: tuple[str, ...]):
+    """A fresh folder of the grid with the cells of ``seeds`` x ``mixups`` adopted from the one-worker
+    run, so the engine under test runs the others."""
     grid = read_grid(grid_file, out=grid_file.parent / name)
-    kept = [c.key for c in grid.cells if c.axes["seed"] == 0]
+    kept = [c.key for c in grid.cells if c.axes["seed"] in seeds and c.axes["mixup"] in mixups]
     log = grid_file.parent / f"{name}-adopt.jsonl"
     log.write_text("".join(json.dumps({**local_one[1][k], "key": k}) + "\n" for k in kept))
-    assert adopt_results(grid, log)["adopted"] == 2
+    assert adopt_results(grid, log)["adopted"] == len(kept) > 0
     return grid, set(kept)
 
 
 @pytest.mark.slow
 def test_two_local_workers_give_the_same_table(grid_file, local_one):
-    grid, adopted = _half_adopted(grid_file, local_one, "local2")
-    records = run_sweep(grid, engine="local", workers=2)
+    grid, adopted = _adopted(grid_file, local_one, "local2", seeds=(0,), mixups=("none", "beta=8"))
+    records = run_sweep(grid, engine="local", workers=2)  # two cells, one for each worker
     ran = {k: r for k, r in records.items() if k not in adopted}
     assert len(ran) == 2 and all("adopted_from" not in r for r in ran.values())
     assert (grid.out / "table.json").read_bytes() == (local_one[0].out / "table.json").read_bytes()
@@ -99,11 +99,11 @@ def test_ray_gives_the_same_table(grid_file, local_one, monkeypatch):
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        grid, adopted = _half_adopted(grid_file, local_one, "ray")
-        records = run_sweep(grid, engine="ray", workers=2)
+        grid, adopted = _adopted(grid_file, local_one, "ray", seeds=(0,), mixups=("none",))
+        records = run_sweep(grid, engine="ray", workers=2)  # three cells: the third waits for a free slot
         assert ray.is_initialized()  # a session the caller started is left running
     finally:
         ray.shutdown()
     ran = [r for k, r in records.items() if k not in adopted]
-    assert len(ran) == 2 and os.getpid() not in {r["pid"] for r in ran}  # the cells ran in Ray workers
+    assert len(ran) == 3 and os.getpid() not in {r["pid"] for r in ran}  # the cells ran in Ray workers
     assert (grid.out / "table.json").read_bytes() == (local_one[0].out / "table.json").read_bytes()

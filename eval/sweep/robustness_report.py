@@ -139,10 +139,16 @@ def paired_stats(d: np.ndarray, rng: np.random.Generator) -> tuple[float, float,
     return float(d.mean()) if len(d) else math.nan, lo, hi, wilcoxon_p(d)
 
 
+def p_text(p: float, digits: int = 3) -> str:
+    """A p value as the tables print it: 'p 0.031', 'p < 0.001' below what ``digits`` can show."""
+    floor = 10.0 ** -digits
+    return f"p < {floor:.{digits}f}" if math.isfinite(p) and p < floor else f"p {fmt(p, digits)}"
+
+
 def paired_text(mean: float, lo: float, hi: float, p: float, adjusted: float, digits: int = 3) -> str:
     """A table entry: mean [CI] (p; Holm-adjusted p), bold when the adjusted p is below 0.05."""
     mark = "**" if math.isfinite(adjusted) and adjusted < 0.05 else ""
-    return f"{mark}{fmt(mean, digits)}{mark} [{fmt(lo, digits)}, {fmt(hi, digits)}] (p {fmt(p, 3)}; {fmt(adjusted, 2)})"
+    return f"{mark}{fmt(mean, digits)}{mark} [{fmt(lo, digits)}, {fmt(hi, digits)}] ({p_text(p)}; {fmt(adjusted, 2)})"
 
 
 def _learners(records: list[dict]) -> list[str]:
@@ -321,7 +327,7 @@ def policy_section(records: list[dict], rng: np.random.Generator) -> str:
     if len(both) >= 3:
         rho, p = stats.spearmanr(*zip(*both))
         lines += [f"Over the {len(both)} cells run (every learner and seed), the rank correlation between the reward's "
-                  f"Spearman and its policy's score is {fmt(float(rho), 3)} (p {fmt(float(p), 3)}).", ""]
+                  f"Spearman and its policy's score is {fmt(float(rho), 3)} ({p_text(float(p))}).", ""]
     if others and all(len(tables["policy_score"][c].get(x, {})) < 2 for c in cells for x in others):
         lines += ["Fewer than two paired seeds per learner so far: no interval yet.", ""]
     return "\n".join(lines)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Iterator
+from pathlib import Path
 
 
 class PrefDataError(Exception):
@@ -22,6 +23,6 @@ def naming(path: str | os.PathLike) -> Iterator[None]:
     try:
         yield
     except PrefDataError as e:
-        if str(e).startswith(str(path)):
+        if str(e).startswith((os.fspath(path), str(Path(path)))):  # ./x.h5 is named x.h5 by its reader
             raise
         raise PrefDataError(f"{path}: {e}") from None
