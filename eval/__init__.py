@@ -10,8 +10,9 @@ other tools that need neither PyTorch nor the evaluation do not import them.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from prefdata.common.lazy import lazy_names
 
 if TYPE_CHECKING:
     from eval.compare import CompareConfig, compare_results
@@ -22,8 +23,4 @@ __all__ = ["CompareConfig", "EvalConfig", "compare_results", "evaluate", "evalua
 _HOME = {"CompareConfig": "eval.compare", "compare_results": "eval.compare", "EvalConfig": "eval.config",
          "evaluate": "eval.evaluation", "evaluate_model": "eval.evaluation"}
 
-
-def __getattr__(name: str) -> Any:
-    if name in _HOME:
-        return getattr(importlib.import_module(_HOME[name]), name)
-    raise AttributeError(f"module 'eval' has no attribute {name!r}")
+__getattr__ = lazy_names(__name__, _HOME)

@@ -10,8 +10,9 @@ file or folder, come without importing PyTorch.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from prefdata.common.lazy import lazy_names
 
 if TYPE_CHECKING:
     from reward_learning.config import TrainConfig
@@ -24,8 +25,4 @@ __all__ = ["MixupSpec", "RewardModel", "TrainConfig", "load", "parse_mixup", "tr
 _HOME = {"MixupSpec": "reward_learning.mixup", "RewardModel": "reward_learning.model", "TrainConfig": "reward_learning.config",
          "load": "reward_learning.run", "parse_mixup": "reward_learning.mixup", "train": "reward_learning.trainer"}
 
-
-def __getattr__(name: str) -> Any:
-    if name in _HOME:
-        return getattr(importlib.import_module(_HOME[name]), name)
-    raise AttributeError(f"module 'reward_learning' has no attribute {name!r}")
+__getattr__ = lazy_names(__name__, _HOME)
