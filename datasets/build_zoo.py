@@ -383,7 +383,7 @@ def write_card(info: dict, index: dict) -> None:
 
 def reevaluate_shipped(envs: list[str], episodes: int = 10) -> None:
     """Evaluate each task's shipped snapshots again over ``episodes`` episodes and rewrite the card."""
-    from prefdata.train_policy import cpu_name
+    from prefdata.common.machine import cpu_name
 
     index = json.loads((ZOO / "index.json").read_text())
     info_path = ROOT / "datasets" / "zoo-card.json"

@@ -35,3 +35,13 @@ def read_results_file(path: str | Path) -> list[dict[str, Any]]:
 def fmt(x: float | None, digits: int = 3) -> str:
     """A number for a report table; missing or NaN values as a dash."""
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def machines_text(cpus: list[str | None]) -> str:
+    """Which CPUs the cells ran on, with counts (the record's ``cpu``; older logs have none): results
+    from two CPUs differ in their last bits and their wall times do not compare."""
+    counts: dict[str, int] = {}
+    for cpu in cpus:
+        name = cpu or "not recorded (logged before a cell's record named its CPU)"
+        counts[name] = counts.get(name, 0) + 1
+    return "Cells by CPU: " + "; ".join(f"{name}: {n}" for name, n in counts.items()) + "."

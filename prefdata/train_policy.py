@@ -37,6 +37,7 @@ import numpy as np
 
 from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
+from prefdata.common.machine import cpu_name
 from prefdata.common.runfolder import SUMMARY, RunFolder, read_json, settings_that_differ, write_json
 
 if TYPE_CHECKING:  # prefdata.rl.agent imports torch, which the other commands should not pay for
@@ -87,19 +88,6 @@ class TrainPolicyConfig:
             self.sac = SACConfig()
         if self.steps < 1 or self.n_snapshots < 1 or self.eval_episodes < 1 or self.random_steps < 0:
             raise PrefDataError("train-policy: steps, snapshots and eval episodes must be >= 1")
-
-
-def cpu_name() -> str:
-    """The CPU's model name (and its widest vector extension), for logs and cards."""
-    import platform
-
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return platform.processor() or platform.machine()
-    name = next((ln.split(":", 1)[1].strip() for ln in text.splitlines() if ln.startswith("model name")), "unknown CPU")
-    isa = "AVX-512" if "avx512f" in text else "AVX2" if "avx2" in text else "no AVX2"
-    return f"{name} ({isa})"
 
 
 def snapshot_steps(config: TrainPolicyConfig, episode_length: int) -> list[int]:

@@ -10,6 +10,7 @@ import pytest
 
 from eval.sweep.robustness import split_learner
 from eval.sweep.robustness_report import holm, matched_smoothing, p_text
+from prefdata.common.machine import cpu_name
 
 GRID = """
 [sweep]
@@ -69,6 +70,7 @@ def test_tiny_grid_runs_and_reports(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     records = [json.loads(x) for x in (tmp_path / "out" / "results.jsonl").read_text().splitlines()]
     assert len(records) == 12 and all(r["status"] == "done" for r in records)
+    assert {r["cpu"] for r in records} == {cpu_name()}  # every record names the machine it ran on
     m = records[0]["metrics"]
     for key in ("spearman_episode", "early_spearman_episode", "middle_spearman_episode", "best_spearman_episode",
                 "memorized_frac", "memorized_frac_at_10", "spearman_q1", "ece_labels"):
@@ -133,6 +135,8 @@ def test_a_policy_log_gets_its_own_section_and_is_not_pooled(tmp_path):
     pol = [_record(learner, s, spearman_episode=(0.5 if learner == "pebble" else 0.4) + 0.01 * s,
                    policy_score=(50.0 if learner == "pebble" else 60.0) + s, policy_return=400.0 + s,
                    memorized_frac=0.7) for learner in ("pebble", "mcp") for s in range(5)]
+    for r in pol[:7]:
+        r["cpu"] = "CPU A (AVX2, 2 logical cores)"
     (tmp_path / "rob" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rob))
     (tmp_path / "pol" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in pol))
     out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "rob/results.jsonl", "--policy",
@@ -147,3 +151,14 @@ def test_a_policy_log_gets_its_own_section_and_is_not_pooled(tmp_path):
     assert "| 0.420 | 62.0 | 402.0 |" in mcp and "-0.100 [-0.100, -0.100]" in mcp and "10.0 [10.0, 10.0]" in mcp
     assert "rank correlation between the reward's Spearman and its policy's score" in section
     assert "`rob/results.jsonl`, `pol/results.jsonl` (15 finished cells)" in tables
+    # the CPUs the cells ran on, counted: the policy section's cells, then the robustness grid's
+    assert "Cells by CPU: CPU A (AVX2, 2 logical cores): 7; not recorded (logged before a cell's record named its CPU): 3." in section
+    assert "Cells by CPU: not recorded (logged before a cell's record named its CPU): 5." in tables
+
+
+def test_the_cpu_is_named_from_its_model_and_flags():
+    text = "processor\t: 0\nmodel name\t: Some CPU @ 2.00GHz\nflags\t\t: fpu sse2 avx avx2 fma\n"
+    assert cpu_name(text).startswith("Some CPU @ 2.00GHz (AVX2, ")
+    assert "(AVX-512, " in cpu_name(text.replace("fma", "fma avx512f"))
+    assert "(no AVX2, " in cpu_name(text.replace("avx2 ", ""))
+    assert cpu_name("").startswith("unknown CPU (no AVX2, ")  # no model name line: said so, not guessed

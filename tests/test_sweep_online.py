@@ -8,6 +8,7 @@ import pytest
 
 from eval.sweep.online import resolve
 from prefdata.common.errors import PrefDataError
+from prefdata.common.machine import cpu_name
 
 pytestmark = pytest.mark.slow
 
@@ -112,6 +113,7 @@ def test_the_report_draws_the_curves_and_pairs_the_settings_by_seed(scratch):
     text = (d / "report" / "online.md").read_text()
     assert "| baseline=sac | 1 |" in text and "| baseline=none | 1 |" in text
     assert "Final return minus `baseline=none`" in text and "](curves.png)" in text
+    assert f"Cells by CPU: {cpu_name()}: 2." in text  # both cells ran here, and their records say so
     assert (d / "report" / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     again = subprocess.run(cmd, cwd=d, capture_output=True, text=True)  # no --force: refused, nothing lost
     assert again.returncode == 2 and "already exists" in again.stderr and (d / "report" / "online.md").read_text() == text

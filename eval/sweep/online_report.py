@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from eval.aggregate import wilcoxon_p
-from eval.results_log import fmt, load_results
+from eval.results_log import fmt, load_results, machines_text
 from eval.sweep.robustness_report import bootstrap_ci, holm, save_figure
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
@@ -50,7 +50,8 @@ def done_records(paths: Sequence[Path]) -> list[dict]:
                 name = f"{path.parent.name}: {name}"
             m = r["metrics"]
             curve = {int(k.rsplit("_", 1)[1]): float(v) for k, v in m.items() if k.startswith("return_at_")}
-            out.append({"setting": name, "seed": int(r["axes"]["seed"]), "metrics": m, "curve": curve})
+            out.append({"setting": name, "seed": int(r["axes"]["seed"]), "metrics": m, "curve": curve,
+                        "cpu": r.get("cpu")})
     return out
 
 
@@ -139,7 +140,8 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
                   "|---|---:|---|---:|---:|"]
         for (name, (m, lo, hi), p, n), adj in zip(rows, holm(pvals)):
             lines.append(f"| {show[name]} | {n} | {fmt(m, 1)} [{fmt(lo, 1)}, {fmt(hi, 1)}] | {fmt(p, 3)} | {fmt(adj, 3)} |")
-    lines += ["", f"![learning curves]({os.path.relpath(figure, out.parent)})", ""]
+    lines += ["", machines_text([r["cpu"] for r in records]),
+              "", f"![learning curves]({os.path.relpath(figure, out.parent)})", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out, force) as tmp:
         Path(tmp).write_text("\n".join(lines))

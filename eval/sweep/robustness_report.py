@@ -35,7 +35,7 @@ import numpy as np
 from scipy import stats
 
 from eval.aggregate import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
-from eval.results_log import fmt, load_results
+from eval.results_log import fmt, load_results, machines_text
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
@@ -92,7 +92,8 @@ def done_records(paths: Sequence[Path]) -> list[dict]:
             env = pool.get("env") or r["dataset"].get("name")
             out.append({"grid": path.parent.name, "env": f"{env} {scale}", "scale": scale,
                         "n": pool.get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
-                        "seed": int(axes["seed"]), "wall_s": float(r.get("wall_s", math.nan)), **r["metrics"]})
+                        "seed": int(axes["seed"]), "wall_s": float(r.get("wall_s", math.nan)), "cpu": r.get("cpu"),
+                        **r["metrics"]})
     return out
 
 
@@ -275,7 +276,7 @@ def cost_section(records: list[dict]) -> str:
              "|---|---|---|---|"]
     for grid, walls in by_grid.items():
         lines.append(f"| {grid} | {len(walls)} | {sum(walls) / 3600:.2f} | {np.median(walls):.1f} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + ["", machines_text([r["cpu"] for r in records])]) + "\n"
 
 
 POLICY_METRICS = (("spearman_episode", "Spearman (episodes)", 3), ("policy_score", "policy score", 1),
@@ -330,7 +331,7 @@ def policy_section(records: list[dict], rng: np.random.Generator) -> str:
                   f"Spearman and its policy's score is {fmt(float(rho), 3)} ({p_text(float(p))}).", ""]
     if others and all(len(tables["policy_score"][c].get(x, {})) < 2 for c in cells for x in others):
         lines += ["Fewer than two paired seeds per learner so far: no interval yet.", ""]
-    return "\n".join(lines)
+    return "\n".join(lines + [machines_text([r["cpu"] for r in records]), ""])
 
 
 def save_figure(fig, path: Path, force: bool = False, dpi: int = 110) -> Path:

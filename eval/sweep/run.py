@@ -37,6 +37,7 @@ from eval.sweep.grid import Cell, DatasetSpec, Grid, load_cell_module
 from eval.sweep.report import write_plots, write_tables
 from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
+from prefdata.common.machine import cpu_name
 from prefdata.common.readers import check
 from prefdata.common.runfolder import RunFolder
 from prefdata.common.runfolder import write_json as write_json_file
@@ -113,7 +114,7 @@ def execute_cell(task: CellTask) -> dict:
     if bad:
         raise PrefDataError(f"cell function {task.cell_module}.run returned non-numeric metrics: {', '.join(bad)}")
     record = {**_describe(task.cell), "status": "done", "metrics": metrics, "dataset_file": str(dataset),
-              "wall_s": round(time.perf_counter() - start, 3), "host": platform.node(), "pid": os.getpid()}
+              "wall_s": round(time.perf_counter() - start, 3), "host": platform.node(), "cpu": cpu_name(), "pid": os.getpid()}
     cell_folder(out).finish(record, indent=1, allow_nan=True)
     (out / ERROR).unlink(missing_ok=True)
     return record
