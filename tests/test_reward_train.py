@@ -215,8 +215,20 @@ def _plain_member(model, m, x):
     return h.squeeze(-1)
 
 
+def _member_and_plain(model, x, target):
+    """Outputs and gradients of the training path (``model.member``) and of ``_plain_member``."""
+    grads = []
+    for member in (model.member, lambda m, x: _plain_member(model, m, x)):
+        model.zero_grad(set_to_none=True)
+        outs = [member(m, x) for m in range(3)]
+        sum(((o - target) ** 2).mean() for o in outs).backward()
+        grads.append(([o.detach() for o in outs], [p.grad.clone() for p in model.parameters()]))
+    return grads
+
+
 @pytest.mark.parametrize("hidden,layers,rows", [(256, 3, 12800), (32, 2, 640), (64, 1, 100)])
-def test_written_out_member_backward_equals_autograd_bit_for_bit(hidden, layers, rows):
+def test_written_out_member_backward_equals_autograd_bit_for_bit(hidden, layers, rows, monkeypatch):
+    import reward_learning.model as model_module
     from reward_learning.model import RewardEnsemble
 
     torch.manual_seed(0)
@@ -224,17 +236,23 @@ def test_written_out_member_backward_equals_autograd_bit_for_bit(hidden, layers,
     model.reset_parameters(torch.Generator().manual_seed(1))
     x = torch.randn(rows, 30)
     target = torch.randn(rows)
-    grads = []
-    for member in (model.member, lambda m, x: _plain_member(model, m, x)):
-        model.zero_grad(set_to_none=True)
-        outs = [member(m, x) for m in range(3)]
-        sum(((o - target) ** 2).mean() for o in outs).backward()
-        grads.append(([o.detach() for o in outs], [p.grad.clone() for p in model.parameters()]))
-    (out_a, grad_a), (out_b, grad_b) = grads
-    assert all(torch.equal(a, b) for a, b in zip(out_a, out_b))
-    assert all(torch.equal(a, b) for a, b in zip(grad_a, grad_b))
     with torch.no_grad():  # every prediction a tool makes runs the plain path
         assert torch.equal(model.all_members(x), torch.stack([_plain_member(model, m, x) for m in range(3)]))
+        fused_is_plain = torch.equal(model.all_members(x, fused=True), model.all_members(x))
+    with monkeypatch.context() as patch:  # the written-out backward alone, on every CPU: autograd's own
+        patch.setattr(model_module, "FUSED", False)
+        (out_a, grad_a), (out_b, grad_b) = _member_and_plain(model, x, target)
+        assert all(torch.equal(a, b) for a, b in zip(out_a, out_b))
+        assert all(torch.equal(a, b) for a, b in zip(grad_a, grad_b))
+    (out_a, grad_a), (out_b, grad_b) = _member_and_plain(model, x, target)  # with oneDNN's fused forward
+    if fused_is_plain:  # the Intel Xeon of docs/reward_learning.md: the whole training step, bit for bit
+        assert all(torch.equal(a, b) for a, b in zip(out_a, out_b))
+        assert all(torch.equal(a, b) for a, b in zip(grad_a, grad_b))
+    else:  # CPUs where oneDNN's kernel and addmm's sum in another order (the AMD EPYC there): last bits
+        for a, b in zip(out_a, out_b):
+            torch.testing.assert_close(a, b, rtol=0, atol=1e-6)
+        for a, b in zip(grad_a, grad_b):
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
 
 
 def test_metrics_every_k_epochs_keeps_the_weights_and_measures_the_last_epoch(noisy, tmp_path):
