@@ -4,6 +4,7 @@ eval.sweep.run): reading it back, and the number format of the reports built on 
 from __future__ import annotations
 
 import math
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +41,5 @@ def fmt(x: float | None, digits: int = 3) -> str:
 def machines_text(cpus: list[str | None]) -> str:
     """Which CPUs the cells ran on, with counts (the record's ``cpu``; older logs have none): results
     from two CPUs differ in their last bits and their wall times do not compare."""
-    counts: dict[str, int] = {}
-    for cpu in cpus:
-        name = cpu or "not recorded (logged before a cell's record named its CPU)"
-        counts[name] = counts.get(name, 0) + 1
+    counts = Counter(cpu or "not recorded (logged before a cell's record named its CPU)" for cpu in cpus)
     return "Cells by CPU: " + "; ".join(f"{name}: {n}" for name, n in counts.items()) + "."
