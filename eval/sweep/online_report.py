@@ -95,22 +95,53 @@ def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.rando
     return save_figure(fig, out, force=True, dpi=100)  # check_writable ran before any work
 
 
+def select(table: dict[str, dict[int, dict]], only: Sequence[str] | None, reference: str | None,
+           names: dict[str, str]) -> dict[str, dict[int, dict]]:
+    """The settings ``--only`` keeps, in its order (all without it), each setting the options name checked."""
+    for flag, settings in (("--only", list(only or [])), ("--reference", [reference] if reference else []),
+                           ("--name", list(names))):
+        for setting in settings:
+            if setting not in table:
+                raise PrefDataError(f"{flag} {setting!r} is not a setting of these logs; they have: " + ", ".join(table))
+    if not only:
+        return table
+    if reference is not None and reference not in only:
+        raise PrefDataError(f"--reference {reference!r} is left out by --only; add it: --only {shlex.quote(reference)}")
+    return {setting: table[setting] for setting in dict.fromkeys(only)}
+
+
+def curve_table(table: dict[str, dict[int, dict]], show: dict[str, str], rng: np.random.Generator) -> list[str]:
+    """The learning curves as numbers: the mean true return [95% CI] at every evaluation step the
+    seeds of a setting share."""
+    steps = sorted(set().union(*(set(r["curve"]) for seeds in table.values() for r in seeds.values())))
+    lines = ["", "True evaluation return at each evaluation, mean over seeds [95% CI]:", "",
+             "| steps | " + " | ".join(show[name] for name in table) + " |", "|---:|" + "---|" * len(table)]
+    for step in steps:
+        cells = []
+        for seeds in table.values():
+            values = [r["curve"][step] for r in seeds.values() if step in r["curve"]]
+            if len(values) < len(seeds):
+                cells.append("–")
+                continue
+            m, lo, hi = mean_ci(np.array(values), rng)
+            cells.append(f"{fmt(m, 1)} [{fmt(lo, 1)}, {fmt(hi, 1)}]")
+        lines.append(f"| {step} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str | None, command: str,
-                 force: bool = False, names: dict[str, str] | None = None) -> Path:
-    """``names`` maps a setting (as the logs name it) to the name the report and the figure show."""
+                 force: bool = False, names: dict[str, str] | None = None,
+                 only: Sequence[str] | None = None) -> Path:
+    """``names`` maps a setting (as the logs name it) to the name the report and the figure show;
+    ``only`` keeps those settings (in that order), so one log gives several figures."""
     for target in (out, figure):
         check_writable(target, force)
     records = done_records(logs)
     if not records:
         raise PrefDataError("online report: no finished cells in " + ", ".join(map(str, logs)))
-    table = by_setting(records)
-    if reference is not None and reference not in table:
-        raise PrefDataError(f"--reference {reference!r} is not a setting of these logs; they have: "
-                            + ", ".join(table))
     names = dict(names or {})
-    for setting in names:
-        if setting not in table:
-            raise PrefDataError(f"--name {setting!r} is not a setting of these logs; they have: " + ", ".join(table))
+    table = select(by_setting(records), only, reference, names)
+    records = [r for seeds in table.values() for r in seeds.values()]
     show = {name: names.get(name, name) for name in table}
     rng = np.random.default_rng(0)
     plot(table, figure, ", ".join(p.parent.name for p in logs), rng, show)
@@ -124,6 +155,7 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
         wall = np.mean([r["metrics"].get("wall_s", math.nan) for r in seeds.values()]) / 60
         lines.append(f"| {show[name]} | {len(seeds)} | {fmt(final[0], 1)} [{fmt(final[1], 1)}, {fmt(final[2], 1)}] | "
                      f"{fmt(best[0], 1)} [{fmt(best[1], 1)}, {fmt(best[2], 1)}] | {fmt(wall, 1)} |")
+    lines += curve_table(table, show, rng)
     if reference is not None:
         rows, pvals = [], []
         for name, seeds in table.items():
@@ -150,7 +182,7 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m eval.sweep.online_report", description=__doc__.split("\n")[0],
+        prog="python -m eval.sweep.online_report", description=__doc__.split("\n\n")[0].replace("\n", " "),
         epilog=example("python -m eval.sweep.online_report runs/sweeps/figure2-walker/results.jsonl "
                        "--out /tmp/online.md --figure /tmp/online.png --reference learner=pebble"))
     parser.add_argument("logs", nargs="+", type=Path, help="results.jsonl of online sweeps")
@@ -159,11 +191,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--reference", default=None, help="the setting the others are compared with, paired by seed")
     parser.add_argument("--name", nargs=2, action="append", default=[], metavar=("SETTING", "NAME"),
                         help="show SETTING (as the logs name it) as NAME in the tables and the legend; repeatable")
+    parser.add_argument("--only", action="append", default=[], metavar="SETTING",
+                        help="report only SETTING (as the logs name it), in the order given; repeatable")
     parser.add_argument("--force", action="store_true", help="replace an existing report and figure")
 
     def run(args: argparse.Namespace) -> int:
         command = " ".join([parser.prog, shlex.join(sys.argv[1:] if argv is None else list(argv))])
-        write_report(args.logs, args.out, args.figure, args.reference, command, args.force, dict(args.name))
+        write_report(args.logs, args.out, args.figure, args.reference, command, args.force, dict(args.name),
+                     args.only)
         print(args.out)
         return 0
 
