@@ -162,3 +162,20 @@ def test_the_cpu_is_named_from_its_model_and_flags():
     assert "(AVX-512, " in cpu_name(text.replace("fma", "fma avx512f"))
     assert "(no AVX2, " in cpu_name(text.replace("avx2 ", ""))
     assert cpu_name("").startswith("unknown CPU (no AVX2, ")  # no model name line: said so, not guessed
+
+
+def test_the_memorisation_table_says_when_pebble_reached_the_regime():
+    """PEBBLE's curve crosses 0.8 at the third tenth of 300 epochs on seed 0 and the fifth on seed 1,
+    never on seed 2: the column reads 2 of 3, median and latest bound; the first tenth counts too."""
+    from eval.sweep.robustness_report import epochs_to_memorise, memorisation_section
+
+    def curve(first: int | None) -> dict:
+        return {f"memorized_frac_at_{i:02d}": (0.9 if first is not None and i >= first else 0.5) for i in range(1, 11)}
+
+    records = [{"env": "walker 3x256", "n": 100, "teacher": "mistake,eps=0.2", "learner": "pebble", "seed": s,
+                "epochs": 300.0, "memorized_frac": 0.9 if first else 0.5, **curve(first)}
+               for s, first in enumerate((3, 5, None))]
+    assert [epochs_to_memorise(r) for r in records[:2]] == [90.0, 150.0] and math.isnan(epochs_to_memorise(records[2]))
+    assert epochs_to_memorise({"epochs": 301.0, **curve(1)}) == 31.0
+    row = next(line for line in memorisation_section(records).splitlines() if line.startswith("| walker"))
+    assert row == "| walker 3x256 | 100 | mistake,eps=0.2 | 0.77 [0.50] | 2 of 3, by epoch 120 [150] |"

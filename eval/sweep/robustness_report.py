@@ -237,17 +237,46 @@ def learner_table(intro: list[str], learners: list[str], rows: dict[tuple, dict[
     return "\n".join(lines) + "\n"
 
 
+MEMORISED = 0.8
+"""The regime the benchmark at the paper's scale asks for: PEBBLE's final memorized_frac at least this
+in every corrupted cell."""
+
+
+def epochs_to_memorise(record: dict, level: float = MEMORISED) -> float:
+    """The epoch by which a cell's memorized_frac first reached ``level``, read from its ten-point
+    curve (``memorized_frac_at_01`` .. ``_10``: the last measurement at or before each tenth of the
+    ``epochs`` it ran), so a bound with a tenth of the run's resolution; NaN if it never did."""
+    epochs = float(record.get("epochs", math.nan))
+    for i in range(1, 11):
+        if float(record.get(f"memorized_frac_at_{i:02d}", math.nan)) >= level and math.isfinite(epochs):
+            return float(math.ceil(i * epochs / 10))
+    return math.nan
+
+
 def memorisation_section(records: list[dict]) -> str:
     learners = _learners(records)
     rows: dict[tuple, dict[str, str]] = {}
+    reached: dict[tuple, str] = {}
     for cell, by in paired(records, "memorized_frac").items():
         rows[cell] = {}
         for learner in learners:
             v = list(by.get(learner, {}).values())
             rows[cell][learner] = f"{fmt(float(np.mean(v)) if v else math.nan, 2)} [{fmt(min(v) if v else math.nan, 2)}]"
+        pebble = [r for r in records if (r["env"], r["n"], r["teacher"]) == cell and r["learner"] == "pebble"]
+        bounds = np.array([epochs_to_memorise(r) for r in pebble])
+        ok = bounds[np.isfinite(bounds)]
+        reached[cell] = (f"{len(ok)} of {len(bounds)}" + (f", by epoch {int(np.median(ok))} [{int(ok.max())}]" if len(ok) else "")
+                         if len(bounds) else "–")
+    for cell in rows:
+        rows[cell]["PEBBLE at 0.8"] = reached[cell]
     return learner_table(["### Memorisation: share of corrupted training labels the ensemble agrees with, final epoch", "",
-                          "Mean over seeds (minimum over seeds in brackets). The regime check: PEBBLE's final "
-                          "memorized_frac should be at least 0.5 in every corrupted cell.", ""], learners, rows)
+                          "Mean over seeds (minimum over seeds in brackets). The regime check at the paper's "
+                          f"scale (3x256): PEBBLE's final memorized_frac at least {MEMORISED} in every corrupted "
+                          f"cell. The last column: on how many seeds PEBBLE's memorized_frac reached {MEMORISED}, "
+                          "and by which epoch (median [latest] over those seeds; read from the cell's ten-point "
+                          "curve, so a bound at a tenth of the run's resolution). With 100 labels an epoch is "
+                          "one step (90 training pairs, batch 128).", ""],
+                         [*learners, "PEBBLE at 0.8"], rows)
 
 
 def checkpoint_section(records: list[dict], metric: str = "spearman_episode") -> str:
