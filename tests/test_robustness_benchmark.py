@@ -179,3 +179,44 @@ def test_the_memorisation_table_says_when_pebble_reached_the_regime():
     assert epochs_to_memorise({"epochs": 301.0, **curve(1)}) == 31.0
     row = next(line for line in memorisation_section(records).splitlines() if line.startswith("| walker"))
     assert row == "| walker 3x256 | 100 | mistake,eps=0.2 | 0.77 [0.50] | 2 of 3, by epoch 120 [150] |"
+
+
+def test_noise_logs_get_their_own_tables_and_each_network_size_its_own_holm_family(tmp_path):
+    """Headline cells at eps 0.2 (3 x 256 and 3 x 64), a noise log at eps 0, 0.1 and 0.3 (3 x 256):
+    MCP is PEBBLE + 0.05 on every seed, so each comparison has Wilcoxon p = 2/1024. The headline
+    3 x 256 table is a family of 2 (mcp, smooth), the 3 x 64 one of 1, the noise tables of 4 (the four
+    levels, eps 0.2 taken from the headline log): every adjusted p stays below 0.05, which one pooled
+    family of 7 would not allow. The noise levels stay out of the headline tables."""
+    def cell(learner, seed, eps, hidden, bump):
+        base = 0.9 - eps + 0.01 * seed
+        r = _record(learner, seed, spearman_episode=base + bump, accuracy_oracle=base + bump, ece=0.2 - bump,
+                    memorized_frac=1.0 if eps else float("nan"))
+        r["axes"]["teacher"] = f"mistake,eps={eps}"
+        r["config"]["train"]["hidden"] = hidden
+        return r
+
+    learners = {"pebble": 0.0, "mcp": 0.05, "smooth": -0.05}
+    head = [cell(x, s, 0.2, h, b) for h in (256, 64) for x, b in learners.items() for s in range(10)
+            if h == 256 or x != "smooth"]
+    noise = [cell(x, s, eps, 256, learners[x]) for eps in (0, 0.1, 0.3) for x in ("pebble", "mcp") for s in range(10)]
+    for name, rows in (("head", head), ("noise", noise)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "head/results.jsonl", "--noise",
+                          "noise/results.jsonl", "--out", "r.md", "--figures", "figs"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    text = (tmp_path / "r.md").read_text()
+    tables, sweep = text.split("## The noise sweep")
+    spearman = tables.split("### Spearman")[1].split("###")[0]
+    big, small = spearman.split("Members of 3x64:")[0], spearman.split("Members of 3x64:")[1]
+    assert "over the 2 comparisons of this table" in big and "over the 1 comparisons of this table" in small
+    assert "eps=0.1" not in spearman and "eps=0.3" not in spearman
+    assert "| walker 3x256 | 100 | mistake,eps=0.2 | 0.745 | **0.050** [0.050, 0.050] (p 0.002; 0.00)" in big
+    noise_spearman = sweep.split("### Spearman")[1].split("###")[0]
+    assert "over the 4 comparisons of this table" in noise_spearman and "smooth" not in noise_spearman
+    rows = [line.split(" | ")[2] for line in noise_spearman.splitlines() if line.startswith("| walker")]
+    assert rows == ["mistake,eps=0", "mistake,eps=0.1", "mistake,eps=0.2", "mistake,eps=0.3"]
+    assert noise_spearman.count("**0.050**") == 4
+    assert "(110 finished cells)" in tables and (tmp_path / "figs" / "noise.png").read_bytes()[:4] == b"\x89PNG"
+    assert "![noise](figs/noise.png)" in text

@@ -2,7 +2,7 @@
 
     python -m eval.sweep.robustness_report LOG.jsonl [LOG.jsonl ...] --out docs/results.md \
         --figures docs/figures/robustness [--notes datasets/grids/robustness-notes.md] \
-        [--policy POLICY_LOG.jsonl] [--force]
+        [--policy POLICY_LOG.jsonl] [--noise NOISE_LOG.jsonl] [--force]
 
 A ``--policy`` log (a grid with a ``[policy]`` table: every cell's reward also trains IQL on the
 pool) gets its own section, the same paired statistics on the policy's score beside the reward's
@@ -160,9 +160,27 @@ def _learners(records: list[dict]) -> list[str]:
     return [BASELINE] + [x for x in seen if x != BASELINE] if BASELINE in seen else seen
 
 
-def metric_section(records: list[dict], metric: str, title: str, higher: bool, rng: np.random.Generator) -> str:
+def metric_section(records: list[dict], metric: str, title: str, higher: bool, rng: np.random.Generator,
+                   aggregates: bool = True) -> str:
+    """One table per network size (each its own Holm family: the sizes answer separate questions, and
+    a family that pooled them could not pass a correction with 10 seeds), each followed by the
+    aggregates over its corrupted cells unless ``aggregates`` is off."""
     table = paired(records, metric)
-    learners = [x for x in _learners(records) if x != BASELINE]
+    better = "higher" if higher else "lower"
+    lines = [f"### {title} ({better} is better)", ""]
+    scales = sorted({key[0].rsplit(" ", 1)[-1] for key in table})
+    for scale in scales:  # neither the Holm families nor the aggregates mix network sizes
+        sub = {k: v for k, v in table.items() if k[0].endswith(f" {scale}")}
+        learners = [x for x in _learners([r for r in records if r["env"].endswith(f" {scale}")]) if x != BASELINE]
+        if len(scales) > 1:
+            lines += [f"Members of {scale}:", ""]
+        lines += _paired_table(sub, learners, rng)
+        if aggregates:
+            lines += aggregate_lines(sub, learners, higher, rng)
+    return "\n".join(lines)
+
+
+def _paired_table(table: dict, learners: list[str], rng: np.random.Generator) -> list[str]:
     rows: list[tuple[list[str], list[tuple[float, float, float, float, int]]]] = []
     pvals: list[float] = []
     for cell, by_learner in table.items():
@@ -176,11 +194,10 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
             stats_of.append((mean, lo, hi, p, len(d)))
         rows.append((head, stats_of))
     adjusted = iter(holm(pvals))
-    better = "higher" if higher else "lower"
+    tested = sum(math.isfinite(p) for p in pvals)
     columns = ["env", "labels", "teacher", "PEBBLE", *learners, "n"]  # as many in the header as in every row
-    lines = [f"### {title} ({better} is better)", "",
-             "Each learner minus PEBBLE, paired by seed: mean [95% bootstrap CI] (Wilcoxon p; Holm-adjusted "
-             f"over the {len(pvals)} comparisons of this table); n seeds per cell in the last column.", "",
+    lines = ["Each learner minus PEBBLE, paired by seed: mean [95% bootstrap CI] (Wilcoxon p; Holm-adjusted "
+             f"over the {tested} comparisons of this table); n seeds per cell in the last column.", "",
              "| " + " | ".join(columns) + " |", "|---" * len(columns) + "|"]
     for head, stats_of in rows:
         cells, n = [], 0
@@ -188,13 +205,7 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
             cells.append(paired_text(mean, lo, hi, p, next(adjusted)))
             n = max(n, count)
         lines.append("| " + " | ".join(head + cells) + f" | {n} |")
-    lines += ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
-    scales = sorted({key[0].rsplit(" ", 1)[-1] for key in table})
-    for scale in scales:  # the aggregates never mix network sizes
-        if len(scales) > 1:
-            lines += [f"Members of {scale}:", ""]
-        lines += aggregate_lines({k: v for k, v in table.items() if k[0].endswith(f" {scale}")}, learners, higher, rng)
-    return "\n".join(lines)
+    return lines + ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
 
 
 def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.random.Generator) -> list[str]:
@@ -226,6 +237,39 @@ def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.rand
     if len(out) == 4:  # no learner beside PEBBLE in a corrupted cell: a sentence, not an empty table
         out[2:] = ["No learner other than PEBBLE ran on a cell with corrupted labels: nothing to aggregate."]
     return out + [""]
+
+
+def noise_records_of(noise: list[dict], records: list[dict]) -> list[dict]:
+    """The noise sweep's cells, and the headline grids' cells they pair with (the same task, network
+    size, labels and teacher family, a noise level the sweep did not run, a learner it did), ordered
+    by task, then noise level: the sweep runs the levels around the headline's, on the same seeds."""
+    def family(r: dict) -> tuple:
+        parsed = teacher_eps(r["teacher"])
+        return (r["env"], r["n"], parsed[0] if parsed else r["teacher"])
+
+    def order(r: dict) -> tuple:
+        parsed = teacher_eps(r["teacher"])
+        return (*family(r), parsed[1] if parsed else math.inf)
+
+    learners = {r["learner"] for r in noise}
+    families = {family(r) for r in noise if teacher_eps(r["teacher"])}
+    levels = {(r["env"], r["n"], r["teacher"]) for r in noise}
+    extra = [r for r in records if r["learner"] in learners and teacher_eps(r["teacher"]) and family(r) in families
+             and (r["env"], r["n"], r["teacher"]) not in levels]
+    return sorted(noise + extra, key=order)
+
+
+def noise_section(records: list[dict], rng: np.random.Generator) -> str:
+    """The noise sweep: each noise level a row, each metric of the noise figure a table of its own
+    (each its own Holm family, apart from the headline tables)."""
+    parts = ["## The noise sweep", "",
+             "The noise sweep's logs (`--noise`), with the headline grids' cells at the noise level they share "
+             "(the same seeds, datasets and settings, so the levels are paired). Its figure is `noise.png` below.", ""]
+    for metric, title in NOISE_METRICS:
+        higher = metric != "ece"
+        parts.append(metric_section(records, metric, title.replace(" (lower is better)", "") + ", by noise level",
+                                    higher, rng, aggregates=False))
+    return "\n".join(parts)
 
 
 def learner_table(intro: list[str], learners: list[str], rows: dict[tuple, dict[str, str]]) -> str:
@@ -503,7 +547,7 @@ def plot_differences(records: list[dict], out: Path, force: bool = False) -> lis
 
 
 def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | None, command: str,
-                 force: bool = False, policy: Sequence[Path] = ()) -> Path:
+                 force: bool = False, policy: Sequence[Path] = (), noise: Sequence[Path] = ()) -> Path:
     for target in [out] + [figures / name for name in FIGURES]:
         check_writable(target, force)
     if notes is not None and not notes.is_file():
@@ -512,21 +556,25 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
     if not records:
         raise PrefDataError("robustness report: no finished cells in " + ", ".join(map(str, logs)))
     policy_records = done_records(policy) if policy else []
+    noise_cells = done_records(noise) if noise else []
+    noise_records = noise_records_of(noise_cells, records)
     figures.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
     pictures = (plot_memorisation(records, figures, force) + plot_differences(records, figures, force)
-                + plot_noise(records, figures, force))
+                + plot_noise(noise_records or records, figures, force))
     parts = ["# Robustness of reward learners to corrupted preferences, offline", "",
-             f"Written by `{command}` from {', '.join(f'`{p}`' for p in [*logs, *policy])} "
-             f"({len(records) + len(policy_records)} finished cells). "
+             f"Written by `{command}` from {', '.join(f'`{p}`' for p in [*logs, *noise, *policy])} "
+             f"({len(records) + len(policy_records) + len(noise_cells)} finished cells). "
              "Every number is measured; regenerate with the same command.", ""]
     if notes is not None:
         parts += [notes.read_text().rstrip(), ""]
-    parts += ["## Tables", "", cost_section(records), memorisation_section(records)]
+    parts += ["## Tables", "", cost_section(records + noise_cells), memorisation_section(records + noise_cells)]
     for key, title, higher in METRICS:
         if any(math.isfinite(float(r.get(key, math.nan))) for r in records):
             parts.append(metric_section(records, key, title, higher, rng))
     parts.append(checkpoint_section(records))
+    if noise:
+        parts.append(noise_section(noise_records, rng))
     if policy:
         parts.append(policy_section(policy_records, rng))
     parts += ["## Figures", ""] + [f"![{p.stem}]({os.path.relpath(p, out.parent)})" for p in pictures]
@@ -546,11 +594,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--notes", type=Path, default=None, help="markdown placed before the tables (the reading)")
     parser.add_argument("--policy", type=Path, action="append", default=[],
                         help="results.jsonl of a grid with a [policy] table, reported in its own section (repeatable)")
+    parser.add_argument("--noise", type=Path, action="append", default=[],
+                        help="results.jsonl of a noise sweep (more noise levels of a headline cell, the same seeds): "
+                             "its own tables, each level paired with the headline's, and the noise figure (repeatable)")
     parser.add_argument("--force", action="store_true", help="replace an existing report and figures")
 
     def run(args: argparse.Namespace) -> int:
         command = " ".join([parser.prog, shlex.join(sys.argv[1:] if argv is None else list(argv))])
-        write_report(args.logs, args.out, args.figures, args.notes, command, args.force, args.policy)
+        write_report(args.logs, args.out, args.figures, args.notes, command, args.force, args.policy, args.noise)
         print(args.out)
         return 0
 
