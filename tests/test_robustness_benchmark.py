@@ -125,25 +125,28 @@ def _record(learner: str, seed: int, **metrics) -> dict:
             "config": {"train": {"layers": 3, "hidden": 64}}, "metrics": metrics}
 
 
+def _run_report(tmp_path, logs: dict[str, list[dict]], *args: str) -> str:
+    """Write each log as NAME/results.jsonl, run the report CLI from tmp_path, return r.md."""
+    for name, rows in logs.items():
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", *args, "--out", "r.md",
+                          "--figures", "figs"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return (tmp_path / "r.md").read_text()
+
+
 def test_a_policy_log_gets_its_own_section_and_is_not_pooled(tmp_path):
     """Same (task, labels, teacher) in both logs: the policy grid's cells stay out of the robustness
     tables and the robustness grid's stay out of the policy section; the paired differences are the
     ones planted (MCP: +10 score, -0.1 Spearman on every seed)."""
-    (tmp_path / "rob").mkdir()
-    (tmp_path / "pol").mkdir()
     rob = [_record("pebble", s, spearman_episode=0.9, memorized_frac=0.5) for s in range(5)]
     pol = [_record(learner, s, spearman_episode=(0.5 if learner == "pebble" else 0.4) + 0.01 * s,
                    policy_score=(50.0 if learner == "pebble" else 60.0) + s, policy_return=400.0 + s,
                    memorized_frac=0.7) for learner in ("pebble", "mcp") for s in range(5)]
     for r in pol[:7]:
         r["cpu"] = "CPU A (AVX2, 2 logical cores)"
-    (tmp_path / "rob" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rob))
-    (tmp_path / "pol" / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in pol))
-    out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "rob/results.jsonl", "--policy",
-                          "pol/results.jsonl", "--out", "r.md", "--figures", "figs"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    text = (tmp_path / "r.md").read_text()
+    text = _run_report(tmp_path, {"rob": rob, "pol": pol}, "rob/results.jsonl", "--policy", "pol/results.jsonl")
     tables, section = text.split("## What the reward trains")
     assert "0.70" not in tables.split("### Memorisation")[1].split("###")[0]  # policy cells not in the tables
     assert "| walker 3x64 | 100 | mistake,eps=0.2 | pebble | 5 | 0.520 | 52.0 | 402.0 | (baseline)" in section
@@ -199,14 +202,7 @@ def test_noise_logs_get_their_own_tables_and_each_network_size_its_own_holm_fami
     head = [cell(x, s, 0.2, h, b) for h in (256, 64) for x, b in learners.items() for s in range(10)
             if h == 256 or x != "smooth"]
     noise = [cell(x, s, eps, 256, learners[x]) for eps in (0, 0.1, 0.3) for x in ("pebble", "mcp") for s in range(10)]
-    for name, rows in (("head", head), ("noise", noise)):
-        (tmp_path / name).mkdir()
-        (tmp_path / name / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "head/results.jsonl", "--noise",
-                          "noise/results.jsonl", "--out", "r.md", "--figures", "figs"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    text = (tmp_path / "r.md").read_text()
+    text = _run_report(tmp_path, {"head": head, "noise": noise}, "head/results.jsonl", "--noise", "noise/results.jsonl")
     tables, sweep = text.split("## The noise sweep")
     spearman = tables.split("### Spearman")[1].split("###")[0]
     big, small = spearman.split("Members of 3x64:")[0], spearman.split("Members of 3x64:")[1]
