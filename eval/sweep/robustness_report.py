@@ -542,7 +542,8 @@ def plot_differences(records: list[dict], out: Path, force: bool = False) -> lis
     ax.set_xticks(np.arange(len(cells)) + 0.4 - width / 2)
     ax.set_xticklabels([f"{c[0]}\n{c[2]}" for c in cells], fontsize=7)
     ax.set_ylabel(f"{metric}: learner - PEBBLE")
-    ax.legend(fontsize=7, ncol=3)
+    # Above the axes, so that it never hides a bar.
+    ax.legend(fontsize=7, ncol=4, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
     return [save_figure(fig, out / FIGURES[1], force)]
 
 
