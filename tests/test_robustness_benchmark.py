@@ -216,3 +216,35 @@ def test_noise_logs_get_their_own_tables_and_each_network_size_its_own_holm_fami
     assert noise_spearman.count("**0.050**") == 4
     assert "(110 finished cells)" in tables and (tmp_path / "figs" / "noise.png").read_bytes()[:4] == b"\x89PNG"
     assert "![noise](figs/noise.png)" in text
+
+
+def test_a_cells_intervals_do_not_move_when_another_log_joins_the_report(tmp_path):
+    """Walker alone, then door-open's log given first beside it: walker's rows keep every mean and CI
+    (each comparison has its own bootstrap stream); only the Holm column may change, as the family
+    grows. With one stream shared by the whole report, door-open's resamples would come first."""
+    rng = np.random.default_rng(3)
+
+    def log(env):
+        rows = []
+        for s in range(8):
+            base = float(rng.uniform(0.4, 0.9))
+            for learner in ("pebble", "mcp", "rime"):
+                bump = 0.0 if learner == "pebble" else float(rng.normal(0.02, 0.05))
+                r = _record(learner, s, spearman_episode=base + bump, accuracy_oracle=base + bump / 2,
+                            ece=0.2 - bump / 3, memorized_frac=0.9)
+                r["dataset"] = {"name": env, "pool": {"env": env, "n": 100}}
+                rows.append(r)
+        return rows
+
+    walker, door = log("walker"), log("door-open")
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    alone = _run_report(tmp_path / "a", {"walker": walker}, "walker/results.jsonl")
+    both = _run_report(tmp_path / "b", {"door": door, "walker": walker}, "door/results.jsonl", "walker/results.jsonl")
+
+    def walker_rows(text):  # every walker row of every table, without its Holm-adjusted p
+        return [[cell.rsplit(";", 1)[0] for cell in line.split(" | ")] for line in text.splitlines()
+                if line.startswith("| walker")]
+
+    assert len(walker_rows(alone)) >= 4 and walker_rows(alone) == walker_rows(both)
+    assert "| door-open 3x64 |" in both and "[" in walker_rows(alone)[1][4]

@@ -10,7 +10,9 @@ Spearman: its cells are never pooled with the robustness tables' cells, which sh
 
 Statistics (all over paired seeds: the same dataset, split, initial weights and batch order):
 - per cell (task x teacher) and learner: the mean of learner minus PEBBLE, its 95% percentile
-  bootstrap CI over seeds (10 000 resamples, seed 0) and the two-sided Wilcoxon signed-rank p; the
+  bootstrap CI over seeds (10 000 resamples; each comparison its own random stream, seeded by what it
+  compares, so a CI stays the same when another log joins the report) and the two-sided Wilcoxon
+  signed-rank p; the
   p-values are also Holm-adjusted over every comparison of a table (stated beside it), since a table
   makes tens of comparisons at once;
 - over cells: the IQM of the learner-minus-PEBBLE differences and the probability of improvement
@@ -23,6 +25,7 @@ Nothing here knows which learner should win; the notes file holds the reading, w
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 import os
 import shlex
@@ -114,6 +117,14 @@ def difference(by_learner: dict[str, dict[int, float]], learner: str) -> np.ndar
     return np.array([a[s] - b[s] for s in seeds])
 
 
+def stream(*key: object) -> np.random.Generator:
+    """The bootstrap's random stream for one comparison, seeded by what it compares (metric, cell,
+    learner...): a comparison's CI does not depend on which other logs, cells or learners the report
+    holds, so adding a log moves no interval it already printed."""
+    digest = hashlib.sha256("\x1f".join(map(str, key)).encode()).digest()
+    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
+
+
 def bootstrap_ci(d: np.ndarray, rng: np.random.Generator) -> tuple[float, float]:
     if len(d) < 2:
         return math.nan, math.nan
@@ -160,8 +171,7 @@ def _learners(records: list[dict]) -> list[str]:
     return [BASELINE] + [x for x in seen if x != BASELINE] if BASELINE in seen else seen
 
 
-def metric_section(records: list[dict], metric: str, title: str, higher: bool, rng: np.random.Generator,
-                   aggregates: bool = True) -> str:
+def metric_section(records: list[dict], metric: str, title: str, higher: bool, aggregates: bool = True) -> str:
     """One table per network size (each its own Holm family: the sizes answer separate questions, and
     a family that pooled them could not pass a correction with 10 seeds), each followed by the
     aggregates over its corrupted cells unless ``aggregates`` is off."""
@@ -174,13 +184,13 @@ def metric_section(records: list[dict], metric: str, title: str, higher: bool, r
         learners = [x for x in _learners([r for r in records if r["env"].endswith(f" {scale}")]) if x != BASELINE]
         if len(scales) > 1:
             lines += [f"Members of {scale}:", ""]
-        lines += _paired_table(sub, learners, rng)
+        lines += _paired_table(sub, learners, metric)
         if aggregates:
-            lines += aggregate_lines(sub, learners, higher, rng)
+            lines += aggregate_lines(sub, learners, higher, metric)
     return "\n".join(lines)
 
 
-def _paired_table(table: dict, learners: list[str], rng: np.random.Generator) -> list[str]:
+def _paired_table(table: dict, learners: list[str], metric: str) -> list[str]:
     rows: list[tuple[list[str], list[tuple[float, float, float, float, int]]]] = []
     pvals: list[float] = []
     for cell, by_learner in table.items():
@@ -189,7 +199,7 @@ def _paired_table(table: dict, learners: list[str], rng: np.random.Generator) ->
         stats_of = []
         for learner in learners:
             d = difference(by_learner, learner)
-            mean, lo, hi, p = paired_stats(d, rng)
+            mean, lo, hi, p = paired_stats(d, stream(metric, *cell, learner))
             pvals.append(p)
             stats_of.append((mean, lo, hi, p, len(d)))
         rows.append((head, stats_of))
@@ -208,7 +218,7 @@ def _paired_table(table: dict, learners: list[str], rng: np.random.Generator) ->
     return lines + ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
 
 
-def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.random.Generator) -> list[str]:
+def aggregate_lines(table: dict, learners: list[str], higher: bool, metric: str) -> list[str]:
     """rliable's aggregates over the corrupted cells (each cell a task, resampled within itself)."""
     sign = 1.0 if higher else -1.0
     out = ["Over all cells with corrupted labels (teacher other than oracle), each cell a stratum (eval.aggregate, "
@@ -225,13 +235,15 @@ def aggregate_lines(table: dict, learners: list[str], higher: bool, rng: np.rand
         if not cells:
             continue
         i = iqm_over_tasks(diffs)
-        i_lo, i_hi = stratified_bootstrap_ci(iqm_over_tasks, [diffs], STRATIFIED_RESAMPLES, 0.95, rng)
+        i_lo, i_hi = stratified_bootstrap_ci(iqm_over_tasks, [diffs], STRATIFIED_RESAMPLES, 0.95,
+                                             stream(metric, learner, "iqm"))
 
         def poi(x, y):
             return probability_of_improvement(x, y, lower_is_better=not higher)
 
         p = poi(ours, base)
-        p_lo, p_hi = stratified_bootstrap_ci(poi, [ours, base], STRATIFIED_RESAMPLES, 0.95, rng)
+        p_lo, p_hi = stratified_bootstrap_ci(poi, [ours, base], STRATIFIED_RESAMPLES, 0.95,
+                                             stream(metric, learner, "probability of improvement"))
         out.append(f"| {learner} | {len(cells)} | {fmt(i, 4)} [{fmt(i_lo, 4)}, {fmt(i_hi, 4)}] | "
                    f"{fmt(p, 2)} [{fmt(p_lo, 2)}, {fmt(p_hi, 2)}] |")
     if len(out) == 4:  # no learner beside PEBBLE in a corrupted cell: a sentence, not an empty table
@@ -259,7 +271,7 @@ def noise_records_of(noise: list[dict], records: list[dict]) -> list[dict]:
     return sorted(noise + extra, key=order)
 
 
-def noise_section(records: list[dict], rng: np.random.Generator) -> str:
+def noise_section(records: list[dict]) -> str:
     """The noise sweep: each noise level a row, each metric of the noise figure a table of its own
     (each its own Holm family, apart from the headline tables)."""
     parts = ["## The noise sweep", "",
@@ -268,7 +280,7 @@ def noise_section(records: list[dict], rng: np.random.Generator) -> str:
     for metric, title in NOISE_METRICS:
         higher = metric != "ece"
         parts.append(metric_section(records, metric, title.replace(" (lower is better)", "") + ", by noise level",
-                                    higher, rng, aggregates=False))
+                                    higher, aggregates=False))
     return "\n".join(parts)
 
 
@@ -357,7 +369,7 @@ POLICY_METRICS = (("spearman_episode", "Spearman (episodes)", 3), ("policy_score
 """The columns of the policy section (key, title, decimals): the reward's ranking, then what it trained."""
 
 
-def policy_section(records: list[dict], rng: np.random.Generator) -> str:
+def policy_section(records: list[dict]) -> str:
     """Do a learner's gains in ranking carry into the policy its reward trains? Per (env, labels,
     teacher) cell of a policy grid: each metric's mean per learner, and each learner minus PEBBLE
     paired by seed (mean [95% bootstrap CI], Wilcoxon p, Holm over the table's comparisons); then
@@ -384,7 +396,8 @@ def policy_section(records: list[dict], rng: np.random.Generator) -> str:
                 v = list(tables[key].get(cell, {}).get(learner, {}).values())
                 means.append(float(np.mean(v)) if v else math.nan)
                 if learner != BASELINE:
-                    diffs.append(paired_stats(difference(tables[key].get(cell, {}), learner), rng))
+                    diffs.append(paired_stats(difference(tables[key].get(cell, {}), learner),
+                                              stream("policy", key, *cell, learner)))
                     pvals.append(diffs[-1][-1])
             seeds = len(tables["policy_score"][cell].get(learner, {}))
             rows.append((cell, learner, seeds, means, diffs))
@@ -454,7 +467,6 @@ def plot_noise(records: list[dict], out: Path, force: bool = False) -> list[Path
     if not rows_of:
         return []
     learners = _learners(records)
-    rng = np.random.default_rng(0)
     fig, axes = plt.subplots(len(rows_of), len(NOISE_METRICS), figsize=(4.2 * len(NOISE_METRICS), 3.2 * len(rows_of)),
                              squeeze=False)
     for row, ((env, n, family), by_learner) in zip(axes, rows_of):
@@ -465,7 +477,7 @@ def plot_noise(records: list[dict], out: Path, force: bool = False) -> list[Path
                 for eps in levels:
                     v = np.array([float(r.get(metric, math.nan)) for r in by_learner[learner][eps]])
                     v = v[np.isfinite(v)]
-                    lo, hi = bootstrap_ci(v, rng)
+                    lo, hi = bootstrap_ci(v, stream("noise figure", metric, env, n, family, learner, eps))
                     stats_at.append((float(v.mean()) if len(v) else math.nan, lo, hi))
                 color = f"C{learners.index(learner) % 10}"
                 ax.plot(levels, [m for m, _, _ in stats_at], marker="o", markersize=3, color=color, label=learner)
@@ -525,14 +537,13 @@ def plot_differences(records: list[dict], out: Path, force: bool = False) -> lis
     cells = list(table)
     if not cells or not learners:
         return []
-    rng = np.random.default_rng(0)
     fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(cells)), 4))
     width = 0.8 / len(learners)
     for j, learner in enumerate(learners):
         means, los, his = [], [], []
         for cell in cells:
             d = difference(table[cell], learner)
-            lo, hi = bootstrap_ci(d, rng)
+            lo, hi = bootstrap_ci(d, stream("difference figure", metric, *cell, learner))
             m = d.mean() if len(d) else math.nan
             means.append(m)
             los.append(m - lo if math.isfinite(lo) else 0)
@@ -560,7 +571,6 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
     noise_cells = done_records(noise) if noise else []
     noise_records = noise_records_of(noise_cells, records)
     figures.mkdir(parents=True, exist_ok=True)
-    rng = np.random.default_rng(0)
     pictures = (plot_memorisation(records, figures, force) + plot_differences(records, figures, force)
                 + plot_noise(noise_records or records, figures, force))
     parts = ["# Robustness of reward learners to corrupted preferences, offline", "",
@@ -572,12 +582,12 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
     parts += ["## Tables", "", cost_section(records + noise_cells), memorisation_section(records + noise_cells)]
     for key, title, higher in METRICS:
         if any(math.isfinite(float(r.get(key, math.nan))) for r in records):
-            parts.append(metric_section(records, key, title, higher, rng))
+            parts.append(metric_section(records, key, title, higher))
     parts.append(checkpoint_section(records))
     if noise:
-        parts.append(noise_section(noise_records, rng))
+        parts.append(noise_section(noise_records))
     if policy:
-        parts.append(policy_section(policy_records, rng))
+        parts.append(policy_section(policy_records))
     parts += ["## Figures", ""] + [f"![{p.stem}]({os.path.relpath(p, out.parent)})" for p in pictures]
     with atomic_path(out, force) as tmp:
         Path(tmp).write_text("\n".join(parts) + "\n")
