@@ -12,9 +12,8 @@ Statistics (all over paired seeds: the same dataset, split, initial weights and 
 - per cell (task x teacher) and learner: the mean of learner minus PEBBLE, its 95% percentile
   bootstrap CI over seeds (10 000 resamples; each comparison its own random stream, seeded by what it
   compares, so a CI stays the same when another log joins the report) and the two-sided Wilcoxon
-  signed-rank p; the
-  p-values are also Holm-adjusted over every comparison of a table (stated beside it), since a table
-  makes tens of comparisons at once;
+  signed-rank p; the p-values are also Holm-adjusted over every comparison of a table (stated
+  beside it), since a table makes tens of comparisons at once;
 - over cells: the IQM of the learner-minus-PEBBLE differences and the probability of improvement
   P(learner > PEBBLE) (``eval.aggregate``, rliable's definitions), each with a 95% stratified
   bootstrap CI that resamples seeds within each cell (cells that share a seed are not pooled as if
