@@ -50,7 +50,7 @@ ONLINE = {
 def dump(out: str) -> None:
     from safetensors.torch import load_file
 
-    from eval.online.reward_update import LearnedReward
+    from reward_learning.online.reward_update import LearnedReward
     from prefdata.generate import GenerateConfig, generate
     from prefdata.synthetic import SyntheticSource
     from prefdata.teachers import Annotator, parse_teacher
@@ -90,7 +90,7 @@ def dump(out: str) -> None:
             result[f"online/{name}/method_state"] = state["method_state"]
             result[f"online/{name}/rngs"] = state["rngs"]
             result[f"online/{name}/predict"] = torch.from_numpy(reward.predict(obs, act))
-        from eval.online.finetune import FinetuneConfig, finetune
+        from reward_learning.online.finetune import FinetuneConfig, finetune
 
         for name, kw in FINETUNE.items():
             config = FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=250,

@@ -1,4 +1,4 @@
-"""k-NN state entropy: the chunked top-k of eval.online.entropy against the reference approach
+"""k-NN state entropy: the chunked top-k of reward_learning.online.entropy against the reference approach
 (all distances of the batch to the buffer concatenated, then kthvalue, as PEBBLE's
 ``compute_state_entropy``), side by side in one process on one thread.
 
@@ -16,7 +16,7 @@ import time
 
 import torch
 
-from eval.online.entropy import knn_distance
+from reward_learning.online.entropy import knn_distance
 
 
 def reference(x: torch.Tensor, ref: torch.Tensor, k: int, chunk: int = 10000) -> torch.Tensor:

@@ -19,7 +19,7 @@ from prefdata.rl.buffer import ReplayBuffer
 from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
 
-from eval.online.reward_update import LearnedReward
+from reward_learning.online.reward_update import LearnedReward
 
 
 def main() -> None:

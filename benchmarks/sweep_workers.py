@@ -45,7 +45,7 @@ n_pairs = 500
 def baseline(grid, threads: int) -> float:
     """Every cell in this process, one after another, PyTorch on ``threads`` threads."""
     from eval.evaluation import EvalConfig, evaluate
-    from eval.sweep.data import ensure_dataset
+    from bench.data import ensure_dataset
     from reward_learning.trainer import TrainConfig, train
 
     start = time.perf_counter()
@@ -58,7 +58,7 @@ def baseline(grid, threads: int) -> float:
 
 
 def engine(grid, workers: int) -> float:
-    from eval.sweep.run import run_sweep
+    from bench.run import run_sweep
 
     start = time.perf_counter()
     records = run_sweep(grid, engine="local", workers=workers)
@@ -76,8 +76,8 @@ def main() -> None:
     p.add_argument("--epochs", type=int, default=20, help="MCP schedule epochs per cell")
     args = p.parse_args()
 
-    from eval.sweep.data import ensure_dataset
-    from eval.sweep.grid import parse_grid
+    from bench.data import ensure_dataset
+    from bench.grid import parse_grid
 
     with tempfile.TemporaryDirectory() as tmp:
         doc = tomllib.loads(GRID.format(seeds=list(range(args.cells // 2)), epochs=args.epochs))

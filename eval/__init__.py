@@ -2,9 +2,10 @@
 
 ``eval.evaluate(run_dir, dataset_path)`` returns every metric as a dict (see ``eval.evaluation``);
 ``eval.compare_results(results)`` aggregates results over seeds (see ``eval.compare``); the command
-line is ``reward-eval`` (``python -m eval.cli``). Online PEBBLE fine-tuning lives in ``eval.online``.
+line is ``reward-eval`` (``python -m eval.cli``). Online PEBBLE fine-tuning lives in
+``reward_learning.online``; grids and their reports in ``bench``.
 
-The five names are imported on first use, so that ``python -m eval.sweep.robustness_report`` and the
+The five names are imported on first use, so that ``python -m bench.reports.robustness`` and the
 other tools that need neither PyTorch nor the evaluation do not import them.
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from prefdata.common.lazy import lazy_names
+from prefdata.common.moved import announce_moves
 
 if TYPE_CHECKING:
     from eval.compare import CompareConfig, compare_results
@@ -24,3 +26,10 @@ _HOME = {"CompareConfig": "eval.compare", "compare_results": "eval.compare", "Ev
          "evaluate": "eval.evaluation", "evaluate_model": "eval.evaluation"}
 
 __getattr__ = lazy_names(__name__, _HOME)
+
+MOVED = {"eval.online": "reward_learning.online", "eval.sweep.robustness_report": "bench.reports.robustness",
+         "eval.sweep.online_report": "bench.reports.online", "eval.sweep.report": "bench.reports.sweep",
+         "eval.sweep.robustness": "bench.cells.robustness", "eval.sweep.online": "bench.cells.online",
+         "eval.sweep.cell": "bench.cells.default", "eval.sweep": "bench", "eval.aggregate": "eval.stats"}
+"""Modules that lived in ``eval`` before online fine-tuning and the grids got homes of their own."""
+announce_moves(MOVED)

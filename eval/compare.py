@@ -7,7 +7,7 @@ with ``CompareConfig.bootstrap_seed``, so the intervals are reproducible). Paire
 each method minus the baseline on the same dataset file and training seed, aggregated the same way,
 with the Wilcoxon signed-rank p of the differences (``wilcoxon_p``). Across tasks (dataset groups),
 for each method run on every task the baseline was: IQM, probability of improvement over the
-baseline and their stratified bootstrap CIs (``eval.aggregate``, rliable's definitions) for each of
+baseline and their stratified bootstrap CIs (``eval.stats``, rliable's definitions) for each of
 ``CompareConfig.aggregate_metrics``.
 """
 
@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from eval.aggregate import LOWER_IS_BETTER, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
+from eval.stats import LOWER_IS_BETTER, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from prefdata.common.errors import PrefDataError
 from prefdata.common.readers import Num, Opt, check
 
@@ -140,7 +140,7 @@ def compare_results(results: Sequence[dict[str, Any]], config: CompareConfig = C
                                   f"level {config.confidence}, seed {config.bootstrap_seed}",
                             "std": "sample standard deviation (ddof=1)",
                             "wilcoxon_p": "scipy.stats.wilcoxon of the paired differences, two-sided",
-                            "across_tasks": f"eval.aggregate (rliable's IQM, probability of improvement), stratified "
+                            "across_tasks": f"eval.stats (rliable's IQM, probability of improvement), stratified "
                                             f"bootstrap, {config.aggregate_resamples} resamples"},
             "groups": groups, "paired": paired, "across_tasks": across_tasks(cells, config)}
 

@@ -1,5 +1,5 @@
 """The JSON-lines results log of the benchmark grids (one evaluated cell per line, written by
-eval.sweep.run): reading it back, and the number format of the reports built on it."""
+bench.run): reading it back, and the number format of the reports built on it."""
 
 from __future__ import annotations
 

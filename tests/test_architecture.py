@@ -12,7 +12,7 @@ import shutil
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = {"prefdata": 0, "reward_learning": 1, "eval": 2}
+LAYERS = {"prefdata": 0, "reward_learning": 1, "eval": 2, "bench": 3}
 
 
 def module_files(root: Path = ROOT) -> dict[str, Path]:
@@ -192,7 +192,7 @@ def test_the_checker_sees_function_level_and_relative_imports(tmp_path):
 
 def test_the_architecture_document_lists_every_module():
     text = (ROOT / "docs" / "architecture.md").read_text()
-    listed = set(re.findall(r"^- `((?:prefdata|reward_learning|eval)/[\w/]+\.py)`", text, flags=re.M))
+    listed = set(re.findall(r"^- `((?:prefdata|reward_learning|eval|bench)/[\w/]+\.py)`", text, flags=re.M))
     present = {str(p.relative_to(ROOT)) for p in module_files().values()}
     assert sorted(present - listed) == [], "modules missing from docs/architecture.md"
     assert sorted(listed - present) == [], "docs/architecture.md lists modules that do not exist"

@@ -24,7 +24,7 @@ from conftest import make_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = {"prefdata": "prefdata.cli", "reward-train": "reward_learning.cli", "reward-eval": "eval.cli",
-           "reward-sweep": "eval.sweep.cli", "pebble-finetune": "eval.online.cli"}
+           "reward-sweep": "bench.cli", "pebble-finetune": "reward_learning.online.cli"}
 BIG_SEED = str(2**64)
 
 

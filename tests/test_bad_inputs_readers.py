@@ -150,7 +150,7 @@ REPORT = [
 
 @pytest.mark.parametrize("log,needle", REPORT, ids=[log for log, _ in REPORT])
 def test_robustness_report_reads_logs_with_care(work, log, needle):
-    assert needle in refused_argv(work, [sys.executable, "-m", "eval.sweep.robustness_report", log, "--out", "r.md",
+    assert needle in refused_argv(work, [sys.executable, "-m", "bench.reports.robustness", log, "--out", "r.md",
                                          "--figures", "figs"])
 
 
@@ -192,7 +192,7 @@ def test_a_one_cell_log_writes_tables_of_even_width(work):
     (work / "one-cell").mkdir()
     try:
         _log(work / "one-cell", "results.jsonl", [done])
-        proc = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "one-cell/results.jsonl",
+        proc = subprocess.run([sys.executable, "-m", "bench.reports.robustness", "one-cell/results.jsonl",
                                "--out", "one-cell/r.md", "--figures", "one-cell/figs"], cwd=work, capture_output=True,
                               text=True, env=ENV, timeout=300)
         assert proc.returncode == 0, proc.stderr

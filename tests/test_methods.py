@@ -272,7 +272,7 @@ def test_snapshots_every_k_epochs_and_reward_eval_of_one(tmp_path):
 @pytest.mark.parametrize("spec", sorted(set(METHODS) - {"forward"}) + ["forward,eps=0.2"])
 def test_every_method_drives_the_online_reward_update(spec):
     """pebble-finetune's sessions run the trainer with the method; its state carries over sessions."""
-    from eval.online.reward_update import LearnedReward
+    from reward_learning.online.reward_update import LearnedReward
     from reward_learning.mixup import MixupSpec
 
     rng = np.random.default_rng(0)
@@ -292,8 +292,8 @@ def test_every_method_drives_the_online_reward_update(spec):
 
 
 def test_pebble_finetune_takes_reward_method_and_refuses_what_needs_validation():
-    from eval.online.cli import build_parser
-    from eval.online.finetune import FinetuneConfig
+    from reward_learning.online.cli import build_parser
+    from reward_learning.online.finetune import FinetuneConfig
 
     args = build_parser().parse_args(["--env", "walker", "--reward-method", "rime,tau=0.01", "--out", "x"])
     assert args.reward_method == "rime,tau=0.01"
@@ -334,8 +334,8 @@ n_pairs = 100
 
 @pytest.mark.slow
 def test_method_is_a_sweep_axis(tmp_path):
-    from eval.sweep.grid import read_grid
-    from eval.sweep.run import run_sweep
+    from bench.grid import read_grid
+    from bench.run import run_sweep
 
     (tmp_path / "grid.toml").write_text(SWEEP)
     grid = read_grid(tmp_path / "grid.toml", out=tmp_path / "out")

@@ -10,7 +10,7 @@ from prefdata.rl.agent import SACAgent, SACConfig
 from prefdata.rl.buffer import Batch
 from reward_learning.model import RewardEnsemble
 
-from eval.online.mrn import adam_step, meta_every, meta_update, outer_loss
+from reward_learning.online.mrn import adam_step, meta_every, meta_update, outer_loss
 
 OBS, ACT = 4, 2
 
@@ -122,7 +122,7 @@ def test_outer_gradient_flows_through_the_inner_step():
 
 @pytest.mark.slow
 def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
-    from eval.online.finetune import FinetuneConfig, finetune
+    from reward_learning.online.finetune import FinetuneConfig, finetune
 
     config = FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=500,
                             interval=250, queries=10, feedback=40, segment_length=20, sac_hidden=(32, 32),
@@ -138,7 +138,7 @@ def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
 
 
 def test_bad_online_method_settings_are_refused():
-    from eval.online.finetune import FinetuneConfig
+    from reward_learning.online.finetune import FinetuneConfig
     from prefdata.common.errors import PrefDataError
 
     with pytest.raises(PrefDataError, match="method"):

@@ -1,4 +1,4 @@
-"""The online report (eval.sweep.online_report) on a written results log: --only keeps the settings
+"""The online report (bench.reports.online) on a written results log: --only keeps the settings
 asked for, in their order, and the curve table gives each evaluation's mean over seeds."""
 
 import json
@@ -25,7 +25,7 @@ CURVES = {"pebble": {0: [10.0, 20.0], 1: [30.0, 40.0]}, "mcp": {0: [11.0, 25.0],
 
 
 def report(cwd, *extra):
-    cmd = ["python", "-m", "eval.sweep.online_report", "sweep/results.jsonl", "--out", "out/r.md",
+    cmd = ["python", "-m", "bench.reports.online", "sweep/results.jsonl", "--out", "out/r.md",
            "--figure", "out/r.png", *extra]
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
 

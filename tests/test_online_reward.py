@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from eval.online.finetune import Finetune, FinetuneConfig
+from reward_learning.online.finetune import Finetune, FinetuneConfig
 
 pytestmark = pytest.mark.slow
 

@@ -9,10 +9,10 @@ from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
 from prefdata.teachers import Annotator, parse_teacher
 
-from eval.online.entropy import RunningMeanStd, StateEntropyReward, knn_distance
-from eval.online.feedback import run_session, select_queries
-from eval.online.labels import LabelStore
-from eval.online.replay import OnlineBuffer
+from reward_learning.online.entropy import RunningMeanStd, StateEntropyReward, knn_distance
+from reward_learning.online.feedback import run_session, select_queries
+from reward_learning.online.labels import LabelStore
+from reward_learning.online.replay import OnlineBuffer
 
 
 def test_knn_distance_on_points_of_a_line():
@@ -149,7 +149,7 @@ def test_label_store_points_pairs_into_the_buffer():
 
 
 def test_paper_preset_and_command_line_overrides():
-    from eval.online.cli import build_parser, config_from_args
+    from reward_learning.online.cli import build_parser, config_from_args
 
     args = build_parser().parse_args(["--out", "x", "--preset", "paper", "--env", "quadruped", "--queries", "50"])
     c = config_from_args(args)
@@ -161,7 +161,7 @@ def test_paper_preset_and_command_line_overrides():
 
 
 def test_bad_settings_are_refused():
-    from eval.online.finetune import FinetuneConfig
+    from reward_learning.online.finetune import FinetuneConfig
 
     with pytest.raises(PrefDataError, match="teacher"):
         FinetuneConfig(teacher="grumpy")
@@ -174,7 +174,7 @@ def test_bad_settings_are_refused():
 
 
 def test_labels_that_fit_count_the_sessions_before_the_last_step():
-    from eval.online.finetune import FinetuneConfig
+    from reward_learning.online.finetune import FinetuneConfig
 
     # From a reward run the first session waits one interval: 11k, 21k, ..., 91k fit in 100k steps.
     tuned = dict(env="walker", reward="rm", feedback=200, queries=20, interval=10000)

@@ -15,9 +15,9 @@ from prefdata.format import load as load_dataset
 from prefdata.validate import validate
 from reward_learning import TrainConfig
 
-from eval.online.finetune import FinetuneConfig, finetune
-from eval.online.cli import main
-from eval.online.curve import read_curve
+from reward_learning.online.finetune import FinetuneConfig, finetune
+from reward_learning.online.cli import main
+from reward_learning.online.curve import read_curve
 
 pytestmark = pytest.mark.slow
 
@@ -152,7 +152,7 @@ def test_a_reward_run_of_other_dims_is_refused(tmp_path, capsys):
 
 
 def test_curve_overlay_command(scratch_run, tmp_path):
-    from eval.online.curve import main as curve_main
+    from reward_learning.online.curve import main as curve_main
 
     out = tmp_path / "overlay.png"
     assert curve_main([f"{scratch_run}=PEBBLE", f"{scratch_run}=again", "--out", str(out)]) == 0

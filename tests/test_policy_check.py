@@ -74,7 +74,7 @@ def test_a_grid_policy_table_gives_cells_their_iql_score(work):
     """[policy] in a grid: resolved once (defaults filled), absent from cells of grids without it (their
     keys stay), and the cell's downstream metric is the IQL score of its reward, resumable."""
     from eval.policy import policy_metrics, policy_settings
-    from eval.sweep.cell import resolve
+    from bench.cells.default import resolve
     from prefdata.common.errors import PrefDataError
 
     settings = policy_settings({"steps": 40, "eval_every": 40, "eval_episodes": 1})

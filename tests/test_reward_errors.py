@@ -174,9 +174,9 @@ print(code, 'torch' in sys.modules)
     ("reward_learning.cli", ["notes.txt", "--out", "run"], "error: notes.txt: not a readable HDF5 file"),
     ("reward_learning.cli", ["nope.h5", "--out", "notes.txt"], "error: --out notes.txt is a file"),
     ("eval.cli", ["nope", "--dataset", "nope.h5"], "error: nope.h5: no such file"),
-    ("eval.online.cli", ["--help"], "usage: pebble-finetune"),
-    ("eval.online.cli", ["--out", "notes.txt"], "error: --out notes.txt is a file"),
-    ("eval.online.cli", ["--out", "run", "--pessimism", "-1"], "error: pessimism must be a finite number"),
+    ("reward_learning.online.cli", ["--help"], "usage: pebble-finetune"),
+    ("reward_learning.online.cli", ["--out", "notes.txt"], "error: --out notes.txt is a file"),
+    ("reward_learning.online.cli", ["--out", "run", "--pessimism", "-1"], "error: pessimism must be a finite number"),
 ])
 def test_refusals_and_help_come_without_importing_pytorch(tmp_path, module, argv, said):
     """A typo gets its answer in about a second: the file, folder and setting checks run before the
@@ -197,8 +197,8 @@ def test_refusals_and_help_come_without_importing_pytorch(tmp_path, module, argv
 
 
 def test_the_online_configs_method_names_are_the_registrys():
-    from eval.online.config import METHODS
-    from eval.online.methods import AGENT_METHODS
+    from reward_learning.online.config import METHODS
+    from reward_learning.online.methods import AGENT_METHODS
 
     assert METHODS == tuple(AGENT_METHODS)
 

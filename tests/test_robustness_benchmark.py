@@ -8,15 +8,15 @@ import sys
 import numpy as np
 import pytest
 
-from eval.sweep.robustness import split_learner
-from eval.sweep.robustness_report import holm, matched_smoothing, p_text
+from bench.cells.robustness import split_learner
+from bench.reports.robustness import holm, matched_smoothing, p_text
 from prefdata.common.machine import cpu_name
 
 GRID = """
 [sweep]
 name = "tiny"
 out = "out"
-cell = "eval.sweep.robustness"
+cell = "bench.cells.robustness"
 
 [[datasets]]
 env = "synthetic"
@@ -80,7 +80,7 @@ def test_tiny_grid_runs_and_reports(tmp_path):
     by = {(r["axes"]["teacher"], r["axes"]["learner"], r["axes"]["seed"]): r for r in records}
     # paired seeds: learners of one seed and teacher train on the very same dataset file
     assert by[("gap,eps=0.2", "pebble", 1)]["dataset_file"] == by[("gap,eps=0.2", "gce", 1)]["dataset_file"]
-    report = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "out/results.jsonl",
+    report = subprocess.run([sys.executable, "-m", "bench.reports.robustness", "out/results.jsonl",
                              "--out", "docs/results.md", "--figures", "docs/figures"], cwd=tmp_path,
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr[-2000:]
@@ -98,14 +98,14 @@ def test_p_values_below_what_the_table_shows_read_as_a_bound():
 
 
 def test_report_refuses_a_missing_log(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", "nope.jsonl"], cwd=tmp_path,
+    out = subprocess.run([sys.executable, "-m", "bench.reports.robustness", "nope.jsonl"], cwd=tmp_path,
                          capture_output=True, text=True)
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "nope.jsonl" in out.stderr
     assert not any(tmp_path.iterdir())
 
 
 def test_the_noise_figure_draws_each_learner_against_eps(tmp_path):
-    from eval.sweep.robustness_report import plot_noise, teacher_eps
+    from bench.reports.robustness import plot_noise, teacher_eps
 
     assert teacher_eps("mistake,eps=0.2") == ("mistake", 0.2)
     assert teacher_eps("oracle") is None and teacher_eps("stochastic,beta=1") is None
@@ -130,7 +130,7 @@ def _run_report(tmp_path, logs: dict[str, list[dict]], *args: str) -> str:
     for name, rows in logs.items():
         (tmp_path / name).mkdir()
         (tmp_path / name / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    out = subprocess.run([sys.executable, "-m", "eval.sweep.robustness_report", *args, "--out", "r.md",
+    out = subprocess.run([sys.executable, "-m", "bench.reports.robustness", *args, "--out", "r.md",
                           "--figures", "figs"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     return (tmp_path / "r.md").read_text()
@@ -170,7 +170,7 @@ def test_the_cpu_is_named_from_its_model_and_flags():
 def test_the_memorisation_table_says_when_pebble_reached_the_regime():
     """PEBBLE's curve crosses 0.8 at the third tenth of 300 epochs on seed 0 and the fifth on seed 1,
     never on seed 2: the column reads 2 of 3, median and latest bound; the first tenth counts too."""
-    from eval.sweep.robustness_report import epochs_to_memorise, memorisation_section
+    from bench.reports.robustness import epochs_to_memorise, memorisation_section
 
     def curve(first: int | None) -> dict:
         return {f"memorized_frac_at_{i:02d}": (0.9 if first is not None and i >= first else 0.5) for i in range(1, 11)}

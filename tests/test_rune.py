@@ -11,7 +11,7 @@ from prefdata.common.errors import PrefDataError
 from prefdata.rl.buffer import Batch
 from reward_learning.model import RewardEnsemble
 
-from eval.online.rune import RuneSchedule, disagreement, with_bonus
+from reward_learning.online.rune import RuneSchedule, disagreement, with_bonus
 
 
 def test_weight_decays_as_table_4_states():
@@ -64,8 +64,8 @@ def test_agreeing_members_give_no_bonus():
 
 @pytest.mark.slow
 def test_a_short_online_run_adds_the_decaying_bonus_to_every_learned_reward_update(tmp_path, monkeypatch):
-    ft = importlib.import_module("eval.online.finetune")  # the module, whatever the package re-exports
-    methods = importlib.import_module("eval.online.methods")  # where the agent methods live
+    ft = importlib.import_module("reward_learning.online.finetune")  # the module, whatever the package re-exports
+    methods = importlib.import_module("reward_learning.online.methods")  # where the agent methods live
 
     seen = []
 

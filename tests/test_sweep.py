@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from prefdata.common.errors import PrefDataError
-from eval.sweep.run import RESULT, cell_dir, load_records, run_sweep
-from eval.sweep.cli import main
-from eval.sweep.grid import parse_grid, read_grid
+from bench.run import RESULT, cell_dir, load_records, run_sweep
+from bench.cli import main
+from bench.grid import parse_grid, read_grid
 from tests import sweep_toy_cell
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -167,7 +167,7 @@ def test_a_worker_that_dies_fails_only_its_cell(tmp_path, monkeypatch):
 def test_killed_sweep_resumes_without_redoing_finished_cells(tmp_path, capsys):
     path = toy_grid(tmp_path, seeds=(0, 1, 2))
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "eval.sweep.cli", str(path), "--out", str(out), "--workers", "1"]
+    cmd = [sys.executable, "-m", "bench.cli", str(path), "--out", str(out), "--workers", "1"]
     env = {**os.environ, sweep_toy_cell.KILL_DRIVER: "2"}
     killed = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     assert killed.returncode == -9, killed.stderr  # the cell on seed 2 killed the sweep itself
@@ -214,7 +214,7 @@ def test_file_datasets_are_used_as_they_are_or_relabelled(tmp_path):
     from prefdata.generate import GenerateConfig, generate
     from prefdata.synthetic import SyntheticSource
     from prefdata.teachers import Annotator, parse_teacher
-    from eval.sweep.data import dataset_path
+    from bench.data import dataset_path
 
     path = tmp_path / "mine.h5"
     generate(SyntheticSource(episode_length=30), GenerateConfig(

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from eval.sweep.run import adopt_results, run_sweep
-from eval.sweep.grid import read_grid
+from bench.run import adopt_results, run_sweep
+from bench.grid import read_grid
 
 GRID = """
 [sweep]

@@ -1,4 +1,4 @@
-"""The online sweep cell (eval.sweep.online): pebble-finetune runs as grid cells, from scratch and
+"""The online sweep cell (bench.cells.online): pebble-finetune runs as grid cells, from scratch and
 from a reward trained offline on the cell's dataset, through the reward-sweep command."""
 
 import json
@@ -6,7 +6,7 @@ import subprocess
 
 import pytest
 
-from eval.sweep.online import resolve
+from bench.cells.online import resolve
 from prefdata.common.errors import PrefDataError
 from prefdata.common.machine import cpu_name
 
@@ -16,7 +16,7 @@ TINY = """
 [sweep]
 name = "online-tiny"
 out = "sweep"
-cell = "eval.sweep.online"
+cell = "bench.cells.online"
 
 [[datasets]]
 env = "walker"
@@ -106,7 +106,7 @@ def test_a_learner_axis_names_the_reward_learner_or_the_true_reward_line():
 
 def test_the_report_draws_the_curves_and_pairs_the_settings_by_seed(scratch):
     d, _ = scratch
-    cmd = ["python", "-m", "eval.sweep.online_report", "sweep/results.jsonl", "--out", "report/online.md",
+    cmd = ["python", "-m", "bench.reports.online", "sweep/results.jsonl", "--out", "report/online.md",
            "--figure", "report/curves.png", "--reference", "baseline=none"]
     r = subprocess.run(cmd, cwd=d, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]

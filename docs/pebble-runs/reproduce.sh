@@ -7,8 +7,8 @@ export OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 PYTHONPATH=.
 PY=${PY:-python}
 ZOO=${ZOO:-runs/zoo/walker/snapshots}
 # 1. PEBBLE from scratch with the CPU defaults, and SAC on the true reward with the same settings.
-$PY -m eval.online.cli --env walker --teacher mistake --seed 0 --out runs/pebble-walker-mistake --resume --no-progress
-$PY -m eval.online.cli --env walker --baseline sac --seed 0 --out runs/sac-walker --resume --no-progress
+$PY -m reward_learning.online.cli --env walker --teacher mistake --seed 0 --out runs/pebble-walker-mistake --resume --no-progress
+$PY -m reward_learning.online.cli --env walker --baseline sac --seed 0 --out runs/sac-walker --resume --no-progress
 # 2. An offline reward: 500 mistake-teacher pairs from a pool of the zoo's snapshots (+ random), reward-train defaults.
 ZOO="$ZOO" $PY - <<'PYEOF'
 import glob, os
@@ -23,15 +23,15 @@ print(generate(source, config, "datasets/walker-mistake-n500.h5", force=True))
 PYEOF
 $PY -m reward_learning.cli datasets/walker-mistake-n500.h5 --out runs/offline-walker-mistake --seed 0 --resume
 # 3. Online fine-tuning from it: on the online labels only (default), then also on its own 500 labels.
-$PY -m eval.online.cli --env walker --reward runs/offline-walker-mistake --teacher mistake --feedback 100 --queries 20 \
+$PY -m reward_learning.online.cli --env walker --reward runs/offline-walker-mistake --teacher mistake --feedback 100 --queries 20 \
   --steps 30000 --seed 0 --out runs/ft-walker-mistake --resume --no-progress
-$PY -m eval.online.cli --env walker --teacher mistake --mixup beta=8 --seed 0 --out runs/mcp-walker-mistake --resume --no-progress
-$PY -m eval.online.cli --env walker --reward runs/offline-walker-mistake --offline-labels keep --teacher mistake \
+$PY -m reward_learning.online.cli --env walker --teacher mistake --mixup beta=8 --seed 0 --out runs/mcp-walker-mistake --resume --no-progress
+$PY -m reward_learning.online.cli --env walker --reward runs/offline-walker-mistake --offline-labels keep --teacher mistake \
   --feedback 100 --queries 20 --steps 30000 --seed 0 --out runs/ft-keep-walker-mistake --resume --no-progress
 # Figures.
-$PY -m eval.online.curve runs/pebble-walker-mistake=PEBBLE runs/mcp-walker-mistake="PEBBLE + MCP (beta=8)" \
+$PY -m reward_learning.online.curve runs/pebble-walker-mistake=PEBBLE runs/mcp-walker-mistake="PEBBLE + MCP (beta=8)" \
   runs/sac-walker="SAC, true reward" --title "walker-walk, mistake teacher, from scratch" --out docs/pebble-runs/walker-scratch.png --force
-$PY -m eval.online.curve runs/ft-walker-mistake="offline reward, online labels only" \
+$PY -m reward_learning.online.curve runs/ft-walker-mistake="offline reward, online labels only" \
   runs/ft-keep-walker-mistake="offline reward, offline + online labels" --title "walker-walk, from an offline reward" \
   --out docs/pebble-runs/walker-from-offline.png --force
 $PY docs/pebble-runs/analyse.py pebble-walker-mistake mcp-walker-mistake ft-walker-mistake ft-keep-walker-mistake

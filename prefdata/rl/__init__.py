@@ -1,6 +1,6 @@
 """Reinforcement learning in one home: the SAC agent, its replay buffer, the environment loop,
 evaluation on the simulator and episode seeds, shared by ``prefdata train-policy`` (the zoo),
-``pebble-finetune`` (``eval.online``) and anything else that trains a policy.
+``pebble-finetune`` (``reward_learning.online``) and anything else that trains a policy.
 
 - ``prefdata.rl.agent``: ``SACConfig``, ``SAC_PRESETS``, ``SACAgent`` (twin critics as one batched
   network, fused Adam, no host sync per update, no gradients nobody reads) and its ``Actor``.

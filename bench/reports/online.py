@@ -1,8 +1,8 @@
-"""The report of the online benchmark grids (``cell = "eval.sweep.online"``): learning curves of the
+"""The report of the online benchmark grids (``cell = "bench.cells.online"``): learning curves of the
 true evaluation return with 95% CIs over seeds, and a table of final returns with paired
 differences against a reference setting.
 
-    python -m eval.sweep.online_report runs/sweeps/figure2-walker/results.jsonl \\
+    python -m bench.reports.online runs/sweeps/figure2-walker/results.jsonl \\
         --out docs/results/online/figure2-walker.md --figure docs/figures/online/figure2-walker.png \\
         --reference "learner=pebble"
 
@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.aggregate import wilcoxon_p
+from eval.stats import wilcoxon_p
 from eval.results_log import fmt, load_results, machines_text
-from eval.sweep.robustness_report import bootstrap_ci, holm, save_figure
+from bench.reports.robustness import bootstrap_ci, holm, save_figure
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
@@ -182,8 +182,8 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m eval.sweep.online_report", description=__doc__.split("\n\n")[0].replace("\n", " "),
-        epilog=example("python -m eval.sweep.online_report runs/sweeps/figure2-walker/results.jsonl "
+        prog="python -m bench.reports.online", description=__doc__.split("\n\n")[0].replace("\n", " "),
+        epilog=example("python -m bench.reports.online runs/sweeps/figure2-walker/results.jsonl "
                        "--out /tmp/online.md --figure /tmp/online.png --reference learner=pebble"))
     parser.add_argument("logs", nargs="+", type=Path, help="results.jsonl of online sweeps")
     parser.add_argument("--out", type=Path, required=True, help="the report (markdown)")

@@ -35,7 +35,7 @@ class SweepArgs:
 
 
 def _summary(grid, records) -> dict:
-    from eval.sweep.run import counts
+    from bench.run import counts
 
     return {"name": grid.name, "out": str(grid.out), "cells": len(grid.cells), **counts(records),
             "failed_cells": [{"label": r["label"], "stage": r.get("stage"), "error": r["error"]}
@@ -58,8 +58,8 @@ def _interrupt(signum, frame) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from eval.sweep.grid import read_grid
-    from eval.sweep.run import run_sweep
+    from bench.grid import read_grid
+    from bench.run import run_sweep
 
     opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json)
     grid = read_grid(opts.grid, out=opts.out)
@@ -79,9 +79,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    from eval.sweep.grid import read_grid
-    from eval.sweep.report import markdown, table
-    from eval.sweep.run import load_records
+    from bench.grid import read_grid
+    from bench.reports.sweep import markdown, table
+    from bench.run import load_records
 
     grid = read_grid(args.grid, out=args.out)
     records = load_records(grid)
@@ -101,8 +101,8 @@ def cmd_status(args: argparse.Namespace) -> int:
 def cmd_adopt(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from eval.sweep.grid import read_grid
-    from eval.sweep.run import adopt_results, counts, load_records
+    from bench.grid import read_grid
+    from bench.run import adopt_results, counts, load_records
 
     grid = read_grid(args.grid, out=args.out)
     check_output_folder(grid.out)

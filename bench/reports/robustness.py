@@ -1,6 +1,6 @@
 """The robustness benchmark's report: sweep results logs in, ``docs/results.md`` and its figures out.
 
-    python -m eval.sweep.robustness_report LOG.jsonl [LOG.jsonl ...] --out docs/results.md \
+    python -m bench.reports.robustness LOG.jsonl [LOG.jsonl ...] --out docs/results.md \
         --figures docs/figures/robustness [--notes datasets/grids/robustness-notes.md] \
         [--policy POLICY_LOG.jsonl] [--noise NOISE_LOG.jsonl] [--force]
 
@@ -15,7 +15,7 @@ Statistics (all over paired seeds: the same dataset, split, initial weights and 
   signed-rank p; the p-values are also Holm-adjusted over every comparison of a table (stated
   beside it), since a table makes tens of comparisons at once;
 - over cells: the IQM of the learner-minus-PEBBLE differences and the probability of improvement
-  P(learner > PEBBLE) (``eval.aggregate``, rliable's definitions), each with a 95% stratified
+  P(learner > PEBBLE) (``eval.stats``, rliable's definitions), each with a 95% stratified
   bootstrap CI that resamples seeds within each cell (cells that share a seed are not pooled as if
   independent: each cell is its own stratum).
 Nothing here knows which learner should win; the notes file holds the reading, written after.
@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from eval.aggregate import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
+from eval.stats import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from eval.results_log import fmt, load_results, machines_text
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
@@ -220,7 +220,7 @@ def _paired_table(table: dict, learners: list[str], metric: str) -> list[str]:
 def aggregate_lines(table: dict, learners: list[str], higher: bool, metric: str) -> list[str]:
     """rliable's aggregates over the corrupted cells (each cell a task, resampled within itself)."""
     sign = 1.0 if higher else -1.0
-    out = ["Over all cells with corrupted labels (teacher other than oracle), each cell a stratum (eval.aggregate, "
+    out = ["Over all cells with corrupted labels (teacher other than oracle), each cell a stratum (eval.stats, "
            "rliable's definitions): the IQM of the paired improvement over PEBBLE (sign flipped for lower-is-better "
            "metrics, so positive is better) and the probability of improvement P(learner better than PEBBLE), "
            f"95% stratified bootstrap CIs ({STRATIFIED_RESAMPLES} resamples).", "",
@@ -595,8 +595,8 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m eval.sweep.robustness_report", description=__doc__.split("\n")[0],
-        epilog=example("python -m eval.sweep.robustness_report docs/results/robustness-walker/results.jsonl "
+        prog="python -m bench.reports.robustness", description=__doc__.split("\n")[0],
+        epilog=example("python -m bench.reports.robustness docs/results/robustness-walker/results.jsonl "
                        "--out /tmp/results.md --figures /tmp/figures"))
     parser.add_argument("logs", nargs="+", type=Path, help="results.jsonl of robustness sweeps")
     parser.add_argument("--out", type=Path, default=Path("docs/results.md"), help="the report (default: docs/results.md)")

@@ -2,16 +2,16 @@
 reward run or from scratch.
 
 The agent (``prefdata.rl.agent``) learns ONLY from the learned reward, the ensemble mean of
-``eval.online.reward_update.LearnedReward``; the simulator's true reward and Meta-world's success
+``reward_learning.online.reward_update.LearnedReward``; the simulator's true reward and Meta-world's success
 are stored beside each transition, shown to the simulated teacher and measured at evaluations.
 
 Schedule (B-Pref's ``train_PEBBLE.py``), steps counted from 0:
 1. ``seed_steps`` uniform-random actions, no updates;
 2. from scratch only: unsupervised pre-training until ``seed_steps + unsup_steps``, SAC on the k-NN
-   state-entropy reward (``eval.online.entropy``);
+   state-entropy reward (``reward_learning.online.entropy``);
 3. feedback sessions, the first at ``seed_steps + unsup_steps`` from scratch or at ``seed_steps +
    interval`` from a reward run, then every ``interval`` steps while the ``feedback`` budget of
-   queries lasts: ``queries`` pairs from the recent episodes (``eval.online.feedback``), a reward
+   queries lasts: ``queries`` pairs from the recent episodes (``reward_learning.online.feedback``), a reward
    update on all labels so far, a relabelling of the whole replay buffer; after the first session
    the critics are reset and ``reset_updates`` extra SAC updates follow, as PEBBLE does;
 4. one SAC update per step on the learned reward. ``baseline='sac'`` instead trains on the true
@@ -35,14 +35,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from eval.online.config import FinetuneConfig
-from eval.online.curve import CurvePoint, plot_curves, write_curve
-from eval.online.entropy import StateEntropyReward
-from eval.online.feedback import run_pool_session, run_session
-from eval.online.labels import LabelStore, PoolPairStore
-from eval.online.methods import AGENT_METHODS
-from eval.online.replay import OnlineBuffer
-from eval.online.reward_update import LearnedReward, check_dims
+from reward_learning.online.config import FinetuneConfig
+from reward_learning.online.curve import CurvePoint, plot_curves, write_curve
+from reward_learning.online.entropy import StateEntropyReward
+from reward_learning.online.feedback import run_pool_session, run_session
+from reward_learning.online.labels import LabelStore, PoolPairStore
+from reward_learning.online.methods import AGENT_METHODS
+from reward_learning.online.replay import OnlineBuffer
+from reward_learning.online.reward_update import LearnedReward, check_dims
 from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
@@ -140,7 +140,7 @@ class Finetune(OffPolicyLoop):
         self.pool_pairs = PoolPairStore()
         """Answered agent-against-pool queries (pool_queries)."""
         self.query_pool: EpisodeSet | None = None
-        """How the agent uses the learned reward (eval.online.methods)."""
+        """How the agent uses the learned reward (reward_learning.online.methods)."""
         if c.baseline == "none":
             self.reward = self._make_reward(obs_dim, act_dim, streams)
             self.reward.min_steps = c.reward_min_steps
@@ -522,7 +522,7 @@ class Finetune(OffPolicyLoop):
             attrs = {"env": self.spec.name, "env_id": self.spec.env_id, "domain": self.spec.domain,
                      "obs_keys": list(self.env.obs_keys), "episode_length": self.T, "seed": c.seed,
                      "seeds": {"master": c.seed}, "source": {"kind": "pebble-finetune", "config": c.identity()},
-                     "query_selection": c.query, "command": c.command or "eval.online.finetune (Python API)"}
+                     "query_selection": c.query, "command": c.command or "reward_learning.online.finetune (Python API)"}
             path = self.store.write(self.out / LABELS, self.buffer, heldout, self.annotator, attrs, self.metaworld,
                                     force=True)
             outputs["labels"] = LABELS

@@ -50,8 +50,8 @@ class FinetuneConfig:
     forward with a given eps, coteach, rime, surf; docs/methods.md). Its state carries over sessions."""
     method: str = "pebble"
     """The agent's use of the learned reward: 'pebble' (the ensemble mean), 'rune' (plus the ensemble's
-    disagreement as an exploration bonus, eval.online.rune) or 'mrn' (plus Meta-Reward-Net's bi-level
-    reward updates, eval.online.mrn); see docs/methods.md."""
+    disagreement as an exploration bonus, reward_learning.online.rune) or 'mrn' (plus Meta-Reward-Net's bi-level
+    reward updates, reward_learning.online.mrn); see docs/methods.md."""
     rune_beta0: float = 0.05
     """RUNE: initial weight of the bonus (paper Table 4: 0.05)."""
     rune_rho: float = 1e-5
@@ -173,8 +173,8 @@ class FinetuneConfig:
         if parse_mixup(self.mixup).adapt != "none":
             raise PrefDataError("mixup: adapt=calibration follows a validation split; the online reward updates "
                                 "train on every label and have none")
-        from eval.online.methods import AGENT_METHODS
-        from eval.online.rune import RuneSchedule
+        from reward_learning.online.methods import AGENT_METHODS
+        from reward_learning.online.rune import RuneSchedule
         from reward_learning.methods import parse_method
 
         if parse_method(self.reward_method).needs_validation:
@@ -221,7 +221,7 @@ PAPER_FEEDBACK = {
 }
 PRESETS = ("cpu", "paper")
 METHODS = ("pebble", "rune", "mrn")
-"""The agent's methods by name (eval.online.methods.AGENT_METHODS, in this order)."""
+"""The agent's methods by name (reward_learning.online.methods.AGENT_METHODS, in this order)."""
 
 
 def preset(name: str, env: str) -> dict:

@@ -12,7 +12,7 @@ import math
 import sys
 from collections.abc import Sequence
 
-from eval.online.config import METHODS, PRESETS, FinetuneConfig, preset
+from reward_learning.online.config import METHODS, PRESETS, FinetuneConfig, preset
 from prefdata.common.cli import example, print_json, run_cli
 from prefdata.common.options import add_config_options, config_values, finite_float, nonneg_int
 from prefdata.common.outputs import check_output_folder
@@ -63,7 +63,7 @@ def config_from_args(args: argparse.Namespace) -> FinetuneConfig:
 def cmd_finetune(args: argparse.Namespace) -> int:
     check_output_folder(args.out)  # before the config's checks, which import PyTorch
     config = config_from_args(args)
-    from eval.online.finetune import finetune
+    from reward_learning.online.finetune import finetune
 
     summary = finetune(config, args.out, resume=args.resume, force=args.force, progress=args.progress)
     if args.json:

@@ -14,15 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from eval.online.mrn import meta_every, online_meta_step
-from eval.online.rune import RuneSchedule, with_bonus
+from reward_learning.online.mrn import meta_every, online_meta_step
+from reward_learning.online.rune import RuneSchedule, with_bonus
 from prefdata.rl.buffer import Batch
 
 Run = Any
-"""An online run (eval.online.finetune.Finetune, which imports this module: typed loosely here so
+"""An online run (reward_learning.online.finetune.Finetune, which imports this module: typed loosely here so
 that the two modules do not import each other)."""
 FinetuneConfig = Any
-"""Its settings (eval.online.config.FinetuneConfig)."""
+"""Its settings (reward_learning.online.config.FinetuneConfig)."""
 
 
 class AgentMethod:
@@ -48,7 +48,7 @@ class AgentMethod:
 
 
 class Rune(AgentMethod):
-    """RUNE (eval.online.rune): the ensemble's disagreement on each sampled transition as a bonus,
+    """RUNE (reward_learning.online.rune): the ensemble's disagreement on each sampled transition as a bonus,
     weighted by beta_0 (1 - rho)^t."""
 
     name = "rune"
@@ -67,7 +67,7 @@ class Rune(AgentMethod):
 
 
 class Mrn(AgentMethod):
-    """MRN (eval.online.mrn): a bi-level meta-step on the reward model every ``meta_every`` steps
+    """MRN (reward_learning.online.mrn): a bi-level meta-step on the reward model every ``meta_every`` steps
     once labels exist, while the feedback budget lasts (as the reference code)."""
 
     name = "mrn"

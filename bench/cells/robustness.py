@@ -30,7 +30,7 @@ import numpy as np
 from scipy import stats
 
 from eval.evaluation import EvalConfig, evaluate_model
-from eval.sweep import cell as default_cell
+from bench.cells import default as default_cell
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
 

@@ -22,9 +22,9 @@ import torch
 from torch.func import functional_call
 from torch.nn import functional as F
 
-from eval.online.labels import LabelStore
-from eval.online.replay import OnlineBuffer
-from eval.online.reward_update import LearnedReward
+from reward_learning.online.labels import LabelStore
+from reward_learning.online.replay import OnlineBuffer
+from reward_learning.online.reward_update import LearnedReward
 from prefdata.rl.agent import SACAgent
 from prefdata.rl.buffer import Batch
 from reward_learning.losses import soft_cross_entropy

@@ -4,8 +4,8 @@ grids run by ``reward-sweep``, resumable, one cell per seed and setting.
 
 A ``learner`` axis names the reward learner as the robustness grids do (``pebble``, ``mcp``,
 ``rime``, ``pebble+beta=8``, ...) or ``sac`` for SAC on the true reward. A grid with
-``cell = "eval.sweep.online"`` sets ``pebble-finetune``'s settings (fields of
-``eval.online.config.FinetuneConfig``: steps, feedback, queries, mixup, reward_method, pessimism,
+``cell = "bench.cells.online"`` sets ``pebble-finetune``'s settings (fields of
+``reward_learning.online.config.FinetuneConfig``: steps, feedback, queries, mixup, reward_method, pessimism,
 pool_ratio, pool_queries, baseline, ...) in ``[train]`` or as ``[grid]`` axes; the online teacher is
 ``online_teacher`` (the grid's ``teacher`` axis labels the cell's dataset, as everywhere). With an
 ``[offline]`` table (fields of ``reward_learning.TrainConfig``) the cell first trains that reward on
@@ -33,9 +33,9 @@ _SET_BY_CELL = ("env", "reward", "teacher", "command", "threads")
 
 def resolve(params: dict) -> dict:
     """``{"online": FinetuneConfig fields, "offline": TrainConfig fields or None}``, defaults filled in."""
-    from eval.online.finetune import FinetuneConfig
-    from eval.sweep.cell import _build
-    from eval.sweep.robustness import split_learner
+    from reward_learning.online.finetune import FinetuneConfig
+    from bench.cells.default import _build
+    from bench.cells.robustness import split_learner
     from reward_learning.trainer import TrainConfig
 
     params = dict(params)
@@ -73,7 +73,7 @@ def resolve(params: dict) -> dict:
 
 def run(dataset: Path, config: dict, workdir: Path) -> dict:
     """Train the offline reward (resuming), run or resume the online run, return the metrics."""
-    from eval.online.finetune import FinetuneConfig, finetune
+    from reward_learning.online.finetune import FinetuneConfig, finetune
     from prefdata.format import PreferenceDataset
     from reward_learning.trainer import TrainConfig, train
 
@@ -85,7 +85,7 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
     online = dict(config["online"])
     if online.get("sac_hidden") is not None:
         online["sac_hidden"] = tuple(online["sac_hidden"])
-    fc = FinetuneConfig(**online, env=env, reward=reward, command="reward-sweep (eval.sweep.online)")
+    fc = FinetuneConfig(**online, env=env, reward=reward, command="reward-sweep (bench.cells.online)")
     out = workdir / "online"
     summary = finetune(fc, out, resume=(out / "config.json").exists())
     import csv

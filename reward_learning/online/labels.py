@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.online.feedback import PoolPairLabels, SessionLabels
-from eval.online.replay import OnlineBuffer
+from reward_learning.online.feedback import PoolPairLabels, SessionLabels
+from reward_learning.online.replay import OnlineBuffer
 from prefdata.common.errors import PrefDataError
 from prefdata.episodes import EpisodeSet
 from prefdata.format import PairTable, write_dataset

@@ -13,7 +13,7 @@ import json
 import math
 from pathlib import Path
 
-from eval.sweep.grid import DATA_AXES, Grid
+from bench.grid import DATA_AXES, Grid
 from prefdata.common.atomic import atomic_path
 
 REPLICATE_AXES = ("seed",) + DATA_AXES[1:]

@@ -25,7 +25,11 @@ from prefdata.common.errors import PrefDataError
 from prefdata.common.paths import check_regular_file
 from prefdata.teachers import parse_teacher
 
-DEFAULT_CELL = "eval.sweep.cell"
+DEFAULT_CELL = "bench.cells.default"
+MOVED_CELLS = {"eval.sweep.cell": DEFAULT_CELL, "eval.sweep.robustness": "bench.cells.robustness",
+               "eval.sweep.online": "bench.cells.online"}
+"""The built-in cell modules by the names they had before grids moved out of ``eval``."""
+_KEY_NAMES = {new: old for old, new in MOVED_CELLS.items()}
 DATA_AXES = ("teacher", "data_seed")
 """Axes that change the dataset, not the cell function's config."""
 _RECIPE_KEYS = {"name", "env", "env_options", "n", "segment_length", "episodes", "heldout"}
@@ -155,7 +159,17 @@ class Grid:
         return load_cell_module(self.cell_module)
 
 
+def cell_key_name(module: str) -> str:
+    """The name a cell module puts into its cells' keys: a built-in cell keeps the name it had when
+    the committed results logs were written, so that moving the module changes no cell's key (and
+    no finished cell reruns)."""
+    return _KEY_NAMES.get(module, module)
+
+
 def load_cell_module(name: str) -> ModuleType:
+    if name in MOVED_CELLS:
+        raise PrefDataError(f"grid: the cell module {name!r} is now {MOVED_CELLS[name]!r}; "
+                            "change [sweep] cell (finished cells keep their keys)")
     try:
         module = importlib.import_module(name)
     except ImportError as e:
@@ -227,7 +241,7 @@ def parse_grid(doc: dict, default_name: str = "sweep", out: str | os.PathLike | 
         if not isinstance(doc["policy"], dict):
             raise PrefDataError("grid: [policy] must be a table of reward-eval policy settings")
         fixed["policy"] = doc["policy"]
-    if "offline" in doc:  # the online cell's offline reward (eval.sweep.online)
+    if "offline" in doc:  # the online cell's offline reward (bench.cells.online)
         if "offline" in fixed or "offline" in axes:
             raise PrefDataError("grid: 'offline' is the [offline] table, not a training setting")
         fixed["offline"] = doc["offline"]
@@ -328,7 +342,7 @@ def expand(grid: Grid) -> list[Cell]:
             data_seed = _int("[grid] seed", params["seed"], 0)
         dataset = _dataset_spec(name, info, teacher, data_seed)
         config = module.resolve(params)
-        key = content_key({"cell": grid.cell_module, "dataset": dataset.key, "config": config})
+        key = content_key({"cell": cell_key_name(grid.cell_module), "dataset": dataset.key, "config": config})
         if key in seen:
             raise PrefDataError(f"grid: cells {seen[key] + 1} and {index + 1} are identical (same dataset and "
                                 "config); remove the duplicate axis value")

@@ -134,13 +134,13 @@ def plot_curves(runs: Sequence[tuple[str, Sequence[CurvePoint]]], out: str | os.
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m eval.online.curve RUN_DIR... --out FIG.png``: overlay the curves of finished runs."""
+    """``python -m reward_learning.online.curve RUN_DIR... --out FIG.png``: overlay the curves of finished runs."""
     import argparse
     import json
 
     from prefdata.common.cli import run_cli
 
-    p = argparse.ArgumentParser(prog="python -m eval.online.curve",
+    p = argparse.ArgumentParser(prog="python -m reward_learning.online.curve",
                                 description="Overlay the learning curves of pebble-finetune run folders, with "
                                             "the random policy of the first as a dashed line.")
     p.add_argument("runs", nargs="+", metavar="RUN_DIR[=NAME]", help="run folders, optionally named")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from eval.sweep.grid import DatasetSpec, PoolRecipe, safe_name
+from bench.grid import DatasetSpec, PoolRecipe, safe_name
 from prefdata.common.atomic import atomic_path
 from prefdata.teachers import Annotator, parse_teacher
 
