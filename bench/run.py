@@ -30,11 +30,11 @@ from typing import Any
 
 from tqdm import tqdm
 
-from eval.results_log import load_results
 from bench.data import dataset_path, ensure_dataset
 from bench.engine import Outcome, open_engine
 from bench.grid import Cell, DatasetSpec, Grid, load_cell_module
 from bench.reports.sweep import write_plots, write_tables
+from eval.results_log import load_results
 from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
 from prefdata.common.machine import cpu_name

@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from eval.config import EvalConfig
+from eval.registry import HEADLINE, SUMMARY
 from prefdata.common.cli import example, positive_int, print_json, run_cli, seed_int
 from prefdata.common.errors import PrefDataError
 from prefdata.common.options import add_config_options, config_values
 from prefdata.common.outputs import check_output_file, check_output_folder
 
-_SUMMARY_KEYS = ("spearman_episode", "pearson_episode", "spearman_step", "epic", "accuracy_oracle", "accuracy_labels",
-                 "accuracy_labels_true_reward", "ece", "nll", "brier", "ece_labels", "nll_labels", "brier_labels")
+_SUMMARY_KEYS = SUMMARY
 
 
 def _fmt(value: Any) -> str:
@@ -41,7 +41,7 @@ def format_result(r: dict[str, Any]) -> str:
 
 
 RUN_PLOTS = ("reliability.png", "returns.png")
-COMPARE_METRICS = ("spearman_episode", "accuracy_oracle", "ece")
+COMPARE_METRICS = HEADLINE
 
 
 def check_plots(plots: str | None, names: Sequence[str], force: bool) -> None:

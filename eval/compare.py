@@ -2,8 +2,9 @@
 
 Per group and metric: mean, sample standard deviation, interquartile mean (scipy's ``trim_mean``
 with 25% cut at each end, as rliable computes it) and a 95% confidence interval of the mean and of
-the IQM from ``scipy.stats.bootstrap`` (percentile method, 10 000 resamples, a generator seeded
-with ``CompareConfig.bootstrap_seed``, so the intervals are reproducible). Paired differences:
+the IQM from ``eval.stats.bootstrap_ci`` (percentile method, 10 000 resamples, a generator seeded
+with ``CompareConfig.bootstrap_seed``, so the intervals are reproducible; the draw and interval of
+``scipy.stats.bootstrap``). Paired differences:
 each method minus the baseline on the same dataset file and training seed, aggregated the same way,
 with the Wilcoxon signed-rank p of the differences (``wilcoxon_p``). Across tasks (dataset groups),
 for each method run on every task the baseline was: IQM, probability of improvement over the
@@ -20,15 +21,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
-from eval.stats import LOWER_IS_BETTER, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
+from eval.registry import ACROSS_TASKS, COMPARED, lower_is_better
+from eval.stats import bootstrap_ci, iqm, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from prefdata.common.errors import PrefDataError
 from prefdata.common.readers import Num, Opt, check
 
-METRICS = ("spearman_episode", "pearson_episode", "spearman_step", "epic", "accuracy_oracle", "accuracy_labels",
-           "ece", "nll", "brier")
-"""The metrics aggregated by default (keys of an evaluation result)."""
+METRICS = COMPARED
+"""The metrics aggregated by default (keys of an evaluation result, declared in ``eval.registry``)."""
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ class CompareConfig:
     """Seed of the bootstrap's generator."""
     confidence: float = 0.95
     """Confidence level of the intervals."""
-    aggregate_metrics: tuple[str, ...] = ("spearman_episode", "accuracy_oracle", "ece", "epic")
+    aggregate_metrics: tuple[str, ...] = ACROSS_TASKS
     """Metrics aggregated over tasks (IQM, probability of improvement)."""
     aggregate_resamples: int = 2000
     """Stratified bootstrap resamples of the across-task aggregates (each resample is a Python loop)."""
@@ -57,19 +57,8 @@ class CompareConfig:
             raise PrefDataError(f"compare: use at least 100 bootstrap resamples, got {self.n_resamples}")
 
 
-def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Interquartile mean: the mean of the middle 50% (25% trimmed from each end)."""
-    return stats.trim_mean(x, 0.25, axis=axis)
-
-
 def _interval(x: np.ndarray, statistic, config: CompareConfig, rng: np.random.Generator) -> tuple[float, float]:
-    if len(x) < 2:
-        return math.nan, math.nan
-    if np.ptp(x) == 0:
-        return float(x[0]), float(x[0])
-    res = stats.bootstrap((x,), statistic, n_resamples=config.n_resamples, confidence_level=config.confidence,
-                          method="percentile", vectorized=True, axis=-1, rng=rng)
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return bootstrap_ci(x, rng, statistic, config.n_resamples, config.confidence)
 
 
 def summarize(values: Sequence[float | None], config: CompareConfig = CompareConfig()) -> dict[str, Any]:
@@ -136,7 +125,7 @@ def compare_results(results: Sequence[dict[str, Any]], config: CompareConfig = C
                        "metrics": metrics})
     return {"n_runs": len(results), "metrics": list(config.metrics), "baseline": config.baseline,
             "aggregation": {"iqm": "scipy.stats.trim_mean(x, 0.25)",
-                            "ci": f"scipy.stats.bootstrap, percentile, {config.n_resamples} resamples, "
+                            "ci": f"eval.stats.bootstrap_ci (scipy.stats.bootstrap's percentile interval), {config.n_resamples} resamples, "
                                   f"level {config.confidence}, seed {config.bootstrap_seed}",
                             "std": "sample standard deviation (ddof=1)",
                             "wilcoxon_p": "scipy.stats.wilcoxon of the paired differences, two-sided",
@@ -160,7 +149,7 @@ def across_tasks(cells: dict[tuple[str, str], list[dict]], config: CompareConfig
                 entry["metrics"][metric] = None
                 continue
             rng = np.random.default_rng(config.bootstrap_seed)
-            lower = metric in LOWER_IS_BETTER
+            lower = lower_is_better(metric)
             n, level = config.aggregate_resamples, config.confidence
             row = {"iqm": iqm_over_tasks(x), "iqm_ci": stratified_bootstrap_ci(iqm_over_tasks, [x], n, level, rng)}
             if method != config.baseline:

@@ -16,9 +16,13 @@ import numpy as np  # noqa: E402
 from prefdata.common.atomic import atomic_path  # noqa: E402
 
 
-def _save(fig, path: str | os.PathLike, force: bool) -> Path:
+def save_figure(fig, path: str | os.PathLike, force: bool = False, dpi: int = 120, crop: bool = True) -> Path:
+    """Write ``fig`` atomically as PNG and close it: cropped to its content (``bbox_inches="tight"``,
+    this module's figures), or laid out with ``tight_layout`` at its own size (the reports' panels)."""
+    if not crop:
+        fig.tight_layout()
     with atomic_path(path, force=force) as tmp:
-        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
+        fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight" if crop else None)
     plt.close(fig)
     return Path(path)
 
@@ -56,7 +60,7 @@ def reliability_diagram(rel: Mapping[str, Sequence[float]], ece: float, path: st
     axc.bar(left, count, width, align="edge", color="0.5", edgecolor="black", linewidth=0.5)
     axc.set_ylabel("pairs")
     axc.set_xlabel("confidence max(p, 1 - p)")
-    return _save(fig, path, force)
+    return save_figure(fig, path, force)
 
 
 def return_scatter(true_return: Sequence[float], pred_return: Sequence[float], spearman: float,
@@ -68,7 +72,7 @@ def return_scatter(true_return: Sequence[float], pred_return: Sequence[float], s
     ax.set_ylabel("predicted return")
     ax.set_title(f"{title}  Spearman {spearman:.3f}".strip(), fontsize=10)
     ax.grid(alpha=0.3)
-    return _save(fig, path, force)
+    return save_figure(fig, path, force)
 
 
 def grouped_bars(groups: Sequence[str], methods: Sequence[str], mean: np.ndarray, low: np.ndarray,
@@ -94,4 +98,4 @@ def grouped_bars(groups: Sequence[str], methods: Sequence[str], mean: np.ndarray
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
-    return _save(fig, path, force)
+    return save_figure(fig, path, force)

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from prefdata.common.errors import PrefDataError
 from prefdata.common.readers import Each, Num, Opt, check, read_json_lines
 
 METRICS = Each(Opt(Num(float, finite=False)), values=True)
@@ -25,6 +27,22 @@ def load_results(path: Path) -> list[dict[str, Any]]:
         if r.get("status") == "done":
             check(r, DONE_RECORD, f"{path} (record {n})")
     return records
+
+
+def done_records(paths: Sequence[Path], schema: dict | None = None) -> list[tuple[Path, dict[str, Any]]]:
+    """The finished cells (``"status": "done"``) of every log, in file order, each with the log it
+    came from; ``schema``: the further fields a report reads, checked on each (``readers.check``)."""
+    out = []
+    for path in paths:
+        if not path.exists():
+            raise PrefDataError(f"{path}: no such results log")
+        for n, r in enumerate(load_results(path), 1):
+            if r.get("status") != "done":
+                continue
+            if schema is not None:
+                check(r, schema, f"{path} (record {n})")
+            out.append((path, r))
+    return out
 
 
 def read_results_file(path: str | Path) -> list[dict[str, Any]]:

@@ -1,36 +1,76 @@
-"""Aggregates over tasks with rliable's definitions (Agarwal et al., NeurIPS 2021), written here:
-the ``rliable`` package pulls in ``arch`` and its statistics stack, more than four formulas need.
+"""Every interval and test the toolkit reports, in one module (rliable's shape): ``reward-eval
+compare``, a sweep's table and every report of ``bench.reports`` call these, never a copy.
 
-- IQM: the mean of the middle 50% of all (task, run) scores pooled, 25% trimmed from each end.
-- Probability of improvement P(X > Y): per task, the Mann-Whitney statistic, the share of run pairs
-  (x, y) with x better than y, ties counting one half; averaged over the tasks.
-- Stratified bootstrap CIs: every resample draws each task's runs with replacement, within the task
-  (so every task keeps its number of runs), recomputes the statistic; the interval is the percentile
-  interval of the resamples.
+- ``bootstrap_ci``: the percentile bootstrap of one statistic (mean, IQM, ...) of one sample, all
+  resamples drawn at once (``rng.integers(n, size=(resamples, n))``, the draw ``scipy.stats.bootstrap``
+  makes, so it gives scipy's interval for the same generator, tested).
+- ``stratified_bootstrap_ci``: rliable's stratified bootstrap over tasks (Agarwal et al., NeurIPS
+  2021): every resample draws each task's runs with replacement within the task, recomputes the
+  statistic; the percentile interval of the resamples.
+- ``iqm_over_tasks`` (the mean of the middle 50% of all runs pooled) and ``probability_of_improvement``
+  (per task the Mann-Whitney share of run pairs with x better than y, ties one half; averaged over tasks).
+- Paired tests: ``wilcoxon_p`` (two-sided signed-rank), ``paired_stats`` (mean, bootstrap CI and p of
+  paired differences) and ``holm`` (Holm-Bonferroni over a table's comparisons).
+- ``stream``: the random stream of one comparison, seeded by what it compares, so a comparison's
+  interval does not depend on what else a report holds.
 
-Scores are the evaluation metric as it is (no normalisation per task: the project's metrics share a
-scale, Spearman and accuracies in [-1, 1] or [0, 1]). For a metric where lower is better (ECE, NLL,
-Brier, EPIC) "better" in the probability of improvement means lower.
+Written here rather than taken from ``rliable``: that package pulls in ``arch`` and its statistics
+stack, more than these formulas need. Which direction is better for a metric is declared once, in
+``eval.registry``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy import stats
 
-LOWER_IS_BETTER = frozenset({"ece", "nll", "brier", "epic", "ece_labels", "nll_labels", "brier_labels"})
-
 Scores = Sequence[np.ndarray]
 """One (runs,) array per task."""
 
+RESAMPLES = 10000
+"""Resamples of a one-sample bootstrap (vectorised: cheap)."""
+
+
+def stream(*key: object) -> np.random.Generator:
+    """The bootstrap's random stream for one comparison, seeded by what it compares (metric, cell,
+    learner...): a comparison's CI does not depend on which other logs, cells or learners a report
+    holds, so adding a log moves no interval it already printed."""
+    digest = hashlib.sha256("\x1f".join(map(str, key)).encode()).digest()
+    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
+
+
+def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(x, axis=axis)
+
+
+def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Interquartile mean of one sample: the mean of the middle 50% (25% trimmed from each end)."""
+    return stats.trim_mean(x, 0.25, axis=axis)
+
+
+def bootstrap_ci(x: np.ndarray, rng: np.random.Generator, statistic: Callable[..., np.ndarray] = _mean,
+                 n_resamples: int = RESAMPLES, confidence: float = 0.95) -> tuple[float, float]:
+    """Percentile interval of ``statistic(resample, axis=-1)`` over ``n_resamples`` resamples of the
+    (n,) sample ``x``; NaN bounds under two values, the value itself for a constant sample."""
+    x = np.asarray(x, dtype=np.float64)
+    if len(x) < 2:
+        return math.nan, math.nan
+    if np.ptp(x) == 0:
+        return float(x[0]), float(x[0])
+    values = statistic(x[rng.integers(len(x), size=(n_resamples, len(x)))], axis=-1)
+    tail = (1 - confidence) / 2
+    low, high = np.percentile(values, [tail * 100, (1 - tail) * 100])
+    return float(low), float(high)
+
 
 def iqm_over_tasks(scores: Scores) -> float:
-    """scipy's ``trim_mean(x, 0.25)`` written out for finite floats (the same partition and mean, so
-    the same bits): the bootstrap calls it thousands of times and scipy's argument handling cost
-    2 ms a call, 90% of the robustness report's time."""
+    """scipy's ``trim_mean(x, 0.25)`` of the pooled runs written out for finite floats (the same
+    partition and mean, so the same bits): the stratified bootstrap calls it thousands of times and
+    scipy's argument handling cost 2 ms a call, 90% of the robustness report's time."""
     x = np.concatenate(scores)
     if x.size == 0 or x.dtype.kind != "f" or not np.isfinite(x).all():
         return float(stats.trim_mean(x, 0.25))
@@ -64,7 +104,27 @@ def stratified_bootstrap_ci(statistic: Callable[..., float], groups: Sequence[Sc
 
 def wilcoxon_p(differences: np.ndarray) -> float:
     """Two-sided Wilcoxon signed-rank p of paired differences; NaN for fewer than two or all zero."""
-    d = differences[np.isfinite(differences)]
+    d = np.asarray(differences, dtype=np.float64)
+    d = d[np.isfinite(d)]
     if len(d) < 2 or not np.any(d != 0):
         return math.nan
     return float(stats.wilcoxon(d).pvalue)
+
+
+def paired_stats(d: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float, float]:
+    """Mean, 95% bootstrap CI and Wilcoxon p of paired differences (NaN where there are none)."""
+    lo, hi = bootstrap_ci(d, rng)
+    return float(d.mean()) if len(d) else math.nan, lo, hi, wilcoxon_p(d)
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm-Bonferroni adjusted p-values (NaN stays NaN and is not counted as a comparison)."""
+    p = np.asarray(pvalues, dtype=float)
+    ok = np.flatnonzero(np.isfinite(p))
+    adjusted = np.full(len(p), math.nan)
+    order = ok[np.argsort(p[ok])]
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(order) - rank) * p[i]))
+        adjusted[i] = running
+    return adjusted.tolist()

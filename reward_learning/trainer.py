@@ -39,7 +39,7 @@ from reward_learning import run as runs
 from reward_learning.batches import BatchOrder, LabelledPairs, SegmentGather, read_pairs, split_validation
 from reward_learning.config import ENSEMBLE_MODES, SCHEDULES, Plan, State, TrainConfig, make_plan
 from reward_learning.losses import correct_and_counted, preference_prob, segment_logits, soft_cross_entropy
-from reward_learning.methods.base import Forward, Method, TrainingView
+from reward_learning.methods.base import MemberReward, Method, TrainingView
 from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs
 from reward_learning.model import RewardEnsemble
 
@@ -92,7 +92,7 @@ def resolve_device(name: str) -> torch.device:
     return device
 
 
-def member_loss(method: Method, mixup_mode: str, forward: Forward, peer: Forward, idx: torch.Tensor,
+def member_loss(method: Method, mixup_mode: str, forward: MemberReward, peer: MemberReward, idx: torch.Tensor,
                 x: torch.Tensor, y: torch.Tensor, lam: torch.Tensor | None, perm: torch.Tensor | None,
                 draws: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
     """One member's (or, batched, every member's) loss on its batch, the method's hooks in order.

@@ -50,3 +50,31 @@ def test_iqm_is_scipys_trim_mean_bit_for_bit():
         scores = [rng.standard_normal(rng.integers(1, 9)) for _ in range(rng.integers(1, 6))]
         assert iqm_over_tasks(scores) == float(stats.trim_mean(np.concatenate(scores), 0.25))
     assert np.isnan(iqm_over_tasks([np.array([1.0, np.nan])]))  # NaN goes to scipy, which propagates it
+
+
+def test_the_one_bootstrap_is_scipys_percentile_interval():
+    """``eval.stats.bootstrap_ci`` draws what ``scipy.stats.bootstrap`` draws from the same generator
+    and takes the same percentiles: compare's intervals did not move when it replaced scipy's."""
+    from scipy import stats
+
+    from eval.stats import bootstrap_ci, iqm
+
+    for n in (2, 5, 37):
+        x = np.random.default_rng(n).normal(size=n)
+        for statistic in (np.mean, iqm):
+            ours = bootstrap_ci(x, np.random.default_rng(7), statistic, 2000, 0.9)
+            ref = stats.bootstrap((x,), statistic, n_resamples=2000, confidence_level=0.9, method="percentile",
+                                  vectorized=True, axis=-1, rng=np.random.default_rng(7)).confidence_interval
+            np.testing.assert_allclose(ours, (ref.low, ref.high), rtol=1e-12, atol=1e-15)
+    assert all(math.isnan(v) for v in bootstrap_ci(np.array([1.0]), np.random.default_rng(0)))
+    assert bootstrap_ci(np.array([2.0, 2.0, 2.0]), np.random.default_rng(0)) == (2.0, 2.0)
+
+
+def test_every_direction_comes_from_the_one_declaration():
+    from eval.registry import METRICS, lower_is_better, metric
+
+    lower = {name for name, m in METRICS.items() if m.lower_is_better}
+    assert {"ece", "nll", "brier", "epic", "ece_labels", "nll_labels", "brier_labels"} <= lower
+    assert not lower & {"spearman_episode", "accuracy_oracle", "policy_score"}
+    assert lower_is_better("best_ece") and not lower_is_better("early_spearman_episode")
+    assert metric("ece").better(0.05, 0.1) and metric("spearman_episode").better(0.9, 0.8)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from bench.cells.robustness import split_learner
-from bench.reports.robustness import holm, matched_smoothing, p_text
+from bench.reports.robustness import matched_smoothing, p_text
+from eval.stats import holm
 from prefdata.common.machine import cpu_name
 
 GRID = """

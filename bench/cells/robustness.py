@@ -29,8 +29,9 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from eval.evaluation import EvalConfig, evaluate_model
 from bench.cells import default as default_cell
+from eval.evaluation import EvalConfig, evaluate_model
+from eval.registry import lower_is_better
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
 
@@ -38,8 +39,7 @@ CHECKPOINTS = (("early", 0.25), ("middle", 0.5))
 """Snapshots judged besides the final weights, as fractions of the run's epochs."""
 JUDGED = ("spearman_episode", "spearman_step", "accuracy_oracle", "ece", "nll", "accuracy_labels",
           "ece_labels", "nll_labels", "epic")
-"""Evaluation keys reported per checkpoint; lower is better for ece, nll and epic."""
-LOWER_IS_BETTER = ("ece", "nll", "ece_labels", "nll_labels", "epic")
+"""Evaluation keys reported per checkpoint (their directions: ``eval.registry``)."""
 MEMORISATION = ("memorized_frac", "train_acc_clean", "val_conf", "val_oracle_acc", "kept_frac",
                 "flipped_frac", "filter_precision", "filter_recall")
 CURVE_POINTS = 10
@@ -135,7 +135,7 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
     for k in JUDGED:
         values = [metrics[k]] + [metrics[f"{name}_{k}"] for name, _ in CHECKPOINTS]
         finite = [v for v in values if math.isfinite(v)]
-        pick = min if k in LOWER_IS_BETTER else max
+        pick = min if lower_is_better(k) else max
         metrics[f"best_{k}"] = pick(finite) if finite else math.nan
     metrics.update(_quartile_spearman(final))
     metrics.update(_memorisation(run_dir))

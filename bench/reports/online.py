@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.stats import wilcoxon_p
-from eval.results_log import fmt, load_results, machines_text
-from bench.reports.robustness import bootstrap_ci, holm, save_figure
+from eval.plots import save_figure
+from eval.results_log import done_records, fmt, machines_text
+from eval.stats import bootstrap_ci, holm, wilcoxon_p
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
@@ -35,23 +35,18 @@ from prefdata.common.errors import PrefDataError
 _HIDDEN_AXES = ("seed", "data_seed", "dataset")
 
 
-def done_records(paths: Sequence[Path]) -> list[dict]:
+def online_rows(paths: Sequence[Path]) -> list[dict]:
     """The finished cells: setting, seed, metrics, and the curve as {step: return}."""
     out = []
-    for path in paths:
-        if not path.exists():
-            raise PrefDataError(f"{path}: no such results log")
-        for r in load_results(path):
-            if r.get("status") != "done":
-                continue
-            axes = {k: v for k, v in r["axes"].items() if k not in _HIDDEN_AXES}
-            name = ", ".join(f"{k}={v}" for k, v in axes.items()) or "default"
-            if len(paths) > 1:
-                name = f"{path.parent.name}: {name}"
-            m = r["metrics"]
-            curve = {int(k.rsplit("_", 1)[1]): float(v) for k, v in m.items() if k.startswith("return_at_")}
-            out.append({"setting": name, "seed": int(r["axes"]["seed"]), "metrics": m, "curve": curve,
-                        "cpu": r.get("cpu")})
+    for path, r in done_records(paths):
+        axes = {k: v for k, v in r["axes"].items() if k not in _HIDDEN_AXES}
+        name = ", ".join(f"{k}={v}" for k, v in axes.items()) or "default"
+        if len(paths) > 1:
+            name = f"{path.parent.name}: {name}"
+        m = r["metrics"]
+        curve = {int(k.rsplit("_", 1)[1]): float(v) for k, v in m.items() if k.startswith("return_at_")}
+        out.append({"setting": name, "seed": int(r["axes"]["seed"]), "metrics": m, "curve": curve,
+                    "cpu": r.get("cpu")})
     return out
 
 
@@ -92,7 +87,7 @@ def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.rando
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     out.parent.mkdir(parents=True, exist_ok=True)
-    return save_figure(fig, out, force=True, dpi=100)  # check_writable ran before any work
+    return save_figure(fig, out, force=True, dpi=100, crop=False)  # check_writable ran before any work
 
 
 def select(table: dict[str, dict[int, dict]], only: Sequence[str] | None, reference: str | None,
@@ -136,7 +131,7 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
     ``only`` keeps those settings (in that order), so one log gives several figures."""
     for target in (out, figure):
         check_writable(target, force)
-    records = done_records(logs)
+    records = online_rows(logs)
     if not records:
         raise PrefDataError("online report: no finished cells in " + ", ".join(map(str, logs)))
     names = dict(names or {})

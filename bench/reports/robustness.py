@@ -24,7 +24,6 @@ Nothing here knows which learner should win; the notes file holds the reading, w
 from __future__ import annotations
 
 import argparse
-import hashlib
 import math
 import os
 import shlex
@@ -36,22 +35,18 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from eval.stats import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
-from eval.results_log import fmt, load_results, machines_text
+from eval.plots import save_figure
+from eval.registry import metric as declared
+from eval.results_log import done_records, fmt, machines_text
+from eval.stats import bootstrap_ci, holm, iqm_over_tasks, paired_stats, probability_of_improvement, stratified_bootstrap_ci, stream
 from prefdata.common.atomic import atomic_path, check_writable
 from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
-from prefdata.common.readers import Num, Opt, check
+from prefdata.common.readers import Num, Opt
 
 BASELINE = "pebble"
-METRICS = (("spearman_episode", "Spearman of held-out episode returns", True),
-           ("accuracy_oracle", "pair accuracy against the oracle (fresh held-out pairs)", True),
-           ("epic", "EPIC distance to the true reward", False),
-           ("ece", "ECE against the oracle", False),
-           ("ece_labels", "ECE against the teacher's own labels", False),
-           ("nll", "NLL against the oracle", False))
-"""(key, title, higher is better)."""
-RESAMPLES = 10000
+METRICS = ("spearman_episode", "accuracy_oracle", "epic", "ece", "ece_labels", "nll")
+"""The metrics with a section of their own (titles and directions from ``eval.registry``)."""
 STRATIFIED_RESAMPLES = 2000
 
 
@@ -78,24 +73,18 @@ ROBUSTNESS_RECORD = {"axes": {"teacher": str, "learner": str, "seed": Num(int, 0
 """The fields of a finished robustness cell the report reads (beyond the results log's own)."""
 
 
-def done_records(paths: Sequence[Path]) -> list[dict]:
+def robustness_rows(paths: Sequence[Path]) -> list[dict]:
     """The finished cells of the logs, flattened: env, teacher, learner, seed, metrics, wall_s."""
     out = []
-    for path in paths:
-        if not path.exists():
-            raise PrefDataError(f"{path}: no such results log")
-        for n, r in enumerate(load_results(path), 1):
-            if r.get("status") != "done":
-                continue
-            check(r, ROBUSTNESS_RECORD, f"{path} (record {n})")
-            axes, pool = r["axes"], r["dataset"].get("pool") or {}
-            train = (r.get("config") or {}).get("train") or {}
-            scale = f"{train.get('layers', '?')}x{train.get('hidden', '?')}"
-            env = pool.get("env") or r["dataset"].get("name")
-            out.append({"grid": path.parent.name, "env": f"{env} {scale}", "scale": scale,
-                        "n": pool.get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
-                        "seed": int(axes["seed"]), "wall_s": float(r.get("wall_s", math.nan)), "cpu": r.get("cpu"),
-                        **r["metrics"]})
+    for path, r in done_records(paths, ROBUSTNESS_RECORD):
+        axes, pool = r["axes"], r["dataset"].get("pool") or {}
+        train = (r.get("config") or {}).get("train") or {}
+        scale = f"{train.get('layers', '?')}x{train.get('hidden', '?')}"
+        env = pool.get("env") or r["dataset"].get("name")
+        out.append({"grid": path.parent.name, "env": f"{env} {scale}", "scale": scale,
+                    "n": pool.get("n"), "teacher": axes["teacher"], "learner": axes["learner"],
+                    "seed": int(axes["seed"]), "wall_s": float(r.get("wall_s", math.nan)), "cpu": r.get("cpu"),
+                    **r["metrics"]})
     return out
 
 
@@ -114,40 +103,6 @@ def difference(by_learner: dict[str, dict[int, float]], learner: str) -> np.ndar
     a, b = by_learner.get(learner, {}), by_learner.get(BASELINE, {})
     seeds = sorted(set(a) & set(b))
     return np.array([a[s] - b[s] for s in seeds])
-
-
-def stream(*key: object) -> np.random.Generator:
-    """The bootstrap's random stream for one comparison, seeded by what it compares (metric, cell,
-    learner...): a comparison's CI does not depend on which other logs, cells or learners the report
-    holds, so adding a log moves no interval it already printed."""
-    digest = hashlib.sha256("\x1f".join(map(str, key)).encode()).digest()
-    return np.random.default_rng(int.from_bytes(digest[:8], "little"))
-
-
-def bootstrap_ci(d: np.ndarray, rng: np.random.Generator) -> tuple[float, float]:
-    if len(d) < 2:
-        return math.nan, math.nan
-    means = d[rng.integers(len(d), size=(RESAMPLES, len(d)))].mean(axis=1)
-    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
-
-
-def holm(pvalues: Sequence[float]) -> list[float]:
-    """Holm-Bonferroni adjusted p-values (NaN stays NaN)."""
-    p = np.asarray(pvalues, dtype=float)
-    ok = np.flatnonzero(np.isfinite(p))
-    adjusted = np.full(len(p), math.nan)
-    order = ok[np.argsort(p[ok])]
-    running = 0.0
-    for rank, i in enumerate(order):
-        running = max(running, min(1.0, (len(order) - rank) * p[i]))
-        adjusted[i] = running
-    return adjusted.tolist()
-
-
-def paired_stats(d: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float, float]:
-    """Mean, 95% bootstrap CI and Wilcoxon p of paired differences (NaN where there are none)."""
-    lo, hi = bootstrap_ci(d, rng)
-    return float(d.mean()) if len(d) else math.nan, lo, hi, wilcoxon_p(d)
 
 
 def p_text(p: float, digits: int = 3) -> str:
@@ -170,13 +125,14 @@ def _learners(records: list[dict]) -> list[str]:
     return [BASELINE] + [x for x in seen if x != BASELINE] if BASELINE in seen else seen
 
 
-def metric_section(records: list[dict], metric: str, title: str, higher: bool, aggregates: bool = True) -> str:
+def metric_section(records: list[dict], metric: str, title: str | None = None, aggregates: bool = True) -> str:
     """One table per network size (each its own Holm family: the sizes answer separate questions, and
     a family that pooled them could not pass a correction with 10 seeds), each followed by the
     aggregates over its corrupted cells unless ``aggregates`` is off."""
     table = paired(records, metric)
+    higher = declared(metric).higher_is_better
     better = "higher" if higher else "lower"
-    lines = [f"### {title} ({better} is better)", ""]
+    lines = [f"### {title or declared(metric).title} ({better} is better)", ""]
     scales = sorted({key[0].rsplit(" ", 1)[-1] for key in table})
     for scale in scales:  # neither the Holm families nor the aggregates mix network sizes
         sub = {k: v for k, v in table.items() if k[0].endswith(f" {scale}")}
@@ -276,10 +232,8 @@ def noise_section(records: list[dict]) -> str:
     parts = ["## The noise sweep", "",
              "The noise sweep's logs (`--noise`), with the headline grids' cells at the noise level they share "
              "(the same seeds, datasets and settings, so the levels are paired). Its figure is `noise.png` below.", ""]
-    for metric, title in NOISE_METRICS:
-        higher = metric != "ece"
-        parts.append(metric_section(records, metric, title.replace(" (lower is better)", "") + ", by noise level",
-                                    higher, aggregates=False))
+    for metric in NOISE_METRICS:
+        parts.append(metric_section(records, metric, declared(metric).short + ", by noise level", aggregates=False))
     return "\n".join(parts)
 
 
@@ -363,9 +317,8 @@ def cost_section(records: list[dict]) -> str:
     return "\n".join(lines + ["", machines_text([r["cpu"] for r in records])]) + "\n"
 
 
-POLICY_METRICS = (("spearman_episode", "Spearman (episodes)", 3), ("policy_score", "policy score", 1),
-                  ("policy_return", "policy return", 1))
-"""The columns of the policy section (key, title, decimals): the reward's ranking, then what it trained."""
+POLICY_METRICS = (("spearman_episode", 3), ("policy_score", 1), ("policy_return", 1))
+"""The columns of the policy section (key, decimals): the reward's ranking, then what it trained."""
 
 
 def policy_section(records: list[dict]) -> str:
@@ -375,7 +328,7 @@ def policy_section(records: list[dict]) -> str:
     the rank correlation between Spearman and policy score over every cell run."""
     learners = _learners(records)
     others = [x for x in learners if x != BASELINE]
-    tables = {key: paired(records, key) for key, _, _ in POLICY_METRICS}
+    tables = {key: paired(records, key) for key, _ in POLICY_METRICS}
     cells = list(tables["policy_score"])
     lines = ["## What the reward trains: IQL on the pool relabelled by the learned reward", "",
              "`reward-eval policy` (docs/evaluation.md) on every cell's reward: the score is 100 x (R - R_random) / "
@@ -384,14 +337,14 @@ def policy_section(records: list[dict]) -> str:
              "seed: mean [95% bootstrap CI] (Wilcoxon p; Holm-adjusted over the comparisons of this table).", ""]
     if not cells:
         return "\n".join(lines + ["No finished cell reports a policy score.", ""])
-    lines += ["| env | labels | teacher | learner | seeds | " + " | ".join(t for _, t, _ in POLICY_METRICS) + " | "
-              + " | ".join(f"{t} minus PEBBLE" for _, t, _ in POLICY_METRICS) + " |",
+    lines += ["| env | labels | teacher | learner | seeds | " + " | ".join(declared(k).short for k, _ in POLICY_METRICS) + " | "
+              + " | ".join(f"{declared(k).short} minus PEBBLE" for k, _ in POLICY_METRICS) + " |",
               "|---" * (5 + 2 * len(POLICY_METRICS)) + "|"]
     rows, pvals = [], []
     for cell in cells:
         for learner in learners:
             means, diffs = [], []
-            for key, _, _ in POLICY_METRICS:
+            for key, _ in POLICY_METRICS:
                 v = list(tables[key].get(cell, {}).get(learner, {}).values())
                 means.append(float(np.mean(v)) if v else math.nan)
                 if learner != BASELINE:
@@ -402,10 +355,10 @@ def policy_section(records: list[dict]) -> str:
             rows.append((cell, learner, seeds, means, diffs))
     adjusted = iter(holm(pvals))
     for cell, learner, seeds, means, diffs in rows:
-        shown = [paired_text(*d, next(adjusted), k) for d, (_, _, k) in zip(diffs, POLICY_METRICS)]
+        shown = [paired_text(*d, next(adjusted), k) for d, (_, k) in zip(diffs, POLICY_METRICS)]
         shown = shown or ["(baseline)"] * len(POLICY_METRICS)
         lines.append(f"| {cell[0]} | {cell[1]} | {cell[2]} | {learner} | {seeds} | "
-                     + " | ".join(fmt(m, k) for m, (_, _, k) in zip(means, POLICY_METRICS)) + " | "
+                     + " | ".join(fmt(m, k) for m, (_, k) in zip(means, POLICY_METRICS)) + " | "
                      + " | ".join(shown) + " |")
     lines += ["", "**Bold**: Holm-adjusted p < 0.05.", ""]
     both = [(r["spearman_episode"], r["policy_score"]) for r in records
@@ -419,20 +372,9 @@ def policy_section(records: list[dict]) -> str:
     return "\n".join(lines + [machines_text([r["cpu"] for r in records]), ""])
 
 
-def save_figure(fig, path: Path, force: bool = False, dpi: int = 110) -> Path:
-    """Lay out, write ``path`` atomically as PNG and close the figure."""
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    with atomic_path(path, force) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi)
-    plt.close(fig)
-    return path
-
-
 FIGURES = ("memorized_frac.png", "paired_spearman_episode.png", "noise.png")
-NOISE_METRICS = (("spearman_episode", "Spearman (episodes)"), ("accuracy_oracle", "accuracy vs oracle"),
-                 ("ece", "ECE (lower is better)"))
+NOISE_METRICS = ("spearman_episode", "accuracy_oracle", "ece")
+"""The panels of the noise figure and the tables of the noise section."""
 
 
 def teacher_eps(teacher: str) -> tuple[str, float] | None:
@@ -469,7 +411,8 @@ def plot_noise(records: list[dict], out: Path, force: bool = False) -> list[Path
     fig, axes = plt.subplots(len(rows_of), len(NOISE_METRICS), figsize=(4.2 * len(NOISE_METRICS), 3.2 * len(rows_of)),
                              squeeze=False)
     for row, ((env, n, family), by_learner) in zip(axes, rows_of):
-        for ax, (metric, label) in zip(row, NOISE_METRICS):
+        for ax, metric in zip(row, NOISE_METRICS):
+            label = declared(metric).short + (" (lower is better)" if declared(metric).lower_is_better else "")
             for learner in [x for x in learners if x in by_learner]:
                 levels = sorted(by_learner[learner])
                 stats_at = []
@@ -488,7 +431,7 @@ def plot_noise(records: list[dict], out: Path, force: bool = False) -> list[Path
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
         row[0].legend(fontsize=6)
-    return [save_figure(fig, out / FIGURES[2], force)]
+    return [save_figure(fig, out / FIGURES[2], force, dpi=110, crop=False)]
 
 
 def plot_memorisation(records: list[dict], out: Path, force: bool = False) -> list[Path]:
@@ -521,7 +464,7 @@ def plot_memorisation(records: list[dict], out: Path, force: bool = False) -> li
     for ax in axes.flat[len(cells):]:
         ax.axis("off")
     axes[0, 0].set_ylabel("memorized_frac")
-    return [save_figure(fig, out / FIGURES[0], force)]
+    return [save_figure(fig, out / FIGURES[0], force, dpi=110, crop=False)]
 
 
 def plot_differences(records: list[dict], out: Path, force: bool = False) -> list[Path]:
@@ -554,7 +497,7 @@ def plot_differences(records: list[dict], out: Path, force: bool = False) -> lis
     ax.set_ylabel(f"{metric}: learner - PEBBLE")
     # Above the axes, so that it never hides a bar.
     ax.legend(fontsize=7, ncol=4, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
-    return [save_figure(fig, out / FIGURES[1], force)]
+    return [save_figure(fig, out / FIGURES[1], force, dpi=110, crop=False)]
 
 
 def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | None, command: str,
@@ -563,11 +506,11 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
         check_writable(target, force)
     if notes is not None and not notes.is_file():
         raise PrefDataError(f"{notes}: no such notes file")
-    records = done_records(logs)
+    records = robustness_rows(logs)
     if not records:
         raise PrefDataError("robustness report: no finished cells in " + ", ".join(map(str, logs)))
-    policy_records = done_records(policy) if policy else []
-    noise_cells = done_records(noise) if noise else []
+    policy_records = robustness_rows(policy) if policy else []
+    noise_cells = robustness_rows(noise) if noise else []
     noise_records = noise_records_of(noise_cells, records)
     figures.mkdir(parents=True, exist_ok=True)
     pictures = (plot_memorisation(records, figures, force) + plot_differences(records, figures, force)
@@ -579,9 +522,9 @@ def write_report(logs: Sequence[Path], out: Path, figures: Path, notes: Path | N
     if notes is not None:
         parts += [notes.read_text().rstrip(), ""]
     parts += ["## Tables", "", cost_section(records + noise_cells), memorisation_section(records + noise_cells)]
-    for key, title, higher in METRICS:
+    for key in METRICS:
         if any(math.isfinite(float(r.get(key, math.nan))) for r in records):
-            parts.append(metric_section(records, key, title, higher))
+            parts.append(metric_section(records, key))
     parts.append(checkpoint_section(records))
     if noise:
         parts.append(noise_section(noise_records))

@@ -14,11 +14,12 @@ import math
 from pathlib import Path
 
 from bench.grid import DATA_AXES, Grid
+from eval.registry import HEADLINE
 from prefdata.common.atomic import atomic_path
 
 REPLICATE_AXES = ("seed",) + DATA_AXES[1:]
 """Axes aggregated over (replicates): a group is one dataset, teacher and method."""
-PLOT_METRICS = ("spearman_episode", "accuracy_oracle", "ece")
+PLOT_METRICS = HEADLINE
 
 
 def _metric_names(rows: list[dict]) -> list[str]:

@@ -30,7 +30,7 @@ import torch
 from prefdata.common.spec import unknown_option, value
 from reward_learning.losses import pair_cross_entropy, segment_logits
 
-Forward = Callable[[torch.Tensor], torch.Tensor]
+MemberReward = Callable[[torch.Tensor], torch.Tensor]
 """(..., R, D) rows -> (..., R) per-step rewards of the member(s) being trained (or of their peers)."""
 
 
@@ -111,7 +111,7 @@ class Method:
         """The label distributions trained towards. -> (..., B, 2)."""
         return y
 
-    def weights(self, idx: torch.Tensor, x: torch.Tensor, y: torch.Tensor, peer: Forward) -> torch.Tensor | None:
+    def weights(self, idx: torch.Tensor, x: torch.Tensor, y: torch.Tensor, peer: MemberReward) -> torch.Tensor | None:
         """Per-pair weights (..., B), 0 leaving a pair out; None: every pair counts once."""
         return None
 

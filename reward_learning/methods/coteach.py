@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from reward_learning.losses import pair_cross_entropy, segment_logits
-from reward_learning.methods.base import Forward, Method
+from reward_learning.methods.base import MemberReward, Method
 from reward_learning.methods.selection import FilterCounts
 
 
@@ -35,7 +35,7 @@ class Coteach(Method):
         self.keep = 1.0 - self.forget * min(state.get("epochs", 0) / self.warmup, 1.0)
         self.counts = FilterCounts(self.view.device)
 
-    def weights(self, idx: torch.Tensor, x: torch.Tensor, y: torch.Tensor, peer: Forward) -> torch.Tensor:
+    def weights(self, idx: torch.Tensor, x: torch.Tensor, y: torch.Tensor, peer: MemberReward) -> torch.Tensor:
         b = y.shape[-2]
         with torch.no_grad():
             lead = x.shape[:-4]
