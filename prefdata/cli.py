@@ -12,8 +12,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from prefdata.common.cli import example, nonneg_int, positive_int, print_json, run_cli, seed_int
+from prefdata.common.cli import example, nonneg_int, print_json, run_cli, seed_int
 from prefdata.common.errors import PrefDataError
+from prefdata.common.options import add_config_options, config_values
 from prefdata.common.outputs import check_output_file
 from prefdata.info import report_written
 from prefdata.teachers import add_teacher_args, annotators_from_args
@@ -31,15 +32,13 @@ def cmd_generate(args: argparse.Namespace) -> int:
     from prefdata.sources import resolve
 
     annotators = annotators_from_args(args)
-    config = GenerateConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
-                            segment_length=args.segment_length, n_pool_episodes=args.episodes,
-                            n_heldout=args.heldout, seed=args.seed, query=args.query, reward_run=args.reward_run,
+    config = GenerateConfig(**config_values(args, args.config_fields), annotators=annotators, crowd_mode=args.crowd,
                             command=args.command_line)
     spec = args.env if args.env is not None else args.source
     if not spec or not spec.strip():
         raise PrefDataError("--env is empty; give a task name (walker, cheetah, door-open, ...) or --source KIND:PATH")
     teacher = args.teacher if not args.annotator else "crowd"
-    out = check_output_file(default_output(spec, teacher, args.n, args.seed) if args.out is None else args.out,
+    out = check_output_file(default_output(spec, teacher, config.n_pairs, config.seed) if args.out is None else args.out,
                             args.force)
     source = resolve(spec)
     check_generation_fits(source, config)
@@ -98,6 +97,9 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from prefdata.generate import GenerateConfig
+    from prefdata.queries import QUERY_METHODS
+
     parser = argparse.ArgumentParser(prog="prefdata", description="Offline preference datasets for preference-based RL: "
                                      "generate, inspect, relabel, import, export and label them by hand.",
                                      epilog=example("prefdata generate --env walker --teacher mistake --n 1000 "
@@ -114,19 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                "(full ids accepted), or KIND:SOURCE for offline data")
     where.add_argument("--source", help="offline episodes instead of an env: minari:ID_OR_PATH or d4rl:PATH "
                                         "(pool / held-out split: docs/importers.md)")
-    g.add_argument("--n", type=positive_int, default=1000, help="number of queries to label (default: %(default)s)")
     add_teacher_args(g)
-    g.add_argument("--segment-length", type=positive_int, default=None,
-                   help="steps per segment (default: 50 DMControl, 25 Meta-world, 25 synthetic)")
-    g.add_argument("--episodes", type=positive_int, default=None,
-                   help="pool episodes (default: about 100k steps: 100 DMControl, 200 Meta-world; 20 synthetic)")
-    g.add_argument("--heldout", type=nonneg_int, default=100, help="held-out episodes (default: %(default)s)")
-    g.add_argument("--query", default="uniform", choices=("uniform", "disagreement", "entropy"),
-                   help="query selection: uniform, or disagreement / entropy over 10 x N candidates scored "
-                        "by --reward-run (default: %(default)s)")
-    g.add_argument("--reward-run", default=None, metavar="RUN",
-                   help="reward-model run folder for --query disagreement/entropy")
-    g.add_argument("--seed", type=seed_int, default=0, help="master seed (default: %(default)s)")
+    g.set_defaults(config_fields=add_config_options(
+        g, GenerateConfig, skip=("command", "annotators", "crowd_mode"), order=("n_pairs",),
+        flags={"n_pairs": "--n", "n_pool_episodes": "--episodes", "n_heldout": "--heldout"},
+        kinds={"n_heldout": nonneg_int}, choices={"query": QUERY_METHODS}, metavars={"reward_run": "RUN"}))
     g.add_argument("--out", default=None, help="output file (default: datasets/ENV-TEACHER-nN-seedS.h5)")
     g.add_argument("--force", action="store_true", help="overwrite an existing output file")
     g.add_argument("--json", action="store_true", help="print the summary as JSON")

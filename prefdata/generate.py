@@ -32,24 +32,25 @@ class GenerateConfig:
     needs_teacher: ClassVar[bool] = True
 
     n_pairs: int = 1000
-    """Number of queries (pairs) to label; skipped ones are counted, not stored."""
+    """Number of queries to label (skipped ones are counted, not stored)."""
     annotators: Sequence[Annotator] = field(default_factory=list)
     """The teacher(s). One annotator is the ordinary case; several form a crowd."""
     crowd_mode: str = "split"
     """With several annotators: 'split' (each pair to one annotator) or 'all' (every annotator labels every pair)."""
     segment_length: int | None = None
-    """Steps per segment; default from the env (50 DMControl, 25 Meta-world)."""
+    """Steps per segment (default: 50 DMControl, 25 Meta-world, 25 synthetic)."""
     n_pool_episodes: int | None = None
-    """Episodes the segment pool is cut from; default: the source's ``default_pool_episodes`` (else 20)."""
+    """Episodes the segment pool is cut from (default: about 100k steps: 100 DMControl, 200 Meta-world; 20 synthetic)."""
     n_heldout: int = 100
     """Full held-out episodes for evaluation; no pair touches them."""
     seed: int = 0
+    """Master seed: every stage's random stream (rollouts, queries, labels) derives from it."""
     query: str = "uniform"
-    """Query selection: 'uniform', or 'disagreement' / 'entropy' given a reward model."""
+    """Query selection: uniform, or disagreement / entropy over candidates scored by --reward-run."""
     reward_run: str | None = None
-    """Reward-model run folder (opened by ``prefdata.reward_model.load_reward_model``) that scores candidates for non-uniform queries."""
+    """Reward-model run folder that scores the candidates of --query disagreement / entropy."""
     candidates_factor: int = 10
-    """Non-uniform queries pick N among ``candidates_factor * N`` uniform candidates (PEBBLE: 10)."""
+    """Disagreement / entropy queries pick N among this many times N uniform candidates (PEBBLE: 10)."""
     command: str = ""
     """The command line recorded in the file."""
 

@@ -132,6 +132,29 @@ def test_prefdata_common_is_the_bottom_layer():
     assert outward_from_common() == []
 
 
+RL_USERS = ("prefdata.rl", "prefdata.train_policy")
+"""The prefdata modules that may import ``prefdata.rl``: itself and the command that trains the zoo."""
+
+
+def inward_to_stages(root: Path = ROOT) -> list[str]:
+    """Inside a package, a stage that builds on the rest of it is imported by nothing below it:
+    online fine-tuning on the offline trainer, reinforcement learning on prefdata's data. Imports of ``reward_learning.online`` from the offline reward learning, and of ``prefdata.rl``
+    from any prefdata module other than the ones that train a policy."""
+    found = []
+    for a, edges in import_graph(root).items():
+        for b, line in edges.items():
+            online = b.startswith("reward_learning.online") and a.startswith("reward_learning") \
+                and not a.startswith("reward_learning.online")
+            rl = b.startswith("prefdata.rl") and a.startswith("prefdata") and not a.startswith(RL_USERS)
+            if online or rl:
+                found.append(f"{a} -> {b} (line {line})")
+    return found
+
+
+def test_the_stages_inside_a_package_are_layered_too():
+    assert inward_to_stages() == []
+
+
 def test_no_module_cycles():
     assert module_cycles() == []
 
