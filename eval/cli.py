@@ -16,7 +16,7 @@ from typing import Any
 
 from eval.config import EvalConfig
 from eval.registry import HEADLINE, SUMMARY
-from prefdata.common.cli import example, positive_int, print_json, run_cli, seed_int
+from prefdata.common.cli import example, positive_int, print_json, run_cli
 from prefdata.common.errors import PrefDataError
 from prefdata.common.options import add_config_options, config_values
 from prefdata.common.outputs import check_output_file, check_output_folder
@@ -130,14 +130,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
     check_plots(args.plots, [f"compare_{m}.png" for m in COMPARE_METRICS], args.force)
     from eval.results_log import read_results_file
 
+    compare = CompareConfig(**config_values(args, args.compare_fields, given_only=True))  # refused before any work
     results = [r for path in args.results for r in read_results_file(path)]
     config = EvalConfig(**config_values(args, _EVAL_OPTIONS))
     results += evaluate_runs(args.runs, config, progress=not args.json)
     methods = sorted({str(r["method"]) for r in results if r.get("method") is not None})
     if args.baseline is not None and args.baseline not in methods:
         raise PrefDataError(f"--baseline {args.baseline}: no run has this method; the methods are {', '.join(methods)}")
-    comparison = compare_results(results, CompareConfig(baseline=args.baseline or CompareConfig.baseline,
-                                                        bootstrap_seed=args.bootstrap_seed))
+    comparison = compare_results(results, compare)
     if args.plots:
         comparison["plots"] = [str(p) for p in write_compare_plots(comparison, Path(args.plots), args.force)]
     if args.json:
@@ -188,10 +188,10 @@ def build_compare_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="*", help="run folders written by reward-train")
     p.add_argument("--results", action="append", default=[], metavar="FILE.jsonl",
                    help="also read evaluation results, one JSON object a line (repeatable)")
-    p.add_argument("--baseline", default=None, metavar="METHOD",
-                   help="method to pair the others against; it must be among the runs' methods (default: none, "
-                        "the PEBBLE runs, where there are any)")
-    p.add_argument("--bootstrap-seed", type=seed_int, default=0, help="seed of the bootstrap (default: %(default)s)")
+    from eval.compare import CompareConfig
+
+    p.set_defaults(compare_fields=add_config_options(p, CompareConfig, skip=("metrics", "aggregate_metrics"), unset=True,
+                                                     metavars={"baseline": "METHOD"}, order=("baseline",)))
     _common(p)
     p.set_defaults(func=cmd_compare)
     return p

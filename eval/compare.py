@@ -38,7 +38,7 @@ class CompareConfig:
     metrics: tuple[str, ...] = METRICS
     """Evaluation keys to aggregate."""
     baseline: str = "none"
-    """Method the others are paired against (``none`` is PEBBLE, no mixup)."""
+    """Method the others are paired against; it must be among the runs' methods (none: the PEBBLE runs, where there are any)."""
     n_resamples: int = 10000
     """Bootstrap resamples per interval."""
     bootstrap_seed: int = 0

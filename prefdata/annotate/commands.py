@@ -6,7 +6,7 @@ import argparse
 from dataclasses import fields
 
 from prefdata.annotate.config import AnnotateConfig
-from prefdata.common.cli import example, nonneg_int, positive_int, print_json, seed_int
+from prefdata.common.cli import example, nonneg_int, print_json
 from prefdata.common.errors import PrefDataError
 from prefdata.common.options import add_config_options, config_values
 from prefdata.common.outputs import check_output_file
@@ -32,9 +32,8 @@ def cmd_pairs(args: argparse.Namespace) -> int:
 
     no_teacher = not args.annotator and args.teacher == "none"
     annotators = [] if no_teacher else annotators_from_args(args)
-    config = PairsConfig(n_pairs=args.n, annotators=annotators, crowd_mode=args.crowd,
-                         segment_length=args.segment_length, n_pool_episodes=args.episodes,
-                         n_heldout=args.heldout, seed=args.seed, command=args.command_line)
+    config = PairsConfig(**config_values(args, args.config_fields), annotators=annotators, crowd_mode=args.crowd,
+                         command=args.command_line)
     if not is_simulator(args.env):
         raise PrefDataError(f"--env {args.env}: its episodes record no physics, so `prefdata annotate` could not "
                             "show them; use a simulator env (walker, cheetah, door-open, ...)")
@@ -78,19 +77,19 @@ def cmd_agreement(args: argparse.Namespace) -> int:
 
 
 def register(sub) -> None:
+    from prefdata.annotate.queries import PairsConfig
+
     p = sub.add_parser("pairs", help="make queries (segment pairs) for people to label",
                        description="Collect a segment pool from an env and sample pairs of segments as queries "
                                    "for `prefdata annotate`. With --teacher none they carry no labels; with a "
                                    "simulated teacher its labels are stored beside them for comparison.",
                        epilog=example("prefdata pairs --env walker --n 100 --out q.h5"))
     p.add_argument("--env", required=True, help="a simulator environment whose rollouts record physics (walker, ...)")
-    p.add_argument("--n", type=positive_int, default=100, help="number of queries (default: %(default)s)")
     add_teacher_args(p, default="none")
-    p.add_argument("--segment-length", type=positive_int, default=None,
-                   help="steps per segment (default: 50 DMControl, 25 Meta-world)")
-    p.add_argument("--episodes", type=positive_int, default=20, help="pool episodes (default: %(default)s)")
-    p.add_argument("--heldout", type=nonneg_int, default=100, help="held-out episodes (default: %(default)s)")
-    p.add_argument("--seed", type=seed_int, default=0, help="master seed (default: %(default)s)")
+    p.set_defaults(config_fields=add_config_options(
+        p, PairsConfig, skip=("command", "annotators", "crowd_mode", "query", "reward_run", "candidates_factor"),
+        order=("n_pairs",), flags={"n_pairs": "--n", "n_pool_episodes": "--episodes", "n_heldout": "--heldout"},
+        kinds={"n_heldout": nonneg_int}))
     p.add_argument("--out", required=True, help="output file")
     p.add_argument("--force", action="store_true", help="overwrite an existing output file")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -23,14 +23,18 @@ SEED_MAX = 2**63 - 1
 
 
 def field_docs(cls: type) -> dict[str, str]:
-    """The docstring under each field of dataclass ``cls``, by name, whitespace collapsed."""
-    definition = ast.parse(inspect.getsource(cls)).body[0]
-    assert isinstance(definition, ast.ClassDef)
-    body = definition.body
-    return {node.target.id: " ".join(str(nxt.value.value).split())
-            for node, nxt in zip(body, body[1:])
-            if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-            and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)}
+    """The docstring under each field of dataclass ``cls``, by name, whitespace collapsed; a field a
+    subclass redeclares takes the subclass's docstring, the others keep their base class's."""
+    docs: dict[str, str] = {}
+    for klass in reversed([k for k in cls.__mro__ if dataclasses.is_dataclass(k)]):
+        definition = ast.parse(inspect.getsource(klass)).body[0]
+        assert isinstance(definition, ast.ClassDef)
+        body = definition.body
+        docs.update({node.target.id: " ".join(str(nxt.value.value).split())
+                     for node, nxt in zip(body, body[1:])
+                     if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                     and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)})
+    return docs
 
 
 def number_type(cast: Callable, ok: Callable, requirement: str, noun: str = "a number") -> Callable:

@@ -6,7 +6,8 @@ import argparse
 
 import numpy as np
 
-from prefdata.common.cli import example, positive_int, print_json, seed_int
+from prefdata.common.cli import example, print_json
+from prefdata.common.options import add_config_options, config_values, unit_float
 from prefdata.common.outputs import check_output_file
 
 
@@ -53,8 +54,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     from prefdata.importers.interface import ImportConfig
     from prefdata.info import format_summary, summarize
 
-    config = ImportConfig(query_length=args.query_length, heldout_fraction=args.heldout_fraction, seed=args.seed,
-                          reader=args.reader, max_episode_steps=args.max_episode_steps, command=args.command_line,
+    config = ImportConfig(**config_values(args, args.config_fields), command=args.command_line,
                           progress=not args.json)
     check_output_file(args.out, args.force)
     path = import_dataset(args.format, args.sources, args.out, config, force=args.force)
@@ -94,7 +94,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     from prefdata.importers import EXPORT_FORMATS, FORMATS
-    from prefdata.importers.interface import DEFAULT_HELDOUT_FRACTION
+    from prefdata.importers.interface import READERS, ImportConfig
 
     formats = "\n".join(f"  {name:<10} {cls.summary}" for name, cls in FORMATS.items())
     i = sub.add_parser(
@@ -109,17 +109,9 @@ def register(sub) -> None:
     i.add_argument("sources", nargs="+", metavar="SOURCE", help="files, folders or a Minari dataset id")
     i.add_argument("--out", required=True, help="output dataset file (.h5)")
     i.add_argument("--force", action="store_true", help="overwrite an existing output file")
-    i.add_argument("--query-length", type=positive_int, default=None,
-                   help="segment length of pt / uni-rlhf labels (default: from the file names, else 100 for pt); "
-                        "for d4rl / minari the segment length recorded in the file (default 50)")
-    i.add_argument("--heldout-fraction", type=float, default=DEFAULT_HELDOUT_FRACTION,
-                   help="fraction of a D4RL / Minari source's episodes kept as held-out, among episodes no pair "
-                        "touches (default: %(default)s)")
-    i.add_argument("--seed", type=seed_int, default=0, help="seed of the held-out choice (default: %(default)s)")
-    i.add_argument("--reader", choices=("auto", "minari", "h5py"), default="auto",
-                   help="Minari reader: the minari package or a plain h5py reader (default: %(default)s)")
-    i.add_argument("--max-episode-steps", type=positive_int, default=None,
-                   help="for D4RL files without timeouts: the env's step limit, as qlearning_dataset uses it")
+    i.set_defaults(config_fields=add_config_options(i, ImportConfig, skip=("command", "progress"),
+                                                    kinds={"heldout_fraction": unit_float},
+                                                    choices={"reader": READERS}))
     i.add_argument("--json", action="store_true", help="print the summary as JSON")
     i.set_defaults(func=cmd_import)
 

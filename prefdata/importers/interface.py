@@ -24,14 +24,18 @@ from prefdata.teachers import oracle_labels
 DEFAULT_HELDOUT_FRACTION = 0.1
 
 
+READERS = ("auto", "minari", "h5py")
+"""The readers of a Minari source (``ImportConfig.reader``)."""
+
+
 @dataclass
 class ImportConfig:
     """Options of ``prefdata import`` (and of ``prefdata.load`` on foreign files)."""
 
     query_length: int | None = None
-    """Segment length of index-based label files (pt, uni-rlhf). Default: the length in the file
-    names (``_q{L}`` for PT, ``len_{L}`` for Uni-RLHF), else 100 for PT; a different value given
-    here than the file names say is an error."""
+    """Segment length of index-based label files (pt, uni-rlhf; default: the length in the file
+    names, _q{L} for PT and len_{L} for Uni-RLHF, else 100 for PT; a value other than the file names
+    say is an error); for d4rl / minari, the segment length recorded in the file (default 50)."""
     heldout_fraction: float = DEFAULT_HELDOUT_FRACTION
     """Fraction of a D4RL / Minari source's episodes kept whole as /heldout, chosen only among
     episodes that no imported pair touches (fewer when not enough are untouched)."""
@@ -54,7 +58,7 @@ class ImportConfig:
             raise PrefDataError(f"held-out fraction must lie in [0, 1), got {self.heldout_fraction}")
         if self.seed < 0:
             raise PrefDataError(f"seed must be >= 0, got {self.seed}")
-        if self.reader not in ("auto", "minari", "h5py"):
+        if self.reader not in READERS:
             raise PrefDataError(f"reader must be auto, minari or h5py, got {self.reader!r}")
         if self.max_episode_steps is not None and self.max_episode_steps < 1:
             raise PrefDataError(f"max episode steps must be >= 1, got {self.max_episode_steps}")
