@@ -10,7 +10,7 @@ import pytest
 import prefdata
 from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
-from prefdata.format import PairTable, write_dataset
+from prefdata.format import PairTable, PreferenceDataset, write_dataset
 from prefdata.synthetic import SyntheticSource, true_reward
 from prefdata.validate import validate
 from tests.conftest import make_dataset
@@ -137,6 +137,26 @@ def test_validate_names_every_problem(small_dataset):
         prefdata.load(small_dataset).pool
 
 
+def test_validate_words_a_bad_label_as_the_reader_does(small_dataset):
+    with h5py.File(small_dataset, "r+") as f:
+        lab = f["pairs/label"][()]
+        lab[5] = [np.inf, 0.0]
+        del f["pairs/label"]
+        f["pairs/label"] = lab
+    assert validate(small_dataset) == ["/pairs/label contains NaN or infinite values"]
+    with PreferenceDataset(small_dataset) as ds, pytest.raises(PrefDataError) as refused:
+        ds.pair_arrays([0])
+    assert str(refused.value) == f"{small_dataset}: /pairs/label contains NaN or infinite values"
+
+
+@pytest.mark.parametrize("name, message", [("", "no dataset path given"), ("x" * 300 + ".h5", "cannot be read")])
+def test_reader_and_validate_refuse_a_path_alike(tmp_path, name, message):
+    path = str(tmp_path / name) if name else name
+    for opening in (PreferenceDataset, validate):
+        with pytest.raises(PrefDataError, match=message):
+            opening(path)
+
+
 def _pool(obs_dim=3, n=2, T=10):
     g = np.random.default_rng(0)
     return EpisodeSet(obs=g.random((n * T, obs_dim)), act=g.random((n * T, 2)), reward=g.random(n * T),
@@ -183,12 +203,12 @@ def test_no_overwrite_without_force(small_dataset):
 
 
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
-    import prefdata.format as fmt
+    import prefdata.format.write
 
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(fmt, "write_episode_store", boom)
+    monkeypatch.setattr(prefdata.format.write, "write_episode_store", boom)
     with pytest.raises(RuntimeError):
         make_dataset(tmp_path / "x.h5")
     assert list(tmp_path.iterdir()) == []

@@ -79,12 +79,12 @@ class ImitationStorage(Storage):
         if len(lengths) != 1:
             raise PrefDataError(f"{path}: fragments have different lengths {sorted(lengths)}; "
                                 "our format needs one segment length")
-        has_reward = all(r is not None for _, _, r in parts)
+        rewards = [r for _, _, r in parts if r is not None]
+        has_reward = len(rewards) == len(parts)
         n, L = len(prefs), lengths.pop()
         obs = np.stack([o for o, _, _ in parts]).reshape(n, 2, L, -1)
         act = np.stack([a for _, a, _ in parts]).reshape(n, 2, L, -1)
-        reward = (np.stack([r for _, _, r in parts]).reshape(n, 2, L) if has_reward
-                  else np.zeros((n, 2, L), np.float32))
+        reward = np.stack(rewards).reshape(n, 2, L) if has_reward else np.zeros((n, 2, L), np.float32)
         label = labels_from_p_second(1.0 - prefs, str(path))
         if has_reward:
             oracle, corrupted = oracle_and_corrupted(label, reward[:, 0], reward[:, 1])

@@ -110,9 +110,8 @@ class IPLStorage(Storage):
         if len(ds) == 0:
             raise PrefDataError(f"{ds.path}: the dataset has no pairs to export")
         p = ds.pair_arrays()
-        arrays = {"obs_1": p["obs"][:, 0], "obs_2": p["obs"][:, 1], "action_1": p["act"][:, 0],
-                  "action_2": p["act"][:, 1], "label": p["label"][:, 1].astype(np.float64)}
         with atomic_path(out, force=force) as tmp:
             with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
+                np.savez(f, obs_1=p["obs"][:, 0], obs_2=p["obs"][:, 1], action_1=p["act"][:, 0],
+                         action_2=p["act"][:, 1], label=p["label"][:, 1].astype(np.float64))
         return str(out)

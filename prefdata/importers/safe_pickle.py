@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy._core.multiarray import _reconstruct, scalar
 
 from prefdata.common.errors import PrefDataError
 
@@ -64,8 +65,8 @@ def _latin1_bytes(text: str, encoding: str = "latin1") -> bytes:
 
 _NUMPY_CORE = ("numpy.core.multiarray", "numpy._core.multiarray")
 _ALLOWED: dict[tuple[str, str], Any] = {
-    **{(m, "_reconstruct"): np._core.multiarray._reconstruct for m in _NUMPY_CORE},
-    **{(m, "scalar"): np._core.multiarray.scalar for m in _NUMPY_CORE},
+    **{(m, "_reconstruct"): _reconstruct for m in _NUMPY_CORE},
+    **{(m, "scalar"): scalar for m in _NUMPY_CORE},
     ("numpy", "ndarray"): np.ndarray,
     ("numpy", "dtype"): np.dtype,
     ("collections", "OrderedDict"): collections.OrderedDict,
