@@ -20,6 +20,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from prefdata.common.errors import PrefDataError
+from prefdata.rl import ops
 from reward_learning.losses import preference_prob, segment_logits
 
 NEGATIVE_SLOPE = 0.01
@@ -28,18 +29,15 @@ PREDICT_CHUNK = 65536
 """Rows per forward pass in ``predict``: bounds memory whatever the input size."""
 
 
-def _fused_available() -> bool:
-    return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
-
-
-FUSED = _fused_available()
-"""oneDNN's fused linear + activation is in this PyTorch build (x86 and ARM CPU builds)."""
+FUSED = "linear_leaky_relu" in ops.PRIVATE
+"""oneDNN's fused linear + activation is in this PyTorch build and runs (x86 and ARM CPU builds;
+probed by ``prefdata.rl.ops``)."""
 
 
 def _hidden_layer(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor, fused: bool) -> torch.Tensor:
     """leaky_relu(h @ w + b). h: (R, in), w: (in, out), b: (1, out)."""
-    if fused and FUSED and h.device.type == "cpu" and h.dtype == torch.float32:
-        return torch.ops.mkldnn._linear_pointwise(h, w.t(), b.reshape(-1), "leaky_relu", [NEGATIVE_SLOPE], "")
+    if fused and FUSED:
+        return ops.linear_leaky_relu(h, w, b, NEGATIVE_SLOPE)
     return F.leaky_relu(torch.addmm(b, h, w), NEGATIVE_SLOPE)
 
 
@@ -76,7 +74,7 @@ class _MemberMLP(torch.autograd.Function):
         saved = ctx.saved_tensors
         n = (len(saved) - 1) // 2
         out, acts, weights = saved[0], saved[1:1 + n], saved[1 + n:]
-        g = torch.ops.aten.tanh_backward(grad.unsqueeze(-1), out.unsqueeze(-1))
+        g = ops.tanh_backward(grad.unsqueeze(-1), out.unsqueeze(-1))
         grads: list[torch.Tensor | None] = [None] * (2 * n)
         for k in range(n - 1, -1, -1):
             if ctx.needs_input_grad[1 + 2 * k]:
@@ -84,7 +82,7 @@ class _MemberMLP(torch.autograd.Function):
             if ctx.needs_input_grad[2 + 2 * k]:
                 grads[2 * k + 1] = g.sum(0, keepdim=True)
             if k > 0:
-                g = torch.ops.aten.leaky_relu_backward(g.mm(weights[k].t()), acts[k], NEGATIVE_SLOPE, True)
+                g = ops.leaky_relu_backward(g.mm(weights[k].t()), acts[k], NEGATIVE_SLOPE, True)
         gx = g.mm(weights[0].t()) if ctx.needs_input_grad[0] else None
         return (gx, *grads)
 
@@ -118,10 +116,20 @@ class RewardEnsemble(nn.Module):
         its bookkeeping. Without gradients it runs the plain addmm path unless ``fused`` (the
         trainer's per-epoch metrics): every prediction a tool makes is the plain path's, bit for
         bit. docs/reward_learning.md gives the speed and where the two paths agree exactly."""
-        params = [t for w, b in zip(self.weights, self.biases) for t in (w[m], b[m])]
+        params = self._member_params(m)
         if torch.is_grad_enabled() and any(p.requires_grad for p in params):
             return _MemberMLP.apply(x, *params)
         return _member_forward(x, params, keep=False, fused=fused)[0]
+
+    def reference_member(self, m: int, x: torch.Tensor) -> torch.Tensor:
+        """Member ``m`` on the plain path under autograd too: addmm, LeakyReLU and tanh, differentiated
+        by autograd. The reference the training path of ``member`` equals (tests/test_ops.py).
+        x: (R, in_dim) -> (R,)."""
+        return _member_forward(x, self._member_params(m), keep=False, fused=False)[0]
+
+    def _member_params(self, m: int) -> list[torch.Tensor]:
+        """Member ``m``'s (w, b) of every layer in order."""
+        return [t for w, b in zip(self.weights, self.biases) for t in (w[m], b[m])]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Every member at once with batched matmuls. x: (M, R, in_dim) -> (M, R)."""

@@ -2,14 +2,13 @@
 actor's update behaviour cloning."""
 
 import copy
-import math
 
 import numpy as np
 import torch
-from torch.nn import functional as F
 
 from prefdata.rl.buffer import ReplayBuffer
-from prefdata.rl.iql import LOG_STD_MAX, LOG_STD_MIN, IQLAgent, IQLConfig
+from prefdata.rl.iql import IQLAgent, IQLConfig
+from prefdata.rl.reference import ReferenceIQL
 
 TINY = IQLConfig(hidden=(16, 16), batch_size=32, total_steps=10)
 
@@ -23,52 +22,21 @@ def buffer(n=300, obs_dim=5, act_dim=2, seed=0, reward=True):
     return buf
 
 
-def reference_update(ref, opts, batch, c, step):
-    """IQL as the reference implementations write it, differentiated by autograd."""
-    v_opt, q_opt, pi_opt = opts
-    sa = torch.cat([batch.obs, batch.act], -1)
-    with torch.no_grad():
-        target_q = ref.critic_target.stacked(sa).amin(0)
-        next_v = ref.value.stacked(batch.next_obs)[0]
-    v = ref.value.stacked(batch.obs)[0]
-    adv = target_q - v
-    weight = torch.abs(c.expectile - (adv < 0).float())
-    v_opt.zero_grad()
-    (weight * adv ** 2).mean().backward()
-    v_opt.step()
-    y = batch.reward + batch.not_done * c.gamma * next_v
-    q1, q2 = ref.critic.stacked(sa)
-    q_opt.zero_grad()
-    ((F.mse_loss(q1, y) + F.mse_loss(q2, y)) / 2).backward()
-    q_opt.step()
-    with torch.no_grad():
-        for p, tp in zip(ref.critic.parameters(), ref.critic_target.parameters()):
-            tp.lerp_(p, c.tau)
-    w = torch.exp(c.temperature * adv.detach()).clamp(max=c.max_weight)
-    mean = torch.tanh(ref.actor(batch.obs))
-    dist = torch.distributions.Normal(mean, ref.log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp())
-    for group in pi_opt.param_groups:
-        group["lr"] = 0.5 * c.lr * (1 + math.cos(math.pi * step / c.total_steps))
-    pi_opt.zero_grad()
-    (w * -dist.log_prob(batch.act).sum(-1, keepdim=True)).mean().backward()
-    pi_opt.step()
-
-
 def test_update_matches_iql_written_with_autograd():
+    """IQL as the reference implementations write it (``prefdata.rl.reference``), from the same
+    weights and batches."""
     agent = IQLAgent(5, 2, TINY, seed=3)
-    ref = copy.deepcopy(agent)
-    opts = (torch.optim.Adam(ref.value.parameters(), lr=TINY.lr), torch.optim.Adam(ref.critic.parameters(), lr=TINY.lr),
-            torch.optim.Adam([*ref.actor.parameters(), ref.log_std], lr=TINY.lr))
+    ref = ReferenceIQL(agent)
     buf, rng = buffer(), np.random.default_rng(1)
-    for step in range(4):
+    for _ in range(4):
         batch = buf.sample(32, rng)
         agent.update(batch)
-        reference_update(ref, opts, batch, TINY, step)
-        for fast, plain in ((agent.actor, ref.actor), (agent.critic, ref.critic), (agent.value, ref.value),
-                            (agent.critic_target, ref.critic_target)):
+        ref.update(batch)
+        for fast, plain in ((agent.actor, ref.agent.actor), (agent.critic, ref.agent.critic), (agent.value, ref.agent.value),
+                            (agent.critic_target, ref.agent.critic_target)):
             for a, b in zip(fast.parameters(), plain.parameters()):
                 torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
-        torch.testing.assert_close(agent.log_std, ref.log_std, rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(agent.log_std, ref.agent.log_std, rtol=1e-4, atol=1e-6)
     assert set(agent.metrics()) == {"q_loss", "v_loss", "actor_loss", "mean_weight", "mean_advantage"}
 
 

@@ -13,6 +13,7 @@ from prefdata.common.runfolder import RunFolder
 from prefdata.policy import load_snapshot
 from prefdata.rl.agent import SAC_PRESETS, SACAgent, SACConfig, sac_preset
 from prefdata.rl.buffer import ReplayBuffer
+from prefdata.rl.reference import ReferenceSAC
 from prefdata.train_policy import TrainPolicyConfig, train
 
 TINY = SACConfig(hidden=(16, 16), batch_size=16)
@@ -90,50 +91,24 @@ def test_stacked_critics_are_two_independent_q_networks():
 
 def test_update_matches_the_reference_sac_losses():
     """Three updates of the fast agent (hand-written gradients, fused Adam on stacked critics) equal
-    SAC written plainly and differentiated by autograd (two critics, mse sums, separate actor and
-    temperature losses and optimisers), from the same weights, batches and noise."""
-    import copy
-
-    from torch.nn import functional as F
-
+    SAC written plainly and differentiated by autograd (``prefdata.rl.reference``: two critics, mse
+    sums, separate actor and temperature losses and optimisers), from the same weights, batches and
+    noise."""
     agent = SACAgent(5, 2, TINY, seed=5)
-    ref = copy.deepcopy(agent)
-    c = ref.config
-    critic_opt = torch.optim.Adam(ref.critic.parameters(), lr=c.critic_lr)
-    actor_opt = torch.optim.Adam(ref.actor.parameters(), lr=c.actor_lr)
-    alpha_opt = torch.optim.Adam([ref.log_alpha], lr=c.alpha_lr)
+    ref = ReferenceSAC(agent)
     buf, rng = filled_buffer(), np.random.default_rng(1)
-    for k in range(3):
+    for _ in range(3):
         batch = buf.sample(16, rng)
         agent.update(batch)
-        with torch.no_grad():
-            next_act, next_logp = ref.actor.sample(batch.next_obs, ref.generator)
-            t1, t2 = ref.critic_target(batch.next_obs, next_act)
-            target = batch.reward + batch.not_done * c.gamma * (torch.min(t1, t2) - ref.alpha * next_logp)
-        q1, q2 = ref.critic(batch.obs, batch.act)
-        critic_opt.zero_grad()
-        (F.mse_loss(q1, target) + F.mse_loss(q2, target)).backward()
-        critic_opt.step()
-        act, logp = ref.actor.sample(batch.obs, ref.generator)
-        a1, a2 = ref.critic(batch.obs, act)
-        actor_opt.zero_grad()
-        (ref.alpha.detach() * logp - torch.min(a1, a2)).mean().backward()
-        actor_opt.step()
-        alpha_opt.zero_grad()
-        (ref.alpha * (-logp.detach() - ref.target_entropy)).mean().backward()
-        alpha_opt.step()
-        if k % c.target_update_every == 0:
-            with torch.no_grad():
-                for p, tp in zip(ref.critic.parameters(), ref.critic_target.parameters()):
-                    tp.lerp_(p, c.tau)
-        for fast, plain in ((agent.critic, ref.critic), (agent.actor, ref.actor),
-                            (agent.critic_target, ref.critic_target)):
+        ref.update(batch)
+        for fast, plain in ((agent.critic, ref.agent.critic), (agent.actor, ref.agent.actor),
+                            (agent.critic_target, ref.agent.critic_target)):
             for a, b in zip(fast.parameters(), plain.parameters()):
                 torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
-        torch.testing.assert_close(agent.log_alpha, ref.log_alpha)
+        torch.testing.assert_close(agent.log_alpha, ref.agent.log_alpha)
     # The optimiser state is a plain Adam's: same moments as the reference's.
-    for p_fast, p_ref in zip(agent.critic.parameters(), ref.critic.parameters()):
-        torch.testing.assert_close(agent.critic_opt.state[p_fast]["exp_avg"], critic_opt.state[p_ref]["exp_avg"],
+    for p_fast, p_ref in zip(agent.critic.parameters(), ref.agent.critic.parameters()):
+        torch.testing.assert_close(agent.critic_opt.state[p_fast]["exp_avg"], ref.critic_opt.state[p_ref]["exp_avg"],
                                    rtol=1e-4, atol=1e-7)
         assert int(agent.critic_opt.state[p_fast]["step"]) == 3
 

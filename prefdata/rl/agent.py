@@ -19,7 +19,8 @@ What makes it fast (each measured by ``benchmarks/sac_speed.py``):
 - Adam is PyTorch's fused CPU kernel called on the optimisers' own state (the ``torch.optim.Adam``
   objects keep it, so checkpoints and MRN read it as usual), actor and temperature in one call;
 - no host synchronisation in ``update``: metrics are summed on-tensor and read by ``metrics()``;
-- in-place activations, one ``_foreach_lerp_`` for the target critics;
+- in-place activations, one ``foreach_lerp_`` for the target critics (the private kernels all
+  through ``prefdata.rl.ops``);
 - no global RNG: weights are drawn from the agent's own generator, noise from another.
 """
 
@@ -35,6 +36,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from prefdata.common.errors import PrefDataError
+from prefdata.rl import ops
 from prefdata.rl.buffer import Batch
 from prefdata.rl.nets import StackedMLP, fused_adam, linear_backward, linear_forward, linear_stack, linears
 
@@ -97,6 +99,14 @@ def sac_preset(name: str) -> SACConfig:
     return copy.deepcopy(SAC_PRESETS[name])
 
 
+def squashed_log_prob(u: torch.Tensor, noise: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """log pi(tanh(u) | s) (B, 1) of the pre-squash sample u = mean + exp(log_std) * noise, each
+    (B, act_dim): log N(u; mean, std) minus the tanh change of variables, log(1 - tanh(u)^2), in
+    the stable form 2 (log 2 - u - softplus(-2u)); summed over action dims in one reduction."""
+    return ((-0.5 * noise.square() - log_std - 2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1, keepdim=True)
+            - 0.5 * math.log(2 * math.pi) * u.shape[-1])
+
+
 class Actor(nn.Module):
     """obs (B, obs_dim) -> mean and log-std (B, act_dim) of a Gaussian squashed by tanh.
     ``net`` is a plain Sequential of Linear and ReLU layers (``prefdata.policy`` runs its weights)."""
@@ -117,10 +127,7 @@ class Actor(nn.Module):
         mean, log_std = self(obs)
         noise = torch.randn(mean.shape, generator=generator)
         u = mean + log_std.exp() * noise
-        # log N(u; mean, std) minus the tanh change of variables, log(1 - tanh(u)^2), in the stable
-        # form 2 (log 2 - u - softplus(-2u)); summed over action dims in one reduction.
-        log_prob = (-0.5 * noise.square() - log_std - 2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1, keepdim=True)
-        return torch.tanh(u), log_prob - 0.5 * math.log(2 * math.pi) * mean.shape[-1]
+        return torch.tanh(u), squashed_log_prob(u, noise, log_std)
 
 
 class TwinCritic(StackedMLP):
@@ -205,7 +212,7 @@ class SACAgent:
                 sums[3] -= logp_mean
                 self._metric_counts[1] += 1
             if self.n_updates % c.target_update_every == 0:
-                torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
+                ops.foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
         self.n_updates += 1
 
     def _critic_step(self, obs: torch.Tensor, act: torch.Tensor, target_q: torch.Tensor) -> torch.Tensor:
@@ -235,8 +242,7 @@ class SACAgent:
         std_noise = std.mul_(noise)  # std is not needed again on its own
         u = mean + std_noise
         a = torch.tanh(u)
-        log_prob = ((-0.5 * noise.square() - log_std - 2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1, keepdim=True)
-                    - 0.5 * math.log(2 * math.pi) * A)
+        log_prob = squashed_log_prob(u, noise, log_std)
         # Critic forward on (s, a), keeping the activations; only the action's gradient is needed.
         q, c_acts = critic.forward_cached(torch.cat([obs, a], dim=-1))
         q_min, which = q.min(0)  # (B, 1) each

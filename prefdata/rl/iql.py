@@ -29,6 +29,7 @@ import torch
 from torch import nn
 
 from prefdata.common.errors import PrefDataError
+from prefdata.rl import ops
 from prefdata.rl.buffer import Batch
 from prefdata.rl.nets import StackedMLP, fused_adam, linear_backward, linear_forward, linear_stack, linears
 
@@ -124,7 +125,7 @@ class IQLAgent:
         q_loss = diff.square().mean()
         q_grads, _ = self.critic.backward(q_acts, diff.mul_(2.0 / diff.numel()))
         fused_adam(self.critic_opt, [q_grads])
-        torch._foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
+        ops.foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
         # 3. Actor: advantage-weighted log-likelihood of the dataset's actions.
         w = (adv * c.temperature).exp_().clamp_(max=c.max_weight)  # (B, 1)
         layers = linears(self.actor)

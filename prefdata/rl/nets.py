@@ -6,7 +6,8 @@ twin critics, IQL's twin Q and its value network). ``forward_cached`` keeps the 
 ``backward`` turns the gradient of the outputs into the weights' gradients (and, if asked, the
 inputs'), as autograd would, with no graph. Plain ``nn.Linear`` stacks (the actors) get the same
 pair, ``linear_forward`` and ``linear_backward``. ``fused_adam`` steps a ``torch.optim.Adam`` with
-given gradients through PyTorch's fused kernel, on the optimiser's own state.
+given gradients through PyTorch's fused kernel, on the optimiser's own state. ReLU's backward and
+the fused Adam step are private PyTorch kernels, reached through ``prefdata.rl.ops``.
 
 ReLU between layers, none after the last. Every draw comes from a generator the caller owns.
 """
@@ -18,6 +19,8 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
+
+from prefdata.rl import ops
 
 
 def uniform_(t: torch.Tensor, fan_in: int, generator: torch.Generator) -> torch.Tensor:
@@ -65,7 +68,7 @@ def linear_backward(layers: Sequence[nn.Linear], acts: Sequence[torch.Tensor], g
         grads.append(g.sum(0))
         grads.append(g.t().mm(acts[i]))
         if i > 0:
-            g = torch.ops.aten.threshold_backward(g.mm(layers[i].weight), acts[i], 0.0)
+            g = ops.threshold_backward(g.mm(layers[i].weight), acts[i], 0.0)
     grads.reverse()
     return grads
 
@@ -127,7 +130,7 @@ class StackedMLP(nn.Module):
                 grads.append(g.sum(1, keepdim=True))
                 grads.append(torch.bmm(acts[i].transpose(1, 2), g))
             if i > 0:
-                g = torch.ops.aten.threshold_backward(torch.bmm(g, w.transpose(1, 2)), acts[i], 0.0)
+                g = ops.threshold_backward(torch.bmm(g, w.transpose(1, 2)), acts[i], 0.0)
             elif input_grad:
                 return grads[::-1], torch.bmm(g, w.transpose(1, 2))
         return grads[::-1], None
@@ -135,9 +138,10 @@ class StackedMLP(nn.Module):
 
 def fused_adam(opt: torch.optim.Adam, grads: Sequence[Sequence[torch.Tensor]]) -> None:
     """One step of ``opt`` with the given gradients, one list per parameter group in the group's
-    order: PyTorch's fused Adam kernel on the optimiser's own state, created as ``torch.optim.Adam``
-    creates it, so ``opt.state_dict()`` and every reader of the state see a plain Adam. The same
-    arithmetic as ``opt.step()`` with ``fused=True``, without its per-call bookkeeping."""
+    order: PyTorch's fused Adam kernel (``ops.fused_adam_``) on the optimiser's own state, created as
+    ``torch.optim.Adam`` creates it, so ``opt.state_dict()`` and every reader of the state see a plain
+    Adam. The same arithmetic as ``opt.step()`` with ``fused=True``, without its per-call bookkeeping
+    (with ``opt.step()``'s default arithmetic where this PyTorch has no fused kernel)."""
     for group, group_grads in zip(opt.param_groups, grads):
         params = group["params"]
         states = []
@@ -149,9 +153,8 @@ def fused_adam(opt: torch.optim.Adam, grads: Sequence[Sequence[torch.Tensor]]) -
                 state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
             states.append(state)
         steps = [st["step"] for st in states]
-        torch._foreach_add_(steps, 1)
+        ops.foreach_add_(steps, 1)
         beta1, beta2 = group["betas"]
-        torch._fused_adam_(params, list(group_grads), [st["exp_avg"] for st in states],
-                           [st["exp_avg_sq"] for st in states], [], steps, amsgrad=False, lr=group["lr"],
-                           beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
-                           maximize=False)
+        ops.fused_adam_(params, list(group_grads), [st["exp_avg"] for st in states], [st["exp_avg_sq"] for st in states],
+                        steps, lr=group["lr"], beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"],
+                        eps=group["eps"])
