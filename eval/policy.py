@@ -19,7 +19,8 @@ Run folder::
     OUT/checkpoint.safetensors   agent, optimisers, sampling RNG, curve (written at evaluations)
     OUT/.prefdata-run, INCOMPLETE
 
-A killed run continues with ``--resume`` from its last evaluation, exactly as the uninterrupted run.
+A killed run continues with ``--resume`` from its last evaluation, exactly as the uninterrupted run:
+``PolicyCheck`` fills in the steps of the run pattern every training command shares (``prefdata.rl.run``).
 """
 
 from __future__ import annotations
@@ -30,20 +31,19 @@ import json
 import math
 import os
 import sys
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from prefdata.common.checkpoint import load_state, save_state
+from prefdata.common.checkpoint import check_tree
 from prefdata.common.errors import PrefDataError
-from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
+from prefdata.rl.run import TrainingRun, torch_threads
 
 KIND = "reward-eval-policy"
-CONFIG, CURVE, CURVE_PNG, SUMMARY, CHECKPOINT, POLICY = (
-    "config.json", "curve.csv", "curve.png", "summary.json", "checkpoint.safetensors", "policy.safetensors")
+CONFIG, CURVE, CURVE_PNG, CHECKPOINT, POLICY = (
+    "config.json", "curve.csv", "curve.png", "checkpoint.safetensors", "policy.safetensors")
 NOTE = "the run has not finished; rerun the same `reward-eval policy` command with --resume to continue it"
 REWARDS = ("learned", "true", "zero")
 CHECKPOINT_VERSION = 1
@@ -173,20 +173,6 @@ def _check_inputs(config: PolicyCheckConfig) -> dict:
     return attrs
 
 
-def _open(out: Path, config: PolicyCheckConfig, resume: bool, force: bool) -> bool:
-    folder = RunFolder(out, KIND, (CONFIG, CURVE, CURVE_PNG, CHECKPOINT, POLICY))
-    if folder.open(resume, force, NOTE) == "fresh":
-        return False
-    old = read_json(out / CONFIG).get("identity", {}) if (out / CONFIG).exists() else {}
-    diff = settings_that_differ(old, config.identity())
-    if diff:
-        raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); resume with the "
-                            "same options or use another --out")
-    folder.mark_incomplete(NOTE)
-    (out / SUMMARY).unlink(missing_ok=True)
-    return (out / CHECKPOINT).exists()
-
-
 def write_curve(out: Path, rows: list[dict], title: str) -> None:
     from prefdata.common.atomic import atomic_path
 
@@ -214,97 +200,110 @@ def write_curve(out: Path, rows: list[dict], title: str) -> None:
     plt.close(fig)
 
 
+class PolicyCheck(TrainingRun):
+    """One check on the shared run pattern (``prefdata.rl.run``): a unit is one IQL update, an
+    evaluation (with its checkpoint) every ``eval_every`` updates and at the end."""
+
+    kind, files, note, checkpoint_version = KIND, (CONFIG, CURVE, CURVE_PNG, CHECKPOINT, POLICY), NOTE, CHECKPOINT_VERSION
+    restart = "start the check over with --force"
+    unit = "update"
+
+    def __init__(self, config: PolicyCheckConfig, env: str, progress: bool = False):
+        from prefdata.envs import env_spec, make_env
+        from prefdata.rl.iql import IQLAgent, IQLConfig
+
+        super().__init__(config.out, total=config.steps, eval_every=config.eval_every,
+                         checkpoint_every=config.eval_every, pause_after=config.pause_after, progress=progress,
+                         title="iql")
+        self.config, self.env_name = config, env
+        self.env = make_env(env)
+        self.value_key = "success_rate" if env_spec(env).domain == "metaworld" else "return_mean"
+        self.buffer = pool_transitions(config.dataset, config.reward, config.run)
+        self.iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
+                             temperature=config.temperature, total_steps=config.steps)
+        self.agent = IQLAgent(self.env.obs_dim, self.env.act_dim, self.iql, seed=config.seed)
+        self.rng = np.random.default_rng(np.random.SeedSequence([config.seed, 4]))
+        self.best, self.best_source = zoo_reference(env)
+        self.rows: list[dict] = []
+        self.random_stats: dict = {}
+
+    @property
+    def position(self) -> int:
+        return self.agent.n_updates
+
+    def advance(self) -> None:
+        self.agent.update(self.buffer.sample(self.iql.batch_size, self.rng))
+
+    def start(self) -> None:
+        from prefdata.rl.evaluation import evaluate
+        from prefdata.rollouts import random_behaviour
+
+        self.random_stats, _ = evaluate(self.env, random_behaviour(self.env.act_dim), self.config.eval_episodes,
+                                        self.config.seed)
+
+    def evaluated(self) -> bool:
+        return bool(self.rows) and self.rows[-1]["step"] == self.agent.n_updates
+
+    def checkpoint_due(self) -> bool:
+        """At every evaluation (a pause between two writes one too)."""
+        return self.evaluated()
+
+    def evaluate(self) -> None:
+        """The deterministic policy on the simulator: a row of the curve, scored against the references."""
+        from prefdata.policy import NumpyPolicy
+        from prefdata.rl.evaluation import deterministic, evaluate
+
+        n = self.agent.n_updates
+        p = NumpyPolicy.from_arrays(f"iql-step{n}", self.agent.actor_arrays(), self.env.obs_dim, self.env.act_dim)
+        stats, _ = evaluate(self.env, deterministic(p.name, p.act), self.config.eval_episodes, self.config.seed)
+        self.rows.append({"step": n, "return_mean": stats["return_mean"], "return_std": stats["return_std"],
+                          "success_rate": stats["success_rate"],
+                          "score": score(stats[self.value_key], self.random_stats[self.value_key], self.best),
+                          **self.agent.metrics(), "wall_s": round(self.wall_s(), 1)})
+        write_curve(self.folder.path, self.rows, f"{self.env_name}: IQL, reward {self.config.reward}")
+        self.show(score=f"{self.rows[-1]['score']:.1f}")
+
+    def state(self) -> dict:
+        return {"agent": self.agent.state_dict(), "rng": self.rng.bit_generator.state, "curve": self.rows,
+                "random": self.random_stats}
+
+    def restore(self, state: dict, source: Path) -> None:
+        check_tree(state, {"agent": dict, "rng": dict, "curve": list, "random": dict}, source)
+        self.agent.load_state_dict(state["agent"])
+        self.rng.bit_generator.state = state["rng"]
+        self.rows, self.random_stats = list(state["curve"]), state["random"]
+
+    def config_json(self) -> dict:
+        c = self.config
+        return {"identity": c.identity(), "config": {**asdict(c), "hidden": list(c.hidden)}, "command": c.command}
+
+    def summarize(self) -> dict:
+        """The final policy's snapshot; the summary with the score's references."""
+        from prefdata.policy import save_snapshot
+
+        c, last = self.config, self.rows[-1]
+        save_snapshot(self.folder / POLICY, self.agent.actor_arrays(),
+                      {"env": self.env_name, "obs_dim": self.env.obs_dim, "act_dim": self.env.act_dim,
+                       "hidden": list(c.hidden), "train_step": self.agent.n_updates, "seed": c.seed,
+                       "source": "reward-eval policy (IQL)", "eval_return": last["return_mean"],
+                       "eval_success": last["success_rate"]})
+        reference = {"best": self.best, "best_source": self.best_source, "random": self.random_stats[self.value_key],
+                     "random_source": f"uniform-random policy on the same {c.eval_episodes} episodes",
+                     "value": self.value_key}
+        return {"done": True, "env": self.env_name, "reward": c.reward, "run": c.run, "dataset": c.dataset,
+                "steps": self.agent.n_updates, "transitions": self.buffer.size, "final_score": last["score"],
+                "best_score": max(r["score"] for r in self.rows), "final_return": last["return_mean"],
+                "final_success": last["success_rate"], "reference": reference, "wall_s": last["wall_s"],
+                "outputs": [CURVE, CURVE_PNG, POLICY, CHECKPOINT]}
+
+
 def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: bool = False,
                      progress: bool = False) -> dict:
     """Run (or resume) the check in ``config.out``; returns the summary (``{"done": False}`` if paused)."""
-    import torch
-    from tqdm import tqdm
-
-    from prefdata.envs import env_spec, make_env
-    from prefdata.policy import NumpyPolicy, save_snapshot
-    from prefdata.rl.evaluation import deterministic, evaluate
-    from prefdata.rl.iql import IQLAgent, IQLConfig
-    from prefdata.rollouts import random_behaviour
-
-    attrs = _check_inputs(config)
-    out = Path(config.out)
-    restore = _open(out, config, resume, force)
-    write_json(out / CONFIG, {"identity": config.identity(), "config": {**asdict(config), "hidden": list(config.hidden)},
-                              "command": config.command})
-    old_threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        env = make_env(attrs["env"])
-        metaworld = env_spec(attrs["env"]).domain == "metaworld"
-        buffer = pool_transitions(config.dataset, config.reward, config.run)
-        n = buffer.size
-        iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
-                        temperature=config.temperature, total_steps=config.steps)
-        agent = IQLAgent(env.obs_dim, env.act_dim, iql, seed=config.seed)
-        rng = np.random.default_rng(np.random.SeedSequence([config.seed, 4]))
-        best, best_what = zoo_reference(attrs["env"])
-        rows: list[dict] = []
-        wall_before = 0.0
-        if restore:
-            state = load_state(out / CHECKPOINT)
-            if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
-                raise PrefDataError(f"{out / CHECKPOINT} is not a reward-eval policy checkpoint")
-            agent.load_state_dict(state["agent"])
-            rng.bit_generator.state = state["rng"]
-            rows, random_stats, wall_before = list(state["curve"]), state["random"], float(state["wall_s"])
-        else:
-            random_stats, _ = evaluate(env, random_behaviour(env.act_dim), config.eval_episodes, config.seed)
-        value_key = "success_rate" if metaworld else "return_mean"
-        random_value = random_stats[value_key]
-        started = time.perf_counter()
-        start, stop = agent.n_updates, config.steps
-        if config.pause_after is not None:
-            stop = min(stop, start + config.pause_after)
-        bar = tqdm(total=config.steps, initial=start, disable=not progress, unit="update", desc="iql")
-
-        def policy() -> NumpyPolicy:
-            return NumpyPolicy.from_arrays(f"iql-step{agent.n_updates}", agent.actor_arrays(), env.obs_dim, env.act_dim)
-
-        def checkpoint(wall: float) -> None:
-            save_state(out / CHECKPOINT, {"version": CHECKPOINT_VERSION, "agent": agent.state_dict(),
-                                          "rng": rng.bit_generator.state, "curve": rows, "random": random_stats,
-                                          "wall_s": wall})
-
-        while agent.n_updates < stop:
-            agent.update(buffer.sample(iql.batch_size, rng))
-            bar.update(1)
-            if agent.n_updates % config.eval_every == 0 or agent.n_updates == config.steps:
-                p = policy()
-                stats, _ = evaluate(env, deterministic(p.name, p.act), config.eval_episodes, config.seed)
-                wall = wall_before + time.perf_counter() - started
-                rows.append({"step": agent.n_updates, "return_mean": stats["return_mean"],
-                             "return_std": stats["return_std"], "success_rate": stats["success_rate"],
-                             "score": score(stats[value_key], random_value, best), **agent.metrics(),
-                             "wall_s": round(wall, 1)})
-                checkpoint(wall)
-                write_curve(out, rows, f"{attrs['env']}: IQL, reward {config.reward}")
-                bar.set_postfix(score=f"{rows[-1]['score']:.1f}")
-        bar.close()
-        if agent.n_updates < config.steps:
-            if not rows or rows[-1]["step"] != agent.n_updates:  # a pause between evaluations: keep the state
-                checkpoint(wall_before + time.perf_counter() - started)
-            return {"done": False, "step": agent.n_updates, "out": str(out)}
-        save_snapshot(out / POLICY, agent.actor_arrays(),
-                      {"env": attrs["env"], "obs_dim": env.obs_dim, "act_dim": env.act_dim, "hidden": list(config.hidden),
-                       "train_step": agent.n_updates, "seed": config.seed, "source": "reward-eval policy (IQL)",
-                       "eval_return": rows[-1]["return_mean"], "eval_success": rows[-1]["success_rate"]})
-        summary = {"done": True, "env": attrs["env"], "reward": config.reward, "run": config.run,
-                   "dataset": config.dataset, "steps": agent.n_updates, "transitions": n,
-                   "final_score": rows[-1]["score"], "best_score": max(r["score"] for r in rows),
-                   "final_return": rows[-1]["return_mean"], "final_success": rows[-1]["success_rate"],
-                   "reference": {"best": best, "best_source": best_what, "random": random_value,
-                                 "random_source": f"uniform-random policy on the same {config.eval_episodes} episodes",
-                                 "value": value_key},
-                   "wall_s": rows[-1]["wall_s"], "outputs": [CURVE, CURVE_PNG, POLICY, CHECKPOINT]}
-        RunFolder(out, KIND, ()).finish(summary)
-        return summary
-    finally:
-        torch.set_num_threads(old_threads)
+    env = _check_inputs(config)["env"]
+    checkpoint = PolicyCheck.open(config.out, config.identity(), resume, force)
+    with torch_threads(1):
+        return PolicyCheck(config, env, progress).execute(checkpoint)
 
 
 POLICY_KEYS = ("steps", "eval_every", "eval_episodes", "expectile", "temperature", "hidden", "batch_size")

@@ -17,6 +17,10 @@ replay buffer, the numpy and torch RNG states and the episode counter. It is wri
 boundaries and every episode's simulator seed is a function of (seed, episode index), so a run that
 is killed and resumed continues exactly as the uninterrupted run would (on the same machine).
 
+``PolicyTraining`` fills in the steps of the run pattern every training command shares
+(``prefdata.rl.run``: folder, resume, the step loop with its evaluations and checkpoints, pause, summary):
+a unit is an episode of the environment loop, an evaluation a snapshot.
+
 Warm start (``--resume --warm-start``): where only ``agent.safetensors`` survived (the replay buffer
 is too large to carry between machines: about 170 MB per million cheetah steps), the agent, its
 optimisers, counters and snapshots continue from it with an EMPTY replay buffer, refilled by the
@@ -35,10 +39,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from prefdata.common.checkpoint import load_state, save_state
+from prefdata.common.checkpoint import check_same_shapes, check_tree, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.common.machine import cpu_name
-from prefdata.common.runfolder import SUMMARY, RunFolder, read_json, settings_that_differ, write_json
+from prefdata.common.runfolder import write_json
+from prefdata.rl.loop import OffPolicyLoop
+from prefdata.rl.run import TrainingRun, torch_threads
 
 if TYPE_CHECKING:  # prefdata.rl.agent imports torch, which the other commands should not pay for
     from prefdata.rl.agent import SACConfig
@@ -97,204 +103,182 @@ def snapshot_steps(config: TrainPolicyConfig, episode_length: int) -> list[int]:
     return sorted({int(m) * episode_length for m in marks})
 
 
-class Run:
-    """A run folder: its log, its snapshot index and its checkpoint."""
+def resolved_config(config: TrainPolicyConfig) -> dict:
+    """What config.json holds: the config with the task's names and the SAC settings spelled out."""
+    from prefdata.envs import env_spec
 
-    def __init__(self, config: TrainPolicyConfig):
-        self.config = config
-        self.dir = Path(config.out)
-        self.folder = RunFolder(self.dir, KIND, FILES)
-        self.folder.check_is_folder()
-        if self.folder.is_empty():
-            self.folder.create(NOTE)
-        else:
-            self.folder.check_resumable()
-        self.log_path = self.dir / "train.log"
+    assert config.sac is not None  # __post_init__ fills it in
+    spec = env_spec(config.env)
+    return {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": config.sac.to_dict()}
 
-    def log(self, message: str) -> None:
-        self.folder.append("train.log", f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {message}\n")
 
-    def write_json(self, name: str, obj) -> None:
-        write_json(self.dir / name, obj)
+class PolicyTraining(TrainingRun, OffPolicyLoop):
+    """One train-policy run on the shared run pattern (``prefdata.rl.run``) and environment loop
+    (``prefdata.rl.loop``): a unit is an episode, an evaluation is a snapshot at ``snapshot_steps``."""
 
+    kind, files, note, checkpoint_version = KIND, FILES, NOTE, CHECKPOINT_VERSION
+    restart = "its snapshots stay usable; continue training in another --out"
+    pickle_checkpoint, log_file = PICKLE_CHECKPOINT, "train.log"
+
+    def __init__(self, config: TrainPolicyConfig, progress: bool = False, warm_start: bool = False):
+        from prefdata.envs import make_env
+        from prefdata.rl.agent import SACAgent
+        from prefdata.rl.buffer import ReplayBuffer
+
+        assert config.sac is not None  # __post_init__ fills it in
+        self.config, self.sac, self.warm_start = config, config.sac, warm_start
+        env = make_env(config.env)
+        self.spec = env.spec
+        self.agent = SACAgent(env.obs_dim, env.act_dim, self.sac, seed=config.seed)
+        self.buffer = ReplayBuffer(min(config.buffer_size, config.steps + self.spec.episode_length), env.obs_dim,
+                                   env.act_dim)
+        # One generator for the random actions and the replay sampling (its state is checkpointed).
+        self.rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0]))
+        OffPolicyLoop.__init__(self, env, config.seed, config.random_steps, self.rng)
+        self.marks = snapshot_steps(config, self.T)
+        TrainingRun.__init__(self, config.out, total=self.marks[-1], checkpoint_every=config.checkpoint_every,
+                             pause_after=config.pause_after, progress=progress, title=f"train {self.spec.name}")
+        self.snapshots: list[dict] = []
+        self.warm_starts: list[int] = []
+        self.last_return = 0.0
+
+    # -- the environment loop's steps
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.agent.act(obs)
+
+    def record(self, obs: np.ndarray, act: np.ndarray, reward: float, success: bool, next_obs: np.ndarray) -> None:
+        self.buffer.add(obs, act, reward, next_obs, False)
+
+    def update(self) -> None:
+        self.agent.update(self.buffer.sample(self.sac.batch_size, self.rng))
+
+    # -- the run's
     @property
-    def checkpoint_path(self) -> Path:
-        return self.dir / CHECKPOINT
+    def position(self) -> int:
+        return self.step
 
-    def save_checkpoint(self, state: dict) -> None:
-        save_state(self.checkpoint_path, state)
+    def advance(self) -> None:
+        self.last_return, _ = self.run_episode(self.total)
+        self.show(ret=f"{self.last_return:.0f}")
 
-    def load_checkpoint(self, warm_start: bool = False) -> dict | None:
-        if warm_start:
-            if self.checkpoint_path.exists():
-                raise PrefDataError(f"--warm-start: {self.checkpoint_path} is there, so the run can continue exactly; "
-                                    "resume with --resume alone")
-            if not (self.dir / AGENT).exists():
-                raise PrefDataError(f"--warm-start: {self.dir / AGENT} is missing, so there is no agent to continue")
-            return self._read(self.dir / AGENT)
-        if not self.checkpoint_path.exists():
-            if (self.dir / PICKLE_CHECKPOINT).exists():
-                raise PrefDataError(f"{self.dir / PICKLE_CHECKPOINT} is a pickle checkpoint of an older version, "
-                                    "which is never loaded (it could run code); start over in another --out")
-            return None
-        return self._read(self.checkpoint_path)
+    def evaluation_due(self) -> bool:
+        return self.step in self.marks and not self.evaluated()
 
-    def _read(self, path: Path) -> dict:
-        try:
-            state = load_state(path)
-        except PrefDataError as e:
-            raise PrefDataError(f"{e}; delete it to start the run over") from None
-        if not isinstance(state, dict) or not isinstance(state.get("version"), int):
-            raise PrefDataError(f"checkpoint {path} is not a prefdata train-policy checkpoint")
-        if state["version"] != CHECKPOINT_VERSION:
-            raise PrefDataError(f"checkpoint {path} was written by another version of prefdata "
-                                f"(checkpoint version {state['version']}, this one reads {CHECKPOINT_VERSION}); "
-                                "its snapshots stay usable; continue training in another --out")
-        return state
+    def evaluated(self) -> bool:
+        return bool(self.snapshots) and self.snapshots[-1]["train_step"] == self.step
 
+    def evaluate(self) -> None:
+        """A snapshot of the actor, evaluated, saved and listed in snapshots.json."""
+        from prefdata.policy import NumpyPolicy, save_snapshot
+        from prefdata.rl.evaluation import deterministic, evaluate
 
-def train(config: TrainPolicyConfig, progress: bool = False, warm_start: bool = False) -> Path:  # noqa: C901 (the run from set-up to finish, its steps local closures over one state)
-    """Train (or resume, or with ``warm_start`` continue from the agent alone) the run in
-    ``config.out``; returns the run folder."""
-    import torch
-    from tqdm import tqdm
-
-    from prefdata.envs import make_env
-    from prefdata.policy import NumpyPolicy, save_snapshot
-    from prefdata.rl.agent import SACAgent
-    from prefdata.rl.buffer import ReplayBuffer
-    from prefdata.rl.evaluation import deterministic, evaluate
-    from prefdata.rl.loop import OffPolicyLoop
-    from prefdata.rollouts import random_behaviour
-
-    torch.set_num_threads(1)
-    sac = config.sac
-    assert sac is not None  # __post_init__ fills it in
-    env = make_env(config.env)
-    spec = env.spec
-    T = spec.episode_length
-    run = Run(config)
-    resolved = {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": sac.to_dict()}
-    if (run.dir / "config.json").exists():
-        diff = settings_that_differ(read_json(run.dir / "config.json"), resolved, _MAY_CHANGE)
-        if diff:
-            raise PrefDataError(f"{run.dir} holds a run with another configuration ({', '.join(diff)} differ); "
-                                "use another --out")
-    run.write_json("config.json", resolved)
-
-    agent = SACAgent(env.obs_dim, env.act_dim, sac, seed=config.seed)
-    buffer = ReplayBuffer(min(config.buffer_size, config.steps + T), env.obs_dim, env.act_dim)
-    # One generator for the random actions and the replay sampling (its state is checkpointed).
-    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0]))
-
-    class Loop(OffPolicyLoop):
-        def act(self, obs):
-            return agent.act(obs)
-
-        def record(self, obs, act, reward, success, next_obs):
-            buffer.add(obs, act, reward, next_obs, False)
-            bar.update(1)
-
-        def update(self):
-            agent.update(buffer.sample(sac.batch_size, rng))
-
-    loop = Loop(env, config.seed, config.random_steps, rng)
-    marks = snapshot_steps(config, T)
-    snapshots: list[dict] = []
-    wall_before = 0.0
-    warm_starts: list[int] = []
-    state = run.load_checkpoint(warm_start)
-    if state is not None:
-        from prefdata.common.checkpoint import check_same_shapes, check_tree
-
-        source = run.dir / AGENT if warm_start else run.checkpoint_path
-        check_tree(state, {"agent": dict, **({} if warm_start else {"buffer": dict}), "rng": dict, "snapshots": list,
-                           "obs_dim": int, "act_dim": int, "step": (int, 0, None), "episode": (int, 0, None)}, source)
-        if state["obs_dim"] != env.obs_dim or state["act_dim"] != env.act_dim:
-            raise PrefDataError(f"checkpoint {source} does not match {spec.name}'s dims")
-        # The networks' tensors, against this run's agent (its optimisers' state exists only after a step).
-        own = agent.state_dict()
-        nets = ("actor", "critic", "critic_target")
-        check_tree(state["agent"], {k: dict for k in nets}, source, "agent")
-        check_same_shapes({k: state["agent"][k] for k in nets}, {k: own[k] for k in nets}, source, "agent")
-        agent.load_state_dict(state["agent"])
-        warm_starts = list(state.get("warm_starts", []))
-        if warm_start:
-            loop.updates_from = state["step"] + config.random_steps
-            warm_starts.append(int(state["step"]))
-            run.log(f"warm start at step {state['step']} from {AGENT}: empty replay buffer, {config.random_steps} "
-                    "steps of the current policy before updates resume (a continuation, not the uninterrupted run) "
-                    f"on {cpu_name()}")
-        else:
-            buffer.load_arrays(state["buffer"])
-            run.log(f"resumed at step {state['step']} (episode {state['episode']}) on {cpu_name()}")
-        rng.bit_generator.state = state["rng"]
-        loop.step, loop.episode, snapshots = state["step"], state["episode"], state["snapshots"]
-        wall_before = float(state.get("wall_s", 0.0))
-    else:
-        baseline, _ = evaluate(env, random_behaviour(env.act_dim), config.eval_episodes, config.seed)
-        run.write_json("random_baseline.json", baseline)
-        run.log(f"start {spec.env_id}: obs_dim {env.obs_dim} act_dim {env.act_dim}; random policy: "
-                f"return {baseline['return_mean']:.1f} success {baseline['success_rate']:.2f}; on {cpu_name()}")
-
-    def take_snapshot() -> None:
-        step = loop.step
-        arrays = agent.actor_arrays()
-        policy = NumpyPolicy.from_arrays(f"{spec.name}-step{step}", arrays, env.obs_dim, env.act_dim,
+        c, sac, spec, env = self.config, self.sac, self.spec, self.env
+        arrays = self.agent.actor_arrays()
+        policy = NumpyPolicy.from_arrays(f"{spec.name}-step{self.step}", arrays, env.obs_dim, env.act_dim,
                                          sac.log_std_min, sac.log_std_max)
-        result, _ = evaluate(env, deterministic(policy.name, policy.act), config.eval_episodes, config.seed)
-        name = f"{spec.name}-step{step}.safetensors"
+        result, _ = evaluate(env, deterministic(policy.name, policy.act), c.eval_episodes, c.seed)
+        name = f"{spec.name}-step{self.step}.safetensors"
         meta = {"env": spec.name, "env_id": spec.env_id, "obs_dim": env.obs_dim, "act_dim": env.act_dim,
-                "hidden": list(sac.hidden), "train_step": step, "seed": config.seed,
+                "hidden": list(sac.hidden), "train_step": self.step, "seed": c.seed,
                 "eval_return": result["return_mean"], "eval_return_std": result["return_std"],
                 "eval_success": result["success_rate"], "eval_episodes": result["episodes"],
                 "log_std_min": sac.log_std_min, "log_std_max": sac.log_std_max}
-        save_snapshot(run.dir / "snapshots" / name, arrays, meta)
-        snapshots.append({"file": f"snapshots/{name}", **meta})
-        run.write_json("snapshots.json", snapshots)
-        run.log(f"snapshot step {step}: return {result['return_mean']:.1f} +- {result['return_std']:.1f} "
-                f"success {result['success_rate']:.2f}")
+        save_snapshot(self.folder / "snapshots" / name, arrays, meta)
+        self.snapshots.append({"file": f"snapshots/{name}", **meta})
+        write_json(self.folder / "snapshots.json", self.snapshots)
+        self.log(f"snapshot step {self.step}: return {result['return_mean']:.1f} +- {result['return_std']:.1f} "
+                 f"success {result['success_rate']:.2f}")
 
-    run.folder.mark_incomplete(NOTE)
-    (run.dir / SUMMARY).unlink(missing_ok=True)  # a finished run extended to more steps is unfinished again
-    last_checkpoint = loop.step
-    paused = False
-    bar = tqdm(total=marks[-1], initial=loop.step, disable=not progress, unit="step", desc=f"train {spec.name}")
-    started = time.perf_counter()
-    steps_at_start = loop.step
-    if 0 in marks and not snapshots:
-        take_snapshot()
-    while loop.step < marks[-1]:
-        episode_return, _ = loop.run_episode(marks[-1])
-        step = loop.step
-        bar.set_postfix(ret=f"{episode_return:.0f}")
-        # Snapshot before the checkpoint, so that a resumed run never evaluates the same step twice.
-        if step in marks:
-            take_snapshot()
-        pause = config.pause_after is not None and step - steps_at_start >= config.pause_after
-        if step - last_checkpoint >= config.checkpoint_every or step >= marks[-1] or pause:
-            agent_state = {"version": CHECKPOINT_VERSION, "env": spec.name, "obs_dim": env.obs_dim,
-                           "act_dim": env.act_dim, "agent": agent.state_dict(), "rng": rng.bit_generator.state,
-                           "step": step, "episode": loop.episode, "snapshots": list(snapshots),
-                           "wall_s": wall_before + time.perf_counter() - started, "warm_starts": warm_starts}
-            save_state(run.dir / AGENT, agent_state)
-            run.save_checkpoint({**agent_state, "buffer": buffer.arrays()})
-            last_checkpoint = step
-            rate = (step - steps_at_start) / (time.perf_counter() - started)
-            metrics = ", ".join(f"{k} {v:.3g}" for k, v in agent.metrics().items())
-            wall = wall_before + time.perf_counter() - started
-            run.log(f"checkpoint step {step} episode {loop.episode}: train return {episode_return:.1f}, "
-                    f"{rate:.1f} steps/s, wall {wall:.0f} s in all" + (f"; {metrics}" if metrics else ""))
-        if pause:
-            run.log(f"paused at step {step}")
-            paused = True
-            break
-    bar.close()
-    if not paused:
-        run.folder.finish({"done": True, "steps": loop.step, "episodes": loop.episode, "snapshots": len(snapshots),
-                           "warm_starts": warm_starts,
-                           "wall_s": round(wall_before + time.perf_counter() - started, 1), "cpu": cpu_name()})
-    return run.dir
+    def start(self) -> None:
+        """The random policy's baseline, then the untrained actor's snapshot (step 0, the first mark)."""
+        from prefdata.rl.evaluation import evaluate
+        from prefdata.rollouts import random_behaviour
+
+        env = self.env
+        baseline, _ = evaluate(env, random_behaviour(env.act_dim), self.config.eval_episodes, self.config.seed)
+        write_json(self.folder / "random_baseline.json", baseline)
+        self.log(f"start {self.spec.env_id}: obs_dim {env.obs_dim} act_dim {env.act_dim}; random policy: "
+                 f"return {baseline['return_mean']:.1f} success {baseline['success_rate']:.2f}; on {cpu_name()}")
+        self.evaluate()
+
+    def state(self) -> dict:
+        return {**self._agent_state(), "buffer": self.buffer.arrays()}
+
+    def _agent_state(self) -> dict:
+        """The checkpoint without the replay buffer: what agent.safetensors holds."""
+        return {"env": self.spec.name, "obs_dim": self.env.obs_dim, "act_dim": self.env.act_dim,
+                "agent": self.agent.state_dict(), "rng": self.rng.bit_generator.state, "step": self.step,
+                "episode": self.episode, "snapshots": list(self.snapshots), "warm_starts": self.warm_starts}
+
+    def checkpointed(self, state: dict) -> None:
+        save_state(self.folder / AGENT, {k: v for k, v in state.items() if k != "buffer"})
+        metrics = ", ".join(f"{k} {v:.3g}" for k, v in self.agent.metrics().items())
+        wall = self.wall_s()
+        self.log(f"checkpoint step {self.step} episode {self.episode}: train return {self.last_return:.1f}, "
+                 f"{self.step_rate():.1f} steps/s, wall {wall:.0f} s in all" + (f"; {metrics}" if metrics else ""))
+
+    def step_rate(self) -> float:
+        """Environment steps per second in this invocation."""
+        return (self.step - self.first_position) / (time.perf_counter() - self._started)
+
+    def restore(self, state: dict, source: Path) -> None:
+        """Continue from a checkpoint, or (warm start) from agent.safetensors with an empty buffer."""
+        check_tree(state, {"agent": dict, **({} if self.warm_start else {"buffer": dict}), "rng": dict,
+                           "snapshots": list, "obs_dim": int, "act_dim": int, "step": (int, 0, None),
+                           "episode": (int, 0, None)}, source)
+        if state["obs_dim"] != self.env.obs_dim or state["act_dim"] != self.env.act_dim:
+            raise PrefDataError(f"checkpoint {source} does not match {self.spec.name}'s dims")
+        # The networks' tensors, against this run's agent (its optimisers' state exists only after a step).
+        own, nets = self.agent.state_dict(), ("actor", "critic", "critic_target")
+        check_tree(state["agent"], {k: dict for k in nets}, source, "agent")
+        check_same_shapes({k: state["agent"][k] for k in nets}, {k: own[k] for k in nets}, source, "agent")
+        self.agent.load_state_dict(state["agent"])
+        self.warm_starts = list(state.get("warm_starts", []))
+        self.rng.bit_generator.state = state["rng"]
+        self.step, self.episode, self.snapshots = state["step"], state["episode"], state["snapshots"]
+        if self.warm_start:
+            self.updates_from = self.step + self.random_steps
+            self.warm_starts.append(int(self.step))
+            self.log(f"warm start at step {self.step} from {AGENT}: empty replay buffer, {self.random_steps} "
+                     "steps of the current policy before updates resume (a continuation, not the uninterrupted "
+                     f"run) on {cpu_name()}")
+        else:
+            self.buffer.load_arrays(state["buffer"])
+            self.log(f"resumed at step {self.step} (episode {self.episode}) on {cpu_name()}")
+
+    def config_json(self) -> dict:
+        return resolved_config(self.config)
+
+    @classmethod
+    def stored_identity(cls, stored: dict) -> dict:
+        return {k: v for k, v in stored.items() if k not in _MAY_CHANGE}
+
+    def summarize(self) -> dict:
+        return {"done": True, "steps": self.step, "episodes": self.episode, "snapshots": len(self.snapshots),
+                "warm_starts": self.warm_starts, "wall_s": round(self.wall_s(), 1), "cpu": cpu_name()}
+
+
+def _warm_start_source(out: Path, checkpoint: Path | None) -> Path:
+    """agent.safetensors, where only it survived (refused where the exact checkpoint is there)."""
+    if checkpoint is not None:
+        raise PrefDataError(f"--warm-start: {checkpoint} is there, so the run can continue exactly; "
+                            "resume with --resume alone")
+    if not (out / AGENT).exists():
+        raise PrefDataError(f"--warm-start: {out / AGENT} is missing, so there is no agent to continue")
+    return out / AGENT
+
+
+def train(config: TrainPolicyConfig, progress: bool = False, warm_start: bool = False) -> Path:
+    """Train (or resume, or with ``warm_start`` continue from the agent alone) the run in
+    ``config.out``; returns the run folder."""
+    resolved = resolved_config(config)
+    out = Path(config.out)
+    checkpoint = PolicyTraining.open(out, PolicyTraining.stored_identity(resolved), resume=True, force=False)
+    if warm_start:
+        checkpoint = _warm_start_source(out, checkpoint)
+    with torch_threads(1):
+        PolicyTraining(config, progress, warm_start).execute(checkpoint)
+    return out
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -190,6 +190,8 @@ TRAINERS = [
     ("reward-eval", ("compare", "--results", "results.jsonl", "--plots", "notes.txt"), "notes.txt is a file"),
     ("pebble-finetune", ("--out", "notes.txt"), "notes.txt is a file"),
     ("pebble-finetune", ("--out", "run", "--seed", BIG_SEED), "a seed must lie in"),
+    ("pebble-finetune", ("--out", "run", "--method", "rune"), "--method is now --agent-method (--agent-method rune"),
+    ("pebble-finetune", ("--method", "mrn"), "--method is now --agent-method"),
     ("reward-sweep", ("missing.toml",), "missing.toml"),
     ("reward-train", ("d.h5", "--method", "sce,alpha=0,beta=0", "--out", "run"), "alpha and beta are both 0"),
     ("reward-train", ("d.h5", "--device", "cuda:abc", "--out", "run"), "is not a device"),

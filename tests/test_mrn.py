@@ -9,7 +9,6 @@ import torch
 from prefdata.rl.agent import SACAgent, SACConfig
 from prefdata.rl.buffer import Batch
 from reward_learning.model import RewardEnsemble
-
 from reward_learning.online.mrn import adam_step, meta_every, meta_update, outer_loss
 
 OBS, ACT = 4, 2
@@ -127,7 +126,7 @@ def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
     config = FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=500,
                             interval=250, queries=10, feedback=40, segment_length=20, sac_hidden=(32, 32),
                             sac_batch=64, reward_hidden=32, reward_layers=2, reward_epochs=5, reset_updates=20,
-                            eval_every=1500, eval_episodes=1, checkpoint_every=1500, method="mrn", meta_every=100)
+                            eval_every=1500, eval_episodes=1, checkpoint_every=1500, agent_method="mrn", meta_every=100)
     summary = finetune(config, tmp_path / "mrn")
     assert summary["done"] and summary["queries"] == 20
     log = (tmp_path / "mrn" / "log.txt").read_text().splitlines()
@@ -138,12 +137,12 @@ def test_a_short_online_run_takes_meta_steps_on_schedule(tmp_path):
 
 
 def test_bad_online_method_settings_are_refused():
-    from reward_learning.online.finetune import FinetuneConfig
     from prefdata.common.errors import PrefDataError
+    from reward_learning.online.finetune import FinetuneConfig
 
-    with pytest.raises(PrefDataError, match="method"):
-        FinetuneConfig(method="bogus")
+    with pytest.raises(PrefDataError, match="agent_method must be one of pebble, rune, mrn"):
+        FinetuneConfig(agent_method="bogus")
     with pytest.raises(PrefDataError, match="baseline sac"):
-        FinetuneConfig(method="rune", baseline="sac")
+        FinetuneConfig(agent_method="rune", baseline="sac")
     with pytest.raises(PrefDataError, match="meta_every"):
-        FinetuneConfig(method="mrn", meta_every=0)
+        FinetuneConfig(agent_method="mrn", meta_every=0)

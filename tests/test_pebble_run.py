@@ -9,15 +9,14 @@ import pytest
 import torch
 
 import reward_learning
-from prefdata.common.checkpoint import load_state
+from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.format import load as load_dataset
 from prefdata.validate import validate
 from reward_learning import TrainConfig
-
-from reward_learning.online.finetune import FinetuneConfig, finetune
 from reward_learning.online.cli import main
 from reward_learning.online.curve import read_curve
+from reward_learning.online.finetune import FinetuneConfig, finetune
 
 pytestmark = pytest.mark.slow
 
@@ -98,8 +97,17 @@ def test_resume_after_a_pause_equals_the_uninterrupted_run(scratch_run, tmp_path
 
 
 def test_a_finished_run_extended_to_more_steps_equals_the_longer_run(scratch_run, tmp_path):
+    """The finished run is made a folder of a version before ``method`` became ``agent_method``
+    (its config.json and checkpoint name it ``method``): it still resumes."""
     out = tmp_path / "extended"
     assert finetune(tiny_config(steps=1000), out)["steps"] == 1000
+    stored = json.loads((out / "config.json").read_text())
+    for part in ("identity", "config"):
+        stored[part]["method"] = stored[part].pop("agent_method")
+    (out / "config.json").write_text(json.dumps(stored))
+    state = load_state(out / "checkpoint.safetensors")
+    state["identity"]["method"] = state["identity"].pop("agent_method")
+    save_state(out / "checkpoint.safetensors", state)
     assert finetune(tiny_config(), out, resume=True)["steps"] == 2000
     assert _curve_rows(out / "curve.csv") == _curve_rows(scratch_run / "curve.csv")
 

@@ -10,7 +10,6 @@ import torch
 from prefdata.common.errors import PrefDataError
 from prefdata.rl.buffer import Batch
 from reward_learning.model import RewardEnsemble
-
 from reward_learning.online.rune import RuneSchedule, disagreement, with_bonus
 
 
@@ -77,7 +76,7 @@ def test_a_short_online_run_adds_the_decaying_bonus_to_every_learned_reward_upda
     config = ft.FinetuneConfig(env="walker", teacher="mistake", steps=1500, seed_steps=500, unsup_steps=500,
                                interval=250, queries=10, feedback=20, segment_length=20, sac_hidden=(32, 32),
                                sac_batch=64, reward_hidden=32, reward_layers=2, reward_epochs=5, reset_updates=20,
-                               eval_every=1500, eval_episodes=1, checkpoint_every=1500, method="rune",
+                               eval_every=1500, eval_episodes=1, checkpoint_every=1500, agent_method="rune",
                                rune_beta0=0.05, rune_rho=1e-3)
     summary = ft.finetune(config, tmp_path / "rune")
     assert summary["done"] and summary["queries"] == 20

@@ -95,6 +95,16 @@ def test_settings_the_cell_owns_are_refused():
     assert resolve({"online_teacher": "oracle"})["online"]["teacher"] == "oracle"
 
 
+def test_the_agent_method_keeps_its_old_name_in_the_cell_config():
+    """A cell's key hashes its config: agent_method is stored as 'method', as the committed cells
+    were keyed; a grid's 'method' is refused with the new name."""
+    online = resolve({"agent_method": "rune"})["online"]
+    assert online["method"] == "rune" and "agent_method" not in online
+    assert resolve({})["online"]["method"] == "pebble"
+    with pytest.raises(PrefDataError, match="'method' is now 'agent_method'"):
+        resolve({"method": "rune"})
+
+
 def test_a_learner_axis_names_the_reward_learner_or_the_true_reward_line():
     mcp = resolve({"learner": "mcp"})["online"]
     assert (mcp["reward_method"], mcp["mixup"], mcp["baseline"]) == ("pebble", "mcp", "none")

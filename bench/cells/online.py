@@ -6,7 +6,7 @@ A ``learner`` axis names the reward learner as the robustness grids do (``pebble
 ``rime``, ``pebble+beta=8``, ...) or ``sac`` for SAC on the true reward. A grid with
 ``cell = "bench.cells.online"`` sets ``pebble-finetune``'s settings (fields of
 ``reward_learning.online.config.FinetuneConfig``: steps, feedback, queries, mixup, reward_method, pessimism,
-pool_ratio, pool_queries, baseline, ...) in ``[train]`` or as ``[grid]`` axes; the online teacher is
+pool_ratio, pool_queries, baseline, agent_method, ...) in ``[train]`` or as ``[grid]`` axes; the online teacher is
 ``online_teacher`` (the grid's ``teacher`` axis labels the cell's dataset, as everywhere). With an
 ``[offline]`` table (fields of ``reward_learning.TrainConfig``) the cell first trains that reward on
 its dataset and fine-tunes from it; without one the run starts from scratch and the dataset only
@@ -32,10 +32,16 @@ _SET_BY_CELL = ("env", "reward", "teacher", "command", "threads")
 
 
 def resolve(params: dict) -> dict:
-    """``{"online": FinetuneConfig fields, "offline": TrainConfig fields or None}``, defaults filled in."""
-    from reward_learning.online.finetune import FinetuneConfig
+    """``{"online": FinetuneConfig fields, "offline": TrainConfig fields or None}``, defaults filled in.
+
+    The online fields keep the names they had when the committed cells were keyed
+    (``reward_learning.online.config.stored_names``: ``agent_method`` is stored as ``method``), since
+    a cell's key is a hash of this config and renaming a field must rerun no finished cell; ``run``
+    maps them back. A grid gives the new name (the old one is refused with it)."""
     from bench.cells.default import _build
     from bench.cells.robustness import split_learner
+    from reward_learning.online.config import RENAMED, stored_names
+    from reward_learning.online.finetune import FinetuneConfig
     from reward_learning.trainer import TrainConfig
 
     params = dict(params)
@@ -53,6 +59,10 @@ def resolve(params: dict) -> dict:
     for key in ("eval", "policy"):
         if key in params:
             raise PrefDataError(f"grid: the online cell has no [{key}] table")
+    for old_name, name in RENAMED.items():
+        if old_name in params:
+            raise PrefDataError(f"grid: the online cell's {old_name!r} is now {name!r} (reward_method is the reward "
+                                "updates' learner)")
     clash = sorted(set(params) & set(_SET_BY_CELL))
     if clash:
         raise PrefDataError(f"grid: {', '.join(clash)} is set by the online cell (the env comes from the dataset, "
@@ -61,7 +71,7 @@ def resolve(params: dict) -> dict:
     probe = _build(FinetuneConfig, {**params, "env": "walker", "teacher": teacher, "threads": 1,
                                     "reward": "offline-run" if offline is not None else None},
                    "[train]/[grid]")
-    online = {k: v for k, v in dataclasses.asdict(probe).items() if k not in ("env", "reward", "command")}
+    online = stored_names({k: v for k, v in dataclasses.asdict(probe).items() if k not in ("env", "reward", "command")})
     if offline is not None:
         if not isinstance(offline, dict):
             raise PrefDataError("grid: [offline] must be a table of reward-train settings")
@@ -73,8 +83,9 @@ def resolve(params: dict) -> dict:
 
 def run(dataset: Path, config: dict, workdir: Path) -> dict:
     """Train the offline reward (resuming), run or resume the online run, return the metrics."""
-    from reward_learning.online.finetune import FinetuneConfig, finetune
     from prefdata.format import PreferenceDataset
+    from reward_learning.online.config import current_names
+    from reward_learning.online.finetune import FinetuneConfig, finetune
     from reward_learning.trainer import TrainConfig, train
 
     with PreferenceDataset(dataset) as ds:
@@ -82,7 +93,7 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
     reward = None
     if config["offline"] is not None:
         reward = str(train(dataset, TrainConfig(**config["offline"]), workdir / "reward", resume=True))
-    online = dict(config["online"])
+    online = current_names(config["online"])
     if online.get("sac_hidden") is not None:
         online["sac_hidden"] = tuple(online["sac_hidden"])
     fc = FinetuneConfig(**online, env=env, reward=reward, command="reward-sweep (bench.cells.online)")

@@ -8,8 +8,9 @@ the agent's sampled actions after them, every transition is handed to ``record``
 Episodes end only by the time limit on the nine tasks, so transitions always bootstrap.
 
 Subclasses say what a step stores and what an update is; the loop owns the counters. Checkpoints
-belong at episode ends (``end_episode``): every episode's seed is a function of (seed, index), so a
-run restored there continues exactly as the uninterrupted one.
+belong at episode ends (after ``run_episode``; the run pattern of ``prefdata.rl.run`` takes them
+there): every episode's seed is a function of (seed, index), so a run restored there continues
+exactly as the uninterrupted one.
 """
 
 from __future__ import annotations

@@ -12,17 +12,26 @@ import math
 import sys
 from collections.abc import Sequence
 
-from reward_learning.online.config import METHODS, PRESETS, FinetuneConfig, preset
 from prefdata.common.cli import example, print_json, run_cli
 from prefdata.common.options import add_config_options, config_values, finite_float, nonneg_int
 from prefdata.common.outputs import check_output_folder
 from prefdata.queries import QUERY_METHODS
+from reward_learning.online.config import METHODS, PRESETS, FinetuneConfig, preset
 
 _KINDS = {"seed_steps": nonneg_int, "reward_min_steps": nonneg_int, "unsup_steps": nonneg_int, "reset_updates": nonneg_int,
           "rune_beta0": finite_float, "rune_rho": finite_float}
 _CHOICES = {"baseline": ("none", "sac"), "query": QUERY_METHODS, "offline_labels": ("drop", "keep"),
-            "reward_schedule": ("pebble", "mcp"), "method": METHODS}
+            "reward_schedule": ("pebble", "mcp"), "agent_method": METHODS}
 _REQUIRED_FIRST = ("env", "reward", "teacher", "feedback", "steps", "mixup", "interval", "baseline")
+
+
+class _Renamed(argparse.Action):
+    """``--method``, the agent method's option before it became ``--agent-method`` (reward-train's
+    ``--method`` is the reward learner): refused with the new name, before any other check."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.error(f"{option_string} is now --agent-method (--agent-method {values}: how the agent uses the "
+                     "learned reward); --reward-method is the reward updates' learner")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         p, FinetuneConfig, order=_REQUIRED_FIRST, kinds=_KINDS, choices=_CHOICES, unset=True,
         default_label="cpu default", flags={"reward": "--reward-run"}, aliases={"reward": "--reward"},
         metavars={"reward": "RUN", "teacher": "SPEC", "mixup": "SPEC", "env": "ENV", "sac": "PRESET"})
+    p.add_argument("--method", action=_Renamed, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_finetune, config_fields=names)
     return p
 

@@ -48,10 +48,11 @@ class FinetuneConfig:
     reward_method: str = "pebble"
     """The reward updates' learner, as reward-train --method: NAME[,key=value...] (pebble, smooth, gce, sce,
     forward with a given eps, coteach, rime, surf; docs/methods.md). Its state carries over sessions."""
-    method: str = "pebble"
+    agent_method: str = "pebble"
     """The agent's use of the learned reward: 'pebble' (the ensemble mean), 'rune' (plus the ensemble's
     disagreement as an exploration bonus, reward_learning.online.rune) or 'mrn' (plus Meta-Reward-Net's bi-level
-    reward updates, reward_learning.online.mrn); see docs/methods.md."""
+    reward updates, reward_learning.online.mrn); see docs/methods.md. (Called 'method' before; reward_method
+    is the reward updates' learner.)"""
     rune_beta0: float = 0.05
     """RUNE: initial weight of the bonus (paper Table 4: 0.05)."""
     rune_rho: float = 1e-5
@@ -129,23 +130,46 @@ class FinetuneConfig:
     command: str = ""
     """The command line, recorded in config.json."""
 
-    def __post_init__(self) -> None:  # noqa: C901 (a flat list of independent option checks, each one line)
+    def __post_init__(self) -> None:
+        """Every setting checked on creation, so that a bad one is refused before any work."""
         if self.sac_hidden is not None:
             self.sac_hidden = tuple(int(h) for h in self.sac_hidden)
+        self._check_numbers()
+        self._check_choices()
+        self._check_pool_settings()
+        self._check_specs()
+        self._check_agent_method()
+
+    def _check_numbers(self) -> None:
         for name in ("feedback", "queries", "interval", "steps", "reward_epochs", "reward_hidden", "reward_layers",
                      "reward_members", "init_factor", "query_window", "knn_k", "eval_every", "eval_episodes",
                      "checkpoint_every", "threads"):
             if int(getattr(self, name)) < 1:
                 raise PrefDataError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("seed_steps", "unsup_steps", "reset_updates", "seed"):
+        for name in ("seed_steps", "unsup_steps", "reset_updates", "seed", "reward_min_steps"):
             if int(getattr(self, name)) < 0:
                 raise PrefDataError(f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("pause_after", "meta_every"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise PrefDataError(f"{name} must be >= 1, got {value}")
+        if not (self.pessimism >= 0 and math.isfinite(self.pessimism)):
+            raise PrefDataError(f"pessimism must be a finite number >= 0, got {self.pessimism}")
+
+    def _check_choices(self) -> None:
         if self.baseline not in ("none", "sac"):
             raise PrefDataError(f"baseline must be 'none' or 'sac', got {self.baseline!r}")
         if self.baseline == "sac" and self.reward is not None:
             raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward-run")
         if self.query not in QUERY_METHODS:
             raise PrefDataError(f"query must be one of {', '.join(QUERY_METHODS)}, got {self.query!r}")
+        if self.offline_labels not in ("drop", "keep"):
+            raise PrefDataError(f"offline_labels must be 'drop' or 'keep', got {self.offline_labels!r}")
+        if self.reward_schedule not in (None, "pebble", "mcp"):
+            raise PrefDataError(f"reward_schedule must be 'pebble' or 'mcp', got {self.reward_schedule!r}")
+
+    def _check_pool_settings(self) -> None:
+        """pool_ratio and pool_queries: shares, and only with a reward run (its dataset's pool)."""
         if not (0.0 <= self.pool_ratio < 1.0):
             raise PrefDataError(f"pool_ratio must lie in [0, 1), got {self.pool_ratio}")
         if self.pool_ratio > 0 and self.reward is None:
@@ -156,39 +180,32 @@ class FinetuneConfig:
         if self.pool_queries > 0 and self.reward is None:
             raise PrefDataError("pool_queries needs a reward run (--reward-run): its dataset's pool is what the "
                                 "agent's segments are compared with")
-        if not (self.pessimism >= 0 and math.isfinite(self.pessimism)):
-            raise PrefDataError(f"pessimism must be a finite number >= 0, got {self.pessimism}")
-        if self.reward_min_steps < 0:
-            raise PrefDataError(f"reward_min_steps must be >= 0, got {self.reward_min_steps}")
-        if self.offline_labels not in ("drop", "keep"):
-            raise PrefDataError(f"offline_labels must be 'drop' or 'keep', got {self.offline_labels!r}")
-        if self.reward_schedule not in (None, "pebble", "mcp"):
-            raise PrefDataError(f"reward_schedule must be 'pebble' or 'mcp', got {self.reward_schedule!r}")
-        if self.pause_after is not None and self.pause_after < 1:
-            raise PrefDataError(f"pause_after must be >= 1, got {self.pause_after}")
+
+    def _check_specs(self) -> None:
+        """The env, the teacher, the mixup and the reward learner, each by its own parser."""
         from prefdata.envs import env_spec
+        from reward_learning.methods import parse_method
 
         env_spec(self.env)
         parse_teacher(self.teacher)
         if parse_mixup(self.mixup).adapt != "none":
             raise PrefDataError("mixup: adapt=calibration follows a validation split; the online reward updates "
                                 "train on every label and have none")
-        from reward_learning.online.methods import AGENT_METHODS
-        from reward_learning.online.rune import RuneSchedule
-        from reward_learning.methods import parse_method
-
         if parse_method(self.reward_method).needs_validation:
             raise PrefDataError(f"reward_method {self.reward_method!r} reads a validation split; the online reward "
                                 "updates train on every label and have none (forward: give eps=E)")
-        if self.method not in AGENT_METHODS:
-            raise PrefDataError(f"method must be one of {', '.join(AGENT_METHODS)}, got {self.method!r}")
-        if self.method != "pebble" and self.baseline == "sac":
-            raise PrefDataError(f"--method {self.method} changes how the learned reward is used; "
+
+    def _check_agent_method(self) -> None:
+        from reward_learning.online.methods import AGENT_METHODS
+        from reward_learning.online.rune import RuneSchedule
+
+        if self.agent_method not in AGENT_METHODS:
+            raise PrefDataError(f"agent_method must be one of {', '.join(AGENT_METHODS)}, got {self.agent_method!r}")
+        if self.agent_method != "pebble" and self.baseline == "sac":
+            raise PrefDataError(f"--agent-method {self.agent_method} changes how the learned reward is used; "
                                 "--baseline sac has none")
-        AGENT_METHODS[self.method].check(self)
+        AGENT_METHODS[self.agent_method].check(self)
         RuneSchedule(self.rune_beta0, self.rune_rho)  # checked whichever method runs: the settings are recorded
-        if self.meta_every is not None and self.meta_every < 1:
-            raise PrefDataError(f"meta_every must be >= 1, got {self.meta_every}")
 
     @property
     def from_scratch(self) -> bool:
@@ -213,6 +230,22 @@ class FinetuneConfig:
         return {k: v for k, v in d.items() if k not in _MAY_CHANGE}
 
 
+RENAMED = {"method": "agent_method"}
+"""Fields renamed since run folders were first written, old name -> new: the identities in older
+run folders' config.json and checkpoints, and the sweep cells' keys, still use the old names."""
+
+
+def current_names(fields: dict) -> dict:
+    """Fields an older record stored (a run folder's identity, a sweep cell's config), under today's names."""
+    return {RENAMED.get(k, k): v for k, v in fields.items()}
+
+
+def stored_names(fields: dict) -> dict:
+    """Today's fields under the names older records stored them by: ``current_names`` undone."""
+    old = {new: name for name, new in RENAMED.items()}
+    return {old.get(k, k): v for k, v in fields.items()}
+
+
 # Table 2 of the paper: (total feedback, queries per session, steps between sessions).
 PAPER_FEEDBACK = {
     "walker": (100, 10, 20000), "cheetah": (100, 10, 20000), "quadruped": (1000, 100, 30000),
@@ -221,7 +254,8 @@ PAPER_FEEDBACK = {
 }
 PRESETS = ("cpu", "paper")
 METHODS = ("pebble", "rune", "mrn")
-"""The agent's methods by name (reward_learning.online.methods.AGENT_METHODS, in this order)."""
+"""The agent methods by name, the values of ``agent_method`` (reward_learning.online.methods.AGENT_METHODS,
+in this order)."""
 
 
 def preset(name: str, env: str) -> dict:

@@ -9,6 +9,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
+from typing import Any
 
 from prefdata.common.atomic import atomic_path
 from prefdata.common.errors import PrefDataError
@@ -74,8 +75,9 @@ def read_curve(path: str | os.PathLike) -> list[CurvePoint]:
             raise PrefDataError(f"{path}: not a learning curve of pebble-finetune (columns {reader.fieldnames})")
         out = []
         for row in reader:
-            out.append(CurvePoint(**{f.name: (int(row[f.name]) if f.type in (int, "int") else float(row[f.name]))
-                                     for f in fields(CurvePoint) if f.name in row}))
+            values: dict[str, Any] = {f.name: (int(row[f.name]) if f.type in (int, "int") else float(row[f.name]))
+                                      for f in fields(CurvePoint) if f.name in row}
+            out.append(CurvePoint(**values))
     return out
 
 

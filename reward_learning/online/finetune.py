@@ -22,20 +22,30 @@ Every ``eval_every`` steps (and at the end) the deterministic policy is evaluate
 the seed: actions, replay sampling, queries, teacher, reward training, reward init, random-policy
 evaluation. Checkpoints are written at episode boundaries only and every episode's simulator seed
 is a function of (seed, episode), so a killed and resumed run continues as the uninterrupted one.
+The folder, the resume, the step loop, the pause and the summary are the run pattern every training
+command shares (``prefdata.rl.run``); ``Finetune`` fills in its steps.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from reward_learning.online.config import FinetuneConfig
+from prefdata.common.errors import PrefDataError
+from prefdata.episodes import Episode, EpisodeSet
+from prefdata.rl.buffer import ReplayBuffer
+from prefdata.rl.evaluation import deterministic, evaluate
+from prefdata.rl.loop import OffPolicyLoop
+from prefdata.rl.run import TrainingRun, torch_threads
+from prefdata.rollouts import random_behaviour
+from prefdata.teachers import Annotator, parse_teacher
+from reward_learning.mixup import parse_mixup
+from reward_learning.online.config import FinetuneConfig, current_names
 from reward_learning.online.curve import CurvePoint, plot_curves, write_curve
 from reward_learning.online.entropy import StateEntropyReward
 from reward_learning.online.feedback import run_pool_session, run_session
@@ -43,25 +53,17 @@ from reward_learning.online.labels import LabelStore, PoolPairStore
 from reward_learning.online.methods import AGENT_METHODS
 from reward_learning.online.replay import OnlineBuffer
 from reward_learning.online.reward_update import LearnedReward, check_dims
-from prefdata.common.checkpoint import load_state, save_state
-from prefdata.common.errors import PrefDataError
-from prefdata.common.runfolder import RunFolder, read_json, settings_that_differ, write_json
-from prefdata.episodes import Episode, EpisodeSet
-from prefdata.rl.buffer import ReplayBuffer
-from prefdata.rl.evaluation import deterministic, evaluate
-from prefdata.rl.loop import OffPolicyLoop
-from prefdata.rollouts import random_behaviour
-from prefdata.teachers import Annotator, parse_teacher
-from reward_learning.mixup import parse_mixup
 from reward_learning.trainer import TrainConfig
 
 CHECKPOINT_VERSION = 2
 """2: the fast agent of prefdata.rl.agent (other state layout) and evaluation keys return_mean / success_rate."""
-CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, SUMMARY, LOG = (
-    "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.safetensors", "summary.json", "log.txt")
+CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, LOG = (
+    "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.safetensors", "log.txt")
 PICKLE_CHECKPOINT = "checkpoint.pt"
 """Where versions before the pickle-free checkpoint kept theirs: never loaded, removed by --force."""
+FILES = (CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, PICKLE_CHECKPOINT, LOG)
 KIND = "pebble-finetune"
+NOTE = "the run has not finished; `pebble-finetune ... --resume` continues it"
 MEAN_RETURN_SOURCE = "mean true return of the agent's last 10 finished training episodes"
 
 
@@ -92,73 +94,84 @@ class OfflineLabels:
 
 # ---------------------------------------------------------------------------------------- the run
 
-class Finetune(OffPolicyLoop):
-    """One run's live state; ``run()`` steps it to ``config.steps`` on the shared environment loop
-    (``prefdata.rl.loop``)."""
+class Finetune(TrainingRun, OffPolicyLoop):
+    """One run's live state, on the run pattern every training command shares (``prefdata.rl.run``:
+    ``execute`` steps it to ``config.steps``) and the shared environment loop (``prefdata.rl.loop``):
+    a unit of work is an episode; evaluations and feedback sessions come before the step they fall
+    on. Building one touches no file."""
+
+    kind, files, note, checkpoint_version = KIND, FILES, NOTE, CHECKPOINT_VERSION
+    restart = "start the run over with --force"
+    pickle_checkpoint, log_file, evaluates_inside_units = PICKLE_CHECKPOINT, LOG, True
 
     def __init__(self, config: FinetuneConfig, out: Path, progress: bool):
         from prefdata.envs import make_env
-        from prefdata.rl.agent import SACAgent, sac_preset
+        from prefdata.rl.agent import SACAgent
 
-        self.config, self.out, self.progress = config, out, progress
-        c = config
+        self.config = c = config
         self.env, self.eval_env = make_env(c.env), make_env(c.env)
-        spec = self.env.spec
-        self.spec, self.T = spec, spec.episode_length
-        self.metaworld = spec.domain == "metaworld"
-        self.H = c.segment_length or spec.default_segment_length
-        if self.H > self.T:
-            raise PrefDataError(f"segment length {self.H} is longer than {spec.name}'s episodes ({self.T} steps)")
-        if c.baseline != "sac" and c.first_session() < self.H:
-            raise PrefDataError(f"the first feedback session (step {c.first_session()}) comes before one segment "
-                                f"({self.H} steps) has been collected")
-        obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
-        sac = sac_preset(c.sac)
-        if c.sac_hidden:
-            sac = replace(sac, hidden=c.sac_hidden)
-        if c.sac_batch:
-            sac = replace(sac, batch_size=c.sac_batch)
-        self.sac_config = sac
+        self.spec = self.env.spec
+        self.metaworld = self.spec.domain == "metaworld"
+        self.H = self._segment_length()
+        self.sac_config = sac_settings(c)
         # New streams go at the end: spawned children keep their index, so older runs keep their draws.
         names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "critic", "pool")
         streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
         self.rng = {k: np.random.default_rng(streams[k]) for k in ("act", "sample", "query", "teacher", "pool")}
         self.critic_seed = _seed_of(streams["critic"])
-        super().__init__(self.env, c.seed, c.seed_steps, self.rng["act"])
-        self.agent = SACAgent(obs_dim, act_dim, sac, seed=c.seed)
-        self.buffer = OnlineBuffer(c.steps + self.T, obs_dim, act_dim)
+        OffPolicyLoop.__init__(self, self.env, c.seed, c.seed_steps, self.rng["act"])
+        TrainingRun.__init__(self, out, total=c.steps, eval_every=c.eval_every, checkpoint_every=c.checkpoint_every,
+                             pause_after=c.pause_after, progress=progress, title=f"pebble {self.spec.name}")
+        self.agent = SACAgent(self.env.obs_dim, self.env.act_dim, self.sac_config, seed=c.seed)
+        self.buffer = OnlineBuffer(c.steps + self.T, self.env.obs_dim, self.env.act_dim)
         params = parse_teacher(c.teacher)
         self.annotator = Annotator(name=params.name, params=params)
         self.store = LabelStore(self.H)
         self.entropy = StateEntropyReward(k=c.knn_k)
+        self.agent_method = AGENT_METHODS[c.agent_method](c)
+        """How the agent uses the learned reward (reward_learning.online.methods)."""
+        self._learned_parts(streams)
+        self.queries_used = self.n_sessions = 0
+        self.next_session = c.first_session()
+        self.curve: list[CurvePoint] = []
+        self.train_returns: list[float] = []
+        self.episode_steps = 0
+        """Steps of the episode just run (a full one is a place to checkpoint)."""
+        self.heldout: list[Episode] = []
+        self.random_policy: dict = {}
+
+    def _segment_length(self) -> int:
+        """The queried segments' length, refused where no segment could be cut in time."""
+        c, T = self.config, self.spec.episode_length
+        H = c.segment_length or self.spec.default_segment_length
+        if H > T:
+            raise PrefDataError(f"segment length {H} is longer than {self.spec.name}'s episodes ({T} steps)")
+        if c.baseline != "sac" and c.first_session() < H:
+            raise PrefDataError(f"the first feedback session (step {c.first_session()}) comes before one segment "
+                                f"({H} steps) has been collected")
+        return H
+
+    def _learned_parts(self, streams: dict) -> None:
+        """The learned reward and what it brings (none for the 'sac' baseline): the reward run's
+        pool for pool queries and pool replay, relabelled by it."""
+        c = self.config
         self.reward: LearnedReward | None = None
         self.offline: OfflineLabels | None = None
         self.reward_stats = (0.0, 1.0)
         """(mean, std) the agent's reward is standardised with (set at every relabelling)."""
         self.pool: ReplayBuffer | None = None
-        self.method = AGENT_METHODS[c.method](c)
         self.pool_pairs = PoolPairStore()
         """Answered agent-against-pool queries (pool_queries)."""
         self.query_pool: EpisodeSet | None = None
-        """How the agent uses the learned reward (reward_learning.online.methods)."""
-        if c.baseline == "none":
-            self.reward = self._make_reward(obs_dim, act_dim, streams)
-            self.reward.min_steps = c.reward_min_steps
-            if c.pool_queries > 0:
-                self.query_pool = self._dataset_pool()
-            if c.pool_ratio > 0:
-                self.pool = self._pool_buffer()
-                self.relabel_pool()
-        self.queries_used = self.n_sessions = 0
-        self._bar = None
-        self.next_session = c.first_session()
-        self.curve: list[CurvePoint] = []
-        self.train_returns: list[float] = []
-        self.heldout: list[Episode] = []
-        self.random_policy: dict = {}
-        self.wall_before = 0.0
-        self.last_checkpoint = 0
-        self._started = time.perf_counter()
+        if c.baseline != "none":
+            return
+        self.reward = self._make_reward(self.env.obs_dim, self.env.act_dim, streams)
+        self.reward.min_steps = c.reward_min_steps
+        if c.pool_queries > 0:
+            self.query_pool = self._dataset_pool()
+        if c.pool_ratio > 0:
+            self.pool = self._pool_buffer()
+            self.relabel_pool()
 
     def _make_reward(self, obs_dim: int, act_dim: int, streams: dict) -> LearnedReward:
         c = self.config
@@ -183,54 +196,55 @@ class Finetune(OffPolicyLoop):
 
     # -- logging and files
     def log(self, message: str) -> None:
-        run_folder(self.out).append(LOG, f"{time.strftime('%Y-%m-%dT%H:%M:%S')} step {self.step}: {message}\n")
-
-    def write_json(self, name: str, obj) -> None:
-        write_json(self.out / name, obj, default=str)
+        super().log(f"step {self.step}: {message}")
 
     def write_curve(self) -> None:
-        write_curve(self.out / CURVE, self.curve)
+        write_curve(self.folder / CURVE, self.curve)
         name = "SAC (true reward)" if self.config.baseline == "sac" else (
             "PEBBLE" + (f" + MCP ({self.config.mixup})" if parse_mixup(self.config.mixup).enabled else ""))
-        if self.method.title:
-            name += f" + {self.method.title}"
-        plot_curves([(name, self.curve)], self.out / CURVE_PNG, title=f"{self.spec.env_id}, teacher {self.config.teacher}",
+        if self.agent_method.title:
+            name += f" + {self.agent_method.title}"
+        plot_curves([(name, self.curve)], self.folder / CURVE_PNG,
+                    title=f"{self.spec.env_id}, teacher {self.config.teacher}",
                     references=[("random policy", self.random_policy)] if self.random_policy else [],
                     learned_axis=self.reward is not None)
 
+    def config_json(self) -> dict:
+        c = self.config
+        return {"identity": c.identity(), "config": {**asdict(c), "sac_hidden": c.sac_hidden},
+                "sac": self.sac_config.to_dict(), "env_id": self.spec.env_id, "segment_length": self.H,
+                "first_session": c.first_session(), "command": c.command}
+
+    @classmethod
+    def stored_identity(cls, stored: dict) -> dict:
+        return current_names(super().stored_identity(stored))
+
     # -- checkpoints
-    def checkpoint(self) -> None:
-        state = {
-            "version": CHECKPOINT_VERSION, "identity": self.config.identity(),
+    def state(self) -> dict:
+        return {
+            "identity": self.config.identity(),
             "step": self.step, "episode": self.episode, "queries_used": self.queries_used,
             "n_sessions": self.n_sessions, "next_session": self.next_session,
             "curve": [asdict(p) for p in self.curve], "train_returns": self.train_returns,
             "heldout": [e._asdict() for e in self.heldout], "random_policy": self.random_policy,
-            "wall_s": self.wall_s(), "agent": self.agent.state_dict(), "buffer": self.buffer.arrays(),
+            "agent": self.agent.state_dict(), "buffer": self.buffer.arrays(),
             "labels": self.store.state(), "pool_labels": self.pool_pairs.state(),
             "sessions": self.store.sessions, "entropy": self.entropy.stats.state_dict(),
             "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
             "reward": None if self.reward is None else self.reward.state_dict(),
             "reward_stats": list(self.reward_stats),
         }
-        save_state(self.out / CHECKPOINT, state)
+
+    def checkpointed(self, state: dict) -> None:
         self.log("checkpoint")
 
-    def restore(self) -> None:
-        path = self.out / CHECKPOINT
-        try:
-            state = load_state(path)
-        except PrefDataError as e:
-            raise PrefDataError(f"{e}; start over with --force") from None
-        if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
-            raise PrefDataError(f"{path} is not a pebble-finetune checkpoint")
-        if state["identity"] != self.config.identity():
-            raise PrefDataError(f"{path} belongs to a run with other settings")
+    def restore(self, state: dict, source: Path) -> None:
+        if not isinstance(state.get("identity"), dict) or current_names(state["identity"]) != self.config.identity():
+            raise PrefDataError(f"{source} belongs to a run with other settings")
         for k in ("step", "episode", "queries_used", "n_sessions", "next_session", "train_returns", "random_policy"):
             setattr(self, k, state[k])
         self.curve = [CurvePoint(**p) for p in state["curve"]]
         self.heldout = [Episode(**e) for e in state["heldout"]]
-        self.wall_before = state["wall_s"]
         self.agent.load_state_dict(state["agent"])
         self.buffer.load_arrays(state["buffer"])
         self.store.load_state(state["labels"], state["sessions"])
@@ -244,10 +258,9 @@ class Finetune(OffPolicyLoop):
         self.reward_stats = (float(state["reward_stats"][0]), float(state["reward_stats"][1]))
         if self.pool is not None:  # a function of the restored ensemble and stats
             self.relabel_pool()
+        if self.curve:
+            self.write_curve()
         self.log(f"resumed (episode {self.episode})")
-
-    def wall_s(self) -> float:
-        return self.wall_before + time.perf_counter() - self._started
 
     # -- the three things that happen between steps
     def evaluate(self) -> None:
@@ -436,45 +449,46 @@ class Finetune(OffPolicyLoop):
 
     def sac_update(self) -> None:
         c = self.config
-        self.method.before_update(self)
+        self.agent_method.before_update(self)
         batch = self.sample_batch()
         if c.from_scratch and self.n_sessions == 0:
             intrinsic = self.entropy(batch.obs, torch.from_numpy(self.buffer.obs))
             batch = batch._replace(reward=intrinsic[:, None])
         else:
-            batch = self.method.batch(self, batch)
+            batch = self.agent_method.batch(self, batch)
         self.agent.update(batch)
 
-    # -- the loop
-    def run(self) -> str:
-        """Step to ``config.steps``. Returns 'done' or 'paused'."""
-        from tqdm import tqdm
+    # -- the run's steps (prefdata.rl.run.TrainingRun)
+    @property
+    def position(self) -> int:
+        return self.step
 
+    def start(self) -> None:
+        """The random policy, measured once on the evaluation episodes (the floor to beat)."""
         c = self.config
-        self._started = time.perf_counter()
-        if not self.random_policy:
-            self.random_policy, _ = evaluate(self.eval_env, random_behaviour(self.env.act_dim), c.eval_episodes,
-                                             c.seed, record_physics=True)
-            self.log(f"random policy: return {self.random_policy['return_mean']:.1f}")
+        self.random_policy, _ = evaluate(self.eval_env, random_behaviour(self.env.act_dim), c.eval_episodes, c.seed,
+                                         record_physics=True)
+        self.log(f"random policy: return {self.random_policy['return_mean']:.1f}")
         fit = c.labels_that_fit()
-        if self.step == 0 and c.baseline == "none" and fit < c.feedback:
+        if c.baseline == "none" and fit < c.feedback:
             self.log(f"note: {fit} of the {c.feedback} queries fit in {c.steps} steps (sessions of {c.queries} "
                      f"from step {c.first_session()}, every {c.interval}); the rest are never asked")
-        begin = self.step
-        bar = tqdm(total=c.steps, initial=self.step, disable=not self.progress, unit="step",
-                   desc=f"pebble {self.spec.name}")
-        try:
-            while self.step < c.steps:
-                self._episode(bar)
-                if c.pause_after is not None and self.step - begin >= c.pause_after and self.step < c.steps:
-                    self.checkpoint()
-                    self.log("paused")
-                    return "paused"
-        finally:
-            bar.close()
-        if not self.curve or self.curve[-1].step != self.step:
-            self.evaluate()
-        return "done"
+
+    def advance(self) -> None:
+        """One episode (cut short at ``steps``)."""
+        total, self.episode_steps = self.run_episode(self.config.steps)
+        if self.episode_steps == self.T:
+            self.train_returns.append(total)
+            self.show(ret=f"{total:.0f}", queries=self.queries_used)
+
+    def checkpoint_due(self) -> bool:
+        """At full episode ends only, so a resumed run starts a fresh episode as this one would; the
+        last full episode before the end always gets one, so a finished run can be extended."""
+        due = self.step - self.last_checkpoint >= self.config.checkpoint_every or self.step + self.T > self.config.steps
+        return self.episode_steps == self.T and due
+
+    def evaluated(self) -> bool:
+        return bool(self.curve) and self.curve[-1].step == self.step
 
     # -- the environment loop's steps (prefdata.rl.loop.OffPolicyLoop)
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -485,7 +499,7 @@ class Finetune(OffPolicyLoop):
 
     def before_step(self, episode_return: float, episode_steps: int) -> None:
         c = self.config
-        if self.step % c.eval_every == 0 and not (self.curve and self.curve[-1].step == self.step):
+        if self.evaluation_due():
             self.evaluate()
         if c.baseline == "none" and self.step == self.next_session and self.queries_used < c.feedback:
             self.session(episode_return, episode_steps)
@@ -493,110 +507,66 @@ class Finetune(OffPolicyLoop):
     def record(self, obs: np.ndarray, act: np.ndarray, reward: float, success: bool, next_obs: np.ndarray) -> None:
         learned = reward if self.reward is None else self.step_reward(obs, act)
         self.buffer.add(obs, act, learned, reward, success, next_obs)
-        if self._bar is not None:
-            self._bar.update(1)
 
     def update(self) -> None:
         self.sac_update()
 
-    def _episode(self, bar) -> None:
-        c = self.config
-        self._bar = bar
-        total, steps = self.run_episode(c.steps)
-        if steps == self.T:
-            self.train_returns.append(total)
-            bar.set_postfix(ret=f"{total:.0f}", queries=self.queries_used)
-        # Checkpoints only at episode ends, so a resumed run starts a fresh episode as this one would;
-        # the last full episode before the end always gets one, so a finished run can be extended.
-        due = self.step - self.last_checkpoint >= c.checkpoint_every or self.step + self.T > c.steps
-        if steps == self.T and due:
-            self.checkpoint()
-            self.last_checkpoint = self.step
-
     # -- the results
-    def finish(self) -> dict:
-        c = self.config
+    def summarize(self) -> dict:
+        """The labels as a dataset and the final reward as a reward-train run folder; the summary."""
         outputs = {"curve": CURVE, "curve_png": CURVE_PNG, "checkpoint": CHECKPOINT}
-        heldout = EpisodeSet.from_episodes(self.heldout, self.env.physics_layout) if self.heldout else None
         if self.reward is not None and self.store.n_queries:
-            attrs = {"env": self.spec.name, "env_id": self.spec.env_id, "domain": self.spec.domain,
-                     "obs_keys": list(self.env.obs_keys), "episode_length": self.T, "seed": c.seed,
-                     "seeds": {"master": c.seed}, "source": {"kind": "pebble-finetune", "config": c.identity()},
-                     "query_selection": c.query, "command": c.command or "reward_learning.online.finetune (Python API)"}
-            path = self.store.write(self.out / LABELS, self.buffer, heldout, self.annotator, attrs, self.metaworld,
-                                    force=True)
-            outputs["labels"] = LABELS
-            from prefdata.format import load as load_dataset
-
-            with load_dataset(path) as ds:
-                ds_attrs = dict(ds.attrs)
-            self.reward.save_run(self.out / REWARD, path, ds_attrs, c.command)
-            outputs["reward_run"] = REWARD
+            self._write_labels_and_reward()
+            outputs.update(labels=LABELS, reward_run=REWARD)
         last = self.curve[-1]
-        summary = {
+        return {
             "done": True, "env": self.spec.name, "env_id": self.spec.env_id, "steps": self.step,
-            "episodes": self.episode, "queries": self.queries_used, "labels": len(self.store), "pool_labels": len(self.pool_pairs),
-            "sessions": self.store.sessions, "final_eval_return": last.eval_return,
+            "episodes": self.episode, "queries": self.queries_used, "labels": len(self.store),
+            "pool_labels": len(self.pool_pairs), "sessions": self.store.sessions, "final_eval_return": last.eval_return,
             "final_eval_success": last.eval_success, "best_eval_return": max(p.eval_return for p in self.curve),
             "random_policy": self.random_policy, "wall_s": round(self.wall_s(), 1),
             "started_from": self.reward.base if self.reward is not None else None, "outputs": outputs,
         }
-        run_folder(self.out).finish(summary, default=str)
-        return summary
+
+    def _write_labels_and_reward(self) -> None:
+        from prefdata.format import load as load_dataset
+
+        c = self.config
+        heldout = EpisodeSet.from_episodes(self.heldout, self.env.physics_layout) if self.heldout else None
+        attrs = {"env": self.spec.name, "env_id": self.spec.env_id, "domain": self.spec.domain,
+                 "obs_keys": list(self.env.obs_keys), "episode_length": self.T, "seed": c.seed,
+                 "seeds": {"master": c.seed}, "source": {"kind": "pebble-finetune", "config": c.identity()},
+                 "query_selection": c.query, "command": c.command or "reward_learning.online.finetune (Python API)"}
+        path = self.store.write(self.folder / LABELS, self.buffer, heldout, self.annotator, attrs, self.metaworld,
+                                force=True)
+        with load_dataset(path) as ds:
+            ds_attrs = dict(ds.attrs)
+        self.learned.save_run(self.folder / REWARD, path, ds_attrs, c.command)
 
 
-def run_folder(out: Path) -> RunFolder:
-    return RunFolder(out, KIND, (CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, PICKLE_CHECKPOINT, LOG))
+def sac_settings(config: FinetuneConfig):
+    """The run's ``prefdata.rl.agent.SACConfig``: the preset with the overrides given."""
+    from prefdata.rl.agent import sac_preset
 
-
-def _prepare(out: Path, config: FinetuneConfig, resume: bool, force: bool) -> bool:
-    """Create or reopen the run folder; True when a checkpoint should be restored."""
-    folder = run_folder(out)
-    if folder.open(resume, force, "the run has not finished; `pebble-finetune ... --resume` continues it") == "fresh":
-        return False
-    if not (out / CHECKPOINT).exists() and (out / PICKLE_CHECKPOINT).exists():
-        raise PrefDataError(f"{out / PICKLE_CHECKPOINT} is a pickle checkpoint of an older version, which is "
-                            "never loaded (it could run code); start the run over with --force")
-    old = read_json(out / CONFIG) if (out / CONFIG).exists() else {}
-    diff = settings_that_differ(old.get("identity", {}), config.identity())
-    if diff:
-        raise PrefDataError(f"{out} was started with other settings ({', '.join(diff)} differ); resume "
-                            "with the same options or use another --out")
-    folder.mark_incomplete("the run has not finished; `pebble-finetune ... --resume` continues it")
-    (out / SUMMARY).unlink(missing_ok=True)
-    return (out / CHECKPOINT).exists()
+    sac = sac_preset(config.sac)
+    if config.sac_hidden:
+        sac = replace(sac, hidden=config.sac_hidden)
+    if config.sac_batch:
+        sac = replace(sac, batch_size=config.sac_batch)
+    return sac
 
 
 def finetune(config: FinetuneConfig, out: str | os.PathLike, resume: bool = False, force: bool = False,
              progress: bool = False) -> dict:
     """Run (or resume, or extend to more steps) an online run in folder ``out``; returns the summary
     (``{"done": False, ...}`` when ``pause_after`` stopped it)."""
-    from prefdata.envs import make_env
-
-    out = Path(out)
     if config.reward is not None:
+        from prefdata.envs import make_env
         from reward_learning.run import load
 
         # Fail before any folder is touched: a missing, unfinished or damaged run, or the wrong dims.
         env = make_env(config.env)
         check_dims(load(config.reward), env.obs_dim, env.act_dim, config.env)
-    restore = _prepare(out, config, resume, force)
-    old_threads = torch.get_num_threads()
-    torch.set_num_threads(config.threads)
-    try:
-        run = Finetune(config, out, progress)
-        info = {"identity": config.identity(), "config": {**asdict(config), "sac_hidden": config.sac_hidden},
-                "sac": run.sac_config.to_dict(), "env_id": run.spec.env_id, "segment_length": run.H,
-                "first_session": config.first_session(), "command": config.command}
-        run.write_json(CONFIG, info)
-        if restore:
-            run.restore()
-            run.last_checkpoint = run.step
-            if run.curve:
-                run.write_curve()
-        status = run.run()
-        if status == "paused":
-            return {"done": False, "step": run.step, "out": str(out)}
-        return run.finish()
-    finally:
-        torch.set_num_threads(old_threads)
+    checkpoint = Finetune.open(out, config.identity(), resume, force)
+    with torch_threads(config.threads):
+        return Finetune(config, Path(out), progress).execute(checkpoint)

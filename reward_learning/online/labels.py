@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from reward_learning.online.feedback import PoolPairLabels, SessionLabels
-from reward_learning.online.replay import OnlineBuffer
 from prefdata.common.errors import PrefDataError
 from prefdata.episodes import EpisodeSet
 from prefdata.format import PairTable, write_dataset
 from prefdata.teachers import Annotator
+from reward_learning.online.feedback import PoolPairLabels, SessionLabels
+from reward_learning.online.replay import OnlineBuffer
 
 
 class LabelStore:

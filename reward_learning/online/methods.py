@@ -1,4 +1,4 @@
-"""How an online run's agent uses the learned reward (``pebble-finetune --method``), one class per
+"""How an online run's agent uses the learned reward (``pebble-finetune --agent-method``), one class per
 method in one registry, as ``reward_learning.methods`` is for the reward model's learners (whose
 registry ``--reward-method`` shares with ``reward-train``: the offline and the online reward updates
 train through the same classes).
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from prefdata.rl.buffer import Batch
 from reward_learning.online.mrn import meta_every, online_meta_step
 from reward_learning.online.rune import RuneSchedule, with_bonus
-from prefdata.rl.buffer import Batch
 
 Run = Any
 """An online run (reward_learning.online.finetune.Finetune, which imports this module: typed loosely here so
@@ -88,4 +88,4 @@ class Mrn(AgentMethod):
 
 
 AGENT_METHODS: dict[str, type[AgentMethod]] = {cls.name: cls for cls in (AgentMethod, Rune, Mrn)}
-"""Every agent method by its ``--method`` name."""
+"""Every agent method by its ``--agent-method`` name."""

@@ -17,18 +17,20 @@ sqrt(v) is unbounded where v is zero (units whose gradients are exactly zero).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import torch
 from torch.func import functional_call
 from torch.nn import functional as F
 
-from reward_learning.online.labels import LabelStore
-from reward_learning.online.replay import OnlineBuffer
-from reward_learning.online.reward_update import LearnedReward
 from prefdata.rl.agent import SACAgent
 from prefdata.rl.buffer import Batch
 from reward_learning.losses import soft_cross_entropy
 from reward_learning.model import RewardEnsemble
+from reward_learning.online.labels import LabelStore
+from reward_learning.online.replay import OnlineBuffer
+from reward_learning.online.reward_update import LearnedReward
 
 META_EVERY_DEFAULT = 5000
 """Steps between meta-steps of every task not in META_EVERY (Table 5: 'Others')."""
@@ -41,7 +43,7 @@ def meta_every(env: str) -> int:
     return META_EVERY.get(env, META_EVERY_DEFAULT)
 
 
-def adam_step(params: dict[str, torch.Tensor], grads: tuple[torch.Tensor, ...],
+def adam_step(params: Mapping[str, torch.Tensor], grads: tuple[torch.Tensor, ...],
               optimizer: torch.optim.Adam) -> dict[str, torch.Tensor]:
     """The parameters one Adam step of ``optimizer`` would give, as a differentiable function of
     ``grads`` (one per entry of ``params``, in order). The optimiser's state is only read."""
