@@ -50,11 +50,11 @@ ONLINE = {
 def dump(out: str) -> None:
     from safetensors.torch import load_file
 
-    from reward_learning.online.reward_update import LearnedReward
     from prefdata.generate import GenerateConfig, generate
     from prefdata.synthetic import SyntheticSource
     from prefdata.teachers import Annotator, parse_teacher
     from reward_learning.mixup import parse_mixup
+    from reward_learning.online.reward_update import LearnedReward
     from reward_learning.trainer import TrainConfig, train
 
     result: dict = {}

@@ -27,7 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from prefdata.format import file_hash, load
+from prefdata.format import file_hash, load  # noqa: E402 (after the path set-up, to run without installing)
 
 
 def generate(root: Path, out: Path, episodes: int, heldout: int) -> float:

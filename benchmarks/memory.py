@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from prefdata.format import file_hash
+from prefdata.format import file_hash  # noqa: E402 (after the path set-up, to run without installing)
 
 
 def measure(cmd: list[str], root: Path, cwd: Path) -> dict:

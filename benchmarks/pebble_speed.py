@@ -17,9 +17,8 @@ from prefdata.envs import make_env
 from prefdata.rl.agent import SACAgent, sac_preset
 from prefdata.rl.buffer import ReplayBuffer
 from reward_learning.mixup import parse_mixup
-from reward_learning.trainer import TrainConfig
-
 from reward_learning.online.reward_update import LearnedReward
+from reward_learning.trainer import TrainConfig
 
 
 def main() -> None:

@@ -41,12 +41,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 # algorithms, and the sgemm measurement may touch the GPU first
 os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
 
+import reward_learning as rl  # noqa: E402
+from prefdata.format import load as load_dataset  # noqa: E402
 from prefdata.generate import GenerateConfig, generate  # noqa: E402
 from prefdata.synthetic import SyntheticSource  # noqa: E402
 from prefdata.teachers import Annotator, parse_teacher  # noqa: E402
-import reward_learning as rl  # noqa: E402
 from reward_learning.batches import read_pairs  # noqa: E402
-from prefdata.format import load as load_dataset  # noqa: E402
 
 OBS, ACT, H = 24, 6, 50  # a walker-sized problem: D = 30, DMControl segments of 50 steps
 
@@ -213,7 +213,8 @@ def cmd_speed(args) -> None:
             # The step alone: a whole run's time less the same run stopped after one step, per further step
             # (the run's fixed cost, opening the file, hashing it, writing weights and metrics, is paid once).
             step = (args.steps * o - statistics.median(one_t)) / (args.steps - 1) if args.steps > 1 else o
-            results.append({"device": args.device, "metrics_every": args.metrics_every, "threads": threads, "mixup": mixup, "step_gflop": round(flops / 1e9, 1),
+            results.append({"device": args.device, "metrics_every": args.metrics_every, "threads": threads, "mixup": mixup,
+                            "step_gflop": round(flops / 1e9, 1),
                             "sgemm_gflops_wall": round(rate, 1), "sgemm_gflops_cpu": round(cpu_rate, 1),
                             "ref_ms_per_step": round(1e3 * r, 1), "ours_ms_per_step": round(1e3 * o, 1),
                             "speedup_wall": round(r / o, 3), "ours_step_ms": round(1e3 * step, 1),
@@ -226,7 +227,8 @@ def cmd_speed(args) -> None:
                             "ref_pct_sgemm_cpu": round(100 * flops / rc / 1e9 / cpu_rate, 1),
                             "ours_pct_sgemm_cpu": round(100 * flops / oc / 1e9 / cpu_rate, 1)})
             print(json.dumps(results[-1]), flush=True)
-            print(f"{device_name(args.device)}, metrics every {args.metrics_every} epoch(s), {threads} thread(s), mixup {mixup}: member loop "
+            print(f"{device_name(args.device)}, metrics every {args.metrics_every} epoch(s), {threads} thread(s), "
+                  f"mixup {mixup}: member loop "
                   f"{1e3 * r:.1f} ms, ours {1e3 * o:.1f} ms a step: ratio {r / o:.2f}x; ours at "
                   f"{results[-1]['ours_pct_sgemm_wall']}% of sgemm ({rate:.0f} GFLOP/s); the step alone (run less its "
                   f"fixed cost) {1e3 * step:.1f} ms: ratio {r / step:.2f}x, {results[-1]['ours_step_pct_sgemm_wall']}% "

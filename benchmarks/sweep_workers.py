@@ -14,8 +14,9 @@ import argparse
 import sys
 import tempfile
 import time
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout, not installed
 
@@ -44,8 +45,8 @@ n_pairs = 500
 
 def baseline(grid, threads: int) -> float:
     """Every cell in this process, one after another, PyTorch on ``threads`` threads."""
-    from eval.evaluation import EvalConfig, evaluate
     from bench.data import ensure_dataset
+    from eval.evaluation import EvalConfig, evaluate
     from reward_learning.trainer import TrainConfig, train
 
     start = time.perf_counter()

@@ -94,6 +94,10 @@ class PolicyCheckConfig:
             raise PrefDataError(f"--reward {self.reward} takes no RUN: the reward is the dataset's {self.reward} one")
         if self.steps < 1 or self.eval_every < 1 or self.eval_episodes < 1:
             raise PrefDataError("--steps, --eval-every and --eval-episodes must be >= 1")
+        if not 0 < self.expectile < 1:
+            raise PrefDataError(f"--expectile must lie in (0, 1), got {self.expectile}")
+        if not self.temperature > 0:
+            raise PrefDataError(f"--temperature must be > 0, got {self.temperature}")
 
     def identity(self) -> dict:
         d = asdict(self)
@@ -333,7 +337,8 @@ def policy_metrics(dataset: str | os.PathLike, run_dir: str | os.PathLike, out: 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from prefdata.common.cli import example, positive_int, seed_int
+    from prefdata.common.cli import example, positive_int
+    from prefdata.common.options import add_config_options
 
     p = argparse.ArgumentParser(
         prog="reward-eval policy",
@@ -345,17 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run", nargs="?", default=None, help="a reward-train run folder (for --reward learned)")
     p.add_argument("--dataset", required=True, help="the dataset whose pool IQL learns from")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
-    p.add_argument("--reward", choices=REWARDS, default="learned", help="which reward IQL sees (default: %(default)s)")
-    p.add_argument("--steps", type=positive_int, default=PolicyCheckConfig.steps,
-                   help="IQL updates (default: %(default)s)")
-    p.add_argument("--eval-every", type=positive_int, default=PolicyCheckConfig.eval_every,
-                   help="updates between evaluations and checkpoints (default: %(default)s)")
-    p.add_argument("--eval-episodes", type=positive_int, default=PolicyCheckConfig.eval_episodes,
-                   help="evaluation episodes, fixed seeds (default: %(default)s)")
-    p.add_argument("--seed", type=seed_int, default=0, help="seed (default: %(default)s)")
-    p.add_argument("--expectile", type=float, default=PolicyCheckConfig.expectile, help="IQL's tau (default: %(default)s)")
-    p.add_argument("--temperature", type=float, default=PolicyCheckConfig.temperature,
-                   help="IQL's beta (default: %(default)s)")
+    p.set_defaults(config_fields=add_config_options(p, PolicyCheckConfig, skip=("command", "run", "dataset", "out",
+                                                                          "pause_after"),
+                                                    choices={"reward": REWARDS}))
     p.add_argument("--pause-after", type=positive_int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--force", action="store_true", help="replace the run in --out")
@@ -369,9 +366,10 @@ def cmd_policy(args: argparse.Namespace) -> int:
     from prefdata.common.outputs import check_output_folder
 
     check_output_folder(args.out)
-    config = PolicyCheckConfig(dataset=args.dataset, run=args.run, reward=args.reward, out=args.out, steps=args.steps,
-                               eval_every=args.eval_every, eval_episodes=args.eval_episodes, seed=args.seed,
-                               expectile=args.expectile, temperature=args.temperature, pause_after=args.pause_after,
+    from prefdata.common.options import config_values
+
+    config = PolicyCheckConfig(**config_values(args, args.config_fields), dataset=args.dataset, run=args.run,
+                               out=args.out, pause_after=args.pause_after,
                                command=" ".join(["reward-eval", *sys.argv[1:]]))
     summary = run_policy_check(config, resume=args.resume, force=args.force, progress=not args.json)
     if args.json:

@@ -96,15 +96,9 @@ def cmd_relabel(args: argparse.Namespace) -> int:
     return report_written(path, args.json)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_generate(sub: argparse._SubParsersAction) -> None:
     from prefdata.generate import GenerateConfig
     from prefdata.queries import QUERY_METHODS
-
-    parser = argparse.ArgumentParser(prog="prefdata", description="Offline preference datasets for preference-based RL: "
-                                     "generate, inspect, relabel, import, export and label them by hand.",
-                                     epilog=example("prefdata generate --env walker --teacher mistake --n 1000 "
-                                                    "--out walker.h5"))
-    sub = parser.add_subparsers(metavar="COMMAND")
 
     g = sub.add_parser("generate", help="collect episodes, cut segment pairs, label them, write a dataset",
                        description="Collect a segment pool and held-out episodes from an env, sample pairs "
@@ -126,6 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true", help="print the summary as JSON")
     g.set_defaults(func=cmd_generate)
 
+
+def _add_inspect(sub: argparse._SubParsersAction) -> None:
     i = sub.add_parser("info", help="summary of a dataset", description="Print a dataset's summary.",
                        epilog=example("prefdata info walker.h5 --json"))
     i.add_argument("path", help="a prefdata dataset file")
@@ -140,6 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--json", action="store_true", help="print as JSON")
     v.set_defaults(func=cmd_validate)
 
+
+def _add_relabel(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("relabel", help="label the same queries with another teacher",
                        description="Write a new dataset with the same pool and queries, labelled by another "
                                    "teacher, so that corruptions can be compared on identical segments.",
@@ -152,6 +150,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     r.set_defaults(func=cmd_relabel)
 
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="prefdata", description="Offline preference datasets for preference-based RL: "
+                                     "generate, inspect, relabel, import, export and label them by hand.",
+                                     epilog=example("prefdata generate --env walker --teacher mistake --n 1000 "
+                                                    "--out walker.h5"))
+    sub = parser.add_subparsers(metavar="COMMAND")
+    _add_generate(sub)
+    _add_inspect(sub)
+    _add_relabel(sub)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser

@@ -8,8 +8,8 @@ import socket
 import h5py
 import numpy as np
 import pytest
-
 from annotate_data import walker_queries
+
 from prefdata.annotate.answers import AnswerLog, annotation_dir, read_log
 from prefdata.annotate.collect import collect
 from prefdata.annotate.queries import PairsConfig, make_pairs
@@ -184,8 +184,9 @@ def test_web_app_checks_token_and_requests(dataset):
 
 
 def test_clips_show_the_segment_frames(dataset):
-    from PIL import Image
     import io
+
+    from PIL import Image
 
     s = session(dataset, width=64, height=48)
     try:

@@ -19,7 +19,6 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-
 from annotate_data import walker_queries
 
 pytestmark = pytest.mark.slow

@@ -138,7 +138,8 @@ RL_USERS = ("prefdata.rl", "prefdata.train_policy")
 
 def inward_to_stages(root: Path = ROOT) -> list[str]:
     """Inside a package, a stage that builds on the rest of it is imported by nothing below it:
-    online fine-tuning on the offline trainer, reinforcement learning on prefdata's data. Imports of ``reward_learning.online`` from the offline reward learning, and of ``prefdata.rl``
+    online fine-tuning on the offline trainer, reinforcement learning on prefdata's data. Imports of
+    ``reward_learning.online`` from the offline reward learning, and of ``prefdata.rl``
     from any prefdata module other than the ones that train a policy."""
     found = []
     for a, edges in import_graph(root).items():

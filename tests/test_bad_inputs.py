@@ -19,7 +19,6 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from conftest import make_dataset
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -20,7 +20,6 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from conftest import make_dataset
 from test_bad_inputs import ROOT, command
 

@@ -15,7 +15,6 @@ import sys
 import h5py
 import numpy as np
 import pytest
-
 from conftest import make_dataset
 from test_bad_inputs import ROOT, command, refused, snapshot
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from eval.stats import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from eval.compare import CompareConfig, compare_results, format_table
+from eval.stats import iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 
 
 def test_known_answers():

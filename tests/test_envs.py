@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from prefdata.envs import ENVS, env_names, env_spec, make_env
 from prefdata.common.errors import PrefDataError
+from prefdata.envs import ENVS, env_names, env_spec, make_env
 
 DIMS = {"walker": (24, 6), "cheetah": (17, 6), "quadruped": (78, 12)}
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import prefdata
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 from prefdata.format import PairTable, PreferenceDataset, write_dataset
 from prefdata.synthetic import SyntheticSource, true_reward
 from prefdata.validate import validate
@@ -134,7 +134,7 @@ def test_validate_names_every_problem(small_dataset):
     assert "NaN" in text and "/pairs/label" in text and "'teacher'" in text
     assert len(problems) >= 3
     with pytest.raises(PrefDataError, match="NaN"):
-        prefdata.load(small_dataset).pool
+        _ = prefdata.load(small_dataset).pool
 
 
 def test_validate_words_a_bad_label_as_the_reader_does(small_dataset):
@@ -240,7 +240,7 @@ def test_missing_heldout_is_a_warning_not_an_error(tmp_path):
     assert any("no /heldout" in p for p in problems)
     assert not [p for p in problems if is_error(p)]
     with prefdata.load(path) as ds, pytest.raises(PrefDataError, match="no held-out"):
-        ds.heldout
+        _ = ds.heldout
 
 
 @pytest.mark.parametrize("teacher", ["mistake", "beta=1,eps_mistake=0.2,eps_skip=0.1,eps_equal=0.1", "gap"])

@@ -11,7 +11,7 @@ from prefdata.format import file_hash
 from prefdata.importers import ImportConfig, import_dataset
 from prefdata.importers.cli import annotator_agreement
 from prefdata.importers.d4rl import qlearning_indices, read_d4rl
-from tests.import_builders import (d4rl_arrays, reference_qlearning, write_d4rl, write_pt, write_unirlhf)
+from tests.import_builders import d4rl_arrays, reference_qlearning, write_d4rl, write_pt, write_unirlhf
 
 LENGTHS = [30, 45, 12, 60, 25, 40, 33, 50]
 TERMINAL = [False, True, False, False, True, False, True, False]

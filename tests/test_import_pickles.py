@@ -11,8 +11,7 @@ import prefdata
 from prefdata.common.errors import PrefDataError
 from prefdata.importers import ImportConfig, detect, import_dataset
 from prefdata.importers.safe_pickle import safe_load, safe_loads
-from tests.import_builders import (CommandPayload, d4rl_arrays, dump, write_d4rl, write_imitation, write_ipl,
-                                   write_pt)
+from tests.import_builders import CommandPayload, d4rl_arrays, dump, write_d4rl, write_imitation, write_ipl, write_pt
 
 
 def test_numpy_arrays_of_numpy_1_and_2_round_trip():

@@ -272,8 +272,8 @@ def test_snapshots_every_k_epochs_and_reward_eval_of_one(tmp_path):
 @pytest.mark.parametrize("spec", sorted(set(METHODS) - {"forward"}) + ["forward,eps=0.2"])
 def test_every_method_drives_the_online_reward_update(spec):
     """pebble-finetune's sessions run the trainer with the method; its state carries over sessions."""
-    from reward_learning.online.reward_update import LearnedReward
     from reward_learning.mixup import MixupSpec
+    from reward_learning.online.reward_update import LearnedReward
 
     rng = np.random.default_rng(0)
     obs, act = rng.standard_normal((400, 3)).astype(np.float32), rng.standard_normal((400, 1)).astype(np.float32)

@@ -5,10 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from prefdata.episodes import EpisodeSet
 from prefdata.common.errors import PrefDataError
+from prefdata.episodes import EpisodeSet
 from prefdata.teachers import Annotator, parse_teacher
-
 from reward_learning.online.entropy import RunningMeanStd, StateEntropyReward, knn_distance
 from reward_learning.online.feedback import run_session, select_queries
 from reward_learning.online.labels import LabelStore

@@ -73,8 +73,8 @@ def test_bad_input_is_one_line_and_writes_nothing(work, args, message):
 def test_a_grid_policy_table_gives_cells_their_iql_score(work):
     """[policy] in a grid: resolved once (defaults filled), absent from cells of grids without it (their
     keys stay), and the cell's downstream metric is the IQL score of its reward, resumable."""
-    from eval.policy import policy_metrics, policy_settings
     from bench.cells.default import resolve
+    from eval.policy import policy_metrics, policy_settings
     from prefdata.common.errors import PrefDataError
 
     settings = policy_settings({"steps": 40, "eval_every": 40, "eval_episodes": 1})

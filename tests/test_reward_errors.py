@@ -212,4 +212,4 @@ def test_the_names_imported_on_first_use_are_the_packages_names(package):
     for name in module.__all__:
         assert getattr(module, name).__module__ == module._HOME[name]
     with pytest.raises(AttributeError, match="laod"):
-        module.laod
+        _ = module.laod

@@ -9,9 +9,9 @@ from reward_learning.mixup import MixupSpec, draw_mixing, mix_pairs, parse_mixup
 
 
 def hand_batch():
-    # 3 pairs, H = 2 steps, D = 2 features: x[i, l, t, d] = 1000 i + 100 l + 10 t + d
-    i, l, t, d = np.meshgrid(np.arange(3), np.arange(2), np.arange(2), np.arange(2), indexing="ij")
-    x = (1000 * i + 100 * l + 10 * t + d).astype(np.float32)
+    # 3 pairs, H = 2 steps, D = 2 features: x[i, s, t, d] = 1000 i + 100 s + 10 t + d (s: the side)
+    i, s, t, d = np.meshgrid(np.arange(3), np.arange(2), np.arange(2), np.arange(2), indexing="ij")
+    x = (1000 * i + 100 * s + 10 * t + d).astype(np.float32)
     y = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]], dtype=np.float32)
     return x, y
 

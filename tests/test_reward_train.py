@@ -3,8 +3,8 @@
 import json
 
 import numpy as np
-import torch
 import pytest
+import torch
 from safetensors.numpy import load_file
 
 import reward_learning as rl

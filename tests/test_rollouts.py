@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from prefdata.cli import main
-from prefdata.envs import ENVS, make_env
 from prefdata.common.errors import PrefDataError
+from prefdata.envs import ENVS, make_env
 from prefdata.format import load
 from prefdata.generate import GenerateConfig, generate
 from prefdata.policy import save_snapshot

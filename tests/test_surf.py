@@ -16,8 +16,7 @@ from prefdata.synthetic import SyntheticSource
 from prefdata.teachers import Annotator, parse_teacher
 from reward_learning.cli import main as reward_train
 from reward_learning.methods.base import TrainingView
-from reward_learning.methods.surf import (Surf, SurfSpec, crop_mask, draw_crops, draw_unlabelled, parse_surf,
-                                          pseudo_labels)
+from reward_learning.methods.surf import Surf, SurfSpec, crop_mask, draw_crops, draw_unlabelled, parse_surf, pseudo_labels
 from reward_learning.mixup import MixupSpec
 from reward_learning.trainer import TrainConfig, member_loss, train
 from tests.conftest import train_killed

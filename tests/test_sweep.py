@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from prefdata.common.errors import PrefDataError
-from bench.run import RESULT, cell_dir, load_records, run_sweep
 from bench.cli import main
 from bench.grid import parse_grid, read_grid
+from bench.run import RESULT, cell_dir, load_records, run_sweep
+from prefdata.common.errors import PrefDataError
 from tests import sweep_toy_cell
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -211,10 +211,10 @@ def test_a_second_driver_on_the_same_sweep_is_refused(tmp_path):
 
 
 def test_file_datasets_are_used_as_they_are_or_relabelled(tmp_path):
+    from bench.data import dataset_path
     from prefdata.generate import GenerateConfig, generate
     from prefdata.synthetic import SyntheticSource
     from prefdata.teachers import Annotator, parse_teacher
-    from bench.data import dataset_path
 
     path = tmp_path / "mine.h5"
     generate(SyntheticSource(episode_length=30), GenerateConfig(

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from bench.run import adopt_results, run_sweep
 from bench.grid import read_grid
+from bench.run import adopt_results, run_sweep
 
 GRID = """
 [sweep]

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from prefdata.common.errors import PrefDataError
-from prefdata.teachers import (PRESETS, Annotator, TeacherParams, adaptive_thresholds, label_crowd,
-                               label_pairs, parse_teacher)
+from prefdata.teachers import PRESETS, Annotator, TeacherParams, adaptive_thresholds, label_crowd, label_pairs, parse_teacher
 
 
 def thresholds(params, mean_return=10.0, H=2, T=10):

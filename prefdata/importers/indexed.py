@@ -69,16 +69,8 @@ def import_indexed(fmt: str, data: D4RLData, groups: Sequence[LabelGroup], H: in
                    config: ImportConfig) -> Imported:
     """Build the dataset: pool = raw episodes (+ crossing segments), one annotator per group."""
     view = qlearning_indices(data, config.max_episode_steps)
+    _check_starts(groups, H, len(view), data)
     starts = [np.concatenate([g.start1, g.start2]) for g in groups]
-    for g in groups:
-        for s, name in zip((g.start1, g.start2), g.index_files):
-            if len(s) and s.min() < 0:
-                raise PrefDataError(f"{name}: negative start index {int(s.min())}")
-            if len(s) and s.max() + H > len(view):
-                raise PrefDataError(
-                    f"{name}: start indices reach {int(s.max())} + query length {H} = {int(s.max()) + H}, past "
-                    f"the {len(view)} steps of the qlearning_dataset view of {data.path} ({data.n_steps} raw "
-                    "steps); is this the dataset the labels were made for?")
     unique_starts, inverse = np.unique(np.concatenate(starts), return_inverse=True)
     raw = view[unique_starts[:, None] + np.arange(H)]  # (U, H) raw steps of every distinct segment
     episodes = data.episodes()
@@ -99,7 +91,33 @@ def import_indexed(fmt: str, data: D4RLData, groups: Sequence[LabelGroup], H: in
     seg_start[inside] = raw[inside, 0] - episodes.offsets[episode_of[inside, 0]]
     seg_episode[crossing] = first_fragment + np.arange(len(crossing))
 
-    # Pairs: segment indices of each group's (first, second) starts, groups one after another.
+    table, annotators = _pairs(groups, inverse, data.rewards[raw])
+    attrs = imported_attrs(
+        fmt, data.path.stem, H, int(episodes.lengths.max()), annotators, sources, config, has_true_reward=True,
+        n_queries=len(table), n_crossing_segments=int(len(crossing)), heldout_fraction=config.heldout_fraction,
+        d4rl_dataset=str(data.path), qlearning_view_steps=int(len(view)),
+        label_mapping="0: first preferred, 1: second, -1: equal (0.5, 0.5); scripted float rows kept as given")
+    return Imported(pool=pool, heldout=heldout, seg_episode=seg_episode, seg_start=seg_start, pairs=table,
+                    attrs=attrs)
+
+
+def _check_starts(groups: Sequence[LabelGroup], H: int, view_steps: int, data: D4RLData) -> None:
+    """Every label file's start indices inside the qlearning_dataset view, a whole query after each."""
+    for g in groups:
+        for s, name in zip((g.start1, g.start2), g.index_files):
+            if len(s) and s.min() < 0:
+                raise PrefDataError(f"{name}: negative start index {int(s.min())}")
+            if len(s) and s.max() + H > view_steps:
+                raise PrefDataError(
+                    f"{name}: start indices reach {int(s.max())} + query length {H} = {int(s.max()) + H}, past "
+                    f"the {view_steps} steps of the qlearning_dataset view of {data.path} ({data.n_steps} raw "
+                    "steps); is this the dataset the labels were made for?")
+
+
+def _pairs(groups: Sequence[LabelGroup], inverse: np.ndarray, segment_rewards: np.ndarray) -> tuple[PairTable, list]:
+    """The pairs as segment indices of each group's (first, second) starts, groups one after another,
+    with their oracle labels; and one annotator per group. segment_rewards: (U, H) true rewards of
+    every distinct segment."""
     seg = np.empty((0, 2), np.int64)
     label, annotator, annotators = [], [], []
     at = 0
@@ -111,18 +129,12 @@ def import_indexed(fmt: str, data: D4RLData, groups: Sequence[LabelGroup], H: in
         label.append(g.label)
         annotator.append(np.full(n, k, np.int32))
         annotators.append(human_annotator(k, g.name, g.kind, ", ".join(g.files)))
-    label = np.concatenate(label)
-    rewards = data.rewards[raw[seg]]  # (N, 2, H) true rewards of the view steps
-    oracle, corrupted = oracle_and_corrupted(label, rewards[:, 0], rewards[:, 1])
-    table = PairTable(seg=seg, label=label, oracle_label=oracle, corrupted=corrupted,
+    labels = np.concatenate(label)
+    rewards = segment_rewards[seg]  # (N, 2, H)
+    oracle, corrupted = oracle_and_corrupted(labels, rewards[:, 0], rewards[:, 1])
+    table = PairTable(seg=seg, label=labels, oracle_label=oracle, corrupted=corrupted,
                       annotator=np.concatenate(annotator))
-    attrs = imported_attrs(
-        fmt, data.path.stem, H, int(episodes.lengths.max()), annotators, sources, config, has_true_reward=True,
-        n_queries=len(table), n_crossing_segments=int(len(crossing)), heldout_fraction=config.heldout_fraction,
-        d4rl_dataset=str(data.path), qlearning_view_steps=int(len(view)),
-        label_mapping="0: first preferred, 1: second, -1: equal (0.5, 0.5); scripted float rows kept as given")
-    return Imported(pool=pool, heldout=heldout, seg_episode=seg_episode, seg_start=seg_start, pairs=table,
-                    attrs=attrs)
+    return table, annotators
 
 
 def _append_fragments(pool: EpisodeSet, data: D4RLData, raw: np.ndarray, starts: np.ndarray) -> EpisodeSet:
