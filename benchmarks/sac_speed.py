@@ -5,6 +5,15 @@ end-to-end ``prefdata train-policy`` rate of both commits.
 
     python benchmarks/sac_speed.py [--baseline REV] [--shapes 128x128,256x256] [--updates 300]
                                    [--repeats 5] [--no-sb3] [--train-policy STEPS] [--json]
+                                   [--peers .peers/bin/python [--core 0] [--pinned-only]]
+
+With ``--peers``, every contestant also runs in a process of its own pinned to one core
+(``taskset``), blocks alternating among them: SB3's JAX port sbx (one update a call, and all of a
+block's updates in one jitted call), SB3, ours and our IQL update; it prints ours / sbx and ours /
+SB3. The peers live in a side environment, never in the toolkit's (XLA also uses the second core
+when unpinned, so compare pinned)::
+
+    python3 -m venv .peers && .peers/bin/pip install torch==2.13.0 sbx-rl==0.28.0
 
 The baseline is read from git (``git show REV:prefdata/sac.py``; default: the commit before the fast
 agent landed), so the comparison is always against the code as it was, not a copy of it.
@@ -158,6 +167,57 @@ def bench_shape(hidden, batch, args, baseline) -> dict:
     return {"hidden": list(hidden), "batch": batch, "sgemm_gflops": peak, "rows": rows}
 
 
+PEERS = ("ours", "ours-compiled", "ours-iql", "sbx", "sbx-fused", "sb3")
+"""The pinned contestants, each a ``benchmarks/update_worker.py`` process."""
+
+
+def pinned_peers(hidden: tuple[int, ...], batch: int, args) -> dict:
+    """Updates/s of every contestant in its own process pinned to core ``args.core``, one block each in
+    turn (the order rotating every round), so that all of them see the same minute of the machine;
+    idle workers wait on their stdin and take no CPU."""
+    worker = str(Path(__file__).with_name("update_worker.py"))
+    one_thread = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                  "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
+                  "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
+    procs = {}
+    for kind in PEERS:
+        python = sys.executable if kind.startswith("ours") else args.peers
+        cmd = ["taskset", "-c", str(args.core), python, worker, kind, "--hidden", ",".join(map(str, hidden)),
+               "--batch", str(batch), "--block", str(args.updates)]
+        proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                env={**os.environ, **one_thread})
+        if proc.stdout.readline().strip() != "ready":
+            raise SystemExit(f"the {kind} worker did not start: {' '.join(cmd)}")
+        procs[kind] = proc
+    times: dict[str, list[float]] = {k: [] for k in PEERS}
+    for r in range(args.repeats):
+        for kind in PEERS[r % len(PEERS):] + PEERS[:r % len(PEERS)]:
+            procs[kind].stdin.write(f"{args.updates}\n")
+            procs[kind].stdin.flush()
+            times[kind].append(float(procs[kind].stdout.readline()))
+    for proc in procs.values():
+        proc.stdin.write("quit\n")
+        proc.stdin.flush()
+        proc.wait()
+    rates = {k: args.updates / statistics.median(v) for k, v in times.items()}
+    return {"hidden": list(hidden), "batch": batch, "core": args.core, "updates_per_s": rates,
+            "ours_over_sbx": rates["ours"] / rates["sbx"], "ours_over_sbx_fused": rates["ours"] / rates["sbx-fused"],
+            "ours_over_sb3": rates["ours"] / rates["sb3"], "iql_over_ours": rates["ours-iql"] / rates["ours"],
+            "compiled_over_sbx": rates["ours-compiled"] / rates["sbx"],
+            "compiled_over_sbx_fused": rates["ours-compiled"] / rates["sbx-fused"],
+            "compiled_over_ours": rates["ours-compiled"] / rates["ours"]}
+
+
+def print_peers(r: dict) -> None:
+    rates = r["updates_per_s"]
+    print(f"\npinned to core {r['core']}, {'x'.join(map(str, r['hidden']))} / batch {r['batch']}, updates/s: "
+          + ", ".join(f"{k} {v:.1f}" for k, v in rates.items()))
+    print(f"  ours / sbx {r['ours_over_sbx']:.2f}, ours / sbx (all updates in one jitted call) "
+          f"{r['ours_over_sbx_fused']:.2f}, ours / SB3 {r['ours_over_sb3']:.2f}; IQL / our SAC {r['iql_over_ours']:.2f}")
+    print(f"  compiled (compile=True) / sbx {r['compiled_over_sbx']:.2f}, / sbx in one jitted call "
+          f"{r['compiled_over_sbx_fused']:.2f}, / ours eager {r['compiled_over_ours']:.2f}")
+
+
 def train_policy_rate(rev: str, steps: int, repeats: int) -> dict:
     """End-to-end steps/s of ``prefdata train-policy --env walker --sac small`` at ``rev`` and here."""
     tmp = Path(tempfile.mkdtemp())
@@ -192,12 +252,25 @@ def main() -> None:
     p.add_argument("--no-sb3", action="store_true")
     p.add_argument("--train-policy", type=int, default=0, metavar="STEPS",
                    help="also time train-policy end to end for STEPS env steps (both commits; 0: skip)")
+    p.add_argument("--peers", metavar="PYTHON", default=None,
+                   help="the python of a side environment with sbx and SB3: also time every contestant pinned to one "
+                        "core in its own process (sbx, SB3, ours, our IQL), blocks interleaved")
+    p.add_argument("--core", type=int, default=0, help="the core the pinned contestants share")
+    p.add_argument("--pinned-only", action="store_true", help="skip the in-process table (baseline commit, one thread)")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
     torch.set_num_threads(1)
-    baseline = load_baseline(args.baseline)
-    report = {"cpu": cpu_name(), "torch": torch.__version__, "threads": 1, "shapes": []}
+    report = {"cpu": cpu_name(), "torch": torch.__version__, "threads": 1, "shapes": [], "pinned": []}
     print(f"CPU: {report['cpu']}; torch {torch.__version__}, 1 thread; baseline {args.baseline}")
+    if args.peers:
+        for shape in args.shapes.split(","):
+            report["pinned"].append(pinned_peers(tuple(int(w) for w in shape.split("x")), args.batch, args))
+            print_peers(report["pinned"][-1])
+    if args.pinned_only:
+        if args.json:
+            print(json.dumps(report, indent=1))
+        return
+    baseline = load_baseline(args.baseline)
     for shape in args.shapes.split(","):
         hidden = tuple(int(w) for w in shape.split("x"))
         r = bench_shape(hidden, args.batch, args, baseline)

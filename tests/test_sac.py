@@ -113,6 +113,26 @@ def test_update_matches_the_reference_sac_losses():
         assert int(agent.critic_opt.state[p_fast]["step"]) == 3
 
 
+@pytest.mark.slow
+def test_the_compiled_update_computes_what_the_reference_does():
+    """``compile=True`` (the two gradient functions as inductor graphs, its kernels fused differently,
+    so not bit-identical) stays on the autograd reference through three updates, as the eager agent
+    does; and it is deterministic: two compiled agents from one seed end with the same bits."""
+    agents = [SACAgent(5, 2, TINY, seed=5, compile=True) for _ in range(2)]
+    ref = ReferenceSAC(agents[0])
+    buf, rng = filled_buffer(), np.random.default_rng(1)
+    for _ in range(3):
+        batch = buf.sample(16, rng)
+        for agent in agents:
+            agent.update(batch)
+        ref.update(batch)
+        for fast, plain in ((agents[0].critic, ref.agent.critic), (agents[0].actor, ref.agent.actor)):
+            for a, b in zip(fast.parameters(), plain.parameters()):
+                torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    for a, b in zip(agents[0].actor.parameters(), agents[1].actor.parameters()):
+        assert torch.equal(a, b)
+
+
 def test_numpy_policy_matches_the_torch_actor(tmp_path):
     from prefdata.policy import NumpyPolicy
 

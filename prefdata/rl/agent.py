@@ -11,7 +11,7 @@ aiming at entropy ``-act_dim``.
 What makes it fast (each measured by ``benchmarks/sac_speed.py``):
 - the two critics are ONE module with stacked weights ``(2, in, out)``: one batched matmul per
   layer for both, one Adam over both;
-- the gradients are written out by hand (``_critic_step``, ``_actor_step``): the same quantities
+- the gradients are written out by hand (``_critic_gradients``, ``_actor_gradients``): the same quantities
   autograd would compute, as a few batched matmuls and fused element-wise passes, with no graph to
   build and no weight gradient nobody reads (the actor's loss needs only the critics' gradient with
   respect to the action). ``tests/test_sac.py`` checks them against the losses written plainly and
@@ -158,9 +158,13 @@ METRICS = ("critic_loss", "actor_loss", "alpha", "entropy")
 class SACAgent:
     """Actor, critics, targets, temperature and their optimisers. Deterministic given ``seed``:
     weights come from ``SeedSequence([seed, 0])``'s generator, action noise from ``seed + 1``'s
-    (``self.generator``); the global torch generator is never touched."""
+    (``self.generator``); the global torch generator is never touched.
 
-    def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, seed: int = 0):
+    ``compile``: the two gradient functions as ``torch.compile`` (inductor) graphs, 1.1-1.25x the
+    updates a second at walker's sizes after 15-30 s of compilation (docs/performance.md); not the
+    eager path's bits (within 1e-4 of the autograd reference, deterministic), so it is off by default."""
+
+    def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, seed: int = 0, compile: bool = False):
         self.obs_dim, self.act_dim, self.config = obs_dim, act_dim, config
         self.init_generator = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, 0]).generate_state(1)[0]))
         self.generator = torch.Generator().manual_seed(seed + 1)
@@ -176,6 +180,10 @@ class SACAgent:
         self.n_updates = 0
         self._metric_sums = torch.zeros(len(METRICS))
         self._metric_counts = [0, 0]  # critic updates, actor updates since the last metrics()
+        self._compiled = None
+        if compile:  # the two gradient functions as inductor graphs; Adam and the targets stay eager
+            self._compiled = (torch.compile(self._critic_gradients, dynamic=False),
+                              torch.compile(self._actor_gradients, dynamic=False))
 
     @property
     def alpha(self) -> torch.Tensor:
@@ -194,19 +202,24 @@ class SACAgent:
     def update(self, batch: Batch) -> None:
         """One gradient step on the critics (every call), the actor and temperature (every
         ``actor_update_every``), then the targets (every ``target_update_every``). Reads nothing
-        back to Python: ``metrics()`` does, when asked."""
+        back to Python: ``metrics()`` does, when asked. The noise is drawn here, in the order the
+        steps use it, so that the two gradient functions are pure (what ``compile`` needs)."""
         c = self.config
+        critic_gradients, actor_gradients = self._compiled or (self._critic_gradients, self._actor_gradients)
         with torch.no_grad():
             alpha = self.log_alpha.exp()
-            next_act, next_logp = self.actor.sample(batch.next_obs, self.generator)
-            target_v = self.critic_target.q_values(batch.next_obs, next_act).amin(0) - alpha * next_logp
-            target_q = torch.addcmul(batch.reward, batch.not_done, target_v, value=c.gamma)
-            critic_loss = self._critic_step(batch.obs, batch.act, target_q)
+            B = batch.obs.shape[0]
+            next_noise = torch.randn((B, self.act_dim), generator=self.generator)
+            grads, critic_loss = critic_gradients(batch.obs, batch.act, batch.reward, batch.not_done,
+                                                  batch.next_obs, next_noise)
+            fused_adam(self.critic_opt, [grads])
             sums = self._metric_sums
             sums[0] += critic_loss
             self._metric_counts[0] += 1
             if self.n_updates % c.actor_update_every == 0:
-                actor_loss, logp_mean = self._actor_step(batch.obs, alpha)
+                noise = torch.randn((B, self.act_dim), generator=self.generator)
+                grads, alpha_grad, actor_loss, logp_mean = actor_gradients(batch.obs, noise)
+                fused_adam(self.actor_opt, [grads, [alpha_grad]])
                 sums[1] += actor_loss
                 sums[2] += alpha
                 sums[3] -= logp_mean
@@ -215,21 +228,30 @@ class SACAgent:
                 ops.foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
         self.n_updates += 1
 
-    def _critic_step(self, obs: torch.Tensor, act: torch.Tensor, target_q: torch.Tensor) -> torch.Tensor:
-        """Adam on ``sum_k mean((Q_k(s, a) - target_q)^2)`` with the gradient written out
-        (``StackedMLP.backward``). Returns the loss (0-d)."""
+    def _critic_gradients(self, obs: torch.Tensor, act: torch.Tensor, reward: torch.Tensor, not_done: torch.Tensor,
+                          next_obs: torch.Tensor, next_noise: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """The gradient of ``sum_k mean((Q_k(s, a) - target_q)^2)`` (written out, ``StackedMLP.backward``)
+        and the loss (0-d), target_q the soft TD target with a' drawn with ``next_noise`` (B, act_dim)."""
+        alpha = self.log_alpha.exp()
+        mean, log_std = self.actor(next_obs)
+        u = mean + log_std.exp() * next_noise
+        next_act, next_logp = torch.tanh(u), squashed_log_prob(u, next_noise, log_std)
+        target_v = self.critic_target.q_values(next_obs, next_act).amin(0) - alpha * next_logp
+        target_q = torch.addcmul(reward, not_done, target_v, value=self.config.gamma)
         q, acts = self.critic.forward_cached(torch.cat([obs, act], dim=-1))
         diff = q - target_q  # (n, B, 1)
         loss = diff.square().mean(dim=(1, 2)).sum()
         grads, _ = self.critic.backward(acts, diff.mul_(2.0 / diff.shape[1]))
-        fused_adam(self.critic_opt, [grads])
-        return loss
+        return grads, loss
 
-    def _actor_step(self, obs: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Adam on the actor's ``mean(alpha * log pi(a|s) - min_k Q_k(s, a))``, a = the
-        reparameterised sample, and on the temperature's ``mean(alpha * (-log pi - target_entropy))``,
-        gradients written out. Returns the actor loss and the mean log-probability (0-d each)."""
+    def _actor_gradients(self, obs: torch.Tensor, noise: torch.Tensor
+                         ) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The gradients of the actor's ``mean(alpha * log pi(a|s) - min_k Q_k(s, a))``, a = the
+        reparameterised sample with ``noise`` (B, act_dim), through the critics just updated, and of the
+        temperature's ``mean(alpha * (-log pi - target_entropy))``, written out. Returns the actor's
+        gradients, the temperature's, the actor loss and the mean log-probability (0-d each)."""
         actor, critic = self.actor, self.critic
+        alpha = self.log_alpha.exp()
         layers = linears(actor.net)
         B, A = obs.shape[0], self.act_dim
         h, acts = linear_forward(layers, obs)
@@ -238,7 +260,6 @@ class SACAgent:
         half_range = 0.5 * (actor.log_std_max - actor.log_std_min)
         log_std = t.add(1.0).mul_(half_range).add_(actor.log_std_min)
         std = log_std.exp()
-        noise = torch.randn(mean.shape, generator=self.generator)
         std_noise = std.mul_(noise)  # std is not needed again on its own
         u = mean + std_noise
         a = torch.tanh(u)
@@ -260,9 +281,8 @@ class SACAgent:
         d_raw = d_log_std.mul_(1 - t.square()).mul_(half_range)
         grads = linear_backward(layers, acts, torch.cat([du, d_raw], dim=-1))
         logp_mean = log_prob.mean()
-        alpha_grad = (self.log_alpha.exp() * (-logp_mean - self.target_entropy)).reshape(())
-        fused_adam(self.actor_opt, [grads, [alpha_grad]])
-        return actor_loss, logp_mean
+        alpha_grad = (alpha * (-logp_mean - self.target_entropy)).reshape(())
+        return grads, alpha_grad, actor_loss, logp_mean
 
     def metrics(self) -> dict[str, float]:
         """Means of the losses, temperature and entropy over the updates since the last call."""
