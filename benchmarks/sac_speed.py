@@ -167,7 +167,7 @@ def bench_shape(hidden, batch, args, baseline) -> dict:
     return {"hidden": list(hidden), "batch": batch, "sgemm_gflops": peak, "rows": rows}
 
 
-PEERS = ("ours", "ours-compiled", "ours-iql", "sbx", "sbx-fused", "sb3")
+PEERS = ("ours", "ours-compiled", "ours-iql", "ours-iql-compiled", "sbx", "sbx-fused", "sb3")
 """The pinned contestants, each a ``benchmarks/update_worker.py`` process."""
 
 
@@ -205,7 +205,8 @@ def pinned_peers(hidden: tuple[int, ...], batch: int, args) -> dict:
             "ours_over_sb3": rates["ours"] / rates["sb3"], "iql_over_ours": rates["ours-iql"] / rates["ours"],
             "compiled_over_sbx": rates["ours-compiled"] / rates["sbx"],
             "compiled_over_sbx_fused": rates["ours-compiled"] / rates["sbx-fused"],
-            "compiled_over_ours": rates["ours-compiled"] / rates["ours"]}
+            "compiled_over_ours": rates["ours-compiled"] / rates["ours"],
+            "iql_compiled_over_sac_compiled": rates["ours-iql-compiled"] / rates["ours-compiled"]}
 
 
 def print_peers(r: dict) -> None:
@@ -215,7 +216,8 @@ def print_peers(r: dict) -> None:
     print(f"  ours / sbx {r['ours_over_sbx']:.2f}, ours / sbx (all updates in one jitted call) "
           f"{r['ours_over_sbx_fused']:.2f}, ours / SB3 {r['ours_over_sb3']:.2f}; IQL / our SAC {r['iql_over_ours']:.2f}")
     print(f"  compiled (compile=True) / sbx {r['compiled_over_sbx']:.2f}, / sbx in one jitted call "
-          f"{r['compiled_over_sbx_fused']:.2f}, / ours eager {r['compiled_over_ours']:.2f}")
+          f"{r['compiled_over_sbx_fused']:.2f}, / ours eager {r['compiled_over_ours']:.2f}; compiled IQL / compiled SAC "
+          f"{r['iql_compiled_over_sac_compiled']:.2f}")
 
 
 def train_policy_rate(rev: str, steps: int, repeats: int) -> dict:

@@ -4,7 +4,7 @@
     python benchmarks/update_worker.py KIND --hidden 128,128 --batch 256
 
 KIND: ``ours`` (prefdata.rl's SAC), ``ours-compiled`` (the same with ``compile=True``: its two
-gradient functions as inductor graphs), ``ours-iql`` (prefdata.rl's IQL), ``sb3`` (Stable-Baselines3's
+gradient functions as inductor graphs), ``ours-iql`` (prefdata.rl's IQL), ``ours-iql-compiled``, ``sb3`` (Stable-Baselines3's
 SAC), ``sbx`` (SB3's JAX port, one ``train(gradient_steps=1)`` call per update, as a loop with
 ``train_freq=1`` calls it) and ``sbx-fused`` (sbx with all of a block's updates in one jitted call,
 ``train(gradient_steps=N)``). The worker builds its agent and a replay buffer of 20 000 random
@@ -39,7 +39,7 @@ def ours(hidden: tuple[int, ...], batch: int, iql: bool, compile: bool = False):
     torch.set_num_threads(1)
     if iql:
         from prefdata.rl.iql import IQLAgent, IQLConfig
-        agent = IQLAgent(OBS_DIM, ACT_DIM, IQLConfig(hidden=hidden, batch_size=batch))
+        agent = IQLAgent(OBS_DIM, ACT_DIM, IQLConfig(hidden=hidden, batch_size=batch), compile=compile)
     else:
         from prefdata.rl.agent import SACAgent, SACConfig
         agent = SACAgent(OBS_DIM, ACT_DIM, SACConfig(hidden=hidden, batch_size=batch), compile=compile)
@@ -87,7 +87,7 @@ def sb3_like(kind: str, hidden: tuple[int, ...], batch: int):
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("kind", choices=("ours", "ours-compiled", "ours-iql", "sb3", "sbx", "sbx-fused"))
+    p.add_argument("kind", choices=("ours", "ours-compiled", "ours-iql", "ours-iql-compiled", "sb3", "sbx", "sbx-fused"))
     p.add_argument("--hidden", default="256,256")
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--warmup", type=int, default=50)
@@ -95,7 +95,7 @@ def main() -> None:
     args = p.parse_args()
     hidden = tuple(int(w) for w in args.hidden.split(","))
     if args.kind.startswith("ours"):
-        run = ours(hidden, args.batch, iql=args.kind == "ours-iql", compile=args.kind == "ours-compiled")
+        run = ours(hidden, args.batch, iql=args.kind.startswith("ours-iql"), compile=args.kind.endswith("compiled"))
     else:
         run = sb3_like(args.kind, hidden, args.batch)
     run(args.warmup)

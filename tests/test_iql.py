@@ -4,6 +4,7 @@ actor's update behaviour cloning."""
 import copy
 
 import numpy as np
+import pytest
 import torch
 
 from prefdata.rl.buffer import ReplayBuffer
@@ -38,6 +39,25 @@ def test_update_matches_iql_written_with_autograd():
                 torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
         torch.testing.assert_close(agent.log_std, ref.agent.log_std, rtol=1e-4, atol=1e-6)
     assert set(agent.metrics()) == {"q_loss", "v_loss", "actor_loss", "mean_weight", "mean_advantage"}
+
+
+@pytest.mark.slow
+def test_the_compiled_update_computes_what_the_reference_does():
+    """``compile=True`` (not the eager bits) stays on the autograd reference and is deterministic."""
+    agents = [IQLAgent(5, 2, TINY, seed=3, compile=True) for _ in range(2)]
+    ref = ReferenceIQL(agents[0])
+    buf, rng = buffer(), np.random.default_rng(1)
+    for _ in range(4):
+        batch = buf.sample(32, rng)
+        for agent in agents:
+            agent.update(batch)
+        ref.update(batch)
+        for fast, plain in ((agents[0].actor, ref.agent.actor), (agents[0].critic, ref.agent.critic),
+                            (agents[0].value, ref.agent.value)):
+            for a, b in zip(fast.parameters(), plain.parameters()):
+                torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    for a, b in zip(agents[0].actor.parameters(), agents[1].actor.parameters()):
+        assert torch.equal(a, b)
 
 
 def test_zero_reward_makes_the_actor_update_behaviour_cloning():

@@ -82,9 +82,10 @@ METRICS = ("q_loss", "v_loss", "actor_loss", "mean_weight", "mean_advantage")
 
 class IQLAgent:
     """Actor, twin critics with targets, value network and their optimisers; deterministic given
-    ``seed`` (weights from the agent's own generator; updates draw nothing)."""
+    ``seed`` (weights from the agent's own generator; updates draw nothing). ``compile``: the
+    gradient function as a ``torch.compile`` graph (docs/performance.md), off by default."""
 
-    def __init__(self, obs_dim: int, act_dim: int, config: IQLConfig, seed: int = 0):
+    def __init__(self, obs_dim: int, act_dim: int, config: IQLConfig, seed: int = 0, compile: bool = False):
         self.obs_dim, self.act_dim, self.config = obs_dim, act_dim, config
         g = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, 0]).generate_state(1)[0]))
         self.actor = linear_stack([obs_dim, *config.hidden, act_dim], g)
@@ -98,6 +99,8 @@ class IQLAgent:
         self.n_updates = 0
         self._metric_sums = torch.zeros(len(METRICS))
         self._metric_count = 0
+        # compile: the gradient function as an inductor graph (as SACAgent's; not the eager bits)
+        self._compiled = torch.compile(self._gradients, dynamic=False) if compile else None
 
     def actor_lr(self, step: int) -> float:
         """Cosine schedule from ``lr`` to 0 over ``total_steps`` updates."""
@@ -106,34 +109,51 @@ class IQLAgent:
 
     @torch.no_grad()
     def update(self, batch: Batch) -> None:
+        """One step of the value, the critics (then their targets) and the actor. Every gradient
+        reads the parameters as they were before the step (the value regresses on the target critics,
+        the critics on V(s') and the actor weighs by the advantage, all taken first), so one pure
+        function computes them all and the three Adam steps follow it."""
+        gradients = self._compiled or self._gradients
+        v_grads, q_grads, a_grads, stats = gradients(batch.obs, batch.act, batch.reward, batch.not_done,
+                                                     batch.next_obs)
+        fused_adam(self.value_opt, [v_grads])
+        fused_adam(self.critic_opt, [q_grads])
+        ops.foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), self.config.tau)
+        self.actor_opt.param_groups[0]["lr"] = self.actor_lr(self.n_updates)
+        fused_adam(self.actor_opt, [a_grads])
+        self.n_updates += 1
+        self._metric_sums += stats
+        self._metric_count += 1
+
+    def _gradients(self, obs: torch.Tensor, act: torch.Tensor, reward: torch.Tensor, not_done: torch.Tensor,
+                   next_obs: torch.Tensor) -> tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor], torch.Tensor]:
+        """The value's, the critics' and the actor's (with its log-std's) gradients, written out, and
+        the step's metrics (``METRICS``, stacked)."""
         c = self.config
-        B = batch.obs.shape[0]
-        sa = torch.cat([batch.obs, batch.act], dim=-1)
+        B = obs.shape[0]
+        sa = torch.cat([obs, act], dim=-1)
         target_q = self.critic_target.stacked(sa).amin(0)  # (B, 1)
-        next_v = self.value.stacked(batch.next_obs)[0]
+        next_v = self.value.stacked(next_obs)[0]
         # 1. Value: expectile regression on the target critics.
-        v, v_acts = self.value.forward_cached(batch.obs)
+        v, v_acts = self.value.forward_cached(obs)
         adv = target_q - v[0]  # (B, 1)
         weight = torch.where(adv < 0, 1.0 - c.expectile, c.expectile)
         v_loss = (weight * adv.square()).mean()
         v_grads, _ = self.value.backward(v_acts, (weight * adv).mul_(-2.0 / B).unsqueeze(0))
-        fused_adam(self.value_opt, [v_grads])
         # 2. Critics: TD on V(s'); the mean of the two critics' squared errors.
-        y = torch.addcmul(batch.reward, batch.not_done, next_v, value=c.gamma)
+        y = torch.addcmul(reward, not_done, next_v, value=c.gamma)
         q, q_acts = self.critic.forward_cached(sa)
         diff = q - y
         q_loss = diff.square().mean()
         q_grads, _ = self.critic.backward(q_acts, diff.mul_(2.0 / diff.numel()))
-        fused_adam(self.critic_opt, [q_grads])
-        ops.foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), c.tau)
         # 3. Actor: advantage-weighted log-likelihood of the dataset's actions.
         w = (adv * c.temperature).exp_().clamp_(max=c.max_weight)  # (B, 1)
         layers = linears(self.actor)
-        out, a_acts = linear_forward(layers, batch.obs)
+        out, a_acts = linear_forward(layers, obs)
         mean = torch.tanh(out)
         log_std = self.log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         inv_var = torch.exp(-2 * log_std)
-        z = batch.act - mean
+        z = act - mean
         log_prob = (-0.5 * z.square() * inv_var - log_std).sum(-1, keepdim=True) - 0.5 * math.log(2 * math.pi) * self.act_dim
         actor_loss = -(w * log_prob).mean()
         wz = (w / B) * z * inv_var  # -d loss / d mean
@@ -141,11 +161,8 @@ class IQLAgent:
         grads = linear_backward(layers, a_acts, d_out)
         inside = (self.log_std >= LOG_STD_MIN) & (self.log_std <= LOG_STD_MAX)
         d_log_std = -((w / B) * (z.square() * inv_var - 1)).sum(0) * inside
-        self.actor_opt.param_groups[0]["lr"] = self.actor_lr(self.n_updates)
-        fused_adam(self.actor_opt, [[*grads, d_log_std]])
-        self.n_updates += 1
-        self._metric_sums += torch.stack([q_loss, v_loss, actor_loss, w.mean(), adv.mean()])
-        self._metric_count += 1
+        stats = torch.stack([q_loss, v_loss, actor_loss, w.mean(), adv.mean()])
+        return v_grads, q_grads, [*grads, d_log_std], stats
 
     def metrics(self) -> dict[str, float]:
         """Means over the updates since the last call."""
