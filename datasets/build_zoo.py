@@ -55,14 +55,14 @@ EXPERT_NOTES = {
     "drawer-open": METAWORLD_EXPERT + " SAC learned to reach the handle and hold it (about 5 of the 10 reward a step, "
                    "the caging term) but not to pull: at 232.5k steps its handle stayed 0.19 m from the target, of "
                    "the drawer's 0.2 m travel, in each of 3 episodes checked, and no snapshot after 15k steps succeeded once.",
-    "door-unlock": METAWORLD_EXPERT + " Its last 40k steps ran in a later session, on another machine of the same "
+    "door-unlock": METAWORLD_EXPERT + " Its last 40k steps ran later, on another machine of the same "
                    "kind (a Xeon about half as fast: 15-30 steps a second against 70), continued with --resume "
                    "--warm-start from the 260k agent state: the replay buffer started empty, and success fell to 0.4 "
                    "over the next 10k steps before it came back to 0.8 at 277.5k-285k. The best snapshot (success "
-                   "1.0 at 225k) is from before the warm start; the wall time counts both sessions.",
-    "sweep-into": METAWORLD_EXPERT + " It ran across two sessions on a Xeon about half as fast as the one of the "
+                   "1.0 at 225k) is from before the warm start; the wall time counts both parts.",
+    "sweep-into": METAWORLD_EXPERT + " It ran in two parts on a Xeon about half as fast as the one of the "
                   "other tasks (24-34 steps a second against 66-90): stopped at 160k steps and resumed exactly "
-                  "(--resume: the checkpoint with its replay buffer); the wall time counts both sessions. It "
+                  "(--resume: the checkpoint with its replay buffer); the wall time counts both parts. It "
                   "replaces the first zoo's 64x64 run (80k steps, best success 0.4).",
 }
 
@@ -304,7 +304,7 @@ def preset_options(config: dict) -> str:
 
 
 def training_facts(log: list[str], finished: bool = False) -> str:
-    """Wall time and CPU as train-policy logged them (runs of this round), else an empty string."""
+    """Wall time and CPU as train-policy logged them (logs that record them), else an empty string."""
     import re
 
     cpu = next((m.group(1) for ln in log for m in [re.search(r" on (.+)$", ln)] if m and ("start" in ln or "resumed" in ln
