@@ -11,7 +11,7 @@ train() {  # env steps [extra train-policy options]
 }
 # The expert zoo (issue: pools that span bad to expert): the fast agent, 256x256 (--sac cpu), 10
 # evaluation episodes per snapshot, 41 snapshots per run so that the card can keep at least eight
-# evenly spread returns. Long: several sessions; each session resumes with --resume (same machine)
+# evenly spread returns. Long: it runs for hours; a stopped run resumes with --resume (same machine)
 # or, where only the committed agent.safetensors travelled, --resume --warm-start.
 long_run() {  # kind env steps snapshots [extra train-policy options]; the run folder is runs/zoo/ENV-KIND
   local out="runs/zoo/$2-$1" again=() committed="datasets/zoo-runs/$2-$1"
