@@ -62,3 +62,5 @@ nav:
       - prefdata: api/prefdata.md
       - reward_learning: api/reward_learning.md
       - eval: api/eval.md
+      - prefdata.rl: api/rl.md
+      - bench: api/bench.md
