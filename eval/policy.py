@@ -324,13 +324,14 @@ def policy_settings(table: dict) -> dict:
     return {k: (list(getattr(probe, k)) if k == "hidden" else getattr(probe, k)) for k in POLICY_KEYS}
 
 
-def policy_metrics(dataset: str | os.PathLike, run_dir: str | os.PathLike, out: str | os.PathLike, settings: dict,
-                   seed: int) -> dict[str, float]:
+def policy_metrics(dataset: str | os.PathLike, run_dir: str | os.PathLike | None, out: str | os.PathLike, settings: dict,
+                   seed: int, reward: str = "learned") -> dict[str, float]:
     """A sweep cell's downstream metric: the IQL score of its learned reward (``policy_score``, the
     final normalised score; ``policy_best_score``; ``policy_return``), resumed where a killed cell
-    left it."""
+    left it; with ``reward`` true or zero (and no run), the reference lines on the cell's own data."""
     kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in settings.items()}
-    config = PolicyCheckConfig(**{"dataset": str(dataset), "run": str(run_dir), "out": str(out), "seed": seed, **kw})
+    config = PolicyCheckConfig(**{"dataset": str(dataset), "run": None if run_dir is None else str(run_dir),
+                                  "reward": reward, "out": str(out), "seed": seed, **kw})
     summary = run_policy_check(config, resume=Path(out).exists())
     return {"policy_score": float(summary["final_score"]), "policy_best_score": float(summary["best_score"]),
             "policy_return": float(summary["final_return"])}

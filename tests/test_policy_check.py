@@ -85,3 +85,27 @@ def test_a_grid_policy_table_gives_cells_their_iql_score(work):
     first = policy_metrics(work / "c.h5", work / "rm", work / "cell-policy", settings, seed=0)
     again = policy_metrics(work / "c.h5", work / "rm", work / "cell-policy", settings, seed=0)
     assert set(first) == {"policy_score", "policy_best_score", "policy_return"} and first == again
+
+
+def test_the_reference_lines_run_as_learners_of_a_grid_on_the_cells_own_data(work):
+    """``learner = "true" | "zero" | "oracle"`` in a robustness grid: the policy check's references on
+    the cell's dataset (so they pair with the learners by seed); true and zero train no reward and
+    need a [policy] table; oracle trains PEBBLE on the same queries labelled by the oracle."""
+    from bench.cells.robustness import resolve, run
+    from prefdata.common.errors import PrefDataError
+    from prefdata.format import PreferenceDataset
+
+    policy = {"steps": 40, "eval_every": 40, "eval_episodes": 1, "hidden": [16, 16]}
+    small = {"seed": 0, "hidden": 16, "layers": 1, "epochs": 2}
+    with pytest.raises(PrefDataError, match="needs a \\[policy\\] table"):
+        resolve({**small, "learner": "true"})
+    true = run(work / "c.h5", resolve({**small, "learner": "true", "policy": policy}), work / "cell-true")
+    zero = run(work / "c.h5", resolve({**small, "learner": "zero", "policy": policy}), work / "cell-zero")
+    assert set(true) == set(zero) == {"policy_score", "policy_best_score", "policy_return"}
+    assert not (work / "cell-true" / "run").exists()  # no reward trained for a reference line
+    assert json.loads((work / "cell-zero" / "policy" / "summary.json").read_text())["reward"] == "zero"
+    oracle = run(work / "c.h5", resolve({**small, "learner": "oracle", "policy": policy}), work / "cell-oracle")
+    assert "spearman_episode" in oracle and "policy_score" in oracle
+    with PreferenceDataset(work / "cell-oracle" / "oracle.h5") as ds, PreferenceDataset(work / "c.h5") as src:
+        assert (ds.table.label == ds.table.oracle_label).all() and len(ds) == len(src)
+        assert (ds.table.seg == src.table.seg).all()

@@ -7,6 +7,12 @@ Bradley-Terry), ``mcp`` (PEBBLE + MCP mixup with the domain's beta, ``pebble+mcp
 ``--mixup`` of ``reward-train``, so every learner of a grid shares the trainer, the data, the
 validation split, the initial weights and the batch order of its seed (paired comparisons).
 
+Three learners are the policy check's reference lines, on the cell's own data (so they pair with the
+learners by seed, and a grid whose seeds vary the data varies theirs): ``true`` and ``zero`` (IQL on
+the true reward, and on a zero reward: behaviour cloning of the pool; no reward is trained, and the
+cell reports only the policy metrics; they need a ``[policy]`` table) and ``oracle`` (PEBBLE on the
+same queries labelled by the oracle, ``prefdata relabel``: what clean labels would give).
+
 Returned metrics (flat numbers, for the sweep's results log):
 - the evaluation of the final weights (``eval.evaluate``: Spearman, accuracy and ECE against the
   oracle and against the teacher's labels, NLL, EPIC where available) under their own names;
@@ -45,6 +51,10 @@ MEMORISATION = ("memorized_frac", "train_acc_clean", "val_conf", "val_oracle_acc
 CURVE_POINTS = 10
 
 
+REFERENCES = ("true", "zero", "oracle")
+"""The reference learners (the module docstring)."""
+
+
 def split_learner(learner: str) -> tuple[str, str]:
     """``"surf+mcp"`` -> ("surf", "mcp"); ``"mcp"`` -> ("pebble", "mcp"); ``"gce,q=0.7"`` -> ("gce,q=0.7", "none")."""
     if not isinstance(learner, str) or not learner.strip():
@@ -63,7 +73,9 @@ def resolve(params: dict) -> dict:
         raise PrefDataError("grid: the robustness cell needs a 'learner' axis (e.g. learner = [\"pebble\", \"mcp\"])")
     if "method" in params or "mixup" in params:
         raise PrefDataError("grid: give learners on the 'learner' axis, not 'method' or 'mixup'")
-    method, mixup = split_learner(learner)
+    if learner in ("true", "zero") and "policy" not in params:
+        raise PrefDataError(f"grid: the reference learner {learner!r} is a policy check; it needs a [policy] table")
+    method, mixup = ("pebble", "none") if learner in REFERENCES else split_learner(learner)
     config = default_cell.resolve({**params, "method": method, "mixup": mixup})
     config["learner"] = learner
     return config
@@ -113,11 +125,30 @@ def _memorisation(run_dir: Path) -> dict[str, float]:
     return out
 
 
+def _oracle_labels(dataset: Path, out: Path) -> Path:
+    """The cell's queries labelled by the oracle (same pool, pairs and held-out episodes), written
+    once per cell; a file a killed attempt left half-written is never there (atomic writes)."""
+    if out.exists():
+        return out
+    from prefdata.relabel import relabel
+    from prefdata.teachers import Annotator, parse_teacher
+
+    oracle = parse_teacher("oracle")
+    return relabel(dataset, out, [Annotator(oracle.name, oracle)], command="reward-sweep (oracle reference)")
+
+
 def run(dataset: Path, config: dict, workdir: Path) -> dict:
     """Train (resuming a killed attempt), judge the three checkpoints, return the flat metrics."""
     import reward_learning
     from reward_learning.trainer import TrainConfig, train
 
+    if config["learner"] in ("true", "zero"):  # a reference line: IQL on the dataset's own reward
+        from eval.policy import policy_metrics
+
+        return policy_metrics(dataset, None, workdir / "policy", config["policy"], config["train"]["seed"],
+                              reward=config["learner"])
+    if config["learner"] == "oracle":
+        dataset = _oracle_labels(dataset, workdir / "oracle.h5")
     every, epochs = _snapshot_every(dataset, config["train"])
     train_config = TrainConfig(**{**config["train"], "save_every": every})
     run_dir = train(dataset, train_config, workdir / "run", resume=True)
