@@ -57,10 +57,6 @@ class CompareConfig:
             raise PrefDataError(f"compare: use at least 100 bootstrap resamples, got {self.n_resamples}")
 
 
-def _interval(x: np.ndarray, statistic, config: CompareConfig, rng: np.random.Generator) -> tuple[float, float]:
-    return bootstrap_ci(x, rng, statistic, config.n_resamples, config.confidence)
-
-
 def summarize(values: Sequence[float | None], config: CompareConfig = CompareConfig()) -> dict[str, Any]:
     """Aggregate one metric over seeds. values: (n,) (NaN and None are dropped and counted). Each
     call bootstraps with a fresh generator seeded by ``config.bootstrap_seed``, so a group's
@@ -72,8 +68,8 @@ def summarize(values: Sequence[float | None], config: CompareConfig = CompareCon
     if len(x) == 0:
         return {**out, "mean": math.nan, "std": math.nan, "iqm": math.nan, "ci_low": math.nan,
                 "ci_high": math.nan, "iqm_ci_low": math.nan, "iqm_ci_high": math.nan, "values": []}
-    ci = _interval(x, np.mean, config, rng)
-    iqm_ci = _interval(x, iqm, config, rng)
+    ci = bootstrap_ci(x, rng, np.mean, config.n_resamples, config.confidence)
+    iqm_ci = bootstrap_ci(x, rng, iqm, config.n_resamples, config.confidence)
     return {**out, "mean": float(x.mean()), "std": float(x.std(ddof=1)) if len(x) > 1 else math.nan,
             "iqm": float(iqm(x)), "ci_low": ci[0], "ci_high": ci[1], "iqm_ci_low": iqm_ci[0],
             "iqm_ci_high": iqm_ci[1], "values": x.tolist()}

@@ -43,16 +43,12 @@ def stream(*key: object) -> np.random.Generator:
     return np.random.default_rng(int.from_bytes(digest[:8], "little"))
 
 
-def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
-    return np.mean(x, axis=axis)
-
-
 def iqm(x: np.ndarray, axis: int = -1) -> np.ndarray:
     """Interquartile mean of one sample: the mean of the middle 50% (25% trimmed from each end)."""
     return stats.trim_mean(x, 0.25, axis=axis)
 
 
-def bootstrap_ci(x: np.ndarray, rng: np.random.Generator, statistic: Callable[..., np.ndarray] = _mean,
+def bootstrap_ci(x: np.ndarray, rng: np.random.Generator, statistic: Callable[..., np.ndarray] = np.mean,
                  n_resamples: int = RESAMPLES, confidence: float = 0.95) -> tuple[float, float]:
     """Percentile interval of ``statistic(resample, axis=-1)`` over ``n_resamples`` resamples of the
     (n,) sample ``x``; NaN bounds under two values, the value itself for a constant sample."""

@@ -11,10 +11,21 @@ from tests import test_iql, test_sac
 
 
 def both(name):
-    """(private kernel, public form) of one operation; skipped where this build lacks the kernel."""
-    if name not in ops.PRIVATE:
-        pytest.skip(f"this PyTorch has no private kernel for {name}")
+    """(private kernel, public form) of one operation. The pinned PyTorch (pyproject.toml) has every
+    kernel: a missing one would mean the fast path is lost on this build, a failure, not a skip."""
+    assert name in ops.PRIVATE, f"this PyTorch has no private kernel for {name}: the models run on its public form"
+    assert getattr(ops, name) is ops.PRIVATE[name]
     return ops.PRIVATE[name], ops.PUBLIC[name]
+
+
+def test_a_kernel_that_is_missing_or_fails_its_trial_is_not_bound():
+    """The probe's refusals, where a PyTorch build lacks a kernel or changed it: the public form is used."""
+    def broken(op):
+        raise RuntimeError("changed signature")
+
+    assert ops._probe(lambda: torch.ops.aten.no_such_kernel_anywhere, lambda op: op()) is None
+    assert ops._probe(lambda: torch.ops.aten.tanh_backward, broken) is None
+    assert ops._probe(lambda: torch.ops.aten.tanh_backward, lambda op: op(torch.ones(2), torch.zeros(2))) is not None
 
 
 def draws(*shapes, seed=0):
