@@ -11,7 +11,9 @@ last step of each episode has no next observation and is left out.
 Score: ``100 * (R - R_random) / (R_best - R_random)`` with R the deterministic policy's mean return
 over ``eval_episodes`` fixed-seed episodes (success rate on Meta-world), R_best the best snapshot
 of the task in the policy zoo (``prefdata/zoo/index.json``; the zoo card lists them) and R_random
-the uniform-random policy on the same evaluation episodes. 100 is the zoo's best, 0 random.
+the uniform-random policy on the same evaluation episodes. 100 is the zoo's best, 0 random. The
+summary gives the final score, the best, and the mean of the last ``LAST`` evaluations (an IQL
+policy's score swings between evaluations: the mean is the steadier verdict).
 
 Run folder::
 
@@ -48,6 +50,8 @@ NOTE = "the run has not finished; rerun the same `reward-eval policy` command wi
 REWARDS = ("learned", "true", "zero")
 CHECKPOINT_VERSION = 1
 _MAY_CHANGE = {"steps", "pause_after", "out"}
+LAST = 3
+"""Evaluations the summary's ``last_score`` averages (the final one and the two before it)."""
 CURVE_FIELDS = ("step", "return_mean", "return_std", "success_rate", "score", "q_loss", "v_loss", "actor_loss",
                 "mean_weight", "wall_s")
 
@@ -82,6 +86,11 @@ class PolicyCheckConfig:
     """Transitions per update."""
     pause_after: int | None = None
     """Stop (with a checkpoint) after this many updates in this invocation; --resume goes on."""
+    compile: bool = False
+    """Run the agent's gradient functions as torch.compile (inductor) graphs: about 1.2x the updates a second
+    where the update is overhead-bound (docs/performance.md), after 15-60 s of compilation; the same
+    arithmetic rounded differently, so not an eager run's bits (the same command still gives the same
+    bytes on the same machine)."""
     command: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -103,6 +112,8 @@ class PolicyCheckConfig:
         d = asdict(self)
         for k in (*_MAY_CHANGE, "command"):
             d.pop(k, None)
+        if not self.compile:  # an eager run's identity is what it was before the option existed
+            d.pop("compile")
         d["hidden"] = list(self.hidden)
         return d
 
@@ -225,7 +236,7 @@ class PolicyCheck(TrainingRun):
         self.buffer = pool_transitions(config.dataset, config.reward, config.run)
         self.iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
                              temperature=config.temperature, total_steps=config.steps)
-        self.agent = IQLAgent(self.env.obs_dim, self.env.act_dim, self.iql, seed=config.seed)
+        self.agent = IQLAgent(self.env.obs_dim, self.env.act_dim, self.iql, seed=config.seed, compile=config.compile)
         self.rng = np.random.default_rng(np.random.SeedSequence([config.seed, 4]))
         self.best, self.best_source = zoo_reference(env)
         self.rows: list[dict] = []
@@ -296,6 +307,7 @@ class PolicyCheck(TrainingRun):
                      "value": self.value_key}
         return {"done": True, "env": self.env_name, "reward": c.reward, "run": c.run, "dataset": c.dataset,
                 "steps": self.agent.n_updates, "transitions": self.buffer.size, "final_score": last["score"],
+                "last_score": float(np.mean([r["score"] for r in self.rows[-LAST:]])),
                 "best_score": max(r["score"] for r in self.rows), "final_return": last["return_mean"],
                 "final_success": last["success_rate"], "reference": reference, "wall_s": last["wall_s"],
                 "outputs": [CURVE, CURVE_PNG, POLICY, CHECKPOINT]}
@@ -312,29 +324,39 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
 
 POLICY_KEYS = ("steps", "eval_every", "eval_episodes", "expectile", "temperature", "hidden", "batch_size")
 """What a grid's [policy] table may set (``reward-eval policy`` options; the rest is the cell's)."""
+OPTIONAL_POLICY_KEYS = ("compile",)
+"""[policy] settings a cell's config holds only when set to something other than the default, so
+that the cells of grids written before them keep their keys."""
 
 
 def policy_settings(table: dict) -> dict:
     """A grid's [policy] table checked and resolved (defaults filled in) for a cell's config."""
-    unknown = sorted(set(table) - set(POLICY_KEYS))
+    known = (*POLICY_KEYS, *OPTIONAL_POLICY_KEYS)
+    unknown = sorted(set(table) - set(known))
     if unknown:
-        raise PrefDataError(f"grid: [policy] does not know {', '.join(unknown)}; known: {', '.join(POLICY_KEYS)}")
+        raise PrefDataError(f"grid: [policy] does not know {', '.join(unknown)}; known: {', '.join(known)}")
+    if not isinstance(table.get("compile", False), bool):
+        raise PrefDataError(f"grid: [policy] compile must be true or false, got {table['compile']!r}")
     kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in table.items()}
     probe = PolicyCheckConfig(**{"dataset": "-", "run": "-", **kw})
-    return {k: (list(getattr(probe, k)) if k == "hidden" else getattr(probe, k)) for k in POLICY_KEYS}
+    settings = {k: (list(getattr(probe, k)) if k == "hidden" else getattr(probe, k)) for k in POLICY_KEYS}
+    settings.update({k: getattr(probe, k) for k in OPTIONAL_POLICY_KEYS
+                     if getattr(probe, k) != PolicyCheckConfig.__dataclass_fields__[k].default})
+    return settings
 
 
 def policy_metrics(dataset: str | os.PathLike, run_dir: str | os.PathLike | None, out: str | os.PathLike, settings: dict,
                    seed: int, reward: str = "learned") -> dict[str, float]:
     """A sweep cell's downstream metric: the IQL score of its learned reward (``policy_score``, the
-    final normalised score; ``policy_best_score``; ``policy_return``), resumed where a killed cell
+    final normalised score; ``policy_best_score``; ``policy_score_last3``, the mean of the last
+    ``LAST`` evaluations; ``policy_return``), resumed where a killed cell
     left it; with ``reward`` true or zero (and no run), the reference lines on the cell's own data."""
     kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in settings.items()}
     config = PolicyCheckConfig(**{"dataset": str(dataset), "run": None if run_dir is None else str(run_dir),
                                   "reward": reward, "out": str(out), "seed": seed, **kw})
     summary = run_policy_check(config, resume=Path(out).exists())
     return {"policy_score": float(summary["final_score"]), "policy_best_score": float(summary["best_score"]),
-            "policy_return": float(summary["final_return"])}
+            "policy_score_last3": float(summary["last_score"]), "policy_return": float(summary["final_return"])}
 
 
 def build_parser() -> argparse.ArgumentParser:

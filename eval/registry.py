@@ -52,6 +52,8 @@ _DECLARED = (
     Metric("nll_labels", "NLL against the teacher's own labels", "NLL (labels)", False, "labels"),
     Metric("brier_labels", "Brier score against the teacher's own labels", "Brier (labels)", False, "labels"),
     Metric("policy_score", "normalised score of the IQL policy trained on the reward", "policy score", True, "policy"),
+    Metric("policy_score_last3", "normalised score of the IQL policy, averaged over its last three evaluations",
+           "policy score (last 3)", True, "policy"),
     Metric("policy_return", "mean return of the IQL policy trained on the reward", "policy return", True, "policy"),
 )
 

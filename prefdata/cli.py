@@ -29,7 +29,7 @@ def default_output(env: str, teacher: str, n: int, seed: int) -> Path:
 
 def cmd_generate(args: argparse.Namespace) -> int:
     from prefdata.generate import GenerateConfig, generate
-    from prefdata.sources import resolve
+    from prefdata.sources import is_simulator, resolve
 
     annotators = annotators_from_args(args)
     config = GenerateConfig(**config_values(args, args.config_fields), annotators=annotators, crowd_mode=args.crowd,
@@ -40,7 +40,9 @@ def cmd_generate(args: argparse.Namespace) -> int:
     teacher = args.teacher if not args.annotator else "crowd"
     out = check_output_file(default_output(spec, teacher, config.n_pairs, config.seed) if args.out is None else args.out,
                             args.force)
-    source = resolve(spec)
+    if args.pool_mix != "uniform" and not is_simulator(spec):
+        raise PrefDataError(f"--pool-mix {args.pool_mix} mixes the policy zoo's snapshots; {spec} is not a simulator task")
+    source = resolve(spec, **({} if args.pool_mix == "uniform" else {"mix": args.pool_mix}))
     check_generation_fits(source, config)
     path = generate(source, config, out, force=args.force, progress=not args.json)
     return report_written(path, args.json)
@@ -99,6 +101,7 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 def _add_generate(sub: argparse._SubParsersAction) -> None:
     from prefdata.generate import GenerateConfig
     from prefdata.queries import QUERY_METHODS
+    from prefdata.rollouts import POOL_MIXES
 
     g = sub.add_parser("generate", help="collect episodes, cut segment pairs, label them, write a dataset",
                        description="Collect a segment pool and held-out episodes from an env, sample pairs "
@@ -115,6 +118,10 @@ def _add_generate(sub: argparse._SubParsersAction) -> None:
         g, GenerateConfig, skip=("command", "annotators", "crowd_mode"), order=("n_pairs",),
         flags={"n_pairs": "--n", "n_pool_episodes": "--episodes", "n_heldout": "--heldout"},
         kinds={"n_heldout": nonneg_int}, choices={"query": QUERY_METHODS}, metavars={"reward_run": "RUN"}))
+    g.add_argument("--pool-mix", choices=POOL_MIXES, default="uniform",
+                   help="how the pool's episodes share the zoo's behaviours: uniform (all in turn), medium-replay "
+                        "(random and the snapshots at most half as good as the best), medium-replay+expert (the "
+                        "same, every tenth episode from the best snapshot); docs/pools.md (default: %(default)s)")
     g.add_argument("--out", default=None, help="output file (default: datasets/ENV-TEACHER-nN-seedS.h5)")
     g.add_argument("--force", action="store_true", help="overwrite an existing output file")
     g.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -105,8 +105,10 @@ def rollout(env, behaviour: Behaviour, seed: int, record_physics: bool = True) -
 
 
 def collect(env, behaviours: Sequence[Behaviour], n: int, seed: int, progress: bool = False,
-            desc: str = "episodes", record_physics: bool = True) -> EpisodeSet:
-    """``n`` episodes, episode ``i`` from behaviour ``i mod len(behaviours)`` with seed f(seed, i)."""
+            desc: str = "episodes", record_physics: bool = True,
+            assign: Callable[[int], int] | None = None) -> EpisodeSet:
+    """``n`` episodes, episode ``i`` from behaviour ``assign(i)`` (default ``i mod len(behaviours)``)
+    with seed f(seed, i)."""
     from tqdm import tqdm
 
     if n < 1:
@@ -114,7 +116,8 @@ def collect(env, behaviours: Sequence[Behaviour], n: int, seed: int, progress: b
     episodes = []
     for i in tqdm(range(n), disable=not progress, desc=desc, unit="ep"):
         episode_seed = int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
-        episodes.append(rollout(env, behaviours[i % len(behaviours)], episode_seed, record_physics))
+        which = i % len(behaviours) if assign is None else assign(i)
+        episodes.append(rollout(env, behaviours[which], episode_seed, record_physics))
     return EpisodeSet.from_episodes(episodes, physics_layout=env.physics_layout if record_physics else None)
 
 
@@ -136,13 +139,26 @@ def zoo_snapshots(env_name: str, directory: str | Path | None = None) -> list[Pa
     return [directory / s["file"] for s in index.get(env_name, [])]
 
 
+POOL_MIXES = ("uniform", "medium-replay", "medium-replay+expert")
+"""How a pool's episodes are shared among its behaviours (``SimulatorSource.mix``, ``--pool-mix``)."""
+MEDIUM = 0.5
+"""A snapshot belongs to ``medium-replay`` when its recorded return is at most this share of the best's."""
+EXPERT_SHARE = 0.1
+"""Share of ``medium-replay+expert``'s episodes that come from the best snapshot."""
+
+
 @dataclass
 class SimulatorSource:
     """An episode source (see prefdata.sources) for one of the nine tasks.
 
     ``snapshots``: snapshot files (default: the zoo's for this task). ``noise``: action-noise std on
     the snapshots. ``random``: include a uniform-random behaviour. ``expert_noise``: Meta-world only,
-    the scripted expert at each of these noise levels (empty: no expert).
+    the scripted expert at each of these noise levels (empty: no expert). ``mix``: ``uniform`` (every
+    behaviour in turn), ``medium-replay`` (D4RL's idea: only the uniform-random behaviour and the
+    snapshots whose recorded return is at most ``MEDIUM`` of the best snapshot's, in turn: what a
+    training run collected before it reached a medium policy) or ``medium-replay+expert`` (the same,
+    with every tenth episode from the best snapshot: a pool in which the reward must find the few
+    good episodes).
     """
 
     env: str
@@ -150,6 +166,7 @@ class SimulatorSource:
     noise: float = 0.1
     random: bool = True
     expert_noise: Sequence[float] = (0.1, 0.5)
+    mix: str = "uniform"
 
     def __post_init__(self) -> None:
         self.spec = env_spec(self.env)
@@ -162,7 +179,36 @@ class SimulatorSource:
         self.default_pool_episodes = 100_000 // self.episode_length
         self._sim = make_env(self.env)
         self.obs_dim, self.act_dim = self._sim.obs_dim, self._sim.act_dim
+        if self.mix not in POOL_MIXES:
+            raise PrefDataError(f"pool mix must be one of {', '.join(POOL_MIXES)}, got {self.mix!r}")
         self.behaviours = self._behaviours()
+        self._assign = None if self.mix == "uniform" else self._mixed()
+
+    def _mixed(self) -> Callable[[int], int]:
+        """Keep the behaviours of the mix (``self.behaviours`` becomes them) and return the episode
+        assignment: the low behaviours in turn, and with ``+expert`` episode i from the best snapshot
+        when i % 10 == 9."""
+        snapshots = [b for b in self.behaviours if b.info.get("kind") == "snapshot"]
+        if any("eval_return" not in b.info for b in snapshots) or not snapshots:
+            raise PrefDataError(f"{self.name}: pool mix {self.mix} needs snapshots that record their eval_return")
+        best = max(snapshots, key=lambda b: b.info["eval_return"])
+        top = best.info["eval_return"]
+        low = [b for b in self.behaviours
+               if b.info.get("kind") == "uniform" or (b in snapshots and b.info["eval_return"] <= MEDIUM * top)]
+        if not low:
+            raise PrefDataError(f"{self.name}: pool mix {self.mix}: no behaviour at or below {MEDIUM:g} of the best return")
+        if self.mix == "medium-replay":
+            self.behaviours = low
+            return lambda i: i % len(low)
+        self.behaviours = [*low, best]
+        period = round(1 / EXPERT_SHARE)
+
+        def assign(i: int) -> int:
+            if i % period == period - 1:
+                return len(low)
+            return (i - i // period) % len(low)
+
+        return assign
 
     def _behaviours(self) -> list[Behaviour]:
         files = list(self.snapshots) if self.snapshots is not None else zoo_snapshots(self.name)
@@ -188,13 +234,19 @@ class SimulatorSource:
         return list(self._sim.obs_keys)
 
     def describe(self) -> dict:
-        return {"kind": "simulator", "env": self.name, "env_id": self.env_id, "domain": self.domain,
-                "episode_length": self.episode_length, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
-                "behaviours": [{"label": b.label, "noise": b.noise, **b.info} for b in self.behaviours],
-                "assignment": "episode i uses behaviour i mod len(behaviours); seed = SeedSequence([seed, i])"}
+        d = {"kind": "simulator", "env": self.name, "env_id": self.env_id, "domain": self.domain,
+             "episode_length": self.episode_length, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+             "behaviours": [{"label": b.label, "noise": b.noise, **b.info} for b in self.behaviours],
+             "assignment": "episode i uses behaviour i mod len(behaviours); seed = SeedSequence([seed, i])"}
+        if self.mix == "medium-replay+expert":
+            d["assignment"] = ("episode i uses the last behaviour (the best snapshot) when i % 10 == 9, else behaviour "
+                               "(i - i // 10) mod (len(behaviours) - 1); seed = SeedSequence([seed, i])")
+        if self.mix != "uniform":  # a uniform pool's description (and so its cached files' keys) stays as it was
+            d["mix"] = self.mix
+        return d
 
     def episodes(self, n: int, seed: int, split: str = "pool", progress: bool = False) -> EpisodeSet:
         """Only the pool records physics: rendering (``prefdata annotate``) shows pool segments, and
         no command reads the held-out episodes' physics (docs/format.md)."""
         return collect(self._sim, self.behaviours, n, seed, progress, desc=f"{self.name} {split}",
-                       record_physics=split == "pool")
+                       record_physics=split == "pool", assign=self._assign)

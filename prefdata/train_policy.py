@@ -86,6 +86,11 @@ class TrainPolicyConfig:
     """Write the resumable checkpoint at the first episode end after every this many steps."""
     pause_after: int | None = None
     """Stop (with a checkpoint, as a clean kill) after this many steps in this invocation; rerun with --resume to go on."""
+    compile: bool = False
+    """Run the agent's gradient functions as torch.compile (inductor) graphs: about 1.2x the updates a second
+    where the update is overhead-bound (docs/performance.md), after 15-60 s of compilation; the same
+    arithmetic rounded differently, so not an eager run's bits (the same command still gives the same
+    bytes on the same machine)."""
 
     def __post_init__(self) -> None:
         from prefdata.rl.agent import SACConfig
@@ -109,7 +114,10 @@ def resolved_config(config: TrainPolicyConfig) -> dict:
 
     assert config.sac is not None  # __post_init__ fills it in
     spec = env_spec(config.env)
-    return {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": config.sac.to_dict()}
+    d = {**asdict(config), "env": spec.name, "env_id": spec.env_id, "sac": config.sac.to_dict()}
+    if not config.compile:  # an eager run's config (its identity) is what it was before the option existed
+        d.pop("compile")
+    return d
 
 
 class PolicyTraining(TrainingRun, OffPolicyLoop):
@@ -129,7 +137,7 @@ class PolicyTraining(TrainingRun, OffPolicyLoop):
         self.config, self.sac, self.warm_start = config, config.sac, warm_start
         env = make_env(config.env)
         self.spec = env.spec
-        self.agent = SACAgent(env.obs_dim, env.act_dim, self.sac, seed=config.seed)
+        self.agent = SACAgent(env.obs_dim, env.act_dim, self.sac, seed=config.seed, compile=config.compile)
         self.buffer = ReplayBuffer(min(config.buffer_size, config.steps + self.spec.episode_length), env.obs_dim,
                                    env.act_dim)
         # One generator for the random actions and the replay sampling (its state is checkpointed).

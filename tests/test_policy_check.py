@@ -47,6 +47,26 @@ def test_tiny_run_end_to_end_and_resume_equals_uninterrupted(work):
     assert full["final_score"] == cut["final_score"] and full["final_return"] == cut["final_return"]
 
 
+def test_compiled_run_resumes_to_the_same_bytes_and_never_eagerly(work):
+    """--compile (inductor graphs of the IQL update): a paused and resumed compiled run ends with the
+    uninterrupted compiled run's weights; resuming it without --compile is refused, naming the setting."""
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "cfull", *ARGS, "--compile",
+           cwd=work)
+    assert r.returncode == 0, r.stderr
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "ccut", *ARGS, "--compile",
+           "--pause-after", "40", cwd=work)
+    assert r.returncode == 0 and "paused at update 40" in r.stdout, r.stderr
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "ccut", *ARGS, "--resume", cwd=work)
+    assert r.returncode == 2 and "compile" in r.stderr and "Traceback" not in r.stderr
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "ccut", *ARGS, "--compile",
+           "--resume", cwd=work)
+    assert r.returncode == 0, r.stderr
+    a, b = (load_file(str(work / d / "policy.safetensors")) for d in ("cfull", "ccut"))
+    assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
+    config = json.loads((work / "cfull" / "config.json").read_text())
+    assert config["identity"]["compile"] is True
+
+
 def test_reference_rewards_need_no_run_and_zero_is_not_true(work):
     scores = {}
     for reward in ("true", "zero"):

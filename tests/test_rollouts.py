@@ -138,6 +138,45 @@ def test_unknown_env_from_generate(tmp_path, capsys):
     assert not (tmp_path / "x.h5").exists()
 
 
+def test_pool_mixes_choose_and_share_the_behaviours():
+    """uniform keeps today's behaviours and description (so cached pools keep their keys);
+    medium-replay keeps the random policy and the snapshots at most half as good as the best;
+    +expert adds the best snapshot for every tenth episode, the rest shared evenly."""
+    from prefdata.rollouts import MEDIUM
+
+    uniform = SimulatorSource("walker")
+    assert "mix" not in uniform.describe() and uniform.describe() == SimulatorSource("walker", mix="uniform").describe()
+    returns = {b.label: b.info["eval_return"] for b in uniform.behaviours if b.info.get("kind") == "snapshot"}
+    top = max(returns.values())
+    mr = SimulatorSource("walker", mix="medium-replay")
+    labels = [b.label for b in mr.behaviours]
+    assert labels[-1] == "random" and {k for k, v in returns.items() if v <= MEDIUM * top} == set(labels[:-1])
+    assert mr.describe()["mix"] == "medium-replay" and mr.describe() != uniform.describe()
+    mx = SimulatorSource("walker", mix="medium-replay+expert")
+    assert [b.label for b in mx.behaviours] == [*labels, max(returns, key=returns.__getitem__)]
+    assert mx._assign is not None
+    which = [mx._assign(i) for i in range(100)]
+    assert [i for i, w in enumerate(which) if w == len(labels)] == list(range(9, 100, 10))
+    low = [w for w in which if w < len(labels)]
+    assert low[:len(labels)] == list(range(len(labels))) and max(np.bincount(low)) - min(np.bincount(low)) <= 1
+    with pytest.raises(PrefDataError, match="pool mix must be one of"):
+        SimulatorSource("walker", mix="expert")
+
+
+def test_generate_with_a_pool_mix(tmp_path, capsys):
+    out = tmp_path / "w.h5"
+    assert main(["generate", "--env", "walker", "--pool-mix", "medium-replay+expert", "--n", "10", "--episodes",
+                 "10", "--heldout", "1", "--out", str(out), "--json"]) == 0
+    assert validate(out) == []
+    with load(out) as ds:
+        policies = list(ds.pool.source_policy)
+    assert policies[9] == "walker-step190000+noise0.1" and policies.count(policies[9]) == 1
+    assert main(["generate", "--env", "synthetic", "--pool-mix", "medium-replay", "--out", str(tmp_path / "s.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "--pool-mix medium-replay" in err and "not a simulator task" in err and "Traceback" not in err
+    assert not (tmp_path / "s.h5").exists()
+
+
 def test_selection_maths():
     probs = np.array([[0.5, 0.9, 0.1, 0.5], [0.5, 0.1, 0.1, 0.6], [0.5, 0.5, 0.1, 0.4]])
     assert list(select_queries("disagreement", probs, 2)) == [1, 3]

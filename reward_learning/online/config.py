@@ -127,6 +127,11 @@ class FinetuneConfig:
     """PyTorch intra-op threads (1 is fastest on a shared 2-core machine)."""
     pause_after: int | None = None
     """Stop with a checkpoint (as a clean kill) after this many steps in this invocation; resume to go on."""
+    compile: bool = False
+    """Run the agent's gradient functions as torch.compile (inductor) graphs: about 1.2x the updates a second
+    at the 128 x 128 preset (docs/performance.md), after 15-60 s of compilation; the same arithmetic
+    rounded differently, so not an eager run's bits (the same command still gives the same bytes on the
+    same machine)."""
     command: str = ""
     """The command line, recorded in config.json."""
 
@@ -227,6 +232,8 @@ class FinetuneConfig:
         """The fields that define what is learned."""
         d = asdict(self)
         d["sac_hidden"] = None if self.sac_hidden is None else list(self.sac_hidden)
+        if not self.compile:  # an eager run's identity is what it was before the option existed
+            d.pop("compile")
         return {k: v for k, v in d.items() if k not in _MAY_CHANGE}
 
 

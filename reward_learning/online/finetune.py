@@ -122,7 +122,7 @@ class Finetune(TrainingRun, OffPolicyLoop):
         OffPolicyLoop.__init__(self, self.env, c.seed, c.seed_steps, self.rng["act"])
         TrainingRun.__init__(self, out, total=c.steps, eval_every=c.eval_every, checkpoint_every=c.checkpoint_every,
                              pause_after=c.pause_after, progress=progress, title=f"pebble {self.spec.name}")
-        self.agent = SACAgent(self.env.obs_dim, self.env.act_dim, self.sac_config, seed=c.seed)
+        self.agent = SACAgent(self.env.obs_dim, self.env.act_dim, self.sac_config, seed=c.seed, compile=c.compile)
         self.buffer = OnlineBuffer(c.steps + self.T, self.env.obs_dim, self.env.act_dim)
         params = parse_teacher(c.teacher)
         self.annotator = Annotator(name=params.name, params=params)
