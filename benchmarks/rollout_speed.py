@@ -3,9 +3,13 @@ simulator replaying the same actions from the same seeds, on the same env in one
 end-to-end wall time of ``prefdata generate --env walker --n 1000 --teacher mistake``.
 
     python benchmarks/rollout_speed.py [--envs walker,cheetah,quadruped,door-open] [--repeats 3]
-                                       [--skip-generate] [--json]
+                                       [--skip-generate] [--breakdown] [--json]
 
 Runs are interleaved (ours, raw, ours, raw, ...) and medians reported: the machine is shared.
+``--breakdown`` also times, per env, each piece of work the collector adds to a simulator step (the
+policy's forward pass, the noise, the clip, the observation's flattening, the physics row), in
+microseconds (the best of three timeit repeats): the budget a collector at 0.85 of the raw step has
+is 0.18 of the raw step.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from prefdata.common.machine import cpu_name  # noqa: E402
 from prefdata.envs import make_env  # noqa: E402
 from prefdata.policy import load_snapshot  # noqa: E402
 from prefdata.rollouts import collect, random_behaviour, snapshot_behaviour, zoo_snapshots  # noqa: E402
@@ -68,6 +73,29 @@ def rollout_table(envs: list[str], repeats: int) -> list[dict]:
     return rows
 
 
+def _pieces(name: str, n: int) -> dict:
+    import timeit
+
+    env = make_env(name)
+    policy = load_snapshot(zoo_snapshots(env.spec.name)[-1])
+    obs = env.reset(0)
+    rng = np.random.default_rng(0)
+    act = np.zeros((2, env.act_dim), np.float32)
+    row = np.empty(env.physics_width)
+    head = policy._head(obs)[:env.act_dim]
+    names = {"policy": lambda: policy.act(obs), "noise": lambda: head + 0.1 * rng.standard_normal(env.act_dim),
+             "clip": lambda: np.minimum(np.maximum(head, -1.0, out=act[0]), 1.0, out=act[0]),
+             "physics row": lambda: env.physics_into(row), "step (ours, with the observation)": lambda: env.step(act[1]),
+             "raw step": lambda: env._env.step(act[1])}
+    times = {k: min(timeit.repeat(f, number=n, repeat=3)) / n * 1e6 for k, f in names.items()}
+    return {"env": env.spec.name, **{k: round(v, 1) for k, v in times.items()}}
+
+
+def breakdown(envs: list[str], n: int = 2000) -> list[dict]:
+    """Microseconds per step of each piece of the collector's work, and of the raw simulator step."""
+    return [_pieces(name, n) for name in envs]
+
+
 def generate_time() -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "walker.h5"
@@ -91,17 +119,23 @@ def main() -> None:
     p.add_argument("--envs", default="walker,cheetah,quadruped,door-open")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--skip-generate", action="store_true")
+    p.add_argument("--breakdown", action="store_true")
     p.add_argument("--json", action="store_true")
     args = p.parse_args()
-    report = {"rollouts": rollout_table(args.envs.split(","), args.repeats)}
+    report: dict = {"cpu": cpu_name(), "rollouts": rollout_table(args.envs.split(","), args.repeats)}
+    if args.breakdown:
+        report["breakdown"] = breakdown(args.envs.split(","))
     if not args.skip_generate:
         report["generate"] = generate_time()
     if args.json:
         print(json.dumps(report, indent=2))
         return
+    print(f"CPU: {report['cpu']}")
     print(f"{'env':<12} {'policy':<28} {'raw steps/s':>12} {'ours steps/s':>13} {'ratio':>6}")
     for r in report["rollouts"]:
         print(f"{r['env']:<12} {r['policy']:<28} {r['raw_steps_per_s']:>12} {r['ours_steps_per_s']:>13} {r['ratio']:>6}")
+    for r in report.get("breakdown", []):
+        print(f"{r['env']}: " + ", ".join(f"{k} {v} us" for k, v in r.items() if k != "env"))
     if "generate" in report:
         g = report["generate"]
         print(f"\n{g['command']}: {g['wall_s']} s wall; {g['n_pairs']} pairs, H={g['segment_length']}, "

@@ -20,7 +20,7 @@ from prefdata.episodes import EpisodeSet
 from prefdata.features import visible_feature
 from prefdata.format import PreferenceDataset
 from prefdata.queries import sample_segments
-from prefdata.teachers import Annotator, TeacherParams, label_crowd, oracle_labels
+from prefdata.teachers import Annotator, TeacherParams, label_crowd, needs_feature, oracle_labels
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ def _teacher_labels(ds: PreferenceDataset, r: np.ndarray, rng: np.random.Generat
     if mean_return is None or episode_length is None:
         raise PrefDataError(f"{ds.path}: the teacher's thresholds need the mean_return and episode_length attributes")
     features = None
-    if any(a.params.noise == "biased" for a in annotators):
+    if any(needs_feature(a.params) for a in annotators):
         f = visible_feature(ds.attrs["obs_keys"], obs.reshape(-1, obs.shape[-1])).reshape(r.shape)
         features = (f[:, 0], f[:, 1])
     crowd = label_crowd(r[:, 0], r[:, 1], annotators, float(mean_return), int(episode_length), rng,

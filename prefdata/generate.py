@@ -22,7 +22,7 @@ from prefdata.format import PairTable, write_dataset
 from prefdata.queries import choose_segments, sample_segments
 from prefdata.reward_model import load_reward_model
 from prefdata.sources import EpisodeSource
-from prefdata.teachers import Annotator, CrowdLabels, PairSums, crowd_gammas, label_crowd_sums, pair_sums
+from prefdata.teachers import Annotator, CrowdLabels, PairSums, crowd_gammas, label_crowd_sums, needs_feature, pair_sums
 
 
 @dataclass
@@ -117,7 +117,7 @@ def label_segments(pool: EpisodeSet, seg_episode: np.ndarray, seg_start: np.ndar
     Returns the pair table, the raw crowd labels and the mean return used."""
     if mean_return is None:
         mean_return = float(pool.returns().mean())
-    biased = any(a.params.noise == "biased" for a in annotators)
+    biased = any(needs_feature(a.params) for a in annotators)
     if biased and obs_keys is None:
         raise PrefDataError("teacher: the biased teacher needs the observation keys of the pool")
     sums = segment_sums(pool, seg_episode, seg_start, H, crowd_gammas(annotators), obs_keys if biased else None)

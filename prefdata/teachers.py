@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from prefdata.common.errors import PrefDataError
+from prefdata.common.plugins import Registry
 from prefdata.common.spec import parse_spec
 from prefdata.common.spec import value as spec_value
 
@@ -51,7 +52,8 @@ class TeacherParams:
     eps_equal: float = 0.0
     name: str = "custom"
     noise: str = "none"
-    """Pair-dependent corruption after the B-Pref steps: 'none', 'gap', 'biased' or 'adversarial'."""
+    """Pair-dependent corruption after the B-Pref steps: 'none' or a corruption's name (``CORRUPTIONS``:
+    'gap', 'biased', 'adversarial', and any installed plug-in)."""
     eps_noise: float = 0.0
     """The rate of ``noise``: mean flip probability (gap), share judged by the feature (biased),
     share flipped (adversarial)."""
@@ -65,10 +67,13 @@ class TeacherParams:
             raise PrefDataError(f"teacher: gamma must lie in (0, 1], got {self.gamma}")
         if math.isnan(self.beta) or self.beta < 0:
             raise PrefDataError(f"teacher: beta must be > 0, or inf (or 0) for rational, got {self.beta}")
-        if self.noise not in NOISES:
-            raise PrefDataError(f"teacher: noise must be one of {', '.join(NOISES)}, got {self.noise!r}")
-        if self.noise == "gap" and self.eps_noise >= 0.5:
-            raise PrefDataError(f"teacher: gap's eps_noise must be below 0.5 (a coin toss), got {self.eps_noise}")
+        if self.noise != "none":
+            corruption = CORRUPTIONS.get_or_explain(self.noise) if isinstance(self.noise, str) else None
+            if corruption is None:
+                raise PrefDataError(f"teacher: noise must be a corruption's name, got {self.noise!r}")
+            if corruption.rate_below is not None and self.eps_noise >= corruption.rate_below:
+                raise PrefDataError(f"teacher: {self.noise}'s eps_noise must be below {corruption.rate_below:g} "
+                                    f"({corruption.rate_note}), got {self.eps_noise}")
 
     @property
     def rational(self) -> bool:
@@ -83,7 +88,88 @@ class TeacherParams:
         return d
 
 
-NOISES = ("none", "gap", "biased", "adversarial")
+@dataclass(frozen=True)
+class CorruptionInput:
+    """What a corruption sees of the n pairs it may corrupt (the labelled, non-equal pairs after the
+    B-Pref steps): the current labels and the true returns of both segments, and the visible
+    feature's sums where the corruption ``needs_feature``."""
+
+    second: np.ndarray
+    """(n,) bool: the second segment is labelled better."""
+    R0: np.ndarray
+    """(n,) float64 true returns of the first segments."""
+    R1: np.ndarray
+    """(n,) float64 true returns of the second segments."""
+    features: tuple[np.ndarray, np.ndarray] | None
+    """The visible feature summed over each segment ((n,), (n,)), or None."""
+
+
+@dataclass(frozen=True)
+class Corruption:
+    """A pair-dependent teacher corruption, a plug-in of the group ``prefdata.corruptions``
+    (``prefdata.common.plugins``): ``apply(pairs, rate, rng) -> (n,) bool`` the new labels of
+    ``pairs`` (a ``CorruptionInput``), drawing only from ``rng``. ``--teacher NAME[,eps=E]`` is the
+    oracle with it at rate E (default ``default_rate``) after the B-Pref steps; it composes with
+    them (``mistake,...`` keys) as the built-ins do."""
+
+    name: str
+    apply: Callable[[CorruptionInput, float, np.random.Generator], np.ndarray]
+    summary: str
+    """One line for docs and listings."""
+    default_rate: float = 0.1
+    needs_feature: bool = False
+    """It reads ``features`` (the visible feature of prefdata.features)."""
+    rate_below: float | None = None
+    """The rate must stay below this (gap: 0.5, a coin toss)."""
+    rate_note: str = ""
+
+
+def _gap(pairs: CorruptionInput, rate: float, rng: np.random.Generator) -> np.ndarray:
+    gap = np.abs(pairs.R0 - pairs.R1)
+    second = pairs.second.copy()
+    second[draws_below(rng, gap_flip_prob(gap, rate), len(gap))] ^= True
+    return second
+
+
+def _adversarial(pairs: CorruptionInput, rate: float, rng: np.random.Generator) -> np.ndarray:
+    gap = np.abs(pairs.R0 - pairs.R1)
+    second = pairs.second.copy()
+    order = np.argsort(-gap, kind="stable")  # largest gaps first; ties keep pair order
+    second[order[:int(round(rate * len(gap)))]] ^= True
+    return second
+
+
+def _biased(pairs: CorruptionInput, rate: float, rng: np.random.Generator) -> np.ndarray:
+    assert pairs.features is not None  # needs_feature: label_sums refuses before
+    judged = draws_below(rng, rate, len(pairs.second))
+    second = pairs.second.copy()
+    F0, F1 = pairs.features
+    second[judged] = (F0 < F1)[judged]
+    return second
+
+
+GAP = Corruption("gap", _gap, "flips with probability 0.5 exp(-gap / s), s set so the mean flip rate is eps",
+                 rate_below=0.5, rate_note="a coin toss")
+ADVERSARIAL = Corruption("adversarial", _adversarial, "flips the eps share of pairs with the largest return gaps")
+BIASED = Corruption("biased", _biased, "judges an eps share of pairs by a visible feature instead of the reward",
+                    needs_feature=True)
+
+
+def _check_corruption(name: str, obj: object) -> None:
+    if not isinstance(obj, Corruption):
+        raise PrefDataError(f"teacher corruption {name!r} is {obj!r}, not a prefdata.teachers.Corruption")
+    if obj.name != name:
+        raise PrefDataError(f"teacher corruption {name!r} is named {obj.name!r}; the entry point's name and the "
+                            "corruption's must agree")
+
+
+CORRUPTIONS: Registry[Corruption] = Registry("prefdata.corruptions", "gap", _check_corruption)
+"""Every installed corruption by name (the built-ins gap, biased, adversarial first)."""
+
+
+def needs_feature(params: TeacherParams) -> bool:
+    """Whether the teacher's corruption reads the visible feature of the segments."""
+    return params.noise != "none" and CORRUPTIONS[params.noise].needs_feature
 
 
 PRESETS: dict[str, TeacherParams] = {
@@ -112,23 +198,28 @@ def parse_teacher(spec: str) -> TeacherParams:
                         name_word="preset")
     base: dict = asdict(PRESETS["oracle"])
     name = None
+    rate_of = dict(_RATE_OF)
     if parsed.name is not None:
         name = _ALIASES.get(parsed.name, parsed.name)
-        if name not in PRESETS:
+        if name not in PRESETS and name in CORRUPTIONS:  # a plug-in corruption is a preset of its own
+            base = asdict(TeacherParams(noise=name, eps_noise=CORRUPTIONS[name].default_rate, name=name))
+            rate_of[name] = "eps_noise"
+        elif name not in PRESETS:
             raise PrefDataError(
-                f"teacher: unknown teacher {parsed.name!r}; presets are {', '.join(PRESETS)}, "
-                f"or give key=value pairs from {', '.join(_FIELDS)}")
-        base = asdict(PRESETS[name])
-    if "eps" in parsed.options and name in _RATE_OF and _RATE_OF[name] in parsed.options:
-        raise PrefDataError(f"teacher: eps and {_RATE_OF[name]} both set {name}'s rate in {spec!r}; give one of them")
+                f"teacher: unknown teacher {parsed.name!r}; presets are {', '.join(PRESETS)} (corruptions: "
+                f"{', '.join(CORRUPTIONS.names())}), or give key=value pairs from {', '.join(_FIELDS)}")
+        else:
+            base = asdict(PRESETS[name])
+    if "eps" in parsed.options and name in rate_of and rate_of[name] in parsed.options:
+        raise PrefDataError(f"teacher: eps and {rate_of[name]} both set {name}'s rate in {spec!r}; give one of them")
     for key, value in parsed.options.items():
         if key not in _FIELDS:
             raise PrefDataError(f"teacher: unknown parameter {key!r} in {spec!r}; known: {', '.join(_FIELDS)}")
         number = spec_value("teacher", key, value, words={"inf": RATIONAL, "rational": RATIONAL})
         if key == "eps":
-            if name not in _RATE_OF:
-                raise PrefDataError(f"teacher: eps= needs a preset with a rate ({', '.join(_RATE_OF)}), in {spec!r}")
-            key = _RATE_OF[name]
+            if name not in rate_of:
+                raise PrefDataError(f"teacher: eps= needs a preset with a rate ({', '.join(rate_of)}), in {spec!r}")
+            key = rate_of[name]
         base[key] = number
     if "eps_noise" in parsed.options and base["noise"] == "none":
         raise PrefDataError(f"teacher: eps_noise is the rate of the gap, biased or adversarial noise, and {spec!r} "
@@ -271,8 +362,8 @@ def label_sums(sums: PairSums, params: TeacherParams, thresholds: Thresholds, rn
     if thresholds.thres_skip > 0:
         kept = np.maximum(sums.R0, sums.R1) > thresholds.thres_skip
         sums = sums.subset(kept)  # without skips no copy: at 10M pairs each copy is 80 MB an array
-    if params.noise == "biased" and sums.F is None:
-        raise PrefDataError("teacher: the biased teacher needs a visible feature of the segments, "
+    if needs_feature(params) and sums.F is None:
+        raise PrefDataError(f"teacher: the {params.noise} teacher needs a visible feature of the segments, "
                             "and none is known for these observations (see prefdata.features)")
     R0, R1 = sums.R0, sums.R1
     equal = np.abs(R0 - R1) < thresholds.thres_equal
@@ -314,24 +405,19 @@ def gap_flip_prob(gap: np.ndarray, eps: float) -> np.ndarray:
 def _pair_noise(second: np.ndarray, R0: np.ndarray, R1: np.ndarray, labelled: np.ndarray, params: TeacherParams,
                 rng: np.random.Generator, features: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
     """``features``: (N,) each, the visible feature's sums over the two segments.
-    Apply the pair-dependent noise to the labels ``second`` of the ``labelled`` (non-equal) pairs."""
+    Apply the pair-dependent corruption to the labels ``second`` of the ``labelled`` (non-equal) pairs."""
     if params.noise == "none" or params.eps_noise <= 0:
         return second
-    second = second.copy()
+    corruption = CORRUPTIONS[params.noise]
     idx = np.flatnonzero(labelled)
-    gap = np.abs(R0[idx] - R1[idx])
-    if params.noise == "gap":
-        flip = draws_below(rng, gap_flip_prob(gap, params.eps_noise), len(idx))
-        second[idx[flip]] ^= True
-    elif params.noise == "adversarial":
-        n_flip = int(round(params.eps_noise * len(idx)))
-        order = np.argsort(-gap, kind="stable")  # largest gaps first; ties keep pair order
-        second[idx[order[:n_flip]]] ^= True
-    else:
-        assert features is not None
-        judged = draws_below(rng, params.eps_noise, len(idx))
-        F0, F1 = features[0][idx], features[1][idx]
-        second[idx[judged]] = (F0 < F1)[judged]
+    pairs = CorruptionInput(second[idx], R0[idx], R1[idx],
+                            None if features is None else (features[0][idx], features[1][idx]))
+    new = np.asarray(corruption.apply(pairs, params.eps_noise, rng))
+    if new.shape != idx.shape or new.dtype != np.bool_:
+        raise PrefDataError(f"teacher corruption {params.noise!r} returned {new.dtype} {new.shape}, not the "
+                            f"({len(idx)},) bool labels of the pairs it was given")
+    second = second.copy()
+    second[idx] = new
     return second
 
 

@@ -4,6 +4,7 @@ uninterrupted run, and bad input refused before any work."""
 import json
 import subprocess
 
+import numpy as np
 import pytest
 from safetensors.numpy import load_file
 
@@ -104,7 +105,8 @@ def test_a_grid_policy_table_gives_cells_their_iql_score(work):
         policy_settings({"stepz": 1})
     first = policy_metrics(work / "c.h5", work / "rm", work / "cell-policy", settings, seed=0)
     again = policy_metrics(work / "c.h5", work / "rm", work / "cell-policy", settings, seed=0)
-    assert set(first) == {"policy_score", "policy_best_score", "policy_return"} and first == again
+    assert set(first) == {"policy_score", "policy_best_score", "policy_score_last3", "policy_return"}
+    assert first == again
 
 
 def test_the_reference_lines_run_as_learners_of_a_grid_on_the_cells_own_data(work):
@@ -121,7 +123,7 @@ def test_the_reference_lines_run_as_learners_of_a_grid_on_the_cells_own_data(wor
         resolve({**small, "learner": "true"})
     true = run(work / "c.h5", resolve({**small, "learner": "true", "policy": policy}), work / "cell-true")
     zero = run(work / "c.h5", resolve({**small, "learner": "zero", "policy": policy}), work / "cell-zero")
-    assert set(true) == set(zero) == {"policy_score", "policy_best_score", "policy_return"}
+    assert set(true) == set(zero) == {"policy_score", "policy_best_score", "policy_score_last3", "policy_return"}
     assert not (work / "cell-true" / "run").exists()  # no reward trained for a reference line
     assert json.loads((work / "cell-zero" / "policy" / "summary.json").read_text())["reward"] == "zero"
     oracle = run(work / "c.h5", resolve({**small, "learner": "oracle", "policy": policy}), work / "cell-oracle")
@@ -129,3 +131,81 @@ def test_the_reference_lines_run_as_learners_of_a_grid_on_the_cells_own_data(wor
     with PreferenceDataset(work / "cell-oracle" / "oracle.h5") as ds, PreferenceDataset(work / "c.h5") as src:
         assert (ds.table.label == ds.table.oracle_label).all() and len(ds) == len(src)
         assert (ds.table.seg == src.table.seg).all()
+
+
+def test_oracle_n_reference_learns_from_n_fresh_oracle_pairs_of_the_same_pool(work):
+    """``learner = "oracle-N"``: PEBBLE on N new uniform queries of the cell's own pool and held-out
+    episodes (regenerated from the dataset's recipe and checked equal), every label the oracle's."""
+    from bench.cells.robustness import resolve, run
+    from prefdata.common.errors import PrefDataError
+    from prefdata.format import PreferenceDataset
+
+    policy = {"steps": 20, "eval_every": 20, "eval_episodes": 1, "hidden": [16, 16]}
+    small = {"seed": 0, "hidden": 16, "layers": 1, "epochs": 2}
+    metrics = run(work / "c.h5", resolve({**small, "learner": "oracle-30", "policy": policy}), work / "cell-oracle30")
+    assert "spearman_episode" in metrics and "policy_score_last3" in metrics
+    with PreferenceDataset(work / "cell-oracle30" / "oracle-30.h5") as ds, PreferenceDataset(work / "c.h5") as src:
+        assert len(ds) + ds.attrs["n_skipped"] == 30 and (ds.table.label == ds.table.oracle_label).all()
+        for split in ("pool", "heldout"):
+            assert (getattr(ds, split).obs == getattr(src, split).obs).all()
+    with pytest.raises(PrefDataError, match="oracle-N takes a positive number"):
+        resolve({**small, "learner": "oracle-0"})
+
+
+GRID = """
+[sweep]
+name = "per-seed"
+out = "sweep"
+cell = "bench.cells.robustness"
+
+[[datasets]]
+env = "cheetah"
+n = 20
+episodes = 2
+heldout = 1
+
+[grid]
+teacher = ["mistake,eps=0.2"]
+seed = [0, 1]
+learner = ["pebble", "true", "zero", "oracle-20"]
+data_seed = ["seed"]
+
+[train]
+hidden = 16
+layers = 1
+epochs = 2
+
+[eval]
+n_pairs = 20
+
+[policy]
+steps = 20
+eval_every = 20
+eval_episodes = 1
+hidden = [16, 16]
+"""
+
+
+def test_a_per_seed_policy_grid_draws_a_dataset_a_seed_and_its_references_cover_every_seed(tmp_path):
+    """``data_seed = ["seed"]``: each seed generates its own pool, queries and labels; the reference
+    lines (true, zero, oracle-N) run on every seed, on that seed's dataset."""
+    from prefdata.format import PreferenceDataset
+
+    (tmp_path / "grid.toml").write_text(GRID)
+    r = sh("reward-sweep", "grid.toml", "--workers", "1", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    records = [json.loads(x) for x in (tmp_path / "sweep" / "results.jsonl").read_text().splitlines()]
+    done = [x for x in records if x["status"] == "done"]
+    assert len(done) == 8
+    by_seed: dict = {}
+    for x in done:
+        by_seed.setdefault(x["axes"]["seed"], {})[x["axes"]["learner"]] = x
+    assert set(by_seed) == {0, 1}
+    for cells in by_seed.values():
+        assert set(cells) == {"pebble", "true", "zero", "oracle-20"}  # every reference on every seed
+        assert len({c["dataset"]["key"] for c in cells.values()}) == 1  # all on the seed's own dataset
+        assert all("policy_score_last3" in c["metrics"] for c in cells.values())
+    files = {seed: cells["pebble"]["dataset_file"] for seed, cells in by_seed.items()}
+    assert by_seed[0]["pebble"]["dataset"]["key"] != by_seed[1]["pebble"]["dataset"]["key"]
+    with PreferenceDataset(tmp_path / files[0]) as a, PreferenceDataset(tmp_path / files[1]) as b:
+        assert a.attrs["seed"] != b.attrs["seed"] and not np.array_equal(a.pool.obs, b.pool.obs)

@@ -7,11 +7,14 @@ Bradley-Terry), ``mcp`` (PEBBLE + MCP mixup with the domain's beta, ``pebble+mcp
 ``--mixup`` of ``reward-train``, so every learner of a grid shares the trainer, the data, the
 validation split, the initial weights and the batch order of its seed (paired comparisons).
 
-Three learners are the policy check's reference lines, on the cell's own data (so they pair with the
+Four learners are the policy check's reference lines, on the cell's own data (so they pair with the
 learners by seed, and a grid whose seeds vary the data varies theirs): ``true`` and ``zero`` (IQL on
 the true reward, and on a zero reward: behaviour cloning of the pool; no reward is trained, and the
-cell reports only the policy metrics; they need a ``[policy]`` table) and ``oracle`` (PEBBLE on the
-same queries labelled by the oracle, ``prefdata relabel``: what clean labels would give).
+cell reports only the policy metrics; they need a ``[policy]`` table), ``oracle`` (PEBBLE on the
+same queries labelled by the oracle, ``prefdata relabel``: what clean labels would give) and
+``oracle-N`` (PEBBLE on N fresh uniform queries of the same pool labelled by the oracle, e.g.
+``oracle-1000``: what a large clean dataset would give; the pool and held-out episodes are
+regenerated from the dataset's own recipe and checked equal to the cell's).
 
 Returned metrics (flat numbers, for the sweep's results log):
 - the evaluation of the final weights (``eval.evaluate``: Spearman, accuracy and ECE against the
@@ -52,7 +55,17 @@ CURVE_POINTS = 10
 
 
 REFERENCES = ("true", "zero", "oracle")
-"""The reference learners (the module docstring)."""
+"""The reference learners (the module docstring), besides ``oracle-N``."""
+
+
+def oracle_pairs(learner: str) -> int | None:
+    """N of an ``oracle-N`` learner, else None."""
+    name, sep, n = learner.partition("-")
+    if name != "oracle" or not sep:
+        return None
+    if not n.isdigit() or int(n) < 1:
+        raise PrefDataError(f"grid: learner {learner!r}: oracle-N takes a positive number of pairs, e.g. oracle-1000")
+    return int(n)
 
 
 def split_learner(learner: str) -> tuple[str, str]:
@@ -75,7 +88,8 @@ def resolve(params: dict) -> dict:
         raise PrefDataError("grid: give learners on the 'learner' axis, not 'method' or 'mixup'")
     if learner in ("true", "zero") and "policy" not in params:
         raise PrefDataError(f"grid: the reference learner {learner!r} is a policy check; it needs a [policy] table")
-    method, mixup = ("pebble", "none") if learner in REFERENCES else split_learner(learner)
+    reference = learner in REFERENCES or (isinstance(learner, str) and oracle_pairs(learner) is not None)
+    method, mixup = ("pebble", "none") if reference else split_learner(learner)
     config = default_cell.resolve({**params, "method": method, "mixup": mixup})
     config["learner"] = learner
     return config
@@ -137,6 +151,44 @@ def _oracle_labels(dataset: Path, out: Path) -> Path:
     return relabel(dataset, out, [Annotator(oracle.name, oracle)], command="reward-sweep (oracle reference)")
 
 
+def _oracle_pairs_dataset(dataset: Path, out: Path, n: int) -> Path:
+    """The ``oracle-N`` reference's data: the cell's pool and held-out episodes, regenerated from the
+    dataset's recipe (its env and pool mix, master seed, episode counts, segment length: the pool's
+    rollouts depend on nothing else), with ``n`` uniform queries labelled by the oracle. Written once
+    per cell, atomically; the regenerated pool is checked equal to the cell's, array by array."""
+    if out.exists():
+        return out
+    from prefdata.common.atomic import atomic_path
+    from prefdata.format import load
+    from prefdata.generate import GenerateConfig, generate
+    from prefdata.sources import resolve as resolve_source
+    from prefdata.teachers import Annotator, parse_teacher
+
+    with load(dataset) as ds:
+        attrs = dict(ds.attrs)
+    stored: dict = attrs["source"] if isinstance(attrs.get("source"), dict) else {}
+    mix = stored.get("mix")
+    source = resolve_source(str(attrs["env"]), **({"mix": mix} if mix else {}))
+    if json.dumps(source.describe(), sort_keys=True) != json.dumps(stored, sort_keys=True):
+        raise PrefDataError(f"{dataset}: its pool's source is not what `--env {attrs['env']}` gives now, so the oracle-{n} "
+                            "reference cannot regenerate its pool")
+    oracle = parse_teacher("oracle")
+    config = GenerateConfig(n_pairs=n, annotators=[Annotator(oracle.name, oracle)],
+                            segment_length=int(attrs["segment_length"]), n_pool_episodes=int(attrs["n_pool_episodes"]),
+                            n_heldout=int(attrs["n_heldout_episodes"]), seed=int(attrs["seed"]),
+                            command=f"reward-sweep (oracle-{n} reference of {Path(dataset).name})")
+    with atomic_path(out, force=True) as tmp:
+        tmp.unlink()  # the writer refuses to overwrite; it gets the fresh name in the same folder
+        generate(source, config, tmp)
+        with load(tmp) as made, load(dataset) as cell:
+            for split in ("pool", "heldout"):
+                a, b = getattr(made, split), getattr(cell, split)
+                if not all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("obs", "act", "reward", "offsets")):
+                    raise PrefDataError(f"{dataset}: the regenerated {split} episodes differ from the cell's; the "
+                                        f"oracle-{n} reference needs the same episodes")
+    return out
+
+
 def run(dataset: Path, config: dict, workdir: Path) -> dict:
     """Train (resuming a killed attempt), judge the three checkpoints, return the flat metrics."""
     import reward_learning
@@ -149,6 +201,9 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
                               reward=config["learner"])
     if config["learner"] == "oracle":
         dataset = _oracle_labels(dataset, workdir / "oracle.h5")
+    n_oracle = oracle_pairs(config["learner"])
+    if n_oracle is not None:
+        dataset = _oracle_pairs_dataset(dataset, workdir / f"oracle-{n_oracle}.h5", n_oracle)
     every, epochs = _snapshot_every(dataset, config["train"])
     train_config = TrainConfig(**{**config["train"], "save_every": every})
     run_dir = train(dataset, train_config, workdir / "run", resume=True)

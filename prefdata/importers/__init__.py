@@ -1,6 +1,8 @@
 """Datasets of other projects: import into our format, export out of it, and ``load`` any of them.
 
-One ``Storage`` per format (see ``interface.py``): d4rl, minari, pt, uni-rlhf, ipl, imitation.
+One ``Storage`` per format (see ``interface.py``): d4rl, minari, pt, uni-rlhf, ipl, imitation, each a
+plug-in of the group ``prefdata.importers`` (``prefdata.common.plugins``): a package installed beside
+this one adds a format with an entry point naming its ``Storage`` subclass, nothing here changed.
 ``load(path)`` opens our HDF5 files directly; an IPL npz, an imitation pickle, a Minari dataset
 (id or folder) or a D4RL file is converted on the fly into a temporary file of our format that
 is deleted when the dataset is closed. Formats and conventions: docs/importers.md.
@@ -18,27 +20,32 @@ import h5py
 
 from prefdata.common.errors import PrefDataError
 from prefdata.common.paths import check_regular_file
+from prefdata.common.plugins import Registry
 from prefdata.format import FORMAT_NAME, PreferenceDataset
-from prefdata.importers.d4rl import D4RLStorage
-from prefdata.importers.imitation import ImitationStorage
 from prefdata.importers.interface import ImportConfig, Imported, Storage
-from prefdata.importers.ipl import IPLStorage
-from prefdata.importers.minari_storage import MinariDatasetStorage, locate, minari_root
-from prefdata.importers.pt import PTStorage
-from prefdata.importers.unirlhf import UniRLHFStorage
+from prefdata.importers.minari_storage import locate, minari_root
 
-FORMATS: dict[str, type[Storage]] = {s.name: s for s in (
-    MinariDatasetStorage, D4RLStorage, PTStorage, UniRLHFStorage, IPLStorage, ImitationStorage)}
+
+def _check(name: str, obj: object) -> None:
+    if not (isinstance(obj, type) and issubclass(obj, Storage)):
+        raise PrefDataError(f"dataset importer {name!r} is {obj!r}, not a subclass of prefdata.importers.interface.Storage")
+    if getattr(obj, "name", None) != name:
+        raise PrefDataError(f"dataset importer {name!r}: its class {obj.__qualname__} is named "
+                            f"{getattr(obj, 'name', None)!r}; the entry point's name and the class's must agree")
+
+
+FORMATS: Registry[type[Storage]] = Registry("prefdata.importers", "d4rl", _check)
+"""Every installed format by name."""
 EXPORT_FORMATS = ("ipl", "minari")
-# Order matters: a Minari main_data.hdf5 is also HDF5, and only IPL files are zip archives.
+# Order matters: a Minari main_data.hdf5 is also HDF5, and only IPL files are zip archives. Formats
+# from plug-ins are asked after these, in name order.
 _DETECT_ORDER = ("minari", "ipl", "imitation", "d4rl")
 
 
 def storage(fmt: str) -> Storage:
-    try:
-        return FORMATS[fmt]()
-    except KeyError:
-        raise PrefDataError(f"unknown format {fmt!r}; known: {', '.join(FORMATS)}") from None
+    if fmt not in FORMATS:
+        raise PrefDataError(f"unknown format {fmt!r}; known: {', '.join(FORMATS.names())}")
+    return FORMATS[fmt]()
 
 
 def _check_sources(sources: Sequence[str]) -> None:
@@ -99,7 +106,7 @@ def detect(path: str | os.PathLike) -> str:
             return "minari"
         except PrefDataError:
             raise PrefDataError(f"{path}: no such file, folder or Minari dataset id (under {minari_root()})") from None
-    for name in _DETECT_ORDER:
+    for name in (*_DETECT_ORDER, *(n for n in FORMATS.names() if n not in _DETECT_ORDER)):
         if FORMATS[name].detect(p):
             return name
     if p.is_file() and _first_byte(p) == b"\x80":
