@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from eval.config import EvalConfig
-from eval.registry import HEADLINE, SUMMARY
+from eval.registry import HEADLINE, SUMMARY, with_plugins
 from prefdata.common.cli import example, positive_int, print_json, run_cli
 from prefdata.common.errors import PrefDataError
 from prefdata.common.options import add_config_options, config_values
@@ -36,7 +36,7 @@ def format_result(r: dict[str, Any]) -> str:
              f"({r['n_pairs_oracle']} with an oracle preference, {r['n_pairs_labels']} with a teacher preference)",
              f"ECE over {r['ece_bins']} confidence bins in [0.5, 1]; calibration against oracle labels "
              "(*_labels: against the teacher's labels)"]
-    lines += [f"  {k:<28} {_fmt(r.get(k))}" for k in _SUMMARY_KEYS]
+    lines += [f"  {k:<28} {_fmt(r.get(k))}" for k in with_plugins(_SUMMARY_KEYS)]
     return "\n".join(lines)
 
 

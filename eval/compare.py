@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from eval.registry import ACROSS_TASKS, COMPARED, lower_is_better
+from eval.registry import ACROSS_TASKS, COMPARED, lower_is_better, with_plugins
 from eval.stats import bootstrap_ci, iqm, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from prefdata.common.errors import PrefDataError
 from prefdata.common.readers import Num, Opt, check
@@ -51,6 +51,8 @@ class CompareConfig:
     """Stratified bootstrap resamples of the across-task aggregates (each resample is a Python loop)."""
 
     def __post_init__(self) -> None:
+        if tuple(self.metrics) == METRICS:  # the default selection compares every plug-in metric too
+            object.__setattr__(self, "metrics", with_plugins(METRICS))
         if not 0 < self.confidence < 1:
             raise PrefDataError(f"compare: confidence must lie in (0, 1), got {self.confidence}")
         if self.n_resamples < 100:

@@ -29,6 +29,7 @@ from eval.config import EvalConfig
 from eval.epic import epic_distance, state_action
 from eval.metrics import pair_accuracy, return_correlations, step_spearman
 from eval.pairs import EvalPairs, heldout_pairs, require_heldout
+from eval.registry import MetricInputs, plugins
 from prefdata.common.errors import PrefDataError
 from prefdata.episodes import EpisodeSet
 from prefdata.format import PreferenceDataset, file_hash
@@ -59,13 +60,18 @@ def predict_steps(model: RewardModelProtocol, episodes: EpisodeSet) -> np.ndarra
     return out
 
 
-def pair_scores(model: RewardModelProtocol, episodes: EpisodeSet, pairs: EvalPairs, n_bins: int) -> dict[str, Any]:
-    """Accuracy and calibration of the model on ``pairs`` (segments of ``episodes``)."""
+def pair_probs(model: RewardModelProtocol, episodes: EpisodeSet, pairs: EvalPairs) -> np.ndarray:
+    """(P,) float64: the model's probability that the second segment of each of ``pairs`` is better."""
     s0, s1 = pairs.steps[:, 0], pairs.steps[:, 1]
     p = np.asarray(model.preference_prob(episodes.obs[s0], episodes.act[s0], episodes.obs[s1], episodes.act[s1]),
                    dtype=np.float64).reshape(-1)
     if p.shape != (len(pairs),):
         raise PrefDataError(f"preference_prob returned shape {p.shape} for {len(pairs)} pairs")
+    return p
+
+
+def pair_scores(p: np.ndarray, pairs: EvalPairs, n_bins: int) -> dict[str, Any]:
+    """Accuracy and calibration of the model's probabilities ``p`` on ``pairs``."""
     true_second = pairs.oracle_label[:, 1]  # the true reward's own "probability": 0, 1 (0.5 on ties)
     acc_oracle, n_oracle = pair_accuracy(p, pairs.oracle_label)
     rel = reliability(p, pairs.oracle_label, n_bins)
@@ -112,7 +118,9 @@ def evaluate_model(model: RewardModelProtocol, ds: PreferenceDataset, config: Ev
         "spearman_step": step_spearman(heldout.reward, pred_step),
         "pairs": "fresh pairs from the held-out episodes",
     }
-    result.update(pair_scores(model, heldout, heldout_pairs(ds, config.n_pairs, config.pair_seed), config.ece_bins))
+    pairs = heldout_pairs(ds, config.n_pairs, config.pair_seed)
+    p = pair_probs(model, heldout, pairs)
+    result.update(pair_scores(p, pairs, config.ece_bins))
     truth = TRUE_REWARDS.get(str(ds.attrs.get("env")))
     if truth is None:
         result.update(epic=None, epic_note=f"env {ds.attrs.get('env')!r} gives its true reward only on the stored "
@@ -121,6 +129,20 @@ def evaluate_model(model: RewardModelProtocol, ds: PreferenceDataset, config: Ev
         rng = np.random.default_rng(config.pair_seed)
         result.update(epic=epic_distance(state_action(model.predict), state_action(truth), heldout, rng),
                       epic_note="product of held-out state and action marginals, gamma 0.99")
+    extra = plugins()
+    if extra:
+        kept = pairs.label_kept if pairs.label is not None else None
+        inputs = MetricInputs(true_return, pred_return, heldout.reward, pred_step, p, pairs.oracle_label,
+                              None if kept is None else p[kept], pairs.label)
+        for m in extra:
+            assert m.compute is not None  # plugins() has only metrics with a function
+            if m.source == "labels" and pairs.label is None:
+                result[m.name] = None
+                continue
+            try:
+                result[m.name] = float(m.compute(inputs))
+            except Exception as e:  # whatever someone else's metric raises
+                raise PrefDataError(f"metric {m.name!r} failed: {type(e).__name__}: {e}") from None
     result["episodes"] = {"true_return": true_return.tolist(), "pred_return": pred_return.tolist()}
     result["eval_config"] = asdict(config)
     return result

@@ -2,11 +2,47 @@
 in a results log), what it measures, which direction is better, and which part of the evaluation
 computes it. Single evaluations, ``reward-eval compare``, the sweep tables, the robustness cell's
 best checkpoint and every report read these declarations; nothing else says "lower is better".
+
+Metrics are plug-ins (``prefdata.common.plugins``): the entry-point group ``eval.metrics`` names a
+``Metric`` or a tuple of them; this project's built-ins are its entry point ``builtin``
+(``BUILTIN``). An outside package adds a metric with one declaration and one entry point: a
+``Metric`` with a ``compute(inputs: MetricInputs) -> float`` and the data it needs as its
+``source`` (``episodes``, ``pairs`` or ``labels``). ``reward-eval`` then computes and prints it,
+``compare`` compares it, a robustness cell records it at every checkpoint, and the reports title it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
+
+import numpy as np
+
+from prefdata.common.errors import PrefDataError
+
+
+@dataclass(frozen=True)
+class MetricInputs:
+    """What a metric plug-in may read of one evaluation: the held-out episodes' returns and steps, the
+    model's probabilities on the fresh held-out pairs with the oracle's labels, and where the dataset
+    has them, the same for its own pairs and the teacher's labels."""
+
+    true_return: np.ndarray
+    """(E,) true returns of the held-out episodes."""
+    pred_return: np.ndarray
+    """(E,) the model's returns of the same episodes."""
+    true_step: np.ndarray
+    """(S,) true per-step rewards of the held-out episodes."""
+    pred_step: np.ndarray
+    """(S,) the model's per-step rewards."""
+    pair_prob: np.ndarray
+    """(P,) the model's probability that the second segment is better, on the fresh held-out pairs."""
+    oracle_label: np.ndarray
+    """(P, 2) the oracle's label distributions of those pairs (0.5, 0.5 on ties)."""
+    label_prob: np.ndarray | None
+    """(K,) the model's probabilities on the teacher-labelled pairs kept, or None."""
+    label: np.ndarray | None
+    """(K, 2) the teacher's labels of those pairs, or None."""
 
 
 @dataclass(frozen=True)
@@ -20,7 +56,10 @@ class Metric:
     source: str
     """What computes it: ``episodes`` (held-out returns, ``eval.metrics``), ``pairs`` (fresh held-out
     pairs and the oracle, ``eval.evaluation``), ``labels`` (the same pairs and the teacher's own labels),
-    ``epic`` (``eval.epic``), ``policy`` (``eval.policy``: the policy the reward trains)."""
+    ``epic`` (``eval.epic``), ``policy`` (``eval.policy``: the policy the reward trains). For a
+    plug-in: the data its ``compute`` needs (``episodes``, ``pairs`` or ``labels``)."""
+    compute: Callable[[MetricInputs], float] | None = None
+    """A plug-in's function; None for the built-ins, which the evaluation computes itself."""
 
     @property
     def lower_is_better(self) -> bool:
@@ -31,7 +70,7 @@ class Metric:
         return a > b if self.higher_is_better else a < b
 
 
-_DECLARED = (
+BUILTIN: tuple[Metric, ...] = (
     Metric("spearman_episode", "Spearman of held-out episode returns", "Spearman (episodes)", True, "episodes"),
     Metric("pearson_episode", "Pearson of held-out episode returns", "Pearson (episodes)", True, "episodes"),
     Metric("spearman_step", "Spearman of held-out per-step rewards", "Spearman (steps)", True, "episodes"),
@@ -57,8 +96,68 @@ _DECLARED = (
     Metric("policy_return", "mean return of the IQL policy trained on the reward", "policy return", True, "policy"),
 )
 
-METRICS: dict[str, Metric] = {m.name: m for m in _DECLARED}
-"""Every declared metric by name, in the order reports list them."""
+PLUGIN_SOURCES = ("episodes", "pairs", "labels")
+
+
+class _Declared(Mapping[str, Metric]):
+    """Every installed metric by name: the built-ins, then the plug-ins, read from the entry points
+    on first use."""
+
+    def __init__(self) -> None:
+        self._all: dict[str, Metric] | None = None
+
+    def _load(self) -> dict[str, Metric]:
+        if self._all is None:
+            from importlib import metadata
+
+            found: dict[str, Metric] = {}
+            for ep in metadata.entry_points(group="eval.metrics"):
+                try:
+                    obj = ep.load()
+                except Exception as e:  # whatever importing someone else's package raises
+                    raise PrefDataError(f"metric plug-in {ep.name!r} ({ep.value}) does not load: {type(e).__name__}: {e}") from None
+                for m in (obj if isinstance(obj, (tuple, list)) else (obj,)):
+                    _check(ep.name, m, found)
+                    found[m.name] = m
+            if "spearman_episode" not in found:
+                raise PrefDataError("eval.metrics: the built-in metrics are not registered: this installation's metadata "
+                                    "predates them; reinstall the package (pip install -e .)")
+            builtin = {m.name: m for m in BUILTIN}
+            self._all = {**builtin, **{k: m for k, m in found.items() if k not in builtin}}
+        return self._all
+
+    def __getitem__(self, name: str) -> Metric:
+        return self._load()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._load())
+
+    def __len__(self) -> int:
+        return len(self._load())
+
+
+def _check(entry: str, m: object, found: dict[str, Metric]) -> None:
+    if not isinstance(m, Metric):
+        raise PrefDataError(f"metric plug-in {entry!r} gives {m!r}, not an eval.registry.Metric")
+    if m.name in found and found[m.name] is not m:
+        raise PrefDataError(f"metric plug-in {entry!r}: a metric named {m.name!r} is already declared")
+    if m not in BUILTIN and (m.compute is None or m.source not in PLUGIN_SOURCES):
+        raise PrefDataError(f"metric plug-in {entry!r}: {m.name} needs a compute function and a source among "
+                            f"{', '.join(PLUGIN_SOURCES)}")
+
+
+METRICS: Mapping[str, Metric] = _Declared()
+"""Every declared metric by name, in the order reports list them (built-ins, then plug-ins)."""
+
+
+def plugins() -> list[Metric]:
+    """The installed metrics that are not built in (each with its ``compute``)."""
+    return [m for m in METRICS.values() if m.compute is not None]
+
+
+def with_plugins(names: tuple[str, ...]) -> tuple[str, ...]:
+    """A default selection of metrics with every plug-in metric added at its end."""
+    return (*names, *(m.name for m in plugins() if m.name not in names))
 
 
 def metric(name: str) -> Metric:
@@ -81,7 +180,7 @@ def lower_is_better(name: str) -> bool:
         return False
 
 
-EVALUATED = tuple(m.name for m in _DECLARED if m.source in ("episodes", "pairs", "labels", "epic"))
+EVALUATED = tuple(m.name for m in BUILTIN if m.source in ("episodes", "pairs", "labels", "epic"))
 """What ``eval.evaluate`` returns."""
 SUMMARY = ("spearman_episode", "pearson_episode", "spearman_step", "epic", "accuracy_oracle", "accuracy_labels",
            "accuracy_labels_true_reward", "ece", "nll", "brier", "ece_labels", "nll_labels", "brier_labels")

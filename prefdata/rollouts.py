@@ -13,6 +13,7 @@ simulator step of 100-300 us (see benchmarks/rollout_speed.py).
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -144,7 +145,7 @@ POOL_MIXES = ("uniform", "medium-replay", "medium-replay+expert")
 MEDIUM = 0.5
 """A snapshot belongs to ``medium-replay`` when its recorded return is at most this share of the best's."""
 EXPERT_SHARE = 0.1
-"""Share of ``medium-replay+expert``'s episodes that come from the best snapshot."""
+"""Share of ``medium-replay+expert``'s episodes that come from the best snapshot, by default."""
 
 
 @dataclass
@@ -167,6 +168,8 @@ class SimulatorSource:
     random: bool = True
     expert_noise: Sequence[float] = (0.1, 0.5)
     mix: str = "uniform"
+    expert_share: float = EXPERT_SHARE
+    """``medium-replay+expert`` only: the share of episodes from the best snapshot, 1 / k for an integer k >= 2."""
 
     def __post_init__(self) -> None:
         self.spec = env_spec(self.env)
@@ -181,6 +184,11 @@ class SimulatorSource:
         self.obs_dim, self.act_dim = self._sim.obs_dim, self._sim.act_dim
         if self.mix not in POOL_MIXES:
             raise PrefDataError(f"pool mix must be one of {', '.join(POOL_MIXES)}, got {self.mix!r}")
+        period = 1 / self.expert_share if self.expert_share > 0 else math.inf
+        if not (period >= 2 and abs(period - round(period)) < 1e-9):
+            raise PrefDataError(f"expert_share must be 1 / k for an integer k >= 2 (0.5, 0.25, 0.1, ...), got {self.expert_share}")
+        if self.expert_share != EXPERT_SHARE and self.mix != "medium-replay+expert":
+            raise PrefDataError("expert_share is a setting of the medium-replay+expert pool mix")
         self.behaviours = self._behaviours()
         self._assign = None if self.mix == "uniform" else self._mixed()
 
@@ -201,7 +209,7 @@ class SimulatorSource:
             self.behaviours = low
             return lambda i: i % len(low)
         self.behaviours = [*low, best]
-        period = round(1 / EXPERT_SHARE)
+        period = round(1 / self.expert_share)
 
         def assign(i: int) -> int:
             if i % period == period - 1:
@@ -239,10 +247,13 @@ class SimulatorSource:
              "behaviours": [{"label": b.label, "noise": b.noise, **b.info} for b in self.behaviours],
              "assignment": "episode i uses behaviour i mod len(behaviours); seed = SeedSequence([seed, i])"}
         if self.mix == "medium-replay+expert":
-            d["assignment"] = ("episode i uses the last behaviour (the best snapshot) when i % 10 == 9, else behaviour "
-                               "(i - i // 10) mod (len(behaviours) - 1); seed = SeedSequence([seed, i])")
+            k = round(1 / self.expert_share)
+            d["assignment"] = (f"episode i uses the last behaviour (the best snapshot) when i % {k} == {k - 1}, else behaviour "
+                               f"(i - i // {k}) mod (len(behaviours) - 1); seed = SeedSequence([seed, i])")
         if self.mix != "uniform":  # a uniform pool's description (and so its cached files' keys) stays as it was
             d["mix"] = self.mix
+        if self.expert_share != EXPERT_SHARE:
+            d["expert_share"] = self.expert_share
         return d
 
     def episodes(self, n: int, seed: int, split: str = "pool", progress: bool = False) -> EpisodeSet:

@@ -163,3 +163,66 @@ def test_a_bad_plug_in_is_one_line_naming_it(tmp_path, entry, message):
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert message in r.stderr and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+METRIC_PLUGIN = textwrap.dedent('''
+    import numpy as np
+    from eval.registry import Metric
+
+
+    def _top_half(inputs):
+        """Spearman-free check: the share of the better half of held-out episodes the model also ranks
+        in its better half."""
+        n = len(inputs.true_return) // 2
+        top_true = set(np.argsort(-inputs.true_return)[:n])
+        top_pred = set(np.argsort(-inputs.pred_return)[:n])
+        return len(top_true & top_pred) / max(n, 1)
+
+
+    TOP_HALF = Metric("top_half", "share of the better half of held-out episodes ranked in the better half",
+                      "top half", True, "episodes", compute=_top_half)
+    NO_FUNCTION = Metric("no_function", "x", "x", True, "episodes")
+''')
+
+
+def test_a_metric_is_one_declaration_that_reward_eval_and_compare_read(tmp_path):
+    (tmp_path / "site").mkdir()
+    root = distribution(tmp_path / "site", "mymetric", "[eval.metrics]\ntop_half = mymetric:TOP_HALF\n",
+                        METRIC_PLUGIN)
+    steps = [
+        "from prefdata.cli import main; main(['generate', '--env', 'synthetic', '--n', '80', '--heldout', '10', "
+        "'--out', 'd.h5', '--json'])",
+        "from reward_learning.cli import main; main(['d.h5', '--out', 'a', '--hidden', '8', '--layers', '1', '--epochs', '1'])",
+        "from reward_learning.cli import main; main(['d.h5', '--out', 'b', '--hidden', '8', '--layers', '1', '--epochs', '1', "
+        "'--seed', '1'])",
+    ]
+    for code in steps:
+        r = run_py("import sys\n" + code.replace("main([", "sys.exit(main([").replace("])", "]))"), root, tmp_path)
+        assert r.returncode == 0, r.stderr
+    r = run_py("import sys; from eval.cli import main; sys.exit(main(['a', '--dataset', 'd.h5', '--json']))", root, tmp_path)
+    assert r.returncode == 0, r.stderr
+    import json
+
+    value = json.loads(r.stdout)["top_half"]
+    assert 0.0 <= value <= 1.0
+    r = run_py("import sys; from eval.cli import main; sys.exit(main(['a', '--dataset', 'd.h5']))", root, tmp_path)
+    assert r.returncode == 0 and "top_half" in r.stdout, r.stderr
+    r = run_py("import sys; from eval.cli import main; sys.exit(main(['compare', 'a', 'b', '--json']))", root, tmp_path)
+    assert r.returncode == 0, r.stderr
+    groups = json.loads(r.stdout)["groups"]
+    assert groups and all("top_half" in g["metrics"] for g in groups)
+    # without the plug-in installed the same evaluation has no such key: nothing of it lives here
+    r = run_py("import sys; from eval.cli import main; sys.exit(main(['a', '--dataset', 'd.h5', '--json']))",
+               tmp_path / "nothing", tmp_path)
+    assert r.returncode == 0 and "top_half" not in json.loads(r.stdout)
+
+
+def test_a_metric_plug_in_without_a_function_is_refused_naming_it(tmp_path):
+    (tmp_path / "site").mkdir()
+    root = distribution(tmp_path / "site", "mymetric", "[eval.metrics]\nbad = mymetric:NO_FUNCTION\n", METRIC_PLUGIN)
+    code = ("from prefdata.common.errors import PrefDataError\nfrom eval.registry import plugins\n"
+            "try:\n    plugins()\nexcept PrefDataError as e:\n    print(e)")
+    r = run_py(code, root, tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ("metric plug-in 'bad': no_function needs a compute function and a source among "
+                                "episodes, pairs, labels")

@@ -161,6 +161,13 @@ def test_pool_mixes_choose_and_share_the_behaviours():
     assert low[:len(labels)] == list(range(len(labels))) and max(np.bincount(low)) - min(np.bincount(low)) <= 1
     with pytest.raises(PrefDataError, match="pool mix must be one of"):
         SimulatorSource("walker", mix="expert")
+    quarter = SimulatorSource("walker", mix="medium-replay+expert", expert_share=0.25)
+    assert [i for i in range(40) if quarter._assign(i) == len(labels)] == list(range(3, 40, 4))
+    assert quarter.describe()["expert_share"] == 0.25 and "expert_share" not in mx.describe()
+    with pytest.raises(PrefDataError, match="1 / k for an integer k >= 2"):
+        SimulatorSource("walker", mix="medium-replay+expert", expert_share=0.3)
+    with pytest.raises(PrefDataError, match="a setting of the medium-replay\\+expert pool mix"):
+        SimulatorSource("walker", expert_share=0.25)
 
 
 def test_generate_with_a_pool_mix(tmp_path, capsys):

@@ -40,7 +40,7 @@ from scipy import stats
 
 from bench.cells import default as default_cell
 from eval.evaluation import EvalConfig, evaluate_model
-from eval.registry import lower_is_better
+from eval.registry import lower_is_better, with_plugins
 from prefdata.common.errors import PrefDataError
 from prefdata.format import PreferenceDataset
 
@@ -215,10 +215,11 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
             judged[name] = evaluate_model(reward_learning.load(run_dir, epoch=min(epoch, epochs)), ds, evaluation)
         final = evaluate_model(reward_learning.load(run_dir), ds, evaluation)
     (workdir / "eval.json").write_text(json.dumps(final, indent=1, allow_nan=True) + "\n")
-    metrics = {k: _metric(final, k) for k in JUDGED}
+    keys = with_plugins(JUDGED)  # every installed plug-in metric is judged beside the built-ins
+    metrics = {k: _metric(final, k) for k in keys}
     for name, result in judged.items():
-        metrics.update({f"{name}_{k}": _metric(result, k) for k in JUDGED})
-    for k in JUDGED:
+        metrics.update({f"{name}_{k}": _metric(result, k) for k in keys})
+    for k in keys:
         values = [metrics[k]] + [metrics[f"{name}_{k}"] for name, _ in CHECKPOINTS]
         finite = [v for v in values if math.isfinite(v)]
         pick = min if lower_is_better(k) else max
