@@ -224,6 +224,12 @@ def _alive(pid: int) -> bool:
 
 def run_sweep(grid: Grid, engine: str = "local", workers: int | None = None, progress: bool = False) -> dict[str, dict]:
     """Run every cell of ``grid`` that has no done marker; return every cell's record by key."""
+    # What the tables and plots import, imported now rather than when the first cell ends: a sweep runs
+    # for hours, and a module first imported then would be whatever its source is by then (a checkout
+    # edited meanwhile gave an ImportError and a stopped sweep).
+    import eval.cli  # noqa: F401
+    import eval.compare  # noqa: F401
+
     grid.out.mkdir(parents=True, exist_ok=True)
     with sweep_lock(grid.out):
         return _run_unlocked(grid, engine, workers, progress)

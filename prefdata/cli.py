@@ -54,8 +54,9 @@ def check_generation_fits(source, config) -> None:
 
     n_pool = config.n_pool_episodes or getattr(source, "default_pool_episodes", 20)
     H = config.segment_length or source.default_segment_length
-    needed = (episodes_bytes(n_pool + config.n_heldout, source.episode_length, source.obs_dim, source.act_dim)
-              + pairs_bytes(config.n_pairs, H))
+    # the arrays, and the file's image built in memory before it is written (at most their size: compressed)
+    needed = 2 * (episodes_bytes(n_pool + config.n_heldout, source.episode_length, source.obs_dim, source.act_dim)
+                  + pairs_bytes(config.n_pairs, H))
     check_memory(needed, f"{n_pool} pool and {config.n_heldout} held-out episodes of {source.episode_length} "
                  f"steps with {config.n_pairs} pairs", "ask for fewer with --n, --episodes or --heldout")
 

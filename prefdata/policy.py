@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefdata.common.atomic import atomic_path
+from prefdata.common.atomic import atomic_path, write_bytes
 from prefdata.common.errors import PrefDataError
 
 SNAPSHOT_FORMAT = "prefdata-actor-v1"
@@ -78,12 +78,13 @@ class NumpyPolicy:
 
 def save_snapshot(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: dict) -> Path:
     """Write actor weights and their metadata atomically (temp file, then rename)."""
-    from safetensors.numpy import save_file
+    from safetensors.numpy import save
 
     path = Path(path)
     with atomic_path(path, force=True) as tmp:
-        save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()}, str(tmp),
-                  metadata={"format": SNAPSHOT_FORMAT, **{k: json.dumps(v) for k, v in meta.items()}})
+        write_bytes(tmp, save({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()},
+                              metadata={"format": SNAPSHOT_FORMAT, **{k: json.dumps(v) for k, v in meta.items()}}),
+                    "policy snapshot")
     return path
 
 

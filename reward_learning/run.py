@@ -26,9 +26,9 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 
-from prefdata.common.atomic import atomic_path
+from prefdata.common.atomic import atomic_path, write_bytes
 from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
 from prefdata.common.readers import read_json_inside, read_reward_run
@@ -153,7 +153,7 @@ def _save_weights(path: Path, model: RewardEnsemble) -> None:
     meta = {"format": "reward_learning.RewardEnsemble", "in_dim": model.in_dim, "hidden": model.hidden,
             "layers": model.layers, "members": model.members}
     with atomic_path(path, force=True) as tmp:
-        save_file({k: _cpu(v) for k, v in model.state_dict().items()}, str(tmp), metadata=_one_key(meta))
+        write_bytes(tmp, save({k: _cpu(v) for k, v in model.state_dict().items()}, metadata=_one_key(meta)), "weights")
 
 
 def snapshot_path(run_dir: Path, epoch: int) -> Path:

@@ -20,7 +20,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from prefdata.common.errors import PrefDataError
+from prefdata.common.errors import NO_ROOM, OutOfSpace, PrefDataError
 from prefdata.common.paths import check_replaceable
 
 
@@ -104,7 +104,10 @@ def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     The temporary file is removed if the block raises (including KeyboardInterrupt).
     """
     path = check_writable(path, force)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise PrefDataError(f"cannot write {path}: its folder {path.parent} cannot be created ({e.strerror})") from None
     for stale in stale_temporaries(path):
         stale.unlink(missing_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
@@ -124,3 +127,20 @@ def atomic_path(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+
+
+def write_bytes(path: Path, data: bytes, what: str = "file") -> None:
+    """Write ``data`` to ``path`` (created or truncated) with plain writes; a write refused for lack
+    of room (a full disk, a quota, a file-size limit) is ``OutOfSpace`` naming the folder and the
+    size. With ``atomic_path`` around it, the temporary is then removed and the target untouched."""
+    try:
+        with open(path, "wb") as out:
+            view = memoryview(data)
+            while view:
+                view = view[out.write(view):]
+    except OSError as e:
+        if e.errno in NO_ROOM:
+            raise OutOfSpace(f"{path.parent}: no room to write the {len(data) / 2**20:.1f} MB {what} ({e.strerror}); "
+                             "nothing was written") from None
+        raise
+

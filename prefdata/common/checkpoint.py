@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from prefdata.common.atomic import atomic_path
+from prefdata.common.atomic import atomic_path, write_bytes
 from prefdata.common.errors import PrefDataError
 
 META_KEY = "prefdata.state"
@@ -72,12 +72,12 @@ def _unflatten(obj: Any, tensors: dict) -> Any:
 
 def save_state(path: str | os.PathLike, state: Any) -> Path:
     """Write ``state`` to ``path`` (a .safetensors file), atomically."""
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
     tensors: dict = {}
     tree = _flatten(state, "", tensors)
-    with atomic_path(path, force=True) as tmp:
-        save_file(tensors, str(tmp), metadata={META_KEY: json.dumps(tree, sort_keys=True)})
+    with atomic_path(path, force=True) as tmp:  # serialised in memory, then plain writes: a full disk is one error
+        write_bytes(tmp, save(tensors, metadata={META_KEY: json.dumps(tree, sort_keys=True)}), "checkpoint")
     return Path(path)
 
 

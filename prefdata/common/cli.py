@@ -4,6 +4,7 @@ the example that ends every --help. (Teacher options live beside the teachers, p
 from __future__ import annotations
 
 import argparse
+import errno
 import functools
 import json
 import os
@@ -15,7 +16,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from prefdata.common.errors import PrefDataError
+from prefdata.common.errors import NO_ROOM, PrefDataError
 from prefdata.common.options import finite_float, nonneg_int, number_type, positive_float, positive_int, seed_int, unit_float  # noqa: F401
 from prefdata.common.version import __version__
 
@@ -65,12 +66,26 @@ def run_cli(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) 
         return code
     except PrefDataError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return e.exit_code
     except BrokenPipeError:
         # The reader went away (``prefdata info x | head``): what it wanted was printed. Point stdout
         # at /dev/null so that the interpreter's final flush does not fail a second time.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:
+        # A full disk or a name the file system refuses, wherever the write was: one line. The
+        # writers' temporaries are gone already (prefdata.common.atomic removes them on any error).
+        if e.errno in NO_ROOM:
+            where = f" writing {e.filename}" if e.filename else ""
+            print(f"error: no room on the file system{where} ({e.strerror}); nothing half-written was kept",
+                  file=sys.stderr)
+            return 1
+        if e.errno == errno.ENAMETOOLONG:
+            name = os.fsdecode(e.filename) if e.filename is not None else "a path"
+            shown = name if len(name) <= 60 else f"{name[:40]}...{name[-12:]}"
+            print(f"error: {shown}: a name in this path is longer than the file system allows", file=sys.stderr)
+            return 2
+        raise
     except KeyboardInterrupt:
         print("interrupted; no partial output was kept", file=sys.stderr)
         return 130

@@ -20,6 +20,13 @@ def _check_creatable(path: Path) -> None:
         raise PrefDataError(f"cannot write {path}: {parent} is a file, not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise PrefDataError(f"cannot write {path}: no permission to write in the folder {parent}")
+    if parent != path.parent:  # folders to create: try one (and take it away) where they would go
+        import tempfile
+
+        try:
+            os.rmdir(tempfile.mkdtemp(prefix=".prefdata-probe-", dir=parent))
+        except OSError as e:
+            raise PrefDataError(f"cannot write {path}: a folder cannot be created in {parent} ({e.strerror})") from None
 
 
 def check_output_file(path: str | os.PathLike, force: bool, option: str = "--out") -> Path:

@@ -11,7 +11,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from prefdata.common.atomic import atomic_path
+from prefdata.common.atomic import atomic_path, write_bytes
 from prefdata.common.version import __version__
 from prefdata.episodes import EpisodeSet
 from prefdata.format.checks import check_parts
@@ -64,20 +64,36 @@ def write_dataset(path: str | os.PathLike, pool: EpisodeSet, heldout: EpisodeSet
         "n_heldout_episodes": 0 if heldout is None else heldout.n_episodes,
         **attrs,
     }
+    def fill(f: h5py.File) -> None:
+        for key in sorted(full):
+            f.attrs[key] = encode_attr(full[key])
+        write_episode_store(f.create_group("pool"), pool)
+        if heldout is not None:
+            write_episode_store(f.create_group("heldout"), heldout)
+        g = f.create_group("segments")
+        _dataset(g, "episode", seg_episode)
+        _dataset(g, "start", seg_start)
+        _write_pairs(f.create_group("pairs"), pairs)
+        if queries is not None:
+            _dataset(f.create_group("queries"), "seg", queries)
+
     with atomic_path(path, force=force) as tmp:
-        with h5py.File(tmp, "w", track_order=True) as f:
-            for key in sorted(full):
-                f.attrs[key] = encode_attr(full[key])
-            write_episode_store(f.create_group("pool"), pool)
-            if heldout is not None:
-                write_episode_store(f.create_group("heldout"), heldout)
-            g = f.create_group("segments")
-            _dataset(g, "episode", seg_episode)
-            _dataset(g, "start", seg_start)
-            _write_pairs(f.create_group("pairs"), pairs)
-            if queries is not None:
-                _dataset(f.create_group("queries"), "seg", queries)
+        write_image(tmp, fill)
     return Path(path)
+
+
+def write_image(tmp: Path, fill) -> None:
+    """Build the HDF5 file in memory (the core driver, no backing store), then write its bytes to
+    ``tmp`` with plain writes. HDF5 never writes to the disk itself, so a disk that fills (or a file
+    size limit) is one ``OSError`` of the last write, which the caller's ``atomic_path`` turns into a
+    removed temporary; HDF5's own write-failure paths ended in a segmentation fault. The file holds
+    what a direct write held (groups, arrays, dtypes, chunks, compression, attributes), laid out by
+    HDF5 in other bytes (tests/fixtures/quickstart-sha256.json)."""
+    with h5py.File(tmp.name, "w", driver="core", backing_store=False, track_order=True) as f:
+        fill(f)
+        f.flush()
+        image = f.id.get_file_image()
+    write_bytes(tmp, image, "dataset")
 
 
 def _write_pairs(group: h5py.Group, pairs: PairTable) -> None:
