@@ -46,6 +46,7 @@ nav:
       - Evaluation: evaluation.md
       - Reliability: reliability.md
       - Sweeps: sweeps.md
+      - reward-bench: reward-bench.md
       - Online fine-tuning: pebble.md
   - Results:
       - Robustness offline: results.md

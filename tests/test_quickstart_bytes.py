@@ -14,20 +14,11 @@ from pathlib import Path
 
 import pytest
 
-from prefdata.common.machine import cpu_name
+from prefdata.common.machine import machine_kind
 
 FIXTURE = Path(__file__).parent / "fixtures" / "quickstart-sha256.json"
 COMMAND = ["prefdata", "generate", "--env", "walker", "--n", "1000", "--teacher", "mistake"]
 OUTPUT = Path("datasets") / "walker-mistake-n1000-seed0.h5"
-
-
-def machine_kind() -> str:
-    """What decides the rollouts' last bits: the CPU's vector extension and the BLAS kernel numpy uses."""
-    import numpy  # noqa: F401  (loads the BLAS library threadpoolctl reports)
-    from threadpoolctl import threadpool_info
-
-    blas = ",".join(f"{d.get('internal_api')}:{d.get('architecture')}" for d in threadpool_info()) or "no blas"
-    return f"{cpu_name().split(',')[0]}) / {blas}"
 
 
 def _generate(folder: Path) -> str:

@@ -1,0 +1,289 @@
+"""``reward-bench SUITE --learner SPEC --out DIR``: a reward learner, built in or installed from
+outside (``prefdata.common.plugins``), scored against the committed baselines in one command.
+
+A suite is a part of a committed robustness grid (its datasets, members, schedule and evaluation)
+with its log of finished cells. ``reward-bench`` writes the suite's grid with the learner on the
+``learner`` axis into DIR, regenerates each dataset from its recipe and checks the file against the
+suite's committed sha256 of its contents for this kind of machine before any training (a dataset that differs is an
+error naming the file), runs the learner's cells with ``reward-sweep``'s machinery (resumable: the
+same command continues), and pairs each cell by task, corruption and seed with the committed cells of
+every baseline learner: the paired difference of each headline metric, its 95% bootstrap interval,
+Wilcoxon's p and Holm's correction across the whole table. When the learner is itself among the
+committed ones, the report says how closely its cells reproduce them.
+
+Suites (``SUITES``):
+- ``quick``: walker, 3 x 64 members, 100 labels, the mistake and gap corruptions at 0.2, seeds 0-2:
+  six cells (the first six seeds of ``datasets/grids/robustness-walker.toml``'s cells of the two).
+- ``paper``: the 3 x 256 robustness grids (walker and door-open, mistake and gap at 0.2, their
+  seeds), ``datasets/grids/robustness-256-{walker,door-open}.toml``.
+
+The suites' grids, logs and dataset hashes live in the repository (``datasets/``, ``docs/results/``):
+``reward-bench`` runs from a checkout.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomllib
+
+from prefdata.common.errors import PrefDataError
+
+ROOT = Path(__file__).resolve().parents[1]
+METRICS = ("spearman_episode", "accuracy_oracle", "ece")
+"""What a suite's report compares (the headline metrics, eval.registry), plus every plug-in metric."""
+HASHES = ROOT / "datasets" / "suites" / "sha256.json"
+
+
+@dataclass(frozen=True)
+class Part:
+    grid: str
+    """A committed grid file, relative to the checkout."""
+    log: str
+    """Its committed results log."""
+    teachers: tuple[str, ...]
+    seeds: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    parts: tuple[Part, ...]
+    what: str
+
+
+SUITES = {
+    "quick": Suite("quick", (Part("datasets/grids/robustness-walker.toml", "docs/results/robustness-walker/results.jsonl",
+                                  ("mistake,eps=0.2", "gap,eps=0.2"), (0, 1, 2)),),
+                   "walker, 3 x 64, 100 labels, mistake and gap at 0.2, seeds 0-2"),
+    "paper": Suite("paper", (Part("datasets/grids/robustness-256-walker.toml",
+                                  "docs/results/robustness-256-walker/results.jsonl",
+                                  ("mistake,eps=0.2", "gap,eps=0.2"), tuple(range(10))),
+                             Part("datasets/grids/robustness-256-door-open.toml",
+                                  "docs/results/robustness-256-door-open/results.jsonl",
+                                  ("mistake,eps=0.2", "gap,eps=0.2"), tuple(range(10)))),
+                   "walker and door-open, 3 x 256, mistake and gap at 0.2, 10 seeds"),
+}
+
+
+def _part_name(part: Part) -> str:
+    return Path(part.grid).stem
+
+
+def part_grid(part: Part, learner: str, seeds: int | None, out: Path):
+    """The part's committed grid with the learner on the learner axis, its seeds cut to ``seeds``."""
+    from bench.grid import parse_grid
+
+    path = ROOT / part.grid
+    if not path.is_file():
+        raise PrefDataError(f"reward-bench needs this project's checkout: {part.grid} is not there")
+    doc = tomllib.loads(path.read_text())
+    committed = doc.get("grid", {})
+    missing = [t for t in part.teachers if t not in committed.get("teacher", [])]
+    if missing:
+        raise PrefDataError(f"suite part {part.grid} has no teacher {', '.join(missing)}")
+    doc["grid"] = {**committed, "teacher": list(part.teachers), "learner": [learner],
+                   "seed": list(part.seeds[:seeds] if seeds else part.seeds)}
+    name = _part_name(part)
+    doc["sweep"] = {**doc.get("sweep", {}), "name": f"reward-bench-{name}"}
+    doc["sweep"].pop("cache", None)
+    return parse_grid(doc, default_name=name, out=out / name, source=path), doc
+
+
+WHERE_WRITTEN = ("command", "relabelled_from")
+"""Attributes that record where and how a file was written, not what it holds."""
+
+
+def content_sha256(path: Path) -> str:
+    """sha256 of a dataset's contents: every array (name, dtype, shape, bytes) and every attribute but
+    ``WHERE_WRITTEN``, in name order. The file's own bytes also carry the folder it was written in."""
+    import hashlib
+
+    import h5py
+
+    h = hashlib.sha256()
+
+    def visit(name: str, obj) -> None:
+        h.update(name.encode())
+        for key in sorted(obj.attrs):
+            if key not in WHERE_WRITTEN:
+                h.update(f"{key}={obj.attrs[key]!r}".encode())
+        if isinstance(obj, h5py.Dataset):
+            data = obj[()]
+            h.update(f"{data.dtype}{data.shape}".encode())
+            h.update(np.ascontiguousarray(data).tobytes() if data.dtype != object else repr(data.tolist()).encode())
+
+    with h5py.File(path, "r") as f:
+        visit("/", f)
+        f.visititems(visit)
+    return h.hexdigest()
+
+
+def check_datasets(grid, suite: str, part: str) -> dict[str, str]:
+    """Build the part's datasets (pool, then relabelling) and check each file against the suite's
+    committed sha256 for this machine kind. Returns {file name: "verified" | "no hash recorded ..."}."""
+    from bench.data import ensure_dataset
+    from prefdata.common.machine import machine_kind
+
+    recorded = json.loads(HASHES.read_text()) if HASHES.is_file() else {}
+    kind = machine_kind()
+    hashes = recorded.get(suite, {}).get(part, {}).get(kind)
+    status = {}
+    specs = {c.dataset.key: c.dataset for c in grid.cells}
+    for spec in specs.values():
+        path = ensure_dataset(grid.cache, spec)
+        name = f"{spec.name}-{spec.teacher}-seed{spec.seed}"
+        got = content_sha256(path)
+        if hashes is None:
+            status[name] = f"not verified: no hash recorded for {kind}"
+        elif name not in hashes:
+            status[name] = "not verified: no hash recorded for this file"
+        elif hashes[name] != got:
+            raise PrefDataError(f"{path}: the suite's dataset {name} has sha256 {got[:16]}..., the committed one "
+                                f"{hashes[name][:16]}... on {kind}: this checkout generates other data than the "
+                                "baselines were trained on; nothing was trained")
+        else:
+            status[name] = "verified"
+    return status
+
+
+def record_hashes(suite: str, parts: list[tuple[str, Any]]) -> None:
+    """Write this machine kind's dataset hashes of a suite into datasets/suites/sha256.json."""
+    from bench.data import ensure_dataset
+    from prefdata.common.machine import machine_kind
+
+    recorded = json.loads(HASHES.read_text()) if HASHES.is_file() else {}
+    kind = machine_kind()
+    for part, grid in parts:
+        entry = recorded.setdefault(suite, {}).setdefault(part, {}).setdefault(kind, {})
+        for spec in {c.dataset.key: c.dataset for c in grid.cells}.values():
+            entry[f"{spec.name}-{spec.teacher}-seed{spec.seed}"] = content_sha256(ensure_dataset(grid.cache, spec))
+    HASHES.parent.mkdir(parents=True, exist_ok=True)
+    HASHES.write_text(json.dumps(recorded, indent=1, sort_keys=True) + "\n")
+
+
+def _pairs(records: list[dict], committed: list[dict], learner: str, metrics: tuple[str, ...]) -> list[dict]:
+    """Per task, teacher, baseline and metric: the paired differences learner - baseline by seed."""
+    from eval.registry import lower_is_better
+    from eval.stats import holm, paired_stats, stream
+
+    mine = {(r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"]): r["metrics"] for r in records}
+    base: dict[tuple, dict] = {}
+    for r in committed:
+        a = r["axes"]
+        base.setdefault((a["dataset"], a["teacher"], a.get("learner")), {})[a["seed"]] = r["metrics"]
+    rows = []
+    for (task, teacher, other), by_seed in sorted(base.items(), key=lambda kv: tuple(map(str, kv[0]))):
+        if other == learner:
+            continue
+        seeds = sorted(s for (t, te, s) in mine if t == task and te == teacher and s in by_seed)
+        for metric in metrics:
+            d = np.array([mine[(task, teacher, s)].get(metric, math.nan) - by_seed[s].get(metric, math.nan)
+                          for s in seeds], float)
+            d = d[np.isfinite(d)]
+            if not len(d):
+                continue
+            mean, lo, hi, p = paired_stats(d, stream("reward-bench", task, teacher, other, metric))
+            rows.append({"task": task, "teacher": teacher, "baseline": other, "metric": metric, "n": len(d),
+                         "mean": mean, "low": lo, "high": hi, "p": p,
+                         "better": (mean < 0) if lower_is_better(metric) else (mean > 0)})
+    for row, adjusted in zip(rows, holm([r["p"] for r in rows])):
+        row["p_holm"] = adjusted
+    return rows
+
+
+def _reproduction(records: list[dict], committed: list[dict], learner: str, metrics: tuple[str, ...]) -> dict | None:
+    """Where the learner is among the committed ones: how far its cells are from theirs."""
+    same = {(r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"]): r["metrics"] for r in committed
+            if r["axes"].get("learner") == learner}
+    diffs = [abs(r["metrics"][m] - same[k][m]) for r in records
+             if (k := (r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"])) in same
+             for m in metrics if m in r["metrics"] and m in same[k]]
+    if not diffs:
+        return None
+    cpus = sorted({str(r.get("cpu", "unrecorded")) for r in committed if r["axes"].get("learner") == learner})
+    return {"cells": sum(1 for r in records if (r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"]) in same),
+            "max_abs_difference": float(max(diffs)), "bitwise": all(d == 0 for d in diffs), "committed_cpu": cpus}
+
+
+def report_markdown(report: dict) -> str:
+    lines = [f"# reward-bench {report['suite']}: {report['learner']}", "",
+             f"{report['what']}. Ran on {report['cpu']} in {report['wall_s']:.0f} s ({report['cells']} cells); "
+             f"the command: `{report['command']}`.", "",
+             "Datasets: " + "; ".join(f"{k} {v}" for k, v in report["datasets"].items()) + ".", ""]
+    if report["reproduction"]:
+        r = report["reproduction"]
+        lines += [f"Reproduction of the committed {report['learner']} cells: {r['cells']} cells, largest difference "
+                  f"{r['max_abs_difference']:.3g} ({'bit for bit' if r['bitwise'] else 'not bit for bit'}); the "
+                  f"committed cells' CPU: {', '.join(r['committed_cpu'])}, this run's: {report['cpu']}.", ""]
+    lines += [f"Paired by task, corruption and seed: {report['learner']} minus each committed learner, 95% bootstrap "
+              "interval over seeds, Wilcoxon p, Holm across the table. \"better\": the sign says so, not the test.", "",
+              "| task | corruption | baseline | metric | seeds | difference [95% CI] | p | p (Holm) | better |",
+              "|---|---|---|---|---:|---:|---:|---:|---|"]
+    for r in report["comparisons"]:
+        lines.append(f"| {r['task']} | {r['teacher']} | {r['baseline']} | {r['metric']} | {r['n']} | {r['mean']:+.3f} "
+                     f"[{r['low']:+.3f}, {r['high']:+.3f}] | {r['p']:.3g} | {r['p_holm']:.3g} | "
+                     f"{'yes' if r['better'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def run_bench(suite_name: str, learner: str, out: Path, seeds: int | None = None, engine: str = "local",
+              workers: int | None = None, progress: bool = False, command: str = "") -> dict:
+    """Run the suite for ``learner`` into ``out`` (resuming), pair it with the committed cells, write
+    ``report.md`` and ``report.json``; return the report."""
+    from bench.run import run_sweep
+    from eval.registry import with_plugins
+    from eval.results_log import done_records
+    from prefdata.common.machine import cpu_name
+
+    if suite_name not in SUITES:
+        raise PrefDataError(f"unknown suite {suite_name!r}; suites: {', '.join(SUITES)}")
+    suite = SUITES[suite_name]
+    start = time.perf_counter()
+    grids = [(part, *part_grid(part, learner, seeds, out)) for part in suite.parts]  # every setting checked first
+    datasets: dict[str, str] = {}
+    for part, grid, _ in grids:
+        datasets.update(check_datasets(grid, suite_name, _part_name(part)))
+    records, committed = [], []
+    for part, grid, _doc in grids:
+        done = run_sweep(grid, engine=engine, workers=workers, progress=progress)
+        records += [r for r in done.values() if r["status"] == "done"]
+        committed += [r for _, r in done_records([ROOT / part.log], None)
+                      if r["axes"].get("teacher") in part.teachers and r["axes"].get("seed") in grid.axes["seed"]]
+    metrics = with_plugins(METRICS)
+    report = {"suite": suite_name, "what": suite.what, "learner": learner, "cpu": cpu_name(), "command": command,
+              "cells": len(records), "wall_s": time.perf_counter() - start, "datasets": datasets,
+              "reproduction": _reproduction(records, committed, learner, metrics),
+              "comparisons": _pairs(records, committed, learner, metrics)}
+    (out / "report.json").write_text(json.dumps(report, indent=1, allow_nan=True) + "\n")
+    (out / "report.md").write_text(report_markdown(report))
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bench.suite record-hashes SUITE [--seeds N]``: generate a suite's datasets in a
+    temporary folder and record this machine kind's sha256 of each (maintainers, after a change
+    that is meant to change the data)."""
+    import argparse
+    import tempfile
+
+    p = argparse.ArgumentParser(prog="python -m bench.suite")
+    p.add_argument("what", choices=("record-hashes",))
+    p.add_argument("suite", choices=list(SUITES))
+    p.add_argument("--seeds", type=int, default=None)
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        grids = [(_part_name(part), part_grid(part, "pebble", args.seeds, Path(tmp))[0]) for part in SUITES[args.suite].parts]
+        record_hashes(args.suite, grids)
+    print(f"recorded in {HASHES}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
