@@ -50,6 +50,7 @@ nav:
       - Online fine-tuning: pebble.md
   - Results:
       - Robustness offline: results.md
+      - Leaderboard: leaderboard.md
       - "Online: Figure 2, walker": results/online/figure2-walker.md
       - "Online: MCP": results/online/figure2-walker-mcp.md
       - "Online: co-teaching": results/online/figure2-walker-coteach.md

@@ -14,8 +14,8 @@ committed ones, the report says how closely its cells reproduce them.
 Suites (``SUITES``):
 - ``quick``: walker, 3 x 64 members, 100 labels, the mistake and gap corruptions at 0.2, seeds 0-2:
   six cells (the first six seeds of ``datasets/grids/robustness-walker.toml``'s cells of the two).
-- ``paper``: the 3 x 256 robustness grids (walker and door-open, mistake and gap at 0.2, their
-  seeds), ``datasets/grids/robustness-256-{walker,door-open}.toml``.
+- ``paper``: the 3 x 256 robustness grids (walker and door-open, mistake and adversarial at 0.2,
+  10 seeds), ``datasets/grids/robustness-256-{walker,door-open}.toml``.
 
 The suites' grids, logs and dataset hashes live in the repository (``datasets/``, ``docs/results/``):
 ``reward-bench`` runs from a checkout.
@@ -64,11 +64,11 @@ SUITES = {
                    "walker, 3 x 64, 100 labels, mistake and gap at 0.2, seeds 0-2"),
     "paper": Suite("paper", (Part("datasets/grids/robustness-256-walker.toml",
                                   "docs/results/robustness-256-walker/results.jsonl",
-                                  ("mistake,eps=0.2", "gap,eps=0.2"), tuple(range(10))),
+                                  ("mistake,eps=0.2", "adversarial,eps=0.2"), tuple(range(10))),
                              Part("datasets/grids/robustness-256-door-open.toml",
                                   "docs/results/robustness-256-door-open/results.jsonl",
-                                  ("mistake,eps=0.2", "gap,eps=0.2"), tuple(range(10)))),
-                   "walker and door-open, 3 x 256, mistake and gap at 0.2, 10 seeds"),
+                                  ("mistake,eps=0.2", "adversarial,eps=0.2"), tuple(range(10)))),
+                   "walker and door-open, 3 x 256, mistake and adversarial at 0.2, 10 seeds"),
 }
 
 
