@@ -30,6 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(pebble, mcp, gce,q=0.7, disagree, ...)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder of the learner's cells and the report")
     p.add_argument("--seeds", type=positive_int, default=None, metavar="N", help="only the suite's first N seeds")
+    p.add_argument("--teacher", action="append", default=None, metavar="T",
+                   help="only this one of the suite's corruptions (repeat for several; default: all of them)")
     p.add_argument("--engine", choices=("local", "ray"), default="local", help="as reward-sweep's (default: local)")
     p.add_argument("--workers", type=positive_int, default=None, help="local engine: worker processes")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -42,7 +44,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     out = check_output_folder(args.out)
     report = run_bench(args.suite, args.learner, Path(out), seeds=args.seeds, engine=args.engine,
-                       workers=args.workers, progress=not args.json, command=args.command_line)
+                       workers=args.workers, progress=not args.json, command=args.command_line,
+                       teachers=None if args.teacher is None else tuple(args.teacher))
     if args.json:
         print_json(report)
     else:

@@ -76,8 +76,9 @@ def _part_name(part: Part) -> str:
     return Path(part.grid).stem
 
 
-def part_grid(part: Part, learner: str, seeds: int | None, out: Path):
-    """The part's committed grid with the learner on the learner axis, its seeds cut to ``seeds``."""
+def part_grid(part: Part, learner: str, seeds: int | None, out: Path, teachers: tuple[str, ...] | None = None):
+    """The part's committed grid with the learner on the learner axis, its seeds cut to ``seeds`` and
+    its corruptions to ``teachers`` (None: the suite's)."""
     from bench.grid import parse_grid
 
     path = ROOT / part.grid
@@ -88,7 +89,11 @@ def part_grid(part: Part, learner: str, seeds: int | None, out: Path):
     missing = [t for t in part.teachers if t not in committed.get("teacher", [])]
     if missing:
         raise PrefDataError(f"suite part {part.grid} has no teacher {', '.join(missing)}")
-    doc["grid"] = {**committed, "teacher": list(part.teachers), "learner": [learner],
+    chosen = list(part.teachers if teachers is None else teachers)
+    unknown = [t for t in chosen if t not in part.teachers]
+    if unknown:
+        raise PrefDataError(f"--teacher {', '.join(unknown)}: the suite's corruptions are {', '.join(part.teachers)}")
+    doc["grid"] = {**committed, "teacher": chosen, "learner": [learner],
                    "seed": list(part.seeds[:seeds] if seeds else part.seeds)}
     name = _part_name(part)
     doc["sweep"] = {**doc.get("sweep", {}), "name": f"reward-bench-{name}"}
@@ -234,7 +239,8 @@ def report_markdown(report: dict) -> str:
 
 
 def run_bench(suite_name: str, learner: str, out: Path, seeds: int | None = None, engine: str = "local",
-              workers: int | None = None, progress: bool = False, command: str = "") -> dict:
+              workers: int | None = None, progress: bool = False, command: str = "",
+              teachers: tuple[str, ...] | None = None) -> dict:
     """Run the suite for ``learner`` into ``out`` (resuming), pair it with the committed cells, write
     ``report.md`` and ``report.json``; return the report."""
     from bench.run import run_sweep
@@ -246,7 +252,7 @@ def run_bench(suite_name: str, learner: str, out: Path, seeds: int | None = None
         raise PrefDataError(f"unknown suite {suite_name!r}; suites: {', '.join(SUITES)}")
     suite = SUITES[suite_name]
     start = time.perf_counter()
-    grids = [(part, *part_grid(part, learner, seeds, out)) for part in suite.parts]  # every setting checked first
+    grids = [(part, *part_grid(part, learner, seeds, out, teachers)) for part in suite.parts]  # all checked first
     datasets: dict[str, str] = {}
     for part, grid, _ in grids:
         datasets.update(check_datasets(grid, suite_name, _part_name(part)))
@@ -255,7 +261,7 @@ def run_bench(suite_name: str, learner: str, out: Path, seeds: int | None = None
         done = run_sweep(grid, engine=engine, workers=workers, progress=progress)
         records += [r for r in done.values() if r["status"] == "done"]
         committed += [r for _, r in done_records([ROOT / part.log], None)
-                      if r["axes"].get("teacher") in part.teachers and r["axes"].get("seed") in grid.axes["seed"]]
+                      if r["axes"].get("teacher") in grid.axes["teacher"] and r["axes"].get("seed") in grid.axes["seed"]]
     metrics = with_plugins(METRICS)
     report = {"suite": suite_name, "what": suite.what, "learner": learner, "cpu": cpu_name(), "command": command,
               "cells": len(records), "wall_s": time.perf_counter() - start, "datasets": datasets,

@@ -189,27 +189,34 @@ def test_a_metric_is_one_declaration_that_reward_eval_and_compare_read(tmp_path)
     (tmp_path / "site").mkdir()
     root = distribution(tmp_path / "site", "mymetric", "[eval.metrics]\ntop_half = mymetric:TOP_HALF\n",
                         METRIC_PLUGIN)
-    steps = [
-        "from prefdata.cli import main; main(['generate', '--env', 'synthetic', '--n', '80', '--heldout', '10', "
-        "'--out', 'd.h5', '--json'])",
-        "from reward_learning.cli import main; main(['d.h5', '--out', 'a', '--hidden', '8', '--layers', '1', '--epochs', '1'])",
-        "from reward_learning.cli import main; main(['d.h5', '--out', 'b', '--hidden', '8', '--layers', '1', '--epochs', '1', "
-        "'--seed', '1'])",
-    ]
-    for code in steps:
-        r = run_py("import sys\n" + code.replace("main([", "sys.exit(main([").replace("])", "]))"), root, tmp_path)
-        assert r.returncode == 0, r.stderr
-    r = run_py("import sys; from eval.cli import main; sys.exit(main(['a', '--dataset', 'd.h5', '--json']))", root, tmp_path)
+    setup = textwrap.dedent('''
+        from prefdata.cli import main as prefdata
+        from reward_learning.cli import main as train
+        assert prefdata(["generate", "--env", "synthetic", "--n", "80", "--heldout", "10", "--out", "d.h5", "--json"]) == 0
+        for out, seed in (("a", "0"), ("b", "1")):
+            assert train(["d.h5", "--out", out, "--hidden", "8", "--layers", "1", "--epochs", "1", "--seed", seed]) == 0
+    ''')
+    r = run_py(setup, root, tmp_path)
     assert r.returncode == 0, r.stderr
     import json
 
-    value = json.loads(r.stdout)["top_half"]
-    assert 0.0 <= value <= 1.0
-    r = run_py("import sys; from eval.cli import main; sys.exit(main(['a', '--dataset', 'd.h5']))", root, tmp_path)
-    assert r.returncode == 0 and "top_half" in r.stdout, r.stderr
-    r = run_py("import sys; from eval.cli import main; sys.exit(main(['compare', 'a', 'b', '--json']))", root, tmp_path)
+    probe = textwrap.dedent('''
+        import contextlib, io, json, sys
+        from eval.cli import main
+        out = {}
+        for name, argv in (("json", ["a", "--dataset", "d.h5", "--json"]), ("text", ["a", "--dataset", "d.h5"]),
+                           ("compare", ["compare", "a", "b", "--json"])):
+            buffer = io.StringIO()
+            with contextlib.redirect_stdout(buffer):
+                assert main(argv) == 0
+            out[name] = buffer.getvalue()
+        print(json.dumps(out))
+    ''')
+    r = run_py(probe, root, tmp_path)
     assert r.returncode == 0, r.stderr
-    groups = json.loads(r.stdout)["groups"]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert 0.0 <= json.loads(out["json"])["top_half"] <= 1.0 and "top_half" in out["text"]
+    groups = json.loads(out["compare"])["groups"]
     assert groups and all("top_half" in g["metrics"] for g in groups)
     # without the plug-in installed the same evaluation has no such key: nothing of it lives here
     r = run_py("import sys; from eval.cli import main; sys.exit(main(['a', '--dataset', 'd.h5', '--json']))",

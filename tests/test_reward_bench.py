@@ -15,26 +15,26 @@ def sh(*cmd, cwd):
     return subprocess.run(list(cmd), cwd=cwd, capture_output=True, text=True)
 
 
-def test_quick_suite_for_pebble_pairs_with_the_committed_cells_and_resumes(tmp_path):
-    r = sh("reward-bench", "quick", "--learner", "pebble", "--seeds", "1", "--out", "bench", "--json", cwd=tmp_path)
+def test_quick_suite_pairs_with_the_committed_cells_resumes_and_stops_on_other_data(tmp_path, monkeypatch):
+    args = ("reward-bench", "quick", "--learner", "pebble", "--seeds", "1", "--teacher", "mistake,eps=0.2", "--out",
+            "bench", "--json")
+    r = sh(*args, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     report = json.loads(r.stdout)
-    assert report["cells"] == 2 and report["learner"] == "pebble" and report["cpu"]
-    assert set(report["datasets"]) == {"walker-mistake,eps=0.2-seed0", "walker-gap,eps=0.2-seed0"}
+    assert report["cells"] == 1 and report["learner"] == "pebble" and report["cpu"]
+    assert set(report["datasets"]) == {"walker-mistake,eps=0.2-seed0"}
     assert all(v == "verified" or v.startswith("not verified") for v in report["datasets"].values())
     rows = report["comparisons"]
     baselines = {x["baseline"] for x in rows}
     assert baselines == {"mcp", "smooth,alpha=0.039", "gce", "coteach", "rime"}  # every committed learner but itself
-    assert len(rows) == 2 * len(baselines) * 3 and all("p_holm" in x and x["n"] == 1 for x in rows)
+    assert len(rows) == len(baselines) * 3 and all("p_holm" in x and x["n"] == 1 for x in rows)
     rep = report["reproduction"]
-    assert rep["cells"] == 2 and rep["max_abs_difference"] < 0.05  # the same learner on the same data
+    assert rep["cells"] == 1 and rep["max_abs_difference"] < 0.05  # the same learner on the same data
     assert (tmp_path / "bench" / "report.md").read_text().startswith("# reward-bench quick: pebble")
-    again = sh("reward-bench", "quick", "--learner", "pebble", "--seeds", "1", "--out", "bench", "--json", cwd=tmp_path)
-    assert again.returncode == 0, again.stderr
-    assert json.loads(again.stdout)["comparisons"] == rows  # resumed: nothing retrained, the same table
+    again = sh(*args, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr  # resumed: the cell is done, nothing retrained
+    assert json.loads(again.stdout)["comparisons"] == rows
 
-
-def test_a_dataset_that_differs_from_the_committed_one_stops_before_training(tmp_path, monkeypatch):
     from bench import suite
     from prefdata.common.errors import PrefDataError
     from prefdata.common.machine import machine_kind
@@ -43,13 +43,14 @@ def test_a_dataset_that_differs_from_the_committed_one_stops_before_training(tmp
     (tmp_path / "sha256.json").write_text(json.dumps(wrong))
     monkeypatch.setattr(suite, "HASHES", tmp_path / "sha256.json")
     with pytest.raises(PrefDataError, match=r"walker-mistake,eps=0.2-seed0 has sha256 .*, the committed one 0000"):
-        suite.run_bench("quick", "pebble", tmp_path / "bench", seeds=1)
-    assert not (tmp_path / "bench" / "robustness-walker" / "cells").exists()
+        suite.run_bench("quick", "mcp", tmp_path / "bench", seeds=1, teachers=("mistake,eps=0.2",))  # cached data
+    assert not list((tmp_path / "bench" / "robustness-walker" / "cells").glob("*learner=mcp*"))  # nothing trained
 
 
 @pytest.mark.parametrize("args, message", [
     (["nosuch", "--learner", "pebble"], "invalid choice"),
     (["quick", "--learner", "nosuchmethod"], "unknown method 'nosuchmethod'"),
+    (["quick", "--learner", "pebble", "--teacher", "oracle"], "the suite's corruptions are"),
 ])
 def test_bad_input_is_one_line_before_any_work(tmp_path, args, message):
     r = sh("reward-bench", *args, "--out", "bench", cwd=tmp_path)

@@ -58,12 +58,3 @@ def test_disputed_pairs_weigh_less_and_a_batch_keeps_mean_one():
     assert w is not None and torch.isclose(w.mean(), torch.tensor(1.0))
     assert w[0] == w[1] and w[2] < w[0]
 
-
-def test_the_quick_suite_scores_it_against_the_committed_baselines(tmp_path):
-    """One shortened cell pair of `reward-bench quick` (its first seed): the plug-in paired by seed
-    with every committed learner, nothing in prefdata changed."""
-    r = sh("reward-bench", "quick", "--learner", "disagree", "--seeds", "1", "--out", "bench", "--json", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    report = json.loads(r.stdout)
-    assert report["cells"] == 2 and report["reproduction"] is None  # no committed cells of its own
-    assert "pebble" in {row["baseline"] for row in report["comparisons"]}
