@@ -156,9 +156,7 @@ def _oracle_pairs_dataset(dataset: Path, out: Path, n: int) -> Path:
     dataset's recipe (its env and pool mix, master seed, episode counts, segment length: the pool's
     rollouts depend on nothing else), with ``n`` uniform queries labelled by the oracle. Written once
     per cell, atomically; the regenerated pool is checked equal to the cell's, array by array."""
-    if out.exists():
-        return out
-    from prefdata.common.atomic import atomic_path
+    from bench.data import _build
     from prefdata.format import load
     from prefdata.generate import GenerateConfig, generate
     from prefdata.sources import resolve as resolve_source
@@ -167,8 +165,8 @@ def _oracle_pairs_dataset(dataset: Path, out: Path, n: int) -> Path:
     with load(dataset) as ds:
         attrs = dict(ds.attrs)
     stored: dict = attrs["source"] if isinstance(attrs.get("source"), dict) else {}
-    mix = stored.get("mix")
-    source = resolve_source(str(attrs["env"]), **({"mix": mix} if mix else {}))
+    options = {k: stored[k] for k in ("mix", "expert_share") if k in stored}  # what describe() records of the pool mix
+    source = resolve_source(str(attrs["env"]), **options)
     if json.dumps(source.describe(), sort_keys=True) != json.dumps(stored, sort_keys=True):
         raise PrefDataError(f"{dataset}: its pool's source is not what `--env {attrs['env']}` gives now, so the oracle-{n} "
                             "reference cannot regenerate its pool")
@@ -177,8 +175,8 @@ def _oracle_pairs_dataset(dataset: Path, out: Path, n: int) -> Path:
                             segment_length=int(attrs["segment_length"]), n_pool_episodes=int(attrs["n_pool_episodes"]),
                             n_heldout=int(attrs["n_heldout_episodes"]), seed=int(attrs["seed"]),
                             command=f"reward-sweep (oracle-{n} reference of {Path(dataset).name})")
-    with atomic_path(out, force=True) as tmp:
-        tmp.unlink()  # the writer refuses to overwrite; it gets the fresh name in the same folder
+
+    def write(tmp: Path) -> None:
         generate(source, config, tmp)
         with load(tmp) as made, load(dataset) as cell:
             for split in ("pool", "heldout"):
@@ -186,7 +184,8 @@ def _oracle_pairs_dataset(dataset: Path, out: Path, n: int) -> Path:
                 if not all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("obs", "act", "reward", "offsets")):
                     raise PrefDataError(f"{dataset}: the regenerated {split} episodes differ from the cell's; the "
                                         f"oracle-{n} reference needs the same episodes")
-    return out
+
+    return _build(out, write)
 
 
 def run(dataset: Path, config: dict, workdir: Path) -> dict:
