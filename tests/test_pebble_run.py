@@ -74,7 +74,7 @@ def test_the_agent_trains_on_the_learned_reward_not_the_true_one(scratch_run):
     model = reward_learning.load(scratch_run / "reward")
     learned = model.predict(buf["transitions/obs"], buf["transitions/act"])
     mean, std = state["reward_stats"]
-    # After the last session every stored reward was relabelled with the final model (standardised
+    # After the final feedback session every stored reward was relabelled with the final model (standardised
     # with the stats of that relabelling), and later steps were labelled by it too; the true reward
     # is stored apart and differs.
     np.testing.assert_allclose(buf["transitions/reward"], (learned - mean) / std, atol=1e-4)

@@ -34,7 +34,7 @@ class FinetuneConfig:
     feedback: int = 200
     """Total queries the teacher may be asked (skipped ones count: the teacher was asked)."""
     queries: int = 20
-    """Queries per feedback session (the last session takes what is left of the budget)."""
+    """Queries per feedback session (the final feedback session takes what is left of the budget)."""
     interval: int = 5000
     """Environment steps between feedback sessions."""
     steps: int = 60000
