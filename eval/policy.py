@@ -91,6 +91,10 @@ class PolicyCheckConfig:
     where the update is overhead-bound (docs/performance.md), after 15-60 s of compilation; the same
     arithmetic rounded differently, so not an eager run's bits (the same command still gives the same
     bytes on the same machine)."""
+    normalize_obs: bool = False
+    """Standardise the pool's observations (mean and std per dimension over its transitions, the std
+    plus 1e-3, as CORL's IQL does) for every network; the evaluated and saved actor takes raw
+    observations (the standardisation folded into its first layer)."""
     command: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -112,8 +116,9 @@ class PolicyCheckConfig:
         d = asdict(self)
         for k in (*_MAY_CHANGE, "command"):
             d.pop(k, None)
-        if not self.compile:  # an eager run's identity is what it was before the option existed
-            d.pop("compile")
+        for option in OPTIONAL_POLICY_KEYS:  # off, a run's identity is what it was before the option existed
+            if getattr(self, option) == PolicyCheckConfig.__dataclass_fields__[option].default:
+                d.pop(option)
         d["hidden"] = list(self.hidden)
         return d
 
@@ -160,6 +165,23 @@ def pool_transitions(dataset: str, reward: str, run: str | None):
         std = raw.std()
         buffer.reward[:] = ((raw - raw.mean()) / (std if std > 0 else 1.0)).astype(np.float32)
     return buffer
+
+
+def standardise_obs(buffer, eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Standardise a buffer's observations and next observations in place with the mean and std
+    (plus ``eps``) of its observations; returns (mean, std) in float64."""
+    obs = buffer.obs[:buffer.size].astype(np.float64)
+    mean, std = obs.mean(0), obs.std(0) + eps
+    for a in (buffer.obs, buffer.next_obs):
+        a[:buffer.size] = ((a[:buffer.size] - mean) / std).astype(np.float32)
+    return mean, std
+
+
+def fold_standardisation(arrays: dict[str, np.ndarray], mean: np.ndarray, std: np.ndarray) -> dict[str, np.ndarray]:
+    """An actor snapshot's arrays (first layer ``w0`` (out, in), ``b0``) that take raw observations
+    from those of an actor trained on ``(obs - mean) / std``."""
+    w = arrays["w0"].astype(np.float64) / std[None, :]
+    return {**arrays, "w0": w.astype(np.float32), "b0": (arrays["b0"] - w @ mean).astype(np.float32)}
 
 
 def _check_inputs(config: PolicyCheckConfig) -> dict:
@@ -234,6 +256,9 @@ class PolicyCheck(TrainingRun):
         self.env = make_env(env)
         self.value_key = "success_rate" if env_spec(env).domain == "metaworld" else "return_mean"
         self.buffer = pool_transitions(config.dataset, config.reward, config.run)
+        self.obs_shift = self.obs_scale = None
+        if config.normalize_obs:
+            self.obs_shift, self.obs_scale = standardise_obs(self.buffer)
         self.iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
                              temperature=config.temperature, total_steps=config.steps)
         self.agent = IQLAgent(self.env.obs_dim, self.env.act_dim, self.iql, seed=config.seed, compile=config.compile)
@@ -269,7 +294,7 @@ class PolicyCheck(TrainingRun):
         from prefdata.rl.evaluation import deterministic, evaluate
 
         n = self.agent.n_updates
-        p = NumpyPolicy.from_arrays(f"iql-step{n}", self.agent.actor_arrays(), self.env.obs_dim, self.env.act_dim)
+        p = NumpyPolicy.from_arrays(f"iql-step{n}", self.actor_arrays(), self.env.obs_dim, self.env.act_dim)
         stats, _ = evaluate(self.env, deterministic(p.name, p.act), self.config.eval_episodes, self.config.seed)
         self.rows.append({"step": n, "return_mean": stats["return_mean"], "return_std": stats["return_std"],
                           "success_rate": stats["success_rate"],
@@ -277,6 +302,12 @@ class PolicyCheck(TrainingRun):
                           **self.agent.metrics(), "wall_s": round(self.wall_s(), 1)})
         write_curve(self.folder.path, self.rows, f"{self.env_name}: IQL, reward {self.config.reward}")
         self.show(score=f"{self.rows[-1]['score']:.1f}")
+
+    def actor_arrays(self) -> dict[str, np.ndarray]:
+        """The actor as it acts on raw observations: with ``normalize_obs``, the first layer
+        ``W (x - m) / s + b`` rewritten as ``(W / s) x + (b - (W / s) m)``."""
+        arrays = self.agent.actor_arrays()
+        return arrays if self.obs_shift is None else fold_standardisation(arrays, self.obs_shift, self.obs_scale)
 
     def state(self) -> dict:
         return {"agent": self.agent.state_dict(), "rng": self.rng.bit_generator.state, "curve": self.rows,
@@ -297,7 +328,7 @@ class PolicyCheck(TrainingRun):
         from prefdata.policy import save_snapshot
 
         c, last = self.config, self.rows[-1]
-        save_snapshot(self.folder / POLICY, self.agent.actor_arrays(),
+        save_snapshot(self.folder / POLICY, self.actor_arrays(),
                       {"env": self.env_name, "obs_dim": self.env.obs_dim, "act_dim": self.env.act_dim,
                        "hidden": list(c.hidden), "train_step": self.agent.n_updates, "seed": c.seed,
                        "source": "reward-eval policy (IQL)", "eval_return": last["return_mean"],
@@ -324,7 +355,7 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
 
 POLICY_KEYS = ("steps", "eval_every", "eval_episodes", "expectile", "temperature", "hidden", "batch_size")
 """What a grid's [policy] table may set (``reward-eval policy`` options; the rest is the cell's)."""
-OPTIONAL_POLICY_KEYS = ("compile",)
+OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs")
 """[policy] settings a cell's config holds only when set to something other than the default, so
 that the cells of grids written before them keep their keys."""
 
@@ -335,8 +366,9 @@ def policy_settings(table: dict) -> dict:
     unknown = sorted(set(table) - set(known))
     if unknown:
         raise PrefDataError(f"grid: [policy] does not know {', '.join(unknown)}; known: {', '.join(known)}")
-    if not isinstance(table.get("compile", False), bool):
-        raise PrefDataError(f"grid: [policy] compile must be true or false, got {table['compile']!r}")
+    for option in ("compile", "normalize_obs"):
+        if not isinstance(table.get(option, False), bool):
+            raise PrefDataError(f"grid: [policy] {option} must be true or false, got {table[option]!r}")
     kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in table.items()}
     probe = PolicyCheckConfig(**{"dataset": "-", "run": "-", **kw})
     settings = {k: (list(getattr(probe, k)) if k == "hidden" else getattr(probe, k)) for k in POLICY_KEYS}

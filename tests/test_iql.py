@@ -95,3 +95,31 @@ def test_snapshot_arrays_act_like_the_actor():
     policy = NumpyPolicy("iql", [(a[f"w{i}"], a[f"b{i}"]) for i in range(3)], 5, 2)
     obs = np.random.default_rng(0).standard_normal((8, 5)).astype(np.float32)
     np.testing.assert_allclose(policy.act(obs), agent.act(obs), rtol=1e-5, atol=1e-6)
+
+
+def test_standardised_observations_fold_into_the_saved_actor():
+    """--normalize-obs: the pool's observations standardised in place, and the actor saved for raw
+    observations acts as the trained actor does on standardised ones."""
+    from eval.policy import fold_standardisation, standardise_obs
+    from prefdata.policy import NumpyPolicy
+
+    buf = buffer()
+    raw = buf.obs[:buf.size].copy() * 7.0 + 3.0
+    buf.obs[:buf.size] = raw
+    mean, std = standardise_obs(buf)
+    assert np.allclose(buf.obs[:buf.size].mean(0), 0, atol=1e-5) and np.allclose(buf.obs[:buf.size].std(0), 1, atol=1e-3)
+    agent = IQLAgent(5, 2, TINY, seed=3)
+    for _ in range(3):
+        agent.update(buf.sample(32, np.random.default_rng(0)))
+    policy = NumpyPolicy.from_arrays("p", fold_standardisation(agent.actor_arrays(), mean, std), 5, 2)
+    expected = agent.act(((raw[:20] - mean) / std).astype(np.float32))
+    assert np.allclose([policy.act(o) for o in raw[:20]], expected, atol=1e-5)
+
+
+def test_normalize_obs_is_in_the_identity_only_when_on():
+    from eval.policy import PolicyCheckConfig, policy_settings
+
+    assert "normalize_obs" not in PolicyCheckConfig(dataset="d.h5", reward="true").identity()
+    assert PolicyCheckConfig(dataset="d.h5", reward="true", normalize_obs=True).identity()["normalize_obs"] is True
+    assert "normalize_obs" not in policy_settings({})
+    assert policy_settings({"normalize_obs": True})["normalize_obs"] is True
