@@ -101,8 +101,9 @@ def part_grid(part: Part, learner: str, seeds: int | None, out: Path, teachers: 
     return parse_grid(doc, default_name=name, out=out / name, source=path), doc
 
 
-WHERE_WRITTEN = ("command", "relabelled_from")
-"""Attributes that record where and how a file was written, not what it holds."""
+WHERE_WRITTEN = ("command", "relabelled_from", "array_sha256")
+"""Attributes that record where and how a file was written, not what it holds (and the arrays'
+checksums, which the arrays themselves enter)."""
 
 
 def content_sha256(path: Path) -> str:

@@ -1,5 +1,6 @@
 """``prefdata validate``: every problem of a dataset file, found by the checks of
-``prefdata.format.checks`` in the order each relies on the last, and the two warnings."""
+``prefdata.format.checks`` in the order each relies on the last, the arrays' stored checksums
+(``prefdata.format.digest``), and the warnings."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from prefdata.format.checks import (
     missing_groups,
     structure_problems,
 )
+from prefdata.format import digest
 from prefdata.format.read import check_dataset_path, open_hdf5
 from prefdata.format.schema import decode_attr
 
@@ -56,6 +58,8 @@ def _problems(f: h5py.File) -> list[str]:
     if structure:
         return problems + structure
     problems += content_problems(f)
+    if not [p for p in problems if is_error(p)]:  # a file already invalid is not also reported as changed
+        problems += digest.problems(f, WARNING)
     if f["pairs/seg"].shape[0] == 0 and "queries" not in f:
         problems.append(f"{WARNING}the dataset has no pairs (a pool only: label it with `prefdata generate --source`)")
     return problems

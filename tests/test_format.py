@@ -255,3 +255,33 @@ def test_chunked_generation_gives_the_same_file_as_one_piece(tmp_path, monkeypat
     monkeypatch.setattr(prefdata.teachers, "_DRAWS", 5)
     make_dataset(tmp_path / "chunked.h5", teacher=teacher, n=300)
     assert filecmp.cmp(tmp_path / "whole.h5", tmp_path / "chunked.h5", shallow=False)
+
+
+def test_validate_finds_a_flipped_byte_inside_an_array(small_dataset, tmp_path):
+    """The arrays' checksums stored at write time: a byte flipped inside an array's data (which HDF5
+    does not see) fails ``validate``, naming the array; the unchanged file passes."""
+    from prefdata.format.digest import ATTR
+
+    with h5py.File(small_dataset, "r") as f:
+        assert ATTR in f.attrs
+        reward = f["pool/reward"][()]
+    reward[7] = np.nextafter(reward[7], np.float32(np.inf))  # one bit of one value
+    with h5py.File(small_dataset, "r+") as f:
+        f["pool/reward"][...] = reward
+    assert validate(small_dataset) == ["array pool/reward: its bytes differ from those written (checksum mismatch)"]
+    with prefdata.load(small_dataset) as ds:  # reading checks nothing: it stays fast
+        assert ds.pool.reward[7] == reward[7]
+
+
+def test_a_file_without_checksums_is_valid_and_reported_unchecked(small_dataset):
+    from prefdata.format.digest import ATTR
+    from prefdata.validate import is_error
+
+    with h5py.File(small_dataset, "r+") as f:
+        del f.attrs[ATTR]
+    problems = validate(small_dataset)
+    assert len(problems) == 1 and not is_error(problems[0]) and "unchecked" in problems[0]
+    with h5py.File(small_dataset, "r+") as f:
+        f.attrs[ATTR] = "{not json"
+    assert validate(small_dataset) == [f"attribute {ATTR!r} is damaged: not the JSON table of array checksums "
+                                       "it was written as"]

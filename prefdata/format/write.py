@@ -1,6 +1,6 @@
 """Writing a dataset: ``write_dataset`` refuses parts that do not fit together, then writes the whole
-file atomically. The same parts give the same bytes: no timestamps, attributes in sorted order, chunks
-of a fixed number of rows."""
+file atomically. The same parts give the same bytes: no timestamps, attributes in sorted order (then
+the arrays' checksums, ``prefdata.format.digest``), chunks of a fixed number of rows."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import numpy as np
 from prefdata.common.atomic import atomic_path, write_bytes
 from prefdata.common.version import __version__
 from prefdata.episodes import EpisodeSet
+from prefdata.format import digest
 from prefdata.format.checks import check_parts
 from prefdata.format.pairs import PairTable
 from prefdata.format.schema import FORMAT_NAME, SCHEMA_VERSION, encode_attr
@@ -64,6 +65,7 @@ def write_dataset(path: str | os.PathLike, pool: EpisodeSet, heldout: EpisodeSet
         "n_heldout_episodes": 0 if heldout is None else heldout.n_episodes,
         **attrs,
     }
+    full.pop(digest.ATTR, None)  # a relabelled file's attributes: its checksums are written anew, last
     def fill(f: h5py.File) -> None:
         for key in sorted(full):
             f.attrs[key] = encode_attr(full[key])
@@ -76,6 +78,7 @@ def write_dataset(path: str | os.PathLike, pool: EpisodeSet, heldout: EpisodeSet
         _write_pairs(f.create_group("pairs"), pairs)
         if queries is not None:
             _dataset(f.create_group("queries"), "seg", queries)
+        digest.store(f)
 
     with atomic_path(path, force=force) as tmp:
         write_image(tmp, fill)
