@@ -256,9 +256,7 @@ class PolicyCheck(TrainingRun):
         self.env = make_env(env)
         self.value_key = "success_rate" if env_spec(env).domain == "metaworld" else "return_mean"
         self.buffer = pool_transitions(config.dataset, config.reward, config.run)
-        self.obs_shift = self.obs_scale = None
-        if config.normalize_obs:
-            self.obs_shift, self.obs_scale = standardise_obs(self.buffer)
+        self.obs_stats = standardise_obs(self.buffer) if config.normalize_obs else None
         self.iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
                              temperature=config.temperature, total_steps=config.steps)
         self.agent = IQLAgent(self.env.obs_dim, self.env.act_dim, self.iql, seed=config.seed, compile=config.compile)
@@ -307,7 +305,7 @@ class PolicyCheck(TrainingRun):
         """The actor as it acts on raw observations: with ``normalize_obs``, the first layer
         ``W (x - m) / s + b`` rewritten as ``(W / s) x + (b - (W / s) m)``."""
         arrays = self.agent.actor_arrays()
-        return arrays if self.obs_shift is None else fold_standardisation(arrays, self.obs_shift, self.obs_scale)
+        return arrays if self.obs_stats is None else fold_standardisation(arrays, *self.obs_stats)
 
     def state(self) -> dict:
         return {"agent": self.agent.state_dict(), "rng": self.rng.bit_generator.state, "curve": self.rows,

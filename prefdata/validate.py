@@ -9,6 +9,7 @@ import os
 import h5py
 
 from prefdata.common.errors import PrefDataError
+from prefdata.format import digest
 from prefdata.format.checks import (
     content_problems,
     identity_problems,
@@ -16,8 +17,7 @@ from prefdata.format.checks import (
     missing_groups,
     structure_problems,
 )
-from prefdata.format import digest
-from prefdata.format.read import check_dataset_path, open_hdf5
+from prefdata.format.read import check_dataset_path, from_hdf5, open_hdf5
 from prefdata.format.schema import decode_attr
 
 WARNING = "warning: "
@@ -39,8 +39,11 @@ def validate(path: str | os.PathLike) -> list[str]:
     try:
         with f:
             return _problems(f)
-    except OSError as e:  # h5py finds a damaged chunk only when it reads it
-        return [f"{path}: damaged data, the file is corrupt or was cut short ({e})"]
+    except Exception as e:  # h5py finds a damaged chunk or metadata block only when it reads it
+        if not (isinstance(e, OSError) or from_hdf5(e)):
+            raise
+        return [f"{path}: damaged data, the file is corrupt or was cut short ({type(e).__name__}: "
+                f"{str(e).strip(chr(39))})"]
 
 
 def _problems(f: h5py.File) -> list[str]:

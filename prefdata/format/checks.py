@@ -173,7 +173,7 @@ def structure_problems(f: h5py.File, attrs: dict) -> list[str]:
     episodes (start + segment_length included), pair and query segment indices, annotator indices,
     numeric labels; and the root attributes (``attribute_problems``). Each problem names the part
     and the first bad row. A part that later parts index into stops the check where it is broken."""
-    problems: list[str] = attribute_problems(f, attrs)
+    problems: list[str] = _kind_problems(f) or attribute_problems(f, attrs)
     if problems:
         return problems
     lengths = None
@@ -197,6 +197,26 @@ def structure_problems(f: h5py.File, attrs: dict) -> list[str]:
         problems += _pair_index_problems(p, n_segments, attrs.get("annotators"))
     if "queries" in f:
         problems += _query_problems(f["queries"], n_segments)
+    return problems
+
+
+_GROUPS = (*PARTS, "segments", "pairs", "queries")
+"""The format's groups; every member of each is an array."""
+
+
+def _kind_problems(f: h5py.File) -> list[str]:
+    """The format's groups that are not groups, and their members that are not arrays (a damaged or
+    hand-made file can hold a named datatype or a group where an array belongs)."""
+    problems = []
+    for name in _GROUPS:
+        if name not in f:
+            continue
+        g = f[name]
+        if not isinstance(g, h5py.Group):
+            problems.append(f"/{name} is a {type(g).__name__}, not a group")
+            continue
+        problems += [f"/{name}/{k} is a {type(g[k]).__name__}, not an array" for k in g
+                     if not isinstance(g[k], h5py.Dataset)]
     return problems
 
 

@@ -4,9 +4,11 @@ identity."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
+import traceback
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -30,6 +32,28 @@ def check_dataset_path(path: str | os.PathLike) -> None:
     if os.path.isdir(path):
         raise PrefDataError(f"{path} is a directory, not a dataset file")
     check_regular_file(path)  # a FIFO would block h5py's open for ever
+
+
+def from_hdf5(e: BaseException) -> bool:
+    """Whether an exception was raised by h5py (a file HDF5 cannot read: damaged metadata, a bad
+    B-tree, a heap out of bounds surface as RuntimeError, KeyError, OSError or ValueError)."""
+    frames = traceback.extract_tb(e.__traceback__)
+    return bool(frames) and "h5py/" in frames[-1].filename.replace("\\", "/")
+
+
+@contextlib.contextmanager
+def damaged_hdf5(path: str | os.PathLike, what: str = "damaged HDF5 file"):
+    """Turn an error h5py raises while reading ``path`` into a one-line ``PrefDataError``; every
+    other exception passes through (a bug of ours stays a traceback)."""
+    try:
+        yield
+    except PrefDataError:
+        raise
+    except Exception as e:
+        if not from_hdf5(e):
+            raise
+        raise PrefDataError(f"{path}: {what}, HDF5 cannot read it ({type(e).__name__}: "
+                            f"{str(e).strip(chr(39))})") from None
 
 
 def open_hdf5(path: str | os.PathLike) -> h5py.File:
@@ -72,9 +96,11 @@ class PreferenceDataset:
         except PrefDataError:
             self._file.close()
             raise
-        except (KeyError, OSError, ValueError) as e:
+        except Exception as e:
             self._file.close()
-            raise PrefDataError(f"{self.path}: damaged dataset ({e})") from None
+            if isinstance(e, (KeyError, OSError, ValueError)) or from_hdf5(e):
+                raise PrefDataError(f"{self.path}: damaged dataset ({e})") from None
+            raise
         self._pool: EpisodeSet | None = None
         self._heldout: EpisodeSet | None = None
         self._table: PairTable | None = None
@@ -128,8 +154,12 @@ class PreferenceDataset:
     def _read(self, fn):
         try:
             return fn()
-        except (KeyError, OSError, ValueError) as e:
-            raise PrefDataError(f"{self.path}: damaged dataset ({e})") from None
+        except PrefDataError:
+            raise
+        except Exception as e:
+            if isinstance(e, (KeyError, OSError, ValueError)) or from_hdf5(e):
+                raise PrefDataError(f"{self.path}: damaged dataset ({e})") from None
+            raise
 
     def _read_store(self, part: str) -> EpisodeSet:
         try:

@@ -22,6 +22,7 @@ from prefdata.common.errors import PrefDataError
 from prefdata.common.paths import check_regular_file
 from prefdata.common.plugins import Registry
 from prefdata.format import FORMAT_NAME, PreferenceDataset
+from prefdata.format.read import damaged_hdf5, from_hdf5
 from prefdata.importers.interface import ImportConfig, Imported, Storage
 from prefdata.importers.minari_storage import locate, minari_root
 
@@ -59,7 +60,8 @@ def _check_sources(sources: Sequence[str]) -> None:
 def read(fmt: str, sources: Sequence[str], config: ImportConfig | None = None) -> Imported:
     """Read ``sources`` of format ``fmt`` into our terms (nothing is written)."""
     _check_sources([str(s) for s in sources])
-    return storage(fmt).read([str(s) for s in sources], config or ImportConfig())
+    with damaged_hdf5(", ".join(str(s) for s in sources)):
+        return storage(fmt).read([str(s) for s in sources], config or ImportConfig())
 
 
 def import_dataset(fmt: str, sources: Sequence[str], out: str | os.PathLike, config: ImportConfig | None = None,
@@ -83,8 +85,10 @@ def _is_ours(path: Path) -> bool:
     try:
         with h5py.File(path, "r") as f:
             value = f.attrs.get("format")
-    except OSError:
-        return False
+    except Exception as e:  # not HDF5, or HDF5 too damaged to say: the readers say what is wrong
+        if isinstance(e, OSError) or from_hdf5(e):
+            return False
+        raise
     return (value.decode() if isinstance(value, bytes) else value) == FORMAT_NAME
 
 
@@ -107,8 +111,9 @@ def detect(path: str | os.PathLike) -> str:
         except PrefDataError:
             raise PrefDataError(f"{path}: no such file, folder or Minari dataset id (under {minari_root()})") from None
     for name in (*_DETECT_ORDER, *(n for n in FORMATS.names() if n not in _DETECT_ORDER)):
-        if FORMATS[name].detect(p):
-            return name
+        with damaged_hdf5(path):
+            if FORMATS[name].detect(p):
+                return name
     if p.is_file() and _first_byte(p) == b"\x80":
         raise PrefDataError(f"{path}: a pickle that prefdata.load does not open alone; PT and Uni-RLHF label "
                             "files need their D4RL dataset: use `prefdata import pt|uni-rlhf LABELS... "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import re
 import zipfile
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -49,8 +50,8 @@ def read_npz(path: Path) -> dict[str, np.ndarray]:
                 raise PrefDataError(f"{path}: not an IPL preference file (missing {', '.join(missing)}; "
                                     f"expected {', '.join(KEYS)})")
             arrays = {k: f[k] for k in KEYS}
-    except (OSError, ValueError, zipfile.BadZipFile) as e:
-        raise PrefDataError(f"{path}: not a readable npz file ({e})") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, NotImplementedError, zlib.error) as e:
+        raise PrefDataError(f"{path}: not a readable npz file ({type(e).__name__}: {e})") from None
     B = len(arrays["label"])
     if B == 0:
         raise PrefDataError(f"{path}: the file holds 0 pairs; there is nothing to import")
@@ -77,8 +78,11 @@ class IPLStorage(Storage):
     def detect(cls, path: Path) -> bool:
         if not (path.is_file() and zipfile.is_zipfile(path)):
             return False
-        with zipfile.ZipFile(path) as z:
-            return {f"{k}.npy" for k in KEYS} <= set(z.namelist())
+        try:
+            with zipfile.ZipFile(path) as z:
+                return {f"{k}.npy" for k in KEYS} <= set(z.namelist())
+        except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError):
+            return True  # a damaged zip: read_npz says what is wrong with it
 
     def read(self, sources: Sequence[str], config: ImportConfig) -> Imported:
         if not sources:

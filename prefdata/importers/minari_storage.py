@@ -30,6 +30,7 @@ from prefdata.common.errors import PrefDataError
 from prefdata.common.paths import check_regular_file
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.format import PreferenceDataset, link_problems
+from prefdata.format.read import from_hdf5
 from prefdata.importers.d4rl import episodes_only
 from prefdata.importers.interface import ImportConfig, Imported, Storage, one_source
 
@@ -152,7 +153,9 @@ def read_with_minari(data_dir: Path, progress: bool = False) -> tuple[list[Episo
             if out is not None:
                 episodes.append(out[0])
                 keys = out[1]
-    except (ValueError, KeyError, OSError, AssertionError) as e:
+    except Exception as e:  # minari's own checks, and h5py's errors on a damaged file
+        if not isinstance(e, (ValueError, KeyError, OSError, AssertionError)) and not from_hdf5(e):
+            raise
         raise PrefDataError(f"{data_dir}: minari could not read the dataset ({type(e).__name__}: {e})") from None
     return episodes, keys
 

@@ -98,7 +98,8 @@ def safe_loads(data: bytes, what: str = "pickle") -> Any:
     except pickle.UnpicklingError as e:
         raise PrefDataError(f"{what}: refused to unpickle ({e}); only numpy arrays, builtin containers "
                             "and imitation's trajectory and preference classes are read") from None
-    except (EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError, MemoryError) as e:
+    except (EOFError, ValueError, TypeError, AttributeError, IndexError, KeyError, MemoryError, OverflowError,
+            UnicodeDecodeError, RecursionError) as e:
         raise PrefDataError(f"{what}: not a readable pickle ({type(e).__name__}: {e})") from None
 
 
