@@ -195,19 +195,40 @@ def sweep_lock(out: Path) -> Iterator[None]:
         try:
             fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:
-            holder = read_json(lock) or {}
-            if holder.get("host") == me["host"] and not _alive(int(holder.get("pid", 0))):
+            holder = _lock_holder(lock)
+            if holder is None or holder.get("host") == me["host"] and not _alive(int(holder.get("pid", 0))):
                 lock.unlink(missing_ok=True)
                 continue
             raise PrefDataError(f"another reward-sweep ({holder.get('host')}, pid {holder.get('pid')}) is running "
                                 f"the sweep in {out}; wait for it, or delete {lock} if it is gone") from None
-        with os.fdopen(fd, "w") as f:
-            json.dump(me, f)
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(me, f)
+        except BaseException:  # a full disk: no lock that names nobody is left behind
+            lock.unlink(missing_ok=True)
+            raise
         break
     try:
         yield
     finally:
         lock.unlink(missing_ok=True)
+
+
+def _lock_holder(lock: Path, settle_s: float = 10.0) -> dict | None:
+    """Who holds the lock; None for a lock that names nobody and is older than ``settle_s`` (its
+    driver died between creating and writing it), which is taken over. A younger one is a driver
+    starting this very moment."""
+    try:
+        holder = json.loads(lock.read_text())
+        if isinstance(holder, dict):
+            return holder
+    except (OSError, ValueError):
+        pass
+    try:
+        age = time.time() - lock.stat().st_mtime
+    except FileNotFoundError:
+        return None
+    return None if age > settle_s else {"host": "a driver starting now", "pid": "?"}
 
 
 def _alive(pid: int) -> bool:

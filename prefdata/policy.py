@@ -81,11 +81,24 @@ def save_snapshot(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: 
     from safetensors.numpy import save
 
     path = Path(path)
+    data = save({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()},
+                metadata={"format": SNAPSHOT_FORMAT, **{k: json.dumps(v) for k, v in meta.items()}})
     with atomic_path(path, force=True) as tmp:
-        write_bytes(tmp, save({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in arrays.items()},
-                              metadata={"format": SNAPSHOT_FORMAT, **{k: json.dumps(v) for k, v in meta.items()}}),
-                    "policy snapshot")
+        write_bytes(tmp, sorted_metadata(data), "policy snapshot")
     return path
+
+
+def sorted_metadata(data: bytes) -> bytes:
+    """A safetensors file's bytes with its metadata in key order: safetensors writes a metadata table
+    of several keys in hash order, which differs between processes, so the same snapshot gave other
+    bytes on another run. The header stays compact JSON padded with spaces to 8 bytes, as written."""
+    n = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8:8 + n])
+    if "__metadata__" in header:
+        header["__metadata__"] = dict(sorted(header["__metadata__"].items()))
+    text = json.dumps(header, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)
+    return len(text).to_bytes(8, "little") + text + data[8 + n:]
 
 
 def load_snapshot(path: str | os.PathLike, name: str | None = None) -> NumpyPolicy:

@@ -288,3 +288,17 @@ def test_shipped_zoo_snapshots_fit_their_tasks():
             check_policy_fits(policy, env)
             returns.append(policy.meta["eval_return"])
         assert policy.meta["train_step"] > 0 and max(returns) > returns[0]
+
+
+def test_a_snapshot_has_the_same_bytes_in_every_process(tmp_path):
+    """safetensors writes a metadata table in hash order, which differs between processes; the
+    snapshot's table is written in key order, so the same snapshot is the same bytes."""
+    import subprocess
+    import sys
+
+    code = ("import numpy as np, sys; from prefdata.policy import save_snapshot; "
+            "save_snapshot(sys.argv[1], {'w0': np.ones((4, 3), np.float32), 'b0': np.zeros(4, np.float32)}, "
+            "{'env': 'cheetah', 'obs_dim': 3, 'act_dim': 2, 'hidden': [], 'seed': 0, 'eval_return': 1.5})")
+    for i in range(4):
+        subprocess.run([sys.executable, "-c", code, str(tmp_path / f"{i}.safetensors")], check=True)
+    assert len({(tmp_path / f"{i}.safetensors").read_bytes() for i in range(4)}) == 1

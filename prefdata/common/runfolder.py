@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -166,10 +167,25 @@ class RunFolder:
         shutil.rmtree(self.path)
 
     def create(self, incomplete_note: str) -> None:
-        """A fresh run: the folder, its marker, the INCOMPLETE flag (with ``incomplete_note``: how to resume)."""
+        """A fresh run: the folder, its marker, the INCOMPLETE flag (with ``incomplete_note``: how to
+        resume). If either write fails (a full disk), what it made is removed again: a marker without
+        its flag would look like a run."""
+        made = not self.path.exists()
         self.path.mkdir(parents=True, exist_ok=True)
-        write_json(self.path / MARKER, {"kind": self.kind, "files": self.files})
-        self.mark_incomplete(incomplete_note)
+        try:
+            write_json(self.path / MARKER, {"kind": self.kind, "files": self.files})
+            self.mark_incomplete(incomplete_note)
+        except BaseException:
+            for name in (INCOMPLETE, MARKER):
+                (self.path / name).unlink(missing_ok=True)
+            if made:
+                with contextlib.suppress(OSError):
+                    self.path.rmdir()
+            raise
+
+    def started(self) -> bool:
+        """Whether the run wrote anything beyond its marker and INCOMPLETE flag (its config first)."""
+        return any((self.path / name).exists() for name in self.files if name != INCOMPLETE)
 
     def open(self, resume: bool, force: bool, incomplete_note: str) -> str:
         """Create the run, or reopen it. Returns 'fresh' or 'existing' (``resume`` on a folder of
@@ -179,7 +195,13 @@ class RunFolder:
         if not self.is_empty():
             if resume:
                 self.check_resumable()
-                return "existing"
+                if self.started():
+                    return "existing"
+                # stopped before its config was written (a full disk): nothing to continue, so it
+                # starts afresh, as the same command would have
+                self.remove()
+                self.create(incomplete_note)
+                return "fresh"
             if not force:
                 raise PrefDataError(f"{self.path} already exists; pass --resume to continue it or --force to replace it")
             self.remove()
