@@ -90,26 +90,12 @@ def writers() -> list[Writer]:
     ]
 
 
-TOY_GRID = """
-[sweep]
-name = "toy"
-cell = "tests.sweep_toy_cell"
+def toy_grid() -> str:
+    """The sweep tests' toy grid (tests/test_sweep.py): one teacher, two seeds."""
+    sys.path.insert(0, str(ROOT))
+    from tests.test_sweep import TOY
 
-[[datasets]]
-env = "synthetic"
-n = 48
-episodes = 3
-heldout = 2
-segment_length = 10
-env_options = { episode_length = 40 }
-
-[grid]
-teacher = ["mistake"]
-seed = [0, 1]
-
-[train]
-steps = 8
-"""
+    return TOY.format(seeds=[0, 1], teachers='["mistake"]')
 
 
 def prepare(work: Path, names: set[str]) -> None:
@@ -133,7 +119,7 @@ def prepare(work: Path, names: set[str]) -> None:
         sh("prefdata", "pairs", "--env", "cheetah", "--n", "30", "--episodes", "2", "--heldout", "1",
            "--out", "answered.h5")
         answer_all(work / "answered.h5")
-    (work / "grid.toml").write_text(TOY_GRID)
+    (work / "grid.toml").write_text(toy_grid())
 
 
 def answer_all(path: Path) -> None:
