@@ -17,7 +17,7 @@ from prefdata.format.checks import (
     missing_groups,
     structure_problems,
 )
-from prefdata.format.read import check_dataset_path, from_hdf5, open_hdf5
+from prefdata.format.read import check_dataset_path, from_hdf5, open_hdf5, size_problems
 from prefdata.format.schema import decode_attr
 
 WARNING = "warning: "
@@ -50,6 +50,9 @@ def _problems(f: h5py.File) -> list[str]:
     links = link_problems(f)
     if links:  # nothing more is read: every further check would follow them
         return links
+    sizes = size_problems(f, f.filename)
+    if sizes:  # nothing more is read: the first read would allocate what the shape claims
+        return sizes
     attrs = {k: decode_attr(v) for k, v in f.attrs.items()}
     missing = missing_groups(f)
     problems = identity_problems(attrs) + missing

@@ -56,6 +56,37 @@ def damaged_hdf5(path: str | os.PathLike, what: str = "damaged HDF5 file"):
                             f"{str(e).strip(chr(39))})") from None
 
 
+EXPANSION = 1100
+"""How many times its own size a file's arrays may claim: deflate, the densest filter HDF5 files use
+here, expands at most about 1032-fold."""
+FLOOR = 64 << 20
+"""Bytes any file's arrays may claim, whatever its size."""
+
+
+def size_problems(f: h5py.File, path: str | os.PathLike) -> list[str]:
+    """Arrays whose shape claims more bytes than the file could hold (``EXPANSION`` times its size,
+    at least ``FLOOR``): a damaged dataspace would otherwise make the first read allocate them."""
+    bound = max(FLOOR, EXPANSION * os.path.getsize(path))
+    problems: list[str] = []
+
+    def visit(name: str, obj) -> None:
+        if isinstance(obj, h5py.Dataset) and obj.shape is not None:
+            claimed = int(np.prod(obj.shape, dtype=object)) * obj.dtype.itemsize
+            if claimed > bound:
+                problems.append(f"/{name} claims {claimed:,} bytes ({obj.shape}) in a file of "
+                                f"{os.path.getsize(path):,}: its shape is damaged")
+
+    f.visititems(visit)
+    return problems
+
+
+def check_sizes(f: h5py.File, path: str | os.PathLike) -> None:
+    """``size_problems``' first, raised (before any array is read)."""
+    problems = size_problems(f, path)
+    if problems:
+        raise PrefDataError(f"{path}: {problems[0]}")
+
+
 def open_hdf5(path: str | os.PathLike) -> h5py.File:
     """The file opened read-only; one that HDF5 cannot read raises PrefDataError."""
     try:
@@ -112,6 +143,7 @@ class PreferenceDataset:
         links = link_problems(self._file)
         if links:
             raise PrefDataError(f"{self.path}: {links[0]}")
+        check_sizes(self._file, self.path)
         attrs = {k: decode_attr(v) for k, v in self._file.attrs.items()}
         version = attrs.get("schema_version")
         if attrs.get("format") != FORMAT_NAME or version is None:

@@ -22,6 +22,7 @@ import numpy as np
 from prefdata.common.errors import PrefDataError
 from prefdata.episodes import EpisodeSet
 from prefdata.format import PairTable, link_problems
+from prefdata.format.read import check_sizes
 from prefdata.importers.interface import ImportConfig, Imported, Storage, choose_heldout, imported_attrs, one_source, split_heldout
 
 REQUIRED = ("observations", "actions", "rewards", "terminals")
@@ -81,6 +82,7 @@ def read_d4rl(path: str | os.PathLike) -> D4RLData:
         links = link_problems(f)
         if links:
             raise PrefDataError(f"{path}: {links[0]}")
+        check_sizes(f, path)
         missing = [k for k in REQUIRED if not isinstance(f.get(k), h5py.Dataset)]
         if missing:
             raise PrefDataError(f"{path}: not a D4RL-format file (missing {', '.join(missing)}; "

@@ -19,6 +19,7 @@ import json
 import os
 import shutil
 import tempfile
+import traceback
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -30,7 +31,7 @@ from prefdata.common.errors import PrefDataError
 from prefdata.common.paths import check_regular_file
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.format import PreferenceDataset, link_problems
-from prefdata.format.read import from_hdf5
+from prefdata.format.read import check_sizes, from_hdf5
 from prefdata.importers.d4rl import episodes_only
 from prefdata.importers.interface import ImportConfig, Imported, Storage, one_source
 
@@ -153,8 +154,9 @@ def read_with_minari(data_dir: Path, progress: bool = False) -> tuple[list[Episo
             if out is not None:
                 episodes.append(out[0])
                 keys = out[1]
-    except Exception as e:  # minari's own checks, and h5py's errors on a damaged file
-        if not isinstance(e, (ValueError, KeyError, OSError, AssertionError)) and not from_hdf5(e):
+    except Exception as e:  # minari's own checks and errors, and h5py's on a damaged file
+        inside_minari = any("/minari/" in f.filename.replace("\\", "/") for f in traceback.extract_tb(e.__traceback__))
+        if not isinstance(e, (ValueError, KeyError, OSError, AssertionError)) and not from_hdf5(e) and not inside_minari:
             raise
         raise PrefDataError(f"{data_dir}: minari could not read the dataset ({type(e).__name__}: {e})") from None
     return episodes, keys
@@ -180,6 +182,12 @@ def read_minari(source: str, reader: str = "auto", progress: bool = False) -> tu
     """All episodes of a Minari dataset and a description (dataset_id, obs_keys, reader, data_dir)."""
     data_dir = locate(source)
     meta = read_metadata(data_dir)
+    main = data_dir / MAIN_FILE
+    if main.is_file() and h5py.is_hdf5(main):  # before either reader allocates what a damaged shape claims
+        from prefdata.format.read import damaged_hdf5
+
+        with damaged_hdf5(main), h5py.File(main, "r") as f:
+            check_sizes(f, main)
     use = reader if reader != "auto" else ("minari" if have_minari() else "h5py")
     episodes, keys = (read_with_minari if use == "minari" else read_with_h5py)(data_dir, progress)
     if not episodes:

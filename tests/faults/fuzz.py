@@ -211,6 +211,8 @@ def run_one(target: str, sources: list[str], timeout: float, memory_mib: int) ->
         outcome, detail = json.loads(b"".join(chunks))
     except ValueError:
         return "crash", f"the child exited ({status}) without an answer"
+    if outcome == "refused" and ("MemoryError" in detail or "Unable to allocate" in detail):
+        outcome = "memory"  # a refusal only because the limit stopped an allocation a shape asked for
     return outcome, detail
 
 
