@@ -315,17 +315,26 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None, help="write the report as JSON here")
     args = p.parse_args(argv)
     report = campaign(args.fills, args.writer)
+    return print_report(report, args.out,
+                        lambda name, r: f"{name:18s} {r['how']:12s} output {r['output_bytes']:9d} B  fills "
+                                        f"{r['fills']:3d}  write failed {r['fills_that_failed_the_write']:3d}  "
+                                        f"survived {r['survived']:3d}",
+                        lambda row: f"room {row['room']}")
+
+
+def print_report(report: dict, out: Path | None, line, where) -> int:
+    """A campaign's report: a line per command (``line``), each failed trial under it (``where``), the
+    JSON to ``out``; the exit code (1 when a trial failed)."""
     bad = 0
     for name, r in report.items():
         failed = [row for row in r["rows"] if row["problems"]]
         bad += len(failed)
-        print(f"{name:18s} {r['how']:12s} output {r['output_bytes']:9d} B  fills {r['fills']:3d}  "
-              f"write failed {r['fills_that_failed_the_write']:3d}  survived {r['survived']:3d}")
+        print(line(name, r))
         for row in failed:
-            print(f"    room {row['room']}: {row['problems']}")
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(report, indent=1) + "\n")
+            print(f"    {where(row)}: {row['problems']}")
+    if out:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(report, indent=1) + "\n")
     return 1 if bad else 0
 
 

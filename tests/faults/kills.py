@@ -181,17 +181,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=Path, default=None, help="write the report as JSON here")
     args = p.parse_args(argv)
     report = campaign(args.kills, args.seed, args.command)
-    bad = 0
-    for name, r in report.items():
-        failed = [row for row in r["rows"] if row["problems"]]
-        bad += len(failed)
-        print(f"{name:18s} uninterrupted {r['duration_s']:6.1f} s  kills {r['kills']:3d}  survived {r['survived']:3d}")
-        for row in failed:
-            print(f"    at {row['delay_s']} s: {row['problems']}")
-    if args.out:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(report, indent=1) + "\n")
-    return 1 if bad else 0
+    return fd.print_report(report, args.out,
+                           lambda name, r: f"{name:18s} uninterrupted {r['duration_s']:6.1f} s  kills {r['kills']:3d}  "
+                                           f"survived {r['survived']:3d}",
+                           lambda row: f"at {row['delay_s']} s")
 
 
 if __name__ == "__main__":
