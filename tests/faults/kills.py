@@ -74,7 +74,21 @@ def same(w: fd.Writer, a: bytes | None, b: bytes | None) -> bool:
         return fd.sweep_metrics(a) == fd.sweep_metrics(b)
     if w.weights.endswith(".h5"):
         return fd.h5_arrays(a) == fd.h5_arrays(b)
+    if not w.run_folder:  # a dataset rerun with --force: the same contents (its command attribute aside)
+        return dataset_content(a) == dataset_content(b)
     return a == b
+
+
+def dataset_content(data: bytes) -> str:
+    """bench.suite.content_sha256 of a dataset given as bytes: every array and attribute but the
+    command line that wrote it."""
+    sys.path.insert(0, str(fd.ROOT))
+    from bench.suite import content_sha256
+
+    with tempfile.NamedTemporaryFile(suffix=".h5") as f:
+        f.write(data)
+        f.flush()
+        return content_sha256(Path(f.name))
 
 
 def left_problems(w: fd.Writer, out: Path, reference: bytes) -> list[str]:
