@@ -321,6 +321,7 @@ def _cmd(args: argparse.Namespace) -> int:
     from prefdata.common.cli import print_json
     from prefdata.common.options import config_values
     from prefdata.common.outputs import check_output_folder
+    from prefdata.common.runfolder import MARKER
     from prefdata.rl.agent import sac_preset
 
     out = check_output_folder(args.out)
@@ -329,7 +330,8 @@ def _cmd(args: argparse.Namespace) -> int:
                             "another --out")
     if args.warm_start and not args.resume:
         raise PrefDataError("--warm-start continues a run: give --resume too")
-    if args.resume and not (out / "config.json").exists():
+    if args.resume and not (out / "config.json").exists() and not (out / MARKER).exists():
+        # (a folder with the run marker and no config was stopped before the run began: it starts afresh)
         raise PrefDataError(f"--resume: {out} holds no train-policy run to continue")
     sac = sac_preset(args.sac)
     if args.sac_hidden:

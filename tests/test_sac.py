@@ -246,3 +246,13 @@ def test_resume_with_another_configuration_is_refused(tmp_path):
 def test_unknown_env_from_the_cli(tmp_path, capsys):
     assert main(["train-policy", "--env", "hopper", "--steps", "10", "--out", str(tmp_path / "x")]) == 2
     assert "unknown env 'hopper'" in capsys.readouterr().err
+
+
+def test_a_run_killed_before_its_config_starts_afresh_on_resume(tmp_path):
+    """A kill (or a full disk) between the run folder's marker and its config leaves a folder with
+    nothing of the run in it: --resume starts it, as the same command without --resume would."""
+    run = tmp_path / "run"
+    RunFolder(run, "train-policy", ["checkpoint.safetensors", "config.json"]).create("unfinished")
+    code = main(["train-policy", "--env", "cheetah", "--steps", "10", "--out", str(run), "--resume",
+                 "--eval-episodes", "1", "--snapshots", "1"])
+    assert code == 0 and (run / "summary.json").exists() and not (run / "INCOMPLETE").exists()
