@@ -27,7 +27,7 @@ import h5py
 import numpy as np
 from tqdm import tqdm
 
-from prefdata.common.errors import PrefDataError
+from prefdata.common.errors import NO_ROOM, OutOfSpace, PrefDataError
 from prefdata.common.paths import check_regular_file
 from prefdata.episodes import Episode, EpisodeSet
 from prefdata.format import PreferenceDataset, link_problems
@@ -235,22 +235,63 @@ class MinariDatasetStorage(Storage):
             raise PrefDataError(f"{target} already exists (Minari dataset {out}); pass --force to overwrite it")
         pool = ds.pool
         target.parent.mkdir(parents=True, exist_ok=True)
+        needed = pool.obs.nbytes * 2 + pool.act.nbytes + pool.reward.nbytes * 3 + (1 << 20)
+        free = shutil.disk_usage(target.parent).free
+        if free < needed:  # before minari's HDF5 writer meets a full disk (it crashes there)
+            raise OutOfSpace(f"{target.parent}: no room to write the {needed / 2**20:.1f} MB Minari dataset "
+                             f"({free / 2**20:.1f} MB free); nothing was written")
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
         try:
             box = lambda dim: spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)  # noqa: E731
-            storage = MinariStorage.new(tmp / "data", observation_space=box(pool.obs_dim),
-                                        action_space=box(pool.act_dim), data_format="hdf5")
-            storage.update_metadata({
-                "dataset_id": out, "minari_version": minari.__version__, "algorithm_name": "prefdata export",
-                "description": f"Segment pool of the prefdata dataset {ds.path.name} (env {ds.attrs.get('env')}); "
-                               "the final observation of each episode repeats the last stored one."})
-            storage.update_episodes(tqdm(_buffers(pool, EpisodeBuffer), total=pool.n_episodes,
-                                         desc="minari export", disable=not progress, leave=False))
+            meta = {"dataset_id": out, "minari_version": minari.__version__, "algorithm_name": "prefdata export",
+                    "description": f"Segment pool of the prefdata dataset {ds.path.name} (env {ds.attrs.get('env')}); "
+                                   "the final observation of each episode repeats the last stored one."}
+
+            def write() -> None:
+                storage = MinariStorage.new(tmp / "data", observation_space=box(pool.obs_dim),
+                                            action_space=box(pool.act_dim), data_format="hdf5")
+                storage.update_metadata(meta)
+                storage.update_episodes(tqdm(_buffers(pool, EpisodeBuffer), total=pool.n_episodes,
+                                             desc="minari export", disable=not progress, leave=False))
+
+            _in_child(write, target)
             _replace_dir(tmp, target)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         return out
+
+
+def _in_child(write, target: Path) -> None:
+    """Run minari's writer in a forked child: when the disk fills under it, HDF5's failure paths end
+    in tracebacks and a segmentation fault, which then end only the child; the caller removes its
+    temporary folder and reports one line (the child's stderr, HDF5's messages, is kept out of it and
+    its last line named when the failure is not a full disk)."""
+    err = tempfile.TemporaryFile()
+    pid = os.fork()
+    if pid == 0:  # the child: write, and say how it ended by the exit code alone
+        os.dup2(err.fileno(), 2)
+        code = 0
+        try:
+            write()
+        except OSError as e:
+            code = 28 if e.errno in NO_ROOM else 1
+        except BaseException:
+            code = 1
+        os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    err.seek(0)
+    lines = [line for line in err.read().decode(errors="replace").splitlines() if line.strip()]
+    err.close()
+    if status == 0:
+        return
+    free = shutil.disk_usage(target.parent).free
+    if os.WIFEXITED(status) and os.WEXITSTATUS(status) == 28 or free < (1 << 20):
+        raise OutOfSpace(f"{target.parent}: no room to write the Minari dataset ({free / 2**20:.1f} MB free); "
+                         "nothing was written")
+    how = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit {os.WEXITSTATUS(status)}"
+    last = f": {lines[-1][:200]}" if lines else ""
+    raise PrefDataError(f"minari: writing the dataset {target.name} failed ({how}{last}); nothing was written")
 
 
 def _buffers(pool: EpisodeSet, buffer_type) -> Iterable:

@@ -50,6 +50,8 @@ class Writer:
     """A run folder's file that a resume once there is room must give exactly as the run with room did."""
     resume: tuple[str, ...] = ("--resume",)
     """How the command continues a stopped run (a sweep: the same command again)."""
+    env: tuple[tuple[str, str], ...] = ()
+    """Extra environment variables ({W} and {D} filled in as in ``argv``)."""
     sweep: bool = False
     """A sweep: each cell the full disk stopped is reported on its own line (then the command's one
     error line); its folder is no run folder, and a rerun with room must finish every cell with the
@@ -67,6 +69,8 @@ def writers() -> list[Writer]:
         Writer("collect", ["prefdata", "collect", "{W}/answered.h5", "--out", "{D}/out.h5"], ["out.h5"]),
         Writer("import-ipl", ["prefdata", "import", "ipl", "{W}/base.npz", "--out", "{D}/out.h5"], ["out.h5"]),
         Writer("export-ipl", ["prefdata", "export", "{W}/base.h5", "{D}/out.npz", "--format", "ipl"], ["out.npz"]),
+        Writer("export-minari", ["prefdata", "export", "{W}/base.h5", "fault/pool-v0", "--format", "minari"],
+               ["minari"], env=(("MINARI_DATASETS_PATH", "{D}/minari"),)),
         Writer("reward-train", ["reward-train", "{W}/base.h5", "--out", "{D}/run", "--hidden", "32", "--layers", "1",
                                 "--epochs", "3"], ["run"], run_folder=True, weights="weights.safetensors"),
         Writer("reward-eval-plots", ["reward-eval", "{W}/run", "--dataset", "{W}/base.h5", "--pairs", "50",
@@ -176,6 +180,10 @@ class SmallDisk:
         shutil.rmtree(self.path, ignore_errors=True)
 
 
+def writer_env(w: Writer, work: Path, disk: Path) -> dict[str, str]:
+    return {**ENV, **{k: v.replace("{W}", str(work)).replace("{D}", str(disk)) for k, v in w.env}}
+
+
 def run(w: Writer, work: Path, disk: Path, limit: int | None = None, force: bool = True) -> subprocess.CompletedProcess:
     argv = [a.replace("{W}", str(work)).replace("{D}", str(disk)) for a in w.argv]
     if force and w.replaces:
@@ -184,7 +192,7 @@ def run(w: Writer, work: Path, disk: Path, limit: int | None = None, force: bool
     def fsize():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    return subprocess.run(argv, cwd=work, env=ENV, capture_output=True, text=True,
+    return subprocess.run(argv, cwd=work, env=writer_env(w, work, disk), capture_output=True, text=True,
                           preexec_fn=fsize if limit is not None else None, timeout=600)
 
 
