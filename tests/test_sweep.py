@@ -274,3 +274,37 @@ def test_adopt_refuses_a_bad_log_before_writing(tmp_path, capsys, text, message)
     assert not (tmp_path / "out").exists()
     assert main(["adopt", str(path), str(tmp_path / "missing.jsonl"), "--out", str(tmp_path / "out")]) == 2
     assert not (tmp_path / "out").exists()
+
+
+def test_a_lock_that_names_nobody_is_taken_over_once_settled(tmp_path):
+    """A driver killed (or stopped by a full disk) between creating its lock and writing it leaves an
+    empty lock: the next driver takes it over once it is older than the settling time, and refuses
+    it while it may be a driver starting that very moment."""
+    import os
+    import time
+
+    from bench.run import LOCK, sweep_lock
+
+    lock = tmp_path / LOCK
+    lock.write_text("")
+    with pytest.raises(PrefDataError, match="another reward-sweep"):
+        with sweep_lock(tmp_path):
+            pass
+    old = time.time() - 60
+    os.utime(lock, (old, old))
+    with sweep_lock(tmp_path):
+        assert json.loads(lock.read_text())["pid"] == os.getpid()
+    assert not lock.exists()
+
+
+def test_a_lock_whose_write_fails_is_not_left_behind(tmp_path, monkeypatch):
+    from bench.run import LOCK, sweep_lock
+
+    def no_room(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("bench.run.json.dump", no_room)
+    with pytest.raises(OSError):
+        with sweep_lock(tmp_path):
+            pass
+    assert not (tmp_path / LOCK).exists()

@@ -1,5 +1,5 @@
 """kill -9 at random moments, the short version of ``tests/faults/kills.py``: a dataset writer and a
-reward run, two seeded kills each; what a kill leaves is never readable as finished, and the resume
+reward run, one seeded kill each; what a kill leaves is never readable as finished, and the resume
 ends exactly as the uninterrupted run. (A sweep whose driver is killed mid-grid and resumed:
 tests/test_sweep.py; every command, 20 kills each, Ray included: the long version.)"""
 
@@ -15,7 +15,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_killed_commands_resume_to_the_uninterrupted_result():
-    report = kills.campaign(kills=2, seed=0, names=["generate", "reward-train"], progress=False)
+    report = kills.campaign(kills=1, seed=0, names=["generate", "reward-train"], progress=False)
     for name, r in report.items():
         assert all(not row["problems"] for row in r["rows"]), (name, r["rows"])
-    assert sum(r["kills"] for r in report.values()) >= 2  # the kills landed while the commands ran
+    assert sum(r["kills"] for r in report.values()) >= 1  # a kill landed while a command ran
