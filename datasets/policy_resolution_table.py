@@ -1,7 +1,8 @@
 """The policy check's resolution per pool (docs/evaluation.md) from the policy-resolution grid's log.
 
-    python datasets/policy_resolution_table.py [RESULTS.jsonl]
-        (default: docs/results/policy-resolution/results.jsonl)
+    python datasets/policy_resolution_table.py [RESULTS.jsonl ...]
+        (default: docs/results/policy-resolution/results.jsonl; several logs are read together, so
+        that seeds of one pool from two grids pair up, e.g. policy-resolution-screen and -seeds)
 
 Per dataset of the grid (a task and a pool mix), over its seeds (each seed its own dataset): IQL's
 score on the true reward and on a zero reward (mean and seed-to-seed standard deviation), and true
@@ -26,9 +27,9 @@ SCORES = (("policy_score_last3", "last 3"), ("policy_score", "final"), ("policy_
 GAP, SPREAD = 40.0, 5.0
 
 
-def table(path: Path) -> list[str]:
+def table(paths: list[Path]) -> list[str]:
     cells: dict[str, dict[str, dict[int, dict]]] = {}
-    for _, record in done_records([path], None):
+    for _, record in done_records(paths, None):
         axes = record["axes"]
         cells.setdefault(axes["dataset"], {}).setdefault(axes["learner"], {})[int(axes["seed"])] = record["metrics"]
     lines = ["| pool | score | seeds | true: mean (std) | zero: mean (std) | true - zero [95% CI] | gap >= 40 | std <= 5 |",
@@ -53,8 +54,8 @@ def table(path: Path) -> list[str]:
 
 
 def main() -> None:
-    path = Path(sys.argv[1] if len(sys.argv) > 1 else "docs/results/policy-resolution/results.jsonl")
-    print("\n".join(table(path)))
+    paths = [Path(a) for a in sys.argv[1:]] or [Path("docs/results/policy-resolution/results.jsonl")]
+    print("\n".join(table(paths)))
 
 
 if __name__ == "__main__":
