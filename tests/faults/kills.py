@@ -96,8 +96,8 @@ def left_problems(w: fd.Writer, out: Path, reference: bytes) -> list[str]:
     target = out / w.outputs[0]
     if not target.exists():
         return []
-    if not w.run_folder:  # an atomic writer: nothing, or the finished file
-        return [] if target.read_bytes() == reference else ["a dataset under its final name is not the finished one"]
+    if not w.run_folder:  # an atomic writer: nothing, or the finished file (its command names its own folder)
+        return [] if same(w, target.read_bytes(), reference) else ["a dataset under its final name is not the finished one"]
     problems = []
     if w.sweep:
         log = target / "results.jsonl"
