@@ -171,7 +171,9 @@ def record_hashes(suite: str, parts: list[tuple[str, Any]]) -> None:
         for spec in {c.dataset.key: c.dataset for c in grid.cells}.values():
             entry[f"{spec.name}-{spec.teacher}-seed{spec.seed}"] = content_sha256(ensure_dataset(grid.cache, spec))
     HASHES.parent.mkdir(parents=True, exist_ok=True)
-    HASHES.write_text(json.dumps(recorded, indent=1, sort_keys=True) + "\n")
+    from prefdata.common.atomic import replace_text
+
+    replace_text(HASHES, json.dumps(recorded, indent=1, sort_keys=True) + "\n", "hash table")
 
 
 def _pairs(records: list[dict], committed: list[dict], learner: str, metrics: tuple[str, ...]) -> list[dict]:
@@ -268,8 +270,10 @@ def run_bench(suite_name: str, learner: str, out: Path, seeds: int | None = None
               "cells": len(records), "wall_s": time.perf_counter() - start, "datasets": datasets,
               "reproduction": _reproduction(records, committed, learner, metrics),
               "comparisons": _pairs(records, committed, learner, metrics)}
-    (out / "report.json").write_text(json.dumps(report, indent=1, allow_nan=True) + "\n")
-    (out / "report.md").write_text(report_markdown(report))
+    from prefdata.common.atomic import replace_text
+
+    replace_text(out / "report.json", json.dumps(report, indent=1, allow_nan=True) + "\n", "report")
+    replace_text(out / "report.md", report_markdown(report), "report")
     return report
 
 

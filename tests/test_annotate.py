@@ -443,3 +443,38 @@ def test_the_annotate_command_builds_its_options_from_annotate_config():
     args = parser.parse_args(["q.h5", "--annotator", "alice", "--port", "0", "--fps", "10", "--swap-sides"])
     config = AnnotateConfig(dataset=args.dataset, **{n: getattr(args, n) for n in options})
     assert config == AnnotateConfig("q.h5", "alice", port=0, fps=10.0, swap_sides=True)
+
+
+def test_an_answer_the_disk_refuses_is_cut_back_and_the_next_one_is_whole(tmp_path):
+    """A full disk (here a file-size limit) under the answer log: the answer is refused in one
+    PrefDataError, the log ends at its last whole line, and once there is room the next answer
+    follows cleanly."""
+    import subprocess
+    import sys
+
+    log = tmp_path / "a.jsonl"
+    code = f"""
+import resource, os
+from prefdata.annotate.answers import AnswerLog
+from prefdata.common.errors import PrefDataError
+log = AnswerLog({str(log)!r}, "alice", 5, "fp")
+log.answer(0, "left", (0, 1))
+size = os.path.getsize({str(log)!r})
+resource.setrlimit(resource.RLIMIT_FSIZE, (size + 20, resource.RLIM_INFINITY))
+try:
+    log.answer(1, "right", (2, 3))
+    print("saved?!")
+except PrefDataError as e:
+    print("refused:", e)
+assert os.path.getsize({str(log)!r}) == size
+resource.setrlimit(resource.RLIMIT_FSIZE, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+log.answer(2, "equal", (4, 5))
+log.close()
+"""
+    import signal
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       preexec_fn=lambda: signal.signal(signal.SIGXFSZ, signal.SIG_IGN))
+    assert r.returncode == 0, r.stderr
+    assert "refused:" in r.stdout and "could not be saved" in r.stdout
+    header, current, order = read_log(log)
+    assert {q: a.answer for q, a in current.items()} == {0: "left", 2: "equal"} and order == [0, 2]

@@ -213,7 +213,9 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
             epoch = every * max(1, int(round(fraction / CHECKPOINTS[0][1])))
             judged[name] = evaluate_model(reward_learning.load(run_dir, epoch=min(epoch, epochs)), ds, evaluation)
         final = evaluate_model(reward_learning.load(run_dir), ds, evaluation)
-    (workdir / "eval.json").write_text(json.dumps(final, indent=1, allow_nan=True) + "\n")
+    from prefdata.common.atomic import replace_text
+
+    replace_text(workdir / "eval.json", json.dumps(final, indent=1, allow_nan=True) + "\n", "evaluation")
     keys = with_plugins(JUDGED)  # every installed plug-in metric is judged beside the built-ins
     metrics = {k: _metric(final, k) for k in keys}
     for name, result in judged.items():

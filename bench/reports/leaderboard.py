@@ -84,7 +84,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     sources = [*LOGS, *args.add]
     paths = [ROOT / s if not Path(s).is_absolute() and (ROOT / s).exists() else Path(s) for s in sources]
-    Path(args.out).write_text(markdown(rows(paths), sources))
+    from prefdata.common.atomic import replace_text
+
+    replace_text(args.out, markdown(rows(paths), sources), "leaderboard")
     return 0
 
 

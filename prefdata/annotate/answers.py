@@ -14,6 +14,7 @@ events: an answer sets a query's answer, an undo retracts the most recent remain
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import json
@@ -186,10 +187,22 @@ class AnswerLog:
         self.close()
 
     def _append(self, event: dict) -> None:
-        self._file.seek(0, os.SEEK_END)
-        self._file.write((json.dumps(event, sort_keys=True) + "\n").encode())
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        """Append one event line, on disk before returning. A write the file system refuses (a full
+        disk) is cut back to the last whole line, so the next answer never follows a torn one, and
+        is one PrefDataError (the page shows it; the answer is not recorded)."""
+        fd = self._file.fileno()  # unbuffered writes: a failed one leaves nothing queued to follow later
+        end = os.lseek(fd, 0, os.SEEK_END)
+        data = (json.dumps(event, sort_keys=True) + "\n").encode()
+        try:
+            written = 0
+            while written < len(data):
+                written += os.write(fd, data[written:])
+            os.fsync(fd)
+        except OSError as e:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, end)
+            raise PrefDataError(f"{self.path}: the answer could not be saved ({e.strerror or e}); free some room "
+                                "and answer again") from None
 
     def answer(self, query: int, answer: str, seg: tuple[int, int], swapped: bool = False) -> Answer:
         """Record an answer (written to disk before returning). ``answer`` speaks of the segments

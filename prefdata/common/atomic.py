@@ -144,3 +144,11 @@ def write_bytes(path: Path, data: bytes, what: str = "file") -> None:
                              "nothing was written") from None
         raise
 
+
+
+def replace_text(path: str | os.PathLike, text: str, what: str = "file") -> Path:
+    """Replace ``path`` with ``text`` atomically (a temporary, then a rename): a full disk leaves the
+    old file and no half-written one (``OutOfSpace``, one line)."""
+    with atomic_path(path, force=True) as tmp:
+        write_bytes(tmp, text.encode(), what)
+    return Path(path)
