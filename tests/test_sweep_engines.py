@@ -101,7 +101,7 @@ def test_ray_gives_the_same_table(grid_file, local_one, monkeypatch):
     try:
         grid, adopted = _adopted(grid_file, local_one, "ray", seeds=(0,), mixups=("none",))
         records = run_sweep(grid, engine="ray", workers=2)  # three cells: the third waits for a free slot
-        assert ray.is_initialized()  # a session the caller started is left running
+        assert ray.is_initialized()  # a Ray instance the caller started is left running
     finally:
         ray.shutdown()
     ran = [r for k, r in records.items() if k not in adopted]
