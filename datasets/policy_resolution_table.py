@@ -9,6 +9,11 @@ score on the true reward and on a zero reward (mean and seed-to-seed standard de
 minus zero paired by seed (mean, 95% bootstrap interval over seeds), for each of the three scores a
 cell records: the final evaluation, the mean of the last three, the best. The targets: true minus
 zero at least 40, the true score's standard deviation at most 5.
+
+Cells whose IQL settings differ (``[policy]`` of their grid: standardised observations, temperature,
+expectile, steps) are rows of their own, the settings beside the pool's name. A zero reward weighs
+every transition exp(0) = 1 whatever the temperature, so a true-reward row at another temperature
+pairs with the zero line of its other settings.
 """
 
 from __future__ import annotations
@@ -25,18 +30,51 @@ from eval.stats import bootstrap_ci  # noqa: E402
 
 SCORES = (("policy_score_last3", "last 3"), ("policy_score", "final"), ("policy_best_score", "best"))
 GAP, SPREAD = 40.0, 5.0
+DEFAULTS = {"normalize_obs": False, "temperature": 3.0, "expectile": 0.7, "steps": 100000}
+LABELS = {"normalize_obs": lambda v: "standardised obs", "temperature": lambda v: f"temperature {v:g}",
+          "expectile": lambda v: f"expectile {v:g}", "steps": lambda v: f"{v // 1000}k updates"}
+
+
+def settings(record: dict, *, ignore_temperature: bool = False) -> tuple[str, ...]:
+    """The IQL settings of a cell that differ from the defaults, as labels."""
+    policy = record.get("config", {}).get("policy", {})
+    out = []
+    for name, default in DEFAULTS.items():
+        if ignore_temperature and name == "temperature":
+            continue
+        value = policy.get(name, default)
+        if value != default:
+            out.append(LABELS[name](value))
+    return tuple(out)
+
+
+def _fmt(values: np.ndarray) -> str:
+    if not len(values):
+        return "-"
+    std = f"{values.std(ddof=1):.1f}" if len(values) > 1 else "-"
+    return f"{values.mean():.1f} ({std})"
 
 
 def table(paths: list[Path]) -> list[str]:
-    cells: dict[str, dict[str, dict[int, dict]]] = {}
+    true_lines: dict[tuple, dict[int, dict]] = {}
+    zero_lines: dict[tuple, dict[int, dict]] = {}
     for _, record in done_records(paths, None):
         axes = record["axes"]
-        cells.setdefault(axes["dataset"], {}).setdefault(axes["learner"], {})[int(axes["seed"])] = record["metrics"]
-    lines = ["| pool | score | seeds | true: mean (std) | zero: mean (std) | true - zero [95% CI] | gap >= 40 | std <= 5 |",
-             "|---|---|---:|---:|---:|---:|---|---|"]
+        learner, seed = axes["learner"], int(axes["seed"])
+        if learner == "true":
+            true_lines.setdefault((axes["dataset"], settings(record)), {})[seed] = record["metrics"]
+        elif learner == "zero":
+            zero_lines.setdefault((axes["dataset"], settings(record, ignore_temperature=True)), {})[seed] = \
+                record["metrics"]
+    lines = ["| pool | IQL | score | seeds | true: mean (std) | zero: mean (std) | true - zero [95% CI] | gap >= 40 "
+             "| std <= 5 |",
+             "|---|---|---|---:|---:|---:|---:|---|---|"]
     rng = np.random.default_rng(0)
-    for name, by_learner in cells.items():
-        true, zero = by_learner.get("true", {}), by_learner.get("zero", {})
+    rows = list(true_lines) + [k for k in zero_lines if k not in true_lines]
+    for name, options in rows:
+        true = true_lines.get((name, options), {})
+        plain = tuple(o for o in options if not o.startswith("temperature"))
+        zero = zero_lines.get((name, plain), {})
         seeds = sorted(set(true) & set(zero))
         for key, label in SCORES:
             t = np.array([true[s][key] for s in sorted(true)], float)
@@ -44,12 +82,12 @@ def table(paths: list[Path]) -> list[str]:
             gap = np.array([true[s][key] - zero[s][key] for s in seeds], float)
             lo, hi = bootstrap_ci(gap, rng) if len(gap) > 1 else (np.nan, np.nan)
             t_std = t.std(ddof=1) if len(t) > 1 else np.nan
+            interval = f" [{lo:.1f}, {hi:.1f}]" if len(gap) > 1 else ""
             lines.append(
-                f"| {name} | {label} | {len(seeds)} | {t.mean():.1f} ({t_std:.1f}) | "
-                f"{z.mean():.1f} ({z.std(ddof=1) if len(z) > 1 else np.nan:.1f}) | "
-                f"{gap.mean() if len(gap) else np.nan:.1f} [{lo:.1f}, {hi:.1f}] | "
+                f"| {name} | {', '.join(options) or 'defaults'} | {label} | {len(seeds)} | {_fmt(t)} | {_fmt(z)} | "
+                f"{f'{gap.mean():.1f}' if len(gap) else '-'}{interval} | "
                 f"{'yes' if len(gap) and gap.mean() >= GAP else 'no'} | "
-                f"{'yes' if np.isfinite(t_std) and t_std <= SPREAD else 'no'} |")
+                f"{'yes' if np.isfinite(t_std) and t_std <= SPREAD else ('-' if len(t) < 2 else 'no')} |")
     return lines
 
 

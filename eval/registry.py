@@ -100,28 +100,23 @@ PLUGIN_SOURCES = ("episodes", "pairs", "labels")
 
 
 class _Declared(Mapping[str, Metric]):
-    """Every installed metric by name: the built-ins, then the plug-ins, read from the entry points
-    on first use."""
+    """Every installed metric by name: the built-ins, then the plug-ins, read on first use from the
+    ``eval.metrics`` entry points through the registry every plug-in kind shares
+    (``prefdata.common.plugins.Registry``); an entry may be one metric or a bundle of them."""
 
     def __init__(self) -> None:
         self._all: dict[str, Metric] | None = None
 
     def _load(self) -> dict[str, Metric]:
         if self._all is None:
-            from importlib import metadata
+            from prefdata.common.plugins import Registry
 
             found: dict[str, Metric] = {}
-            for ep in metadata.entry_points(group="eval.metrics"):
-                try:
-                    obj = ep.load()
-                except Exception as e:  # whatever importing someone else's package raises
-                    raise PrefDataError(f"metric plug-in {ep.name!r} ({ep.value}) does not load: {type(e).__name__}: {e}") from None
+            registry: Registry[Metric | tuple[Metric, ...]] = Registry("eval.metrics", "builtin")
+            for entry, obj in registry.load_all().items():
                 for m in (obj if isinstance(obj, (tuple, list)) else (obj,)):
-                    _check(ep.name, m, found)
+                    _check(entry, m, found)
                     found[m.name] = m
-            if "spearman_episode" not in found:
-                raise PrefDataError("eval.metrics: the built-in metrics are not registered: this installation's metadata "
-                                    "predates them; reinstall the package (pip install -e .)")
             builtin = {m.name: m for m in BUILTIN}
             self._all = {**builtin, **{k: m for k, m in found.items() if k not in builtin}}
         return self._all

@@ -224,12 +224,19 @@ def test_a_metric_is_one_declaration_that_reward_eval_and_compare_read(tmp_path)
     assert r.returncode == 0 and "top_half" not in json.loads(r.stdout)
 
 
-def test_a_metric_plug_in_without_a_function_is_refused_naming_it(tmp_path):
+@pytest.mark.parametrize("entry, message", [
+    ("bad = mymetric:NO_FUNCTION", "metric plug-in 'bad': no_function needs a compute function and a source among "
+                                   "episodes, pairs, labels"),
+    ("broken = mymetric:DOES_NOT_EXIST", "metric plug-in 'broken' (mymetric:DOES_NOT_EXIST, from mymetric) does not "
+                                         "load: AttributeError"),
+    ("builtin = mymetric:TOP_HALF", "eval.metrics: two plug-ins are named 'builtin'"),
+])
+def test_a_bad_metric_plug_in_is_refused_naming_it(tmp_path, entry, message):
+    """Metrics load through the registry every plug-in kind shares: the same refusals, naming the entry."""
     (tmp_path / "site").mkdir()
-    root = distribution(tmp_path / "site", "mymetric", "[eval.metrics]\nbad = mymetric:NO_FUNCTION\n", METRIC_PLUGIN)
+    root = distribution(tmp_path / "site", "mymetric", f"[eval.metrics]\n{entry}\n", METRIC_PLUGIN)
     code = ("from prefdata.common.errors import PrefDataError\nfrom eval.registry import plugins\n"
             "try:\n    plugins()\nexcept PrefDataError as e:\n    print(e)")
     r = run_py(code, root, tmp_path)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == ("metric plug-in 'bad': no_function needs a compute function and a source among "
-                                "episodes, pairs, labels")
+    assert r.stdout.strip().startswith(message), r.stdout

@@ -14,7 +14,8 @@ distribution. Two distributions claiming one name is an error naming both.
 Groups (``GROUPS``): ``reward_learning.methods`` (a ``reward_learning.methods.base.Method``
 subclass whose ``name`` is the entry point's), ``prefdata.corruptions`` (a
 ``prefdata.teachers.Corruption``), ``prefdata.importers`` (a ``prefdata.importers.interface.Storage``
-subclass whose ``name`` is the entry point's).
+subclass whose ``name`` is the entry point's), ``eval.metrics`` (an ``eval.registry.Metric`` or a
+tuple of them: a bundle, loaded together, whose metrics keep their own names).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from prefdata.common.errors import PrefDataError
 T = TypeVar("T")
 
 GROUPS = {"reward_learning.methods": "reward learner", "prefdata.corruptions": "teacher corruption",
-          "prefdata.importers": "dataset importer"}
+          "prefdata.importers": "dataset importer", "eval.metrics": "metric plug-in"}
 """Every plug-in group and what one of its entries is."""
 
 
@@ -104,6 +105,11 @@ class Registry(Mapping[str, T], Generic[T]):
         if self._check is not None:
             self._check(name, obj)
         self._extra[name] = obj
+
+    def load_all(self) -> dict[str, T]:
+        """Every installed entry loaded, by entry name (the built-ins first): for a group whose entries
+        must all be read to know what they declare (a metric bundle names its metrics inside)."""
+        return {name: self[name] for name in self.names()}
 
     def unregister(self, name: str) -> None:
         """Remove a name ``register`` added."""
