@@ -16,6 +16,10 @@ Suites (``SUITES``):
   six cells (the first six seeds of ``datasets/grids/robustness-walker.toml``'s cells of the two).
 - ``paper``: the 3 x 256 robustness grids (walker and door-open, mistake and adversarial at 0.2,
   10 seeds), ``datasets/grids/robustness-256-{walker,door-open}.toml``.
+- ``policy``: the policy check's grid (``datasets/grids/policy-check-walker.toml``: walker, 3 x 256,
+  100 mistake labels at 0.2, 10 seeds, each cell also training IQL on its reward); its report pairs
+  the policy score (``policy_score_last3``) beside the offline metrics, against the committed
+  learners and the true-reward, zero-reward and oracle references.
 
 The suites' grids, logs and dataset hashes live in the repository (``datasets/``, ``docs/results/``):
 ``reward-bench`` runs from a checkout.
@@ -38,6 +42,12 @@ from prefdata.common.errors import PrefDataError
 ROOT = Path(__file__).resolve().parents[1]
 METRICS = ("spearman_episode", "accuracy_oracle", "ece")
 """What a suite's report compares (the headline metrics, eval.registry), plus every plug-in metric."""
+TOLERANCE = 0.01
+"""How far (absolute, in every compared metric) a learner's cell may lie from its committed cell and
+still reproduce it where the two ran on different or unrecorded CPUs: the headline metrics lie in
+[0, 1]; another CPU's kernels give other last bits, which training carries into the metrics (0.0018
+at most over the quick suite's six PEBBLE cells on a 2-core AMD EPYC, docs/leaderboard.md). On the
+committed cells' CPU the cells must agree bit for bit."""
 HASHES = ROOT / "datasets" / "suites" / "sha256.json"
 
 
@@ -49,6 +59,9 @@ class Part:
     """Its committed results log."""
     teachers: tuple[str, ...]
     seeds: tuple[int, ...]
+    running: bool = False
+    """The grid is still running: its log (committed as it grows, maybe not yet) has the baselines
+    of the cells finished so far, and a report pairs with those."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +69,8 @@ class Suite:
     name: str
     parts: tuple[Part, ...]
     what: str
+    metrics: tuple[str, ...] = METRICS
+    """What the report pairs (every installed metric plug-in is added)."""
 
 
 SUITES = {
@@ -69,6 +84,12 @@ SUITES = {
                                   "docs/results/robustness-256-door-open/results.jsonl",
                                   ("mistake,eps=0.2", "adversarial,eps=0.2"), tuple(range(10)))),
                    "walker and door-open, 3 x 256, mistake and adversarial at 0.2, 10 seeds"),
+    "policy": Suite("policy", (Part("datasets/grids/policy-check-walker.toml",
+                                    "docs/results/policy-check-walker/results.jsonl", ("mistake,eps=0.2",),
+                                    tuple(range(10)), running=True),),
+                    "walker, quarter-expert pools of 300 episodes, 3 x 256, 100 mistake labels at 0.2, 10 seeds, "
+                    "and the policy IQL trains on the reward (about 20 min a cell)",
+                    metrics=(*METRICS, "policy_score_last3")),
 }
 
 
@@ -206,18 +227,31 @@ def _pairs(records: list[dict], committed: list[dict], learner: str, metrics: tu
     return rows
 
 
-def _reproduction(records: list[dict], committed: list[dict], learner: str, metrics: tuple[str, ...]) -> dict | None:
-    """Where the learner is among the committed ones: how far its cells are from theirs."""
-    same = {(r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"]): r["metrics"] for r in committed
+def _reproduction(records: list[dict], committed: list[dict], learner: str, metrics: tuple[str, ...],
+                  cpu: str) -> dict | None:
+    """Where the learner is among the committed ones: how far its cells are from theirs, and the verdict:
+    bit for bit on the committed cells' CPU, within ``TOLERANCE`` on another or an unrecorded one."""
+    same = {(r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"]): r for r in committed
             if r["axes"].get("learner") == learner}
-    diffs = [abs(r["metrics"][m] - same[k][m]) for r in records
-             if (k := (r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"])) in same
-             for m in metrics if m in r["metrics"] and m in same[k]]
+    diffs, same_cpu = [], []
+    for r in records:
+        k = (r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"])
+        if k not in same:
+            continue
+        same_cpu.append(same[k].get("cpu") == cpu)
+        diffs += [abs(r["metrics"][m] - same[k]["metrics"][m]) for m in metrics
+                  if m in r["metrics"] and m in same[k]["metrics"]]
     if not diffs:
         return None
-    cpus = sorted({str(r.get("cpu", "unrecorded")) for r in committed if r["axes"].get("learner") == learner})
-    return {"cells": sum(1 for r in records if (r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"]) in same),
-            "max_abs_difference": float(max(diffs)), "bitwise": all(d == 0 for d in diffs), "committed_cpu": cpus}
+    cpus = sorted({str(r.get("cpu", "unrecorded")) for r in same.values()})
+    largest, bitwise = float(max(diffs)), all(d == 0 for d in diffs)
+    if all(same_cpu):
+        verdict = "reproduced bit for bit" if bitwise else "NOT reproduced: the same CPU, other numbers"
+    else:
+        verdict = (f"reproduced within the tolerance {TOLERANCE:g} (another or an unrecorded CPU)"
+                   if largest <= TOLERANCE else f"NOT reproduced: beyond the tolerance {TOLERANCE:g}")
+    return {"cells": len(same_cpu), "max_abs_difference": largest, "bitwise": bitwise, "committed_cpu": cpus,
+            "same_cpu": all(same_cpu), "tolerance": TOLERANCE, "verdict": verdict}
 
 
 def report_markdown(report: dict) -> str:
@@ -227,9 +261,9 @@ def report_markdown(report: dict) -> str:
              "Datasets: " + "; ".join(f"{k} {v}" for k, v in report["datasets"].items()) + ".", ""]
     if report["reproduction"]:
         r = report["reproduction"]
-        lines += [f"Reproduction of the committed {report['learner']} cells: {r['cells']} cells, largest difference "
-                  f"{r['max_abs_difference']:.3g} ({'bit for bit' if r['bitwise'] else 'not bit for bit'}); the "
-                  f"committed cells' CPU: {', '.join(r['committed_cpu'])}, this run's: {report['cpu']}.", ""]
+        lines += [f"Reproduction of the committed {report['learner']} cells: {r['verdict']}. {r['cells']} cells, "
+                  f"largest difference {r['max_abs_difference']:.3g} ({'bit for bit' if r['bitwise'] else 'not bit for bit'}); "
+                  f"the committed cells' CPU: {', '.join(r['committed_cpu'])}, this run's: {report['cpu']}.", ""]
     lines += [f"Paired by task, corruption and seed: {report['learner']} minus each committed learner, 95% bootstrap "
               "interval over seeds, Wilcoxon p, Holm across the table. \"better\": the sign says so, not the test.", "",
               "| task | corruption | baseline | metric | seeds | difference [95% CI] | p | p (Holm) | better |",
@@ -263,12 +297,13 @@ def run_bench(suite_name: str, learner: str, out: Path, seeds: int | None = None
     for part, grid, _doc in grids:
         done = run_sweep(grid, engine=engine, workers=workers, progress=progress)
         records += [r for r in done.values() if r["status"] == "done"]
-        committed += [r for _, r in done_records([ROOT / part.log], None)
+        log = ROOT / part.log  # a grid still running may not have committed its log yet
+        committed += [r for _, r in (done_records([log], None) if log.is_file() else [])
                       if r["axes"].get("teacher") in grid.axes["teacher"] and r["axes"].get("seed") in grid.axes["seed"]]
-    metrics = with_plugins(METRICS)
+    metrics = with_plugins(suite.metrics)
     report = {"suite": suite_name, "what": suite.what, "learner": learner, "cpu": cpu_name(), "command": command,
               "cells": len(records), "wall_s": time.perf_counter() - start, "datasets": datasets,
-              "reproduction": _reproduction(records, committed, learner, metrics),
+              "reproduction": _reproduction(records, committed, learner, metrics, cpu_name()),
               "comparisons": _pairs(records, committed, learner, metrics)}
     from prefdata.common.atomic import replace_text
 
@@ -288,9 +323,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("what", choices=("record-hashes",))
     p.add_argument("suite", choices=list(SUITES))
     p.add_argument("--seeds", type=int, default=None)
+    p.add_argument("--reuse", default=None, metavar="DIR",
+                   help="take the datasets a sweep of each part already generated, in DIR/PART/datasets "
+                        "(e.g. runs/sweeps), instead of generating them in a temporary folder")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        grids = [(_part_name(part), part_grid(part, "pebble", args.seeds, Path(tmp))[0]) for part in SUITES[args.suite].parts]
+        base = Path(args.reuse) if args.reuse else Path(tmp)
+        grids = [(_part_name(part), part_grid(part, "pebble", args.seeds, base)[0]) for part in SUITES[args.suite].parts]
         record_hashes(args.suite, grids)
     print(f"recorded in {HASHES}")
     return 0

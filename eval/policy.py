@@ -18,6 +18,8 @@ policy's score swings between evaluations: the mean is the steadier verdict).
 Run folder::
 
     OUT/config.json, curve.csv (one row per evaluation), curve.png, summary.json, policy.safetensors
+    OUT/agent.safetensors        the final actor, log-std, twin critics (and targets) and value network on
+                                 raw observations: what `pebble-finetune --init-policy OUT` starts from
     OUT/checkpoint.safetensors   agent, optimisers, sampling RNG, curve (written at evaluations)
     OUT/.prefdata-run, INCOMPLETE
 
@@ -44,8 +46,8 @@ from prefdata.common.errors import PrefDataError
 from prefdata.rl.run import TrainingRun, torch_threads
 
 KIND = "reward-eval-policy"
-CONFIG, CURVE, CURVE_PNG, CHECKPOINT, POLICY = (
-    "config.json", "curve.csv", "curve.png", "checkpoint.safetensors", "policy.safetensors")
+CONFIG, CURVE, CURVE_PNG, CHECKPOINT, POLICY, AGENT = (
+    "config.json", "curve.csv", "curve.png", "checkpoint.safetensors", "policy.safetensors", "agent.safetensors")
 NOTE = "the run has not finished; rerun the same `reward-eval policy` command with --resume to continue it"
 REWARDS = ("learned", "true", "zero")
 CHECKPOINT_VERSION = 1
@@ -178,10 +180,11 @@ def standardise_obs(buffer, eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fold_standardisation(arrays: dict[str, np.ndarray], mean: np.ndarray, std: np.ndarray) -> dict[str, np.ndarray]:
-    """An actor snapshot's arrays (first layer ``w0`` (out, in), ``b0``) that take raw observations
-    from those of an actor trained on ``(obs - mean) / std``."""
-    w = arrays["w0"].astype(np.float64) / std[None, :]
-    return {**arrays, "w0": w.astype(np.float32), "b0": (arrays["b0"] - w @ mean).astype(np.float32)}
+    """An actor snapshot's arrays that take raw observations from those of an actor trained on
+    ``(obs - mean) / std`` (``prefdata.rl.iql.fold_actor_input``)."""
+    from prefdata.rl.iql import fold_actor_input
+
+    return fold_actor_input(arrays, mean, std)
 
 
 def _check_inputs(config: PolicyCheckConfig) -> dict:
@@ -241,7 +244,8 @@ class PolicyCheck(TrainingRun):
     """One check on the shared run pattern (``prefdata.rl.run``): a unit is one IQL update, an
     evaluation (with its checkpoint) every ``eval_every`` updates and at the end."""
 
-    kind, files, note, checkpoint_version = KIND, (CONFIG, CURVE, CURVE_PNG, CHECKPOINT, POLICY), NOTE, CHECKPOINT_VERSION
+    kind, files, note, checkpoint_version = KIND, (CONFIG, CURVE, CURVE_PNG, CHECKPOINT, POLICY, AGENT), NOTE, \
+        CHECKPOINT_VERSION
     restart = "start the check over with --force"
     unit = "update"
 
@@ -323,7 +327,9 @@ class PolicyCheck(TrainingRun):
 
     def summarize(self) -> dict:
         """The final policy's snapshot; the summary with the score's references."""
+        from prefdata.common.checkpoint import save_state
         from prefdata.policy import save_snapshot
+        from prefdata.rl.iql import offline_agent_state
 
         c, last = self.config, self.rows[-1]
         save_snapshot(self.folder / POLICY, self.actor_arrays(),
@@ -331,6 +337,10 @@ class PolicyCheck(TrainingRun):
                        "hidden": list(c.hidden), "train_step": self.agent.n_updates, "seed": c.seed,
                        "source": "reward-eval policy (IQL)", "eval_return": last["return_mean"],
                        "eval_success": last["success_rate"]})
+        meta = {"env": self.env_name, "reward": c.reward, "run": c.run, "dataset": c.dataset, "seed": c.seed,
+                "eval_episodes": c.eval_episodes, "final_return": last["return_mean"],
+                "final_success": last["success_rate"], "final_score": last["score"]}
+        save_state(self.folder / AGENT, offline_agent_state(self.agent, self.obs_stats, meta))
         reference = {"best": self.best, "best_source": self.best_source, "random": self.random_stats[self.value_key],
                      "random_source": f"uniform-random policy on the same {c.eval_episodes} episodes",
                      "value": self.value_key}
@@ -339,7 +349,7 @@ class PolicyCheck(TrainingRun):
                 "last_score": float(np.mean([r["score"] for r in self.rows[-LAST:]])),
                 "best_score": max(r["score"] for r in self.rows), "final_return": last["return_mean"],
                 "final_success": last["success_rate"], "reference": reference, "wall_s": last["wall_s"],
-                "outputs": [CURVE, CURVE_PNG, POLICY, CHECKPOINT]}
+                "outputs": [CURVE, CURVE_PNG, POLICY, AGENT, CHECKPOINT]}
 
 
 def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: bool = False,

@@ -123,3 +123,58 @@ def test_normalize_obs_is_in_the_identity_only_when_on():
     assert PolicyCheckConfig(dataset="d.h5", reward="true", normalize_obs=True).identity()["normalize_obs"] is True
     assert "normalize_obs" not in policy_settings({})
     assert policy_settings({"normalize_obs": True})["normalize_obs"] is True
+
+
+def test_an_offline_agent_becomes_a_sac_agent_that_acts_and_values_as_iql_did(tmp_path):
+    """--init-policy's conversion: IQL trained on standardised observations, saved on raw ones
+    (``offline_agent_state``), loaded by SAC (``start_from_offline``): the same deterministic
+    actions, IQL's log-std as SAC's, the critics' values on raw observations those IQL's critics give
+    on standardised ones; a damaged or foreign file is one error naming it."""
+    from eval.policy import standardise_obs
+    from prefdata.common.checkpoint import save_state
+    from prefdata.common.errors import PrefDataError
+    from prefdata.policy import NumpyPolicy
+    from prefdata.rl.agent import SACAgent, SACConfig
+    from prefdata.rl.iql import load_offline_agent, offline_agent_state
+
+    buf = buffer()
+    raw = buf.obs[:buf.size].copy() * 7.0 + 3.0
+    buf.obs[:buf.size] = raw
+    stats = standardise_obs(buf)
+    agent = IQLAgent(5, 2, TINY, seed=3)
+    for _ in range(5):
+        agent.update(buf.sample(32, np.random.default_rng(0)))
+    with torch.no_grad():
+        agent.log_std.copy_(torch.tensor([-1.3, -0.4]))
+    path = save_state(tmp_path / "agent.safetensors", offline_agent_state(agent, stats, {"env": "x"}))
+    offline = load_offline_agent(path)
+    sac = SACAgent(5, 2, SACConfig(hidden=(16, 16), batch_size=32), seed=0)
+    sac.start_from_offline(offline)
+
+    x = raw[:20].astype(np.float32)
+    z = ((raw[:20] - stats[0]) / stats[1]).astype(np.float32)
+    np.testing.assert_allclose(sac.act(x, deterministic=True), agent.act(z), atol=1e-5)
+    policy = NumpyPolicy.from_arrays("p", sac.actor_arrays(), 5, 2)  # the evaluator fine-tuning uses
+    np.testing.assert_allclose(np.stack([policy.act(o) for o in x]), agent.act(z), atol=1e-5)
+    with torch.no_grad():
+        _, log_std = sac.actor(torch.from_numpy(x))
+    np.testing.assert_allclose(log_std.numpy(), np.broadcast_to([-1.3, -0.4], (20, 2)), atol=1e-5)
+    a = torch.from_numpy(np.random.default_rng(1).uniform(-1, 1, (20, 2)).astype(np.float32))
+    with torch.no_grad():
+        ours = sac.critic.q_values(torch.from_numpy(x), a)
+        theirs = agent.critic.stacked(torch.cat([torch.from_numpy(z), a], -1))
+        np.testing.assert_allclose(ours.numpy(), theirs.numpy(), rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(sac.critic_target.q_values(torch.from_numpy(x), a).numpy(),
+                                   agent.critic_target.stacked(torch.cat([torch.from_numpy(z), a], -1)).numpy(),
+                                   rtol=1e-4, atol=1e-4)
+
+    with pytest.raises(PrefDataError, match="networks are \\[16, 16\\] wide"):
+        SACAgent(5, 2, SACConfig(hidden=(32, 32)), seed=0).start_from_offline(offline)
+    save_state(tmp_path / "other.safetensors", {"format": "something else"})
+    with pytest.raises(PrefDataError, match="not an IQL agent"):
+        load_offline_agent(tmp_path / "other.safetensors")
+    broken = offline_agent_state(agent, stats, {})
+    broken["actor"]["w0"] = broken["actor"]["w0"][:, :3]
+    save_state(tmp_path / "broken.safetensors", broken)
+    with pytest.raises(PrefDataError, match="layer 0 does not map 5"):
+        load_offline_agent(tmp_path / "broken.safetensors")

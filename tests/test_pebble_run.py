@@ -198,3 +198,52 @@ def test_pool_queries_resume_after_a_pause_equals_the_uninterrupted_run(scratch_
     assert all(torch.equal(a[k], b[k]) for k in a)
     pa, pb = (load_state(p / "checkpoint.safetensors")["pool_labels"] for p in (out, tmp_path / "whole"))
     assert all(np.array_equal(pa[k], pb[k]) for k in pb)
+
+
+def test_fine_tuning_from_an_offline_iql_agent(scratch_run, tmp_path, capsys):
+    """--init-policy: SAC starts from a `reward-eval policy` run on the same reward (observations
+    standardised, as the policy check's grid runs it): its first evaluation is the IQL run's final
+    one, episode for episode; labels are counted offline and online; a paused and resumed run equals
+    the uninterrupted one; a folder without the agent, an IQL run on another reward or other network
+    widths are one line each, exit 2, nothing written."""
+    from eval.cli import main as eval_main
+
+    data = scratch_run / "labels.h5"
+    run = reward_learning.train(data, TrainConfig(hidden=32, layers=2, epochs=3, val_fraction=0.0), tmp_path / "offline")
+    iql = tmp_path / "iql"
+    assert eval_main(["policy", str(run), "--dataset", str(data), "--out", str(iql), "--steps", "40", "--eval-every",
+                      "20", "--eval-episodes", "1", "--hidden", "32,32", "--normalize-obs", "--json"]) == 0
+    iql_summary = json.loads(capsys.readouterr().out)
+    settings = dict(reward=str(run), init_policy=str(iql), sac_hidden=None, steps=1500, interval=500, feedback=10,
+                    pool_ratio=0.5, checkpoint_every=100)
+    whole = finetune(tiny_config(**settings), tmp_path / "whole")
+    first = load_state(tmp_path / "whole" / "checkpoint.safetensors")["curve"][0]  # unrounded, unlike curve.csv
+    assert first["step"] == 0 and first["eval_return"] == iql_summary["final_return"]
+    with load_dataset(data) as ds:
+        assert whole["offline_labels"] == len(ds) and whole["online_labels"] == whole["labels"] > 0
+    assert whole["initial_policy"]["reward"] == "learned" and whole["initial_policy"]["n_updates"] == 40
+    assert json.loads((tmp_path / "whole" / "config.json").read_text())["sac"]["hidden"] == [32, 32]
+
+    out = tmp_path / "paused"
+    assert finetune(tiny_config(**settings, pause_after=1000), out)["done"] is False
+    finetune(tiny_config(**settings), out, resume=True)
+    assert _curve_rows(out / "curve.csv") == _curve_rows(tmp_path / "whole" / "curve.csv")
+    a, b = (load_state(p / "checkpoint.safetensors")["agent"] for p in (out, tmp_path / "whole"))
+    assert all(torch.equal(a["actor"][k], b["actor"][k]) for k in b["actor"])
+    assert all(torch.equal(a["critic"][k], b["critic"][k]) for k in b["critic"])
+
+    other = reward_learning.train(data, TrainConfig(hidden=32, layers=2, epochs=2, seed=1, val_fraction=0.0),
+                                  tmp_path / "other")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    base = ["--reward-run", str(run), "--init-policy", str(iql), "--steps", "1500", "--interval", "500"]
+    for argv, message in (
+            (["--reward-run", str(run), "--init-policy", str(empty)], "no agent.safetensors there"),
+            (["--reward-run", str(other), "--init-policy", str(iql)], "its critics learned the reward of"),
+            (base + ["--sac-hidden", "64,64"], "the initial policy's networks are [32, 32] wide")):
+        never = tmp_path / "never"
+        capsys.readouterr()
+        args = [a for a in TINY if a not in ("--sac-hidden", "32,32")] + argv + ["--out", str(never)]
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1 and not never.exists()

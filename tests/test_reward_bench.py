@@ -30,6 +30,9 @@ def test_quick_suite_pairs_with_the_committed_cells_resumes_and_stops_on_other_d
     assert len(rows) == len(baselines) * 3 and all("p_holm" in x and x["n"] == 1 for x in rows)
     rep = report["reproduction"]
     assert rep["cells"] == 1 and rep["max_abs_difference"] < 0.05  # the same learner on the same data
+    # the committed log records no CPU: the verdict is the stated tolerance's, and says which it is
+    assert not rep["same_cpu"] and rep["verdict"].startswith(
+        "reproduced within" if rep["max_abs_difference"] <= rep["tolerance"] else "NOT reproduced")
     assert (tmp_path / "bench" / "report.md").read_text().startswith("# reward-bench quick: pebble")
     again = sh(*args, cwd=tmp_path)
     assert again.returncode == 0, again.stderr  # resumed: the cell is done, nothing retrained

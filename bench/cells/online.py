@@ -72,8 +72,9 @@ def resolve(params: dict) -> dict:
                                     "reward": "offline-run" if offline is not None else None},
                    "[train]/[grid]")
     online = stored_names({k: v for k, v in dataclasses.asdict(probe).items() if k not in ("env", "reward", "command")})
-    if not online["compile"]:  # an eager cell keeps the key it had before the option existed
-        del online["compile"]
+    for option in ("compile", "init_policy"):  # off, a cell keeps the key it had before the option existed
+        if not online[option]:
+            del online[option]
     if offline is not None:
         if not isinstance(offline, dict):
             raise PrefDataError("grid: [offline] must be a table of reward-train settings")

@@ -27,6 +27,9 @@ LOGS = ("docs/results/robustness-walker/results.jsonl", "docs/results/robustness
         "docs/results/noise-256-walker/results.jsonl")
 """The committed logs the leaderboard reads, relative to the checkout."""
 METRICS = ("spearman_episode", "accuracy_oracle", "ece")
+REPORTS = ("docs/results/reward-bench-quick-pebble/report.json",)
+"""Committed reward-bench reports of a learner among the baselines: what a suite costs and how closely
+it reproduces the committed cells."""
 
 
 def _members(record: dict) -> str:
@@ -77,6 +80,24 @@ def markdown(table: list[dict], sources: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def reproduction(reports: Sequence[Path]) -> list[str]:
+    """The section on what the suites cost and whether they reproduce the committed cells."""
+    import json
+
+    lines = ["", "## What a suite costs, and the baselines reproduced", "",
+             "From the committed reward-bench reports (" + ", ".join(f"`{p.relative_to(ROOT)}`" for p in reports)
+             + "): a committed learner run again through `reward-bench`, its cells against its committed ones.", "",
+             "| suite | learner | cells | CPU | wall time | command | reproduction |", "|---|---|---:|---|---:|---|---|"]
+    for path in reports:
+        r = json.loads(path.read_text())
+        rep = r["reproduction"] or {}
+        verdict = (f"{rep['verdict']}; largest difference {rep['max_abs_difference']:.3g} over {rep['cells']} cells "
+                   f"(committed cells' CPU: {', '.join(rep['committed_cpu'])})" if rep else "-")
+        lines.append(f"| {r['suite']} | {r['learner']} | {r['cells']} | {r['cpu']} | {r['wall_s']:.0f} s | "
+                     f"`{r['command']}` | {verdict} |")
+    return lines
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.reports.leaderboard", description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True)
@@ -86,7 +107,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     paths = [ROOT / s if not Path(s).is_absolute() and (ROOT / s).exists() else Path(s) for s in sources]
     from prefdata.common.atomic import replace_text
 
-    replace_text(args.out, markdown(rows(paths), sources), "leaderboard")
+    text = markdown(rows(paths), sources)
+    reports = [ROOT / r for r in REPORTS if (ROOT / r).is_file()]
+    if reports:
+        text += "\n".join(reproduction(reports)) + "\n"
+    replace_text(args.out, text, "leaderboard")
     return 0
 
 

@@ -307,6 +307,40 @@ class SACAgent:
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.critic_opt = _adam(self.critic.parameters(), self.config.critic_lr)
 
+    @torch.no_grad()
+    def start_from_offline(self, offline: dict) -> None:
+        """Take the networks of a trained IQL agent (``prefdata.rl.iql.offline_agent_state``, every
+        network on raw observations): the actor's hidden layers and mean head as they are, so the
+        deterministic action ``tanh(mean)`` is IQL's; its log-std head's weights zero and its bias the
+        raw value this actor squashes into IQL's state-independent log-std (clipped into the bounds);
+        the twin critics and their targets as IQL trained them (the same layout). The optimisers start
+        fresh. The networks' sizes must be IQL's (``hidden``)."""
+        if (offline["obs_dim"], offline["act_dim"]) != (self.obs_dim, self.act_dim):
+            raise PrefDataError(f"the IQL agent takes obs {offline['obs_dim']} / act {offline['act_dim']}, this "
+                                f"task {self.obs_dim} / {self.act_dim}")
+        if tuple(offline["hidden"]) != tuple(self.config.hidden):
+            raise PrefDataError(f"the IQL agent's networks are {offline['hidden']} wide, the SAC agent's "
+                                f"{list(self.config.hidden)}")
+        layers = linears(self.actor.net)
+        a = self.act_dim
+        for i, lin in enumerate(layers):
+            w, b = offline["actor"][f"w{i}"], offline["actor"][f"b{i}"]
+            if i < len(layers) - 1:
+                lin.weight.copy_(w)
+                lin.bias.copy_(b)
+                continue
+            lin.weight[:a].copy_(w[:a])
+            lin.weight[a:].zero_()
+            lin.bias[:a].copy_(b[:a])
+            lo, hi = self.config.log_std_min, self.config.log_std_max
+            unit = (offline["log_std"].double().clamp(lo, hi) - lo) / (hi - lo)  # in [0, 1]
+            lin.bias[a:].copy_(torch.atanh((2 * unit - 1).clamp(-1 + 1e-6, 1 - 1e-6)).float())
+        self.critic.load_state_dict(offline["critic"])
+        self.critic_target.load_state_dict(offline["critic_target"])
+        self.actor_opt = torch.optim.Adam([{"params": list(self.actor.parameters()), "lr": self.config.actor_lr},
+                                           {"params": [self.log_alpha], "lr": self.config.alpha_lr}], fused=True)
+        self.critic_opt = _adam(self.critic.parameters(), self.config.critic_lr)
+
     def state_dict(self) -> dict:
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
                 "critic_target": self.critic_target.state_dict(), "log_alpha": self.log_alpha.detach().clone(),

@@ -209,3 +209,80 @@ class IQLAgent:
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.value_opt.load_state_dict(state["value_opt"])
         self.n_updates = int(state["n_updates"])
+
+
+# ------------------------------------------------------------------ the trained agent, for fine-tuning
+
+OFFLINE_AGENT_FORMAT = "prefdata-iql-agent-v1"
+"""What ``offline_agent_state`` writes (``agent.safetensors`` of a ``reward-eval policy`` run)."""
+
+
+def fold_actor_input(arrays: dict[str, np.ndarray], mean: np.ndarray, std: np.ndarray) -> dict[str, np.ndarray]:
+    """An actor snapshot's arrays (first layer ``w0`` (out, in), ``b0``) that take raw observations
+    from those of an actor trained on ``(obs - mean) / std``: ``W (x - m) / s + b`` rewritten as
+    ``(W / s) x + (b - (W / s) m)``."""
+    w = arrays["w0"].astype(np.float64) / std[None, :]
+    return {**arrays, "w0": w.astype(np.float32), "b0": (arrays["b0"] - w @ mean).astype(np.float32)}
+
+
+def fold_stacked_input(state: dict[str, torch.Tensor], mean: np.ndarray, std: np.ndarray) -> dict[str, torch.Tensor]:
+    """The same for a ``StackedMLP``'s state (``weight0`` (n, in, out), ``bias0`` (n, 1, out)) whose
+    first ``len(mean)`` inputs are standardised observations (a critic's are followed by the action's,
+    left as they are)."""
+    d = len(mean)
+    w = state["weight0"].double().clone()
+    w[:, :d, :] /= torch.from_numpy(std)[None, :, None]
+    shift = torch.einsum("i,nio->no", torch.from_numpy(mean), w[:, :d, :]).unsqueeze(1)
+    return {**state, "weight0": w.float(), "bias0": (state["bias0"].double() - shift).float()}
+
+
+def offline_agent_state(agent: IQLAgent, obs_stats: tuple[np.ndarray, np.ndarray] | None, meta: dict) -> dict:
+    """What a trained IQL agent brings to online fine-tuning, every network on raw observations
+    (``obs_stats``: the (mean, std) it was trained to standardise with, folded into the first layers):
+    the actor's arrays as a policy snapshot holds them, its state-independent log-std, the twin critics
+    and their targets and the value network. ``meta``: where it came from (env, reward, run, dataset)."""
+    def stacked(module: StackedMLP) -> dict[str, torch.Tensor]:
+        s = {k: v.detach().clone() for k, v in module.state_dict().items()}
+        return s if obs_stats is None else fold_stacked_input(s, *obs_stats)
+
+    actor = agent.actor_arrays()
+    if obs_stats is not None:
+        actor = fold_actor_input(actor, *obs_stats)
+    return {"format": OFFLINE_AGENT_FORMAT, "obs_dim": agent.obs_dim, "act_dim": agent.act_dim,
+            "hidden": list(agent.config.hidden), "n_updates": agent.n_updates, "meta": meta,
+            "actor": {k: torch.from_numpy(v) for k, v in actor.items()},
+            "log_std": agent.log_std.detach().clamp(LOG_STD_MIN, LOG_STD_MAX).clone(),
+            "critic": stacked(agent.critic), "critic_target": stacked(agent.critic_target),
+            "value": stacked(agent.value)}
+
+
+def load_offline_agent(path) -> dict:
+    """The state ``offline_agent_state`` saved (``prefdata.common.checkpoint.save_state``), checked:
+    a foreign, damaged or inconsistent file is a PrefDataError naming it."""
+    from pathlib import Path
+
+    from prefdata.common.checkpoint import check_tree, load_state
+
+    path = Path(path)
+    if not path.is_file():
+        raise PrefDataError(f"{path}: no such file (a `reward-eval policy` run writes it when it finishes)")
+    state = load_state(path)
+    if not isinstance(state, dict) or state.get("format") != OFFLINE_AGENT_FORMAT:
+        raise PrefDataError(f"{path}: not an IQL agent of this project (format {OFFLINE_AGENT_FORMAT})")
+    check_tree(state, {"format": str, "obs_dim": int, "act_dim": int, "hidden": list, "n_updates": int, "meta": dict,
+                       "actor": dict, "log_std": torch.Tensor, "critic": dict, "critic_target": dict, "value": dict},
+               path)
+    obs_dim, act_dim, hidden = state["obs_dim"], state["act_dim"], [int(h) for h in state["hidden"]]
+    sizes = [obs_dim, *hidden, act_dim]
+    for i in range(len(sizes) - 1):
+        rows = sizes[i + 1] * (2 if i == len(sizes) - 2 else 1)  # the snapshot's last layer has the log-std rows
+        w, b = state["actor"].get(f"w{i}"), state["actor"].get(f"b{i}")
+        if w is None or b is None or tuple(w.shape) != (rows, sizes[i]) or tuple(b.shape) != (rows,):
+            raise PrefDataError(f"{path}: the actor's layer {i} does not map {sizes[i]} to {rows}")
+    for name, width_in in (("critic", obs_dim + act_dim), ("critic_target", obs_dim + act_dim), ("value", obs_dim)):
+        w0 = state[name].get("weight0")
+        if w0 is None or w0.ndim != 3 or w0.shape[1] != width_in:
+            raise PrefDataError(f"{path}: its {name} does not take {width_in} inputs")
+    if tuple(state["log_std"].shape) != (act_dim,):
+        raise PrefDataError(f"{path}: its log-std has shape {tuple(state['log_std'].shape)}, not ({act_dim},)")
+    return state

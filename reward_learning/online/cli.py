@@ -58,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     names = add_config_options(
         p, FinetuneConfig, order=_REQUIRED_FIRST, kinds=_KINDS, choices=_CHOICES, unset=True,
         default_label="cpu default", flags={"reward": "--reward-run"}, aliases={"reward": "--reward"},
-        metavars={"reward": "RUN", "teacher": "SPEC", "mixup": "SPEC", "env": "ENV", "sac": "PRESET"})
+        metavars={"reward": "RUN", "teacher": "SPEC", "mixup": "SPEC", "env": "ENV", "sac": "PRESET",
+                  "init_policy": "RUN"})
     p.add_argument("--method", action=_Renamed, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_finetune, config_fields=names)
     return p

@@ -94,6 +94,14 @@ class FinetuneConfig:
     """With a reward run: the share of every session's queries that pair a segment of the agent's
     recent episodes with a segment of the reward run's dataset pool (known behaviour from bad to
     expert), instead of two agent segments; 0: agent against agent only (PEBBLE)."""
+    init_policy: str | None = None
+    """A finished `reward-eval policy` run folder (IQL on the pool, best on the same --reward-run, or a
+    zero-reward behaviour-cloning start) whose agent SAC starts from (its agent.safetensors): the actor
+    as IQL left it (deterministic actions equal; IQL's state-independent log-std as the log-std head's
+    bias), the twin critics and their targets as IQL trained them, its network widths (the --sac preset's
+    are replaced). The seed steps act with this policy instead of uniformly at random (no update during
+    them), the agent's reward is standardised with the pool's statistics from the start (IQL's), and the
+    critic reset after the first session is skipped (docs/pebble.md). None: SAC starts from nothing."""
     sac: str = "small"
     """SAC preset of prefdata.rl.agent (small, cpu, paper-dmc, paper-quadruped, paper-metaworld)."""
     sac_hidden: tuple[int, ...] | None = None
@@ -110,7 +118,8 @@ class FinetuneConfig:
     query_window: int = 100
     """Queries are cut from the agent's last this many episodes (B-Pref's reward-model storage)."""
     reset_critic: bool = True
-    """Reset the critics after the first session (PEBBLE)."""
+    """Reset the critics after the first session (PEBBLE); never with --init-policy, whose critics are
+    what the offline agent learned."""
     reset_updates: int = 100
     """Extra SAC updates right after that reset (PEBBLE's reset_update)."""
     knn_k: int = 5
@@ -185,6 +194,9 @@ class FinetuneConfig:
         if self.pool_queries > 0 and self.reward is None:
             raise PrefDataError("pool_queries needs a reward run (--reward-run): its dataset's pool is what the "
                                 "agent's segments are compared with")
+        if self.init_policy is not None and self.reward is None:
+            raise PrefDataError("init_policy needs a reward run (--reward-run): the offline agent learned on its "
+                                "dataset's pool, and the online reward goes on from it")
 
     def _check_specs(self) -> None:
         """The env, the teacher, the mixup and the reward learner, each by its own parser."""
@@ -232,8 +244,9 @@ class FinetuneConfig:
         """The fields that define what is learned."""
         d = asdict(self)
         d["sac_hidden"] = None if self.sac_hidden is None else list(self.sac_hidden)
-        if not self.compile:  # an eager run's identity is what it was before the option existed
-            d.pop("compile")
+        for option in ("compile", "init_policy"):  # off, a run's identity is what it was before the option
+            if not d[option]:
+                d.pop(option)
         return {k: v for k, v in d.items() if k not in _MAY_CHANGE}
 
 

@@ -59,6 +59,8 @@ CHECKPOINT_VERSION = 2
 """2: the fast agent of prefdata.rl.agent (other state layout) and evaluation keys return_mean / success_rate."""
 CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, LOG = (
     "config.json", "curve.csv", "curve.png", "labels.h5", "reward", "checkpoint.safetensors", "log.txt")
+INIT_AGENT = "agent.safetensors"
+"""What a ``reward-eval policy`` run leaves for --init-policy (``eval.policy.AGENT``)."""
 PICKLE_CHECKPOINT = "checkpoint.pt"
 """Where versions before the pickle-free checkpoint kept theirs: never loaded, removed by --force."""
 FILES = (CONFIG, CURVE, CURVE_PNG, LABELS, REWARD, CHECKPOINT, PICKLE_CHECKPOINT, LOG)
@@ -119,10 +121,21 @@ class Finetune(TrainingRun, OffPolicyLoop):
         streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
         self.rng = {k: np.random.default_rng(streams[k]) for k in ("act", "sample", "query", "teacher", "pool")}
         self.critic_seed = _seed_of(streams["critic"])
-        OffPolicyLoop.__init__(self, self.env, c.seed, c.seed_steps, self.rng["act"])
+        # From an offline agent the seed steps are its own actions (no update during them), not uniform ones.
+        OffPolicyLoop.__init__(self, self.env, c.seed, 0 if c.init_policy else c.seed_steps, self.rng["act"])
+        if c.init_policy:
+            self.updates_from = c.seed_steps
         TrainingRun.__init__(self, out, total=c.steps, eval_every=c.eval_every, checkpoint_every=c.checkpoint_every,
                              pause_after=c.pause_after, progress=progress, title=f"pebble {self.spec.name}")
         self.agent = SACAgent(self.env.obs_dim, self.env.act_dim, self.sac_config, seed=c.seed, compile=c.compile)
+        self.offline_agent: dict | None = None
+        """The IQL agent's meta (--init-policy): where the initial policy came from."""
+        if c.init_policy:
+            from prefdata.rl.iql import load_offline_agent
+
+            offline = load_offline_agent(Path(c.init_policy) / INIT_AGENT)
+            self.agent.start_from_offline(offline)
+            self.offline_agent = {**offline["meta"], "n_updates": offline["n_updates"]}
         self.buffer = OnlineBuffer(c.steps + self.T, self.env.obs_dim, self.env.act_dim)
         params = parse_teacher(c.teacher)
         self.annotator = Annotator(name=params.name, params=params)
@@ -171,6 +184,13 @@ class Finetune(TrainingRun, OffPolicyLoop):
             self.query_pool = self._dataset_pool()
         if c.pool_ratio > 0:
             self.pool = self._pool_buffer()
+        if c.init_policy and c.standardize:
+            # IQL learned on the pool's rewards standardised over its transitions: the agent's start on that scale.
+            pool = self.pool if self.pool is not None else self._pool_buffer()
+            values = self.agent_reward(pool.obs, pool.act).astype(np.float64)
+            std = float(values.std())
+            self.reward_stats = (float(values.mean()), std if std > 1e-8 else 1.0)
+        if self.pool is not None:
             self.relabel_pool()
 
     def _make_reward(self, obs_dim: int, act_dim: int, streams: dict) -> LearnedReward:
@@ -266,6 +286,12 @@ class Finetune(TrainingRun, OffPolicyLoop):
     def evaluate(self) -> None:
         c = self.config
         agent = deterministic(f"pebble-agent-step{self.step}", lambda o: self.agent.act(o, deterministic=True))
+        if c.init_policy:  # the policy check's evaluator (a numpy snapshot), so step 0 is IQL's final evaluation
+            from prefdata.policy import NumpyPolicy
+
+            p = NumpyPolicy.from_arrays(agent.name, self.agent.actor_arrays(), self.env.obs_dim, self.env.act_dim,
+                                        self.sac_config.log_std_min, self.sac_config.log_std_max)
+            agent = deterministic(p.name, p.act)
         stats, episodes = evaluate(self.eval_env, agent, c.eval_episodes, c.seed,
                                    None if self.reward is None else self.reward.predict, record_physics=True)
         self.heldout.append(episodes[0])
@@ -338,7 +364,7 @@ class Finetune(TrainingRun, OffPolicyLoop):
             update = self.learned.update(*self._training_pairs(), self.H)
             self.relabel()
         self.store.sessions[-1]["reward_update"] = update
-        if self.n_sessions == 0 and c.reset_critic:
+        if self.n_sessions == 0 and c.reset_critic and not c.init_policy:
             self.agent.reset_critic(seed=self.critic_seed)
             for _ in range(c.reset_updates):
                 self.agent.update(self.buffer.sample(self.sac_config.batch_size, self.rng["sample"]))
@@ -525,8 +551,22 @@ class Finetune(TrainingRun, OffPolicyLoop):
             "pool_labels": len(self.pool_pairs), "sessions": self.store.sessions, "final_eval_return": last.eval_return,
             "final_eval_success": last.eval_success, "best_eval_return": max(p.eval_return for p in self.curve),
             "random_policy": self.random_policy, "wall_s": round(self.wall_s(), 1),
-            "started_from": self.reward.base if self.reward is not None else None, "outputs": outputs,
+            "started_from": self.reward.base if self.reward is not None else None,
+            "offline_labels": self.offline_label_count(), "online_labels": len(self.store) + len(self.pool_pairs),
+            "initial_policy": self.offline_agent, "outputs": outputs,
         }
+
+    def offline_label_count(self) -> int:
+        """Labels of the reward run's own dataset: what the reward knew before the first online label
+        (they count toward a run's budget as online ones do)."""
+        base = (self.reward.base or {}) if self.reward is not None else {}
+        path = (base.get("dataset") or {}).get("path")
+        if not path or not Path(path).is_file():
+            return 0
+        from prefdata.format import load as load_dataset
+
+        with load_dataset(path) as ds:
+            return len(ds)
 
     def _write_labels_and_reward(self) -> None:
         from prefdata.format import load as load_dataset
@@ -549,11 +589,40 @@ def sac_settings(config: FinetuneConfig):
     from prefdata.rl.agent import sac_preset
 
     sac = sac_preset(config.sac)
-    if config.sac_hidden:
+    if config.init_policy:  # the offline agent's widths: its networks are taken as they are
+        from prefdata.rl.iql import load_offline_agent
+
+        sac = replace(sac, hidden=tuple(load_offline_agent(Path(config.init_policy) / INIT_AGENT)["hidden"]))
+    elif config.sac_hidden:
         sac = replace(sac, hidden=config.sac_hidden)
     if config.sac_batch:
         sac = replace(sac, batch_size=config.sac_batch)
     return sac
+
+
+def check_init_policy(config: FinetuneConfig, env) -> None:
+    """--init-policy: a finished `reward-eval policy` run on this task, whose reward is this run's
+    (the same reward run, or a zero or true reward: a behaviour-cloning or an oracle start)."""
+    from prefdata.envs import env_spec
+    from prefdata.rl.iql import load_offline_agent
+
+    folder = Path(str(config.init_policy))
+    if not (folder / INIT_AGENT).is_file():
+        raise PrefDataError(f"--init-policy {folder}: no {INIT_AGENT} there (a finished `reward-eval policy` run "
+                            "writes it; runs finished before it existed must be run again)")
+    offline = load_offline_agent(folder / INIT_AGENT)
+    meta = offline["meta"]
+    if env_spec(str(meta.get("env"))).name != env.spec.name:
+        raise PrefDataError(f"--init-policy {folder}: IQL learned {meta.get('env')}, this run is {env.spec.name}")
+    if (offline["obs_dim"], offline["act_dim"]) != (env.obs_dim, env.act_dim):
+        raise PrefDataError(f"--init-policy {folder}: its networks take obs {offline['obs_dim']} / act "
+                            f"{offline['act_dim']}, {env.spec.name} has {env.obs_dim} / {env.act_dim}")
+    if config.sac_hidden and tuple(config.sac_hidden) != tuple(offline["hidden"]):
+        raise PrefDataError(f"--sac-hidden {list(config.sac_hidden)}: the initial policy's networks are "
+                            f"{list(offline['hidden'])} wide, and SAC takes them as they are")
+    if meta.get("reward") == "learned" and Path(str(meta.get("run"))).resolve() != Path(str(config.reward)).resolve():
+        raise PrefDataError(f"--init-policy {folder}: its critics learned the reward of {meta.get('run')}, this run "
+                            f"goes on from {config.reward}; give the reward run IQL was trained on")
 
 
 def finetune(config: FinetuneConfig, out: str | os.PathLike, resume: bool = False, force: bool = False,
@@ -567,6 +636,8 @@ def finetune(config: FinetuneConfig, out: str | os.PathLike, resume: bool = Fals
         # Fail before any folder is touched: a missing, unfinished or damaged run, or the wrong dims.
         env = make_env(config.env)
         check_dims(load(config.reward), env.obs_dim, env.act_dim, config.env)
+        if config.init_policy:
+            check_init_policy(config, env)
     checkpoint = Finetune.open(out, config.identity(), resume, force)
     with torch_threads(config.threads):
         return Finetune(config, Path(out), progress).execute(checkpoint)
