@@ -31,6 +31,10 @@ _SET_BY_CELL = ("env", "reward", "teacher", "command", "threads")
 [offline] table, the teacher from online_teacher, one thread per cell."""
 
 
+_OPTIONAL = ("compile", "init_policy")
+"""Online settings a cell's config holds only when set, so that older cells keep their keys."""
+
+
 def resolve(params: dict) -> dict:
     """``{"online": FinetuneConfig fields, "offline": TrainConfig fields or None}``, defaults filled in.
 
@@ -72,9 +76,7 @@ def resolve(params: dict) -> dict:
                                     "reward": "offline-run" if offline is not None else None},
                    "[train]/[grid]")
     online = stored_names({k: v for k, v in dataclasses.asdict(probe).items() if k not in ("env", "reward", "command")})
-    for option in ("compile", "init_policy"):  # off, a cell keeps the key it had before the option existed
-        if not online[option]:
-            del online[option]
+    online = {k: v for k, v in online.items() if k not in _OPTIONAL or v}  # off: the key it had before the option
     if offline is not None:
         if not isinstance(offline, dict):
             raise PrefDataError("grid: [offline] must be a table of reward-train settings")
