@@ -73,18 +73,41 @@ def test_from_scratch_and_the_true_reward_line_as_cells(scratch):
 
 
 def test_an_offline_table_trains_the_reward_first_and_fine_tunes_from_it(tmp_path):
-    text = TINY.replace('baseline = ["none", "sac"]', 'pool_queries = [0.4]') + """
+    """[offline] trains the reward, [policy] then IQL on it, and the online run starts from both."""
+    text = TINY.replace('baseline = ["none", "sac"]', 'pool_queries = [0.4]').replace(
+        "sac_hidden = [16, 16]\n", "") + """
 [offline]
 hidden = 16
 layers = 1
 epochs = 2
+
+[policy]
+steps = 20
+eval_every = 10
+eval_episodes = 1
+hidden = [16, 16]
+normalize_obs = true
 """
     records = _sweep(tmp_path, text)
     (cell,) = [r for r in records if r.get("status") == "done"]
-    assert cell["metrics"]["pool_labels"] > 0
+    m = cell["metrics"]
+    assert m["pool_labels"] > 0 and m["offline_labels"] == 30
+    assert m["initial_return"] == pytest.approx(m["return_at_0000000"], abs=1e-3)  # step 0 is IQL's final policy
     folder = next((tmp_path / "sweep" / "cells").iterdir())
     summary = json.loads(next(folder.rglob("online/summary.json")).read_text())
     assert summary["started_from"]["dataset"]["path"].endswith(".h5")
+    assert summary["initial_policy"]["reward"] == "learned" and summary["initial_policy"]["n_updates"] == 20
+
+
+def test_the_iql_start_is_in_a_cell_config_only_when_asked_for():
+    offline = {"hidden": 16}
+    assert "policy" not in resolve({"offline": offline})
+    start = resolve({"offline": offline, "policy": {"steps": 50, "reward": "zero"}})["policy"]
+    assert start["steps"] == 50 and start["reward"] == "zero"
+    with pytest.raises(PrefDataError, match="give an \\[offline\\] table"):
+        resolve({"policy": {"steps": 50}})
+    with pytest.raises(PrefDataError, match="'learned' or 'zero'"):
+        resolve({"offline": offline, "policy": {"reward": "true"}})
 
 
 def test_settings_the_cell_owns_are_refused():

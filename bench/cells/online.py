@@ -10,11 +10,16 @@ pool_ratio, pool_queries, baseline, agent_method, ...) in ``[train]`` or as ``[g
 ``online_teacher`` (the grid's ``teacher`` axis labels the cell's dataset, as everywhere). With an
 ``[offline]`` table (fields of ``reward_learning.TrainConfig``) the cell first trains that reward on
 its dataset and fine-tunes from it; without one the run starts from scratch and the dataset only
-names the task (its env). ``baseline = "sac"``: SAC on the true reward, the upper line.
+names the task (its env). ``baseline = "sac"``: SAC on the true reward, the upper line. With a
+``[policy]`` table as well (``reward-eval policy``'s settings, as a robustness grid's, plus ``reward =
+"learned"`` (default) or ``"zero"``), the cell next trains IQL on its dataset's pool relabelled by that
+reward (or a zero reward: a behaviour-cloning start) and fine-tunes from that agent
+(``pebble-finetune --init-policy``, docs/pebble.md).
 
 Returned metrics: ``final_return``, ``best_return``, ``final_success`` (Meta-world), the last
 evaluation's ``reward_spearman`` and ``ensemble_std``, ``queries``, ``labels``, ``pool_labels``,
-``wall_s``, and ``return_at_NNNNNNN``: the true evaluation return at every evaluation step, for the
+``offline_labels``, ``wall_s``, with ``[policy]`` the IQL run's ``initial_return`` and
+``initial_score``, and ``return_at_NNNNNNN``: the true evaluation return at every evaluation step, for the
 learning curves.
 """
 
@@ -23,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 from prefdata.common.errors import PrefDataError
 
@@ -60,9 +66,9 @@ def resolve(params: dict) -> dict:
             params["baseline"] = "sac"
         else:
             params["reward_method"], params["mixup"] = split_learner(learner)
-    for key in ("eval", "policy"):
-        if key in params:
-            raise PrefDataError(f"grid: the online cell has no [{key}] table")
+    if "eval" in params:
+        raise PrefDataError("grid: the online cell has no [eval] table")
+    start = params.pop("policy", None)
     for old_name, name in RENAMED.items():
         if old_name in params:
             raise PrefDataError(f"grid: the online cell's {old_name!r} is now {name!r} (reward_method is the reward "
@@ -83,7 +89,27 @@ def resolve(params: dict) -> dict:
         seed = online["seed"]
         offline = dataclasses.asdict(_build(TrainConfig, {"seed": seed, **offline, "threads": 1,
                                                           "command": "reward-sweep"}, "[offline]"))
-    return {"online": online, "offline": offline}
+    config = {"online": online, "offline": offline}
+    if start is not None:  # only then in the config: older cells keep their keys
+        config["policy"] = _start_settings(start, offline)
+    return config
+
+
+def _start_settings(table: object, offline: dict | None) -> dict:
+    """The [policy] table of an online grid: the IQL start's settings, checked."""
+    from eval.policy import policy_settings
+
+    if not isinstance(table, dict):
+        raise PrefDataError("grid: [policy] must be a table of reward-eval policy settings")
+    if offline is None:
+        raise PrefDataError("grid: the online cell's [policy] trains IQL on the [offline] reward's dataset; give "
+                            "an [offline] table")
+    table = dict(table)
+    reward = table.pop("reward", "learned")
+    if reward not in ("learned", "zero"):
+        raise PrefDataError(f"grid: [policy] reward must be 'learned' or 'zero' (a behaviour-cloning start), got "
+                            f"{reward!r}")
+    return {**policy_settings(table), "reward": reward}
 
 
 def run(dataset: Path, config: dict, workdir: Path) -> dict:
@@ -101,6 +127,19 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
     online = current_names(config["online"])
     if online.get("sac_hidden") is not None:
         online["sac_hidden"] = tuple(online["sac_hidden"])
+    start: dict = {}
+    if config.get("policy") is not None:
+        from eval.policy import PolicyCheckConfig, run_policy_check
+
+        settings = dict(config["policy"])
+        iql_reward = settings.pop("reward")
+        kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in settings.items()}
+        iql_out = workdir / "iql"
+        iql = run_policy_check(PolicyCheckConfig(dataset=str(dataset), run=reward if iql_reward == "learned" else None,
+                                                 reward=iql_reward, out=str(iql_out), seed=online["seed"], **kw),
+                               resume=iql_out.exists())
+        online["init_policy"] = str(iql_out)
+        start = {"initial_return": float(iql["final_return"]), "initial_score": float(iql["final_score"])}
     fc = FinetuneConfig(**online, env=env, reward=reward, command="reward-sweep (bench.cells.online)")
     out = workdir / "online"
     summary = finetune(fc, out, resume=(out / "config.json").exists())
@@ -120,7 +159,7 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
                "final_success": float(summary["final_eval_success"]), "reward_spearman": num(last, "reward_spearman"),
                "ensemble_std": num(last, "ensemble_std"), "queries": float(summary["queries"]),
                "labels": float(summary["labels"]), "pool_labels": float(summary.get("pool_labels", 0)),
-               "wall_s": float(summary["wall_s"])}
+               "offline_labels": float(summary.get("offline_labels", 0)), "wall_s": float(summary["wall_s"]), **start}
     for row in rows:
         metrics[f"return_at_{int(float(row['step'])):07d}"] = num(row, "eval_return")
     return metrics
