@@ -51,6 +51,7 @@ nav:
   - Results:
       - Robustness offline: results.md
       - Leaderboard: leaderboard.md
+      - "reward-bench quick: PEBBLE reproduced": results/reward-bench-quick-pebble/report.md
       - "Online: Figure 2, walker": results/online/figure2-walker.md
       - "Online: MCP": results/online/figure2-walker-mcp.md
       - "Online: co-teaching": results/online/figure2-walker-coteach.md
