@@ -1,0 +1,250 @@
+"""The policy check's report: its resolution per task, the learners' policy scores, and which offline
+metric predicts the policy, as ``datasets/grids/policy-check-notes.md`` registered it before the
+grid ran.
+
+    python -m bench.reports.policy_check LOG [LOG ...] [--out FILE] [--resamples N]
+
+``LOG``: results logs of policy grids (``datasets/grids/policy-check-*.toml``; several are read
+together, a cell taken from the first log that has it). Per task (a grid dataset):
+
+1. **Resolution**: IQL on the true reward and on a zero reward, each seed on its own data: their
+   means and seed-to-seed standard deviations, true minus zero paired by seed with its 95% bootstrap
+   interval over seeds, and the two targets (a gap of at least 40 points, a true-reward standard
+   deviation of at most 5).
+2. **Learners**: every learner's policy score (``policy_score_last3``: the mean of IQL's last three
+   evaluations) with its interval over seeds, and its paired difference from PEBBLE by seed (bootstrap
+   interval, Wilcoxon p, Holm across the task's comparisons).
+3. **Which offline metric predicts the policy**: for each metric of ``METRICS`` the Spearman rank
+   correlation between the metric (negated where lower is better, so that a positive correlation
+   always means "better by the metric, better policy") and the policy score across the task's cells
+   whose reward is learned; its 95% interval from resampling seeds (a seed's cells together, since
+   they share a dataset), its two-sided permutation p (the scores permuted across cells), Holm's
+   correction across every metric and task. Beside it, not corrected with it: the within-seed reading
+   (the correlation across one seed's learners, averaged over seeds, with a bootstrap interval over
+   seeds). Wording: "predicts the policy" where Holm rejects at 0.05, "no association shown" where it
+   does not; nothing is called equivalent (no equivalence test was registered).
+
+Everything random is drawn from ``eval.stats.stream`` keyed by what it computes: the same logs give
+the same bytes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCORE = "policy_score_last3"
+METRICS = ("spearman_episode", "spearman_step", "spearman_q4", "accuracy_oracle", "ece", "nll", "epic",
+           "accuracy_labels")
+"""The offline metrics registered in datasets/grids/policy-check-notes.md, in its order."""
+REFERENCES = ("true", "zero")
+"""Cells that train no reward: the resolution's lines, not among the metric test's cells."""
+GAP, SPREAD, ALPHA = 40.0, 5.0, 0.05
+
+
+def read_cells(paths: Sequence[Path]) -> dict[str, dict[tuple[str, int], dict]]:
+    """{task: {(learner, seed): metrics}} over the logs' finished cells."""
+    from eval.results_log import done_records
+
+    out: dict[str, dict[tuple[str, int], dict]] = {}
+    for _, r in done_records(list(paths), None):
+        a = r["axes"]
+        if "learner" not in a or SCORE not in r.get("metrics", {}):
+            continue
+        out.setdefault(str(a["dataset"]), {}).setdefault((str(a["learner"]), int(a["seed"])), r["metrics"])
+    return out
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    """Average ranks along the last axis (ties share their mean rank), as scipy's rankdata."""
+    from scipy.stats import rankdata
+
+    return rankdata(x, axis=-1)
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rho of two samples (NaN where either is constant or shorter than 3)."""
+    if len(x) < 3:
+        return math.nan
+    rx, ry = _ranks(x), _ranks(y)
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    den = math.sqrt(float((rx * rx).sum() * (ry * ry).sum()))
+    return float((rx * ry).sum() / den) if den > 0 else math.nan
+
+
+def resolution(cells: dict[tuple[str, int], dict], rng: np.random.Generator) -> dict:
+    from eval.stats import bootstrap_ci
+
+    true = {s: m[SCORE] for (lr, s), m in cells.items() if lr == "true"}
+    zero = {s: m[SCORE] for (lr, s), m in cells.items() if lr == "zero"}
+    seeds = sorted(set(true) & set(zero))
+    t, z = np.array(list(true.values()), float), np.array(list(zero.values()), float)
+    gap = np.array([true[s] - zero[s] for s in seeds], float)
+    lo, hi = bootstrap_ci(gap, rng) if len(gap) > 1 else (math.nan, math.nan)
+    t_sd = float(t.std(ddof=1)) if len(t) > 1 else math.nan
+    return {"true_seeds": len(t), "true_mean": float(t.mean()) if len(t) else math.nan, "true_sd": t_sd,
+            "zero_seeds": len(z), "zero_mean": float(z.mean()) if len(z) else math.nan,
+            "zero_sd": float(z.std(ddof=1)) if len(z) > 1 else math.nan, "paired_seeds": len(seeds),
+            "gap": float(gap.mean()) if len(gap) else math.nan, "gap_low": lo, "gap_high": hi,
+            "gap_met": bool(len(gap) and gap.mean() >= GAP), "spread_met": bool(math.isfinite(t_sd) and t_sd <= SPREAD)}
+
+
+def learner_rows(task: str, cells: dict[tuple[str, int], dict]) -> list[dict]:
+    from eval.stats import bootstrap_ci, holm, paired_stats, stream
+
+    by: dict[str, dict[int, float]] = {}
+    for (lr, s), m in cells.items():
+        by.setdefault(lr, {})[s] = float(m[SCORE])
+    rows = []
+    for lr in sorted(by, key=lambda n: (n not in REFERENCES, n)):
+        x = np.array([v for _, v in sorted(by[lr].items())], float)
+        lo, hi = bootstrap_ci(x, stream("policy-check", task, lr)) if len(x) > 1 else (math.nan, math.nan)
+        row: dict[str, Any] = {"learner": lr, "seeds": len(x), "mean": float(x.mean()), "low": lo, "high": hi}
+        base = by.get("pebble", {})
+        if lr != "pebble" and lr not in REFERENCES and base:
+            seeds = sorted(set(by[lr]) & set(base))
+            d = np.array([by[lr][s] - base[s] for s in seeds], float)
+            mean, dlo, dhi, p = paired_stats(d, stream("policy-check", task, lr, "pebble"))
+            row.update(vs_pebble=mean, vs_low=dlo, vs_high=dhi, p=p, paired=len(d))
+        rows.append(row)
+    compared = [r for r in rows if "p" in r]
+    for r, adj in zip(compared, holm([r["p"] for r in compared])):
+        r["p_holm"] = adj
+    return rows
+
+
+def metric_test(task: str, cells: dict[tuple[str, int], dict], metric: str, resamples: int) -> dict:
+    """The registered test of one metric on one task (the module docstring, item 3)."""
+    from eval.registry import lower_is_better
+    from eval.stats import stream
+
+    sign = -1.0 if lower_is_better(metric) else 1.0
+    keys = sorted(k for k, m in cells.items() if k[0] not in REFERENCES and math.isfinite(m.get(metric, math.nan)))
+    x = np.array([sign * cells[k][metric] for k in keys], float)
+    y = np.array([cells[k][SCORE] for k in keys], float)
+    seeds = np.array([k[1] for k in keys])
+    rho = spearman(x, y)
+    out = {"task": task, "metric": metric, "cells": len(keys), "seeds": len(set(seeds.tolist())), "rho": rho,
+           "low": math.nan, "high": math.nan, "p": math.nan, "within": math.nan, "within_low": math.nan,
+           "within_high": math.nan}
+    if not math.isfinite(rho):
+        return out
+    rng = stream("policy-check", task, metric, "bootstrap")
+    unique = np.unique(seeds)
+    members = {s: np.flatnonzero(seeds == s) for s in unique}
+    boot = []
+    for _ in range(resamples):
+        idx = np.concatenate([members[s] for s in rng.choice(unique, len(unique))])
+        boot.append(spearman(x[idx], y[idx]))
+    b = np.array(boot, float)
+    b = b[np.isfinite(b)]
+    if len(b):
+        out["low"], out["high"] = (float(v) for v in np.percentile(b, [2.5, 97.5]))
+    perm = stream("policy-check", task, metric, "permutation")
+    hits = sum(abs(spearman(x, perm.permutation(y))) >= abs(rho) - 1e-12 for _ in range(resamples))
+    out["p"] = (1 + hits) / (1 + resamples)
+    within = np.array([spearman(x[i], y[i]) for i in members.values()], float)
+    within = within[np.isfinite(within)]
+    if len(within):
+        out["within"] = float(within.mean())
+        if len(within) > 1:
+            w_rng = stream("policy-check", task, metric, "within")
+            means = [within[w_rng.integers(0, len(within), len(within))].mean() for _ in range(resamples)]
+            out["within_low"], out["within_high"] = (float(v) for v in np.percentile(means, [2.5, 97.5]))
+    return out
+
+
+def analyse(paths: Sequence[Path], resamples: int = 10_000) -> dict:
+    from eval.stats import holm, stream
+
+    tasks = read_cells(paths)
+    report: dict = {"tasks": {}, "metrics": []}
+    for task, cells in tasks.items():
+        report["tasks"][task] = {"resolution": resolution(cells, stream("policy-check", task, "resolution")),
+                                 "learners": learner_rows(task, cells)}
+        report["metrics"] += [metric_test(task, cells, m, resamples) for m in METRICS]
+    for row, adj in zip(report["metrics"], holm([r["p"] for r in report["metrics"]])):
+        row["p_holm"] = adj
+        row["verdict"] = ("predicts the policy" if math.isfinite(adj) and adj < ALPHA else
+                          "no association shown" if math.isfinite(adj) else "too few cells")
+    return report
+
+
+def _f(v: float, fmt: str = ".1f") -> str:
+    return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "-"
+
+
+def markdown(report: dict, sources: Sequence[str]) -> str:
+    lines = ["# The policy check", "",
+             "Written by `python -m bench.reports.policy_check " + " ".join(sources) + "`; the analysis is the one "
+             "registered in `datasets/grids/policy-check-notes.md` before the grid ran. Score: IQL's normalised "
+             "score averaged over its last three evaluations (0 random, 100 the zoo's best).", "",
+             "## Resolution", "",
+             "| task | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], paired seeds | gap >= 40 "
+             "| true sd <= 5 |", "|---|---:|---:|---:|---|---|"]
+    for task, t in report["tasks"].items():
+        r = t["resolution"]
+        lines.append(f"| {task} | {r['true_seeds']}, {_f(r['true_mean'])} ({_f(r['true_sd'])}) | {r['zero_seeds']}, "
+                     f"{_f(r['zero_mean'])} ({_f(r['zero_sd'])}) | {_f(r['gap'])} [{_f(r['gap_low'])}, "
+                     f"{_f(r['gap_high'])}], {r['paired_seeds']} | {'yes' if r['gap_met'] else 'no'} | "
+                     f"{'yes' if r['spread_met'] else 'no'} |")
+    for task, t in report["tasks"].items():
+        lines += ["", f"## Learners on {task}", "",
+                  "| learner | seeds | score [95% CI] | minus PEBBLE, paired [95% CI] | p | p (Holm) |",
+                  "|---|---:|---:|---:|---:|---:|"]
+        for r in t["learners"]:
+            paired = (f"{r['vs_pebble']:+.1f} [{r['vs_low']:+.1f}, {r['vs_high']:+.1f}] ({r['paired']} seeds) | "
+                      f"{_f(r['p'], '.3g')} | {_f(r.get('p_holm', math.nan), '.3g')}") if "vs_pebble" in r else "- | - | -"
+            lines.append(f"| {r['learner']} | {r['seeds']} | {_f(r['mean'])} [{_f(r['low'])}, {_f(r['high'])}] | "
+                         f"{paired} |")
+    lines += ["", "## Which offline metric predicts the policy", "",
+              "Spearman's rho between the metric (lower-is-better metrics negated) and the policy score across a "
+              "task's learned-reward cells; the interval resamples seeds with their cells; p is a permutation "
+              "test; Holm across every row. The within-seed reading is not corrected with it.", "",
+              "| task | metric | cells (seeds) | rho [95% CI] | p | p (Holm) | verdict | within-seed rho [95% CI] |",
+              "|---|---|---:|---:|---:|---:|---|---:|"]
+    for r in report["metrics"]:
+        lines.append(f"| {r['task']} | {r['metric']} | {r['cells']} ({r['seeds']}) | {_f(r['rho'], '.2f')} "
+                     f"[{_f(r['low'], '.2f')}, {_f(r['high'], '.2f')}] | {_f(r['p'], '.3g')} | "
+                     f"{_f(r['p_holm'], '.3g')} | {r['verdict']} | {_f(r['within'], '.2f')} "
+                     f"[{_f(r['within_low'], '.2f')}, {_f(r['within_high'], '.2f')}] |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.reports.policy_check", description=__doc__.splitlines()[0])
+    p.add_argument("logs", nargs="+", help="results logs of policy grids")
+    p.add_argument("--out", default=None, help="write the markdown here (default: print it)")
+    p.add_argument("--resamples", type=int, default=10_000, help="bootstrap resamples and permutations (10 000)")
+    args = p.parse_args(argv)
+    from prefdata.common.errors import PrefDataError
+
+    missing = [x for x in args.logs if not Path(x).is_file()]
+    if missing:
+        raise PrefDataError(f"no such results log: {missing[0]}")
+    text = markdown(analyse([Path(x) for x in args.logs], args.resamples), args.logs)
+    if args.out is None:
+        print(text, end="")
+        return 0
+    from prefdata.common.atomic import replace_text
+
+    replace_text(args.out, text, "report")
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except Exception as e:  # one line, exit 2, for a bad log
+        from prefdata.common.errors import PrefDataError
+
+        if not isinstance(e, PrefDataError):
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)

@@ -1,0 +1,61 @@
+"""The policy check's report (bench.reports.policy_check) on a synthetic log: the registered test finds
+a metric that drives the policy score and not one that is noise, resamples seeds with their cells,
+and gives the same bytes twice."""
+
+import json
+
+import numpy as np
+import pytest
+
+from bench.reports import policy_check
+
+LEARNED = ("pebble", "mcp", "coteach", "rime", "oracle", "oracle-1000")
+
+
+def _log(path, seeds=10):
+    rng = np.random.default_rng(0)
+    lines = []
+    for seed in range(seeds):
+        difficulty = rng.normal(0, 5)  # a seed's dataset moves every cell of it
+        for learner in ("true", "zero", *LEARNED):
+            quality = rng.uniform(0, 1)
+            metrics = {"policy_score_last3": {"true": 80.0, "zero": 30.0}.get(learner, 30 + 50 * quality)
+                       + difficulty + rng.normal(0, 2)}
+            if learner not in ("true", "zero"):
+                metrics.update(spearman_episode=quality + rng.normal(0, 0.05), ece=rng.uniform(0, 1),
+                               nll=1 - quality + rng.normal(0, 0.05))
+            lines.append({"status": "done", "axes": {"dataset": "walker", "learner": learner, "seed": seed}, "dataset": {},
+                          "metrics": metrics})
+    path.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    return path
+
+
+def test_the_registered_test_finds_the_metric_that_drives_the_score_and_not_the_noise(tmp_path):
+    report = policy_check.analyse([_log(tmp_path / "log.jsonl")], resamples=400)
+    res = report["tasks"]["walker"]["resolution"]
+    assert res["paired_seeds"] == 10 and 45 < res["gap"] < 55 and res["gap_met"]
+    true = [json.loads(x)["metrics"]["policy_score_last3"] for x in (tmp_path / "log.jsonl").read_text().splitlines()
+            if json.loads(x)["axes"]["learner"] == "true"]
+    assert res["true_sd"] == pytest.approx(np.std(true, ddof=1)) and res["spread_met"] == (res["true_sd"] <= 5)
+    rows = {r["metric"]: r for r in report["metrics"]}
+    assert rows["spearman_episode"]["cells"] == 60 and rows["spearman_episode"]["seeds"] == 10
+    assert rows["spearman_episode"]["rho"] > 0.8 and rows["spearman_episode"]["verdict"] == "predicts the policy"
+    assert rows["spearman_episode"]["low"] <= rows["spearman_episode"]["rho"] <= rows["spearman_episode"]["high"]
+    assert rows["nll"]["rho"] > 0.8  # lower is better: negated, so a good metric correlates positively
+    assert rows["ece"]["verdict"] == "no association shown"
+    assert rows["epic"]["verdict"] == "too few cells"  # a metric the log lacks is reported, not dropped
+    assert len(report["metrics"]) == len(policy_check.METRICS)
+    learners = {r["learner"]: r for r in report["tasks"]["walker"]["learners"]}
+    assert learners["mcp"]["paired"] == 10 and "p_holm" in learners["mcp"] and "vs_pebble" not in learners["true"]
+
+
+def test_the_report_is_the_same_bytes_twice_and_a_missing_log_is_one_line(tmp_path, capsys):
+    log = _log(tmp_path / "log.jsonl", seeds=4)
+    for out in ("a.md", "b.md"):
+        assert policy_check.main([str(log), "--out", str(tmp_path / out), "--resamples", "200"]) == 0
+    assert (tmp_path / "a.md").read_bytes() == (tmp_path / "b.md").read_bytes()
+    assert "| walker | spearman_episode |" in (tmp_path / "a.md").read_text()
+    from prefdata.common.errors import PrefDataError
+
+    with pytest.raises(PrefDataError, match="no such results log"):
+        policy_check.main([str(tmp_path / "nope.jsonl")])
