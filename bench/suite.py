@@ -43,11 +43,18 @@ ROOT = Path(__file__).resolve().parents[1]
 METRICS = ("spearman_episode", "accuracy_oracle", "ece")
 """What a suite's report compares (the headline metrics, eval.registry), plus every plug-in metric."""
 TOLERANCE = 0.01
-"""How far (absolute, in every compared metric) a learner's cell may lie from its committed cell and
-still reproduce it where the two ran on different or unrecorded CPUs: the headline metrics lie in
-[0, 1]; another CPU's kernels give other last bits, which training carries into the metrics (0.0018
-at most over the quick suite's six PEBBLE cells on a 2-core AMD EPYC, docs/leaderboard.md). On the
-committed cells' CPU the cells must agree bit for bit."""
+"""How far (absolute) a learner's cell may lie from its committed cell in a metric on [0, 1] and still
+reproduce it where the two ran on different or unrecorded CPUs: another CPU's kernels give other last
+bits, which training carries into the metrics (0.0018 at most over the quick suite's six PEBBLE
+cells on a 2-core AMD EPYC, docs/leaderboard.md). On the committed cell's CPU the cells must agree
+bit for bit (the CPU model is what a log records: another PyTorch or BLAS on the same CPU model reads
+as not reproduced, which it is, bit for bit)."""
+TOLERANCES = {"nll": 0.05, "policy_score_last3": 5.0}
+"""Metrics off the [0, 1] scale: NLL (unbounded; 0.5-1.1 in the committed cells, so 0.05) and the
+policy score (0-100, where IQL's evaluations swing by 15-20 points: 5, the check's own seed-noise
+target). Chosen, not measured across CPUs."""
+
+
 HASHES = ROOT / "datasets" / "suites" / "sha256.json"
 
 
@@ -227,31 +234,48 @@ def _pairs(records: list[dict], committed: list[dict], learner: str, metrics: tu
     return rows
 
 
+def _difference(a: float, b: float) -> float:
+    """|a - b|, with two NaNs equal and one NaN a mismatch."""
+    if math.isnan(a) or math.isnan(b):
+        return 0.0 if math.isnan(a) and math.isnan(b) else math.inf
+    return abs(a - b)
+
+
 def _reproduction(records: list[dict], committed: list[dict], learner: str, metrics: tuple[str, ...],
                   cpu: str) -> dict | None:
-    """Where the learner is among the committed ones: how far its cells are from theirs, and the verdict:
-    bit for bit on the committed cells' CPU, within ``TOLERANCE`` on another or an unrecorded one."""
+    """Where the learner is among the committed ones: how far its cells are from theirs, and the verdict,
+    cell by cell: bit for bit on the committed cell's CPU, within ``TOLERANCE`` (``TOLERANCES``) on
+    another or an unrecorded one."""
     same = {(r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"]): r for r in committed
             if r["axes"].get("learner") == learner}
-    diffs, same_cpu = [], []
+    cells, largest, bitwise, failed, on_cpu = 0, 0.0, True, [], []
     for r in records:
         k = (r["axes"]["dataset"], r["axes"]["teacher"], r["axes"]["seed"])
         if k not in same:
             continue
-        same_cpu.append(same[k].get("cpu") == cpu)
-        diffs += [abs(r["metrics"][m] - same[k]["metrics"][m]) for m in metrics
-                  if m in r["metrics"] and m in same[k]["metrics"]]
-    if not diffs:
+        cells += 1
+        here = same[k].get("cpu") == cpu
+        on_cpu.append(here)
+        for m in metrics:
+            if m not in r["metrics"] or m not in same[k]["metrics"]:
+                continue
+            d = _difference(float(r["metrics"][m]), float(same[k]["metrics"][m]))
+            largest, bitwise = max(largest, d), bitwise and d == 0
+            if d > (0.0 if here else TOLERANCES.get(m, TOLERANCE)):
+                failed.append(f"{k[0]}/{k[1]}/seed {k[2]} {m}")
+    if not cells:
         return None
-    cpus = sorted({str(r.get("cpu", "unrecorded")) for r in same.values()})
-    largest, bitwise = float(max(diffs)), all(d == 0 for d in diffs)
-    if all(same_cpu):
-        verdict = "reproduced bit for bit" if bitwise else "NOT reproduced: the same CPU, other numbers"
+    if failed:
+        verdict = f"NOT reproduced: {len(failed)} metric(s) off ({', '.join(failed[:3])}{', ...' if len(failed) > 3 else ''})"
+    elif all(on_cpu):
+        verdict = "reproduced bit for bit"
     else:
-        verdict = (f"reproduced within the tolerance {TOLERANCE:g} (another or an unrecorded CPU)"
-                   if largest <= TOLERANCE else f"NOT reproduced: beyond the tolerance {TOLERANCE:g}")
-    return {"cells": len(same_cpu), "max_abs_difference": largest, "bitwise": bitwise, "committed_cpu": cpus,
-            "same_cpu": all(same_cpu), "tolerance": TOLERANCE, "verdict": verdict}
+        verdict = (f"reproduced within the tolerance {TOLERANCE:g} ({', '.join(f'{k} {v:g}' for k, v in TOLERANCES.items())}"
+                   f") on {sum(not x for x in on_cpu)} cell(s) of another or an unrecorded CPU"
+                   + (", bit for bit on the rest" if any(on_cpu) else ""))
+    cpus = sorted({str(r.get("cpu", "unrecorded")) for r in same.values()})
+    return {"cells": cells, "max_abs_difference": largest, "bitwise": bitwise, "committed_cpu": cpus,
+            "same_cpu": all(on_cpu), "tolerance": TOLERANCE, "tolerances": TOLERANCES, "verdict": verdict}
 
 
 def report_markdown(report: dict) -> str:

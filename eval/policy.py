@@ -337,7 +337,10 @@ class PolicyCheck(TrainingRun):
                        "hidden": list(c.hidden), "train_step": self.agent.n_updates, "seed": c.seed,
                        "source": "reward-eval policy (IQL)", "eval_return": last["return_mean"],
                        "eval_success": last["success_rate"]})
-        meta = {"env": self.env_name, "reward": c.reward, "run": c.run, "dataset": c.dataset, "seed": c.seed,
+        from prefdata.format.read import file_hash
+
+        meta = {"env": self.env_name, "reward": c.reward, "run": c.run, "dataset": c.dataset,
+                "dataset_sha256": file_hash(c.dataset), "seed": c.seed,
                 "eval_episodes": c.eval_episodes, "final_return": last["return_mean"],
                 "final_success": last["success_rate"], "final_score": last["score"]}
         save_state(self.folder / AGENT, offline_agent_state(self.agent, self.obs_stats, meta))

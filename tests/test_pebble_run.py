@@ -3,7 +3,9 @@
 import csv
 import json
 import math
+import shutil
 
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -232,14 +234,37 @@ def test_fine_tuning_from_an_offline_iql_agent(scratch_run, tmp_path, capsys):
     assert all(torch.equal(a["actor"][k], b["actor"][k]) for k in b["actor"])
     assert all(torch.equal(a["critic"][k], b["critic"][k]) for k in b["critic"])
 
+    # without pool replay the pool's rewards still join every standardisation: the scale IQL's critics know
+    from reward_learning.online.finetune import Finetune
+
+    bare = Finetune(tiny_config(**{**settings, "pool_ratio": 0.0}), tmp_path / "bare", False)
+    assert bare.pool is None and bare.stats_pool is not None
+    start = bare.reward_stats
+    values = bare.agent_reward(bare.stats_pool.obs, bare.stats_pool.act).astype(np.float64)
+    assert start == pytest.approx((values.mean(), values.std()))
+    bare.relabel()  # nothing in the agent's buffer yet: the statistics are the pool's alone, as at the start
+    assert bare.reward_stats == pytest.approx(start)
+    assert not (tmp_path / "bare").exists()
+
     other = reward_learning.train(data, TrainConfig(hidden=32, layers=2, epochs=2, seed=1, val_fraction=0.0),
                                   tmp_path / "other")
     empty = tmp_path / "empty"
     empty.mkdir()
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(iql, unfinished)
+    (unfinished / "INCOMPLETE").write_text("")
+    elsewhere = tmp_path / "elsewhere.h5"
+    shutil.copy(data, elsewhere)
+    with h5py.File(elsewhere, "r+") as f:  # another file: the same arrays, one attribute more
+        f.attrs["copied_by"] = "test"
+    moved = reward_learning.train(elsewhere, TrainConfig(hidden=32, layers=2, epochs=1, val_fraction=0.0),
+                                  tmp_path / "moved")
     base = ["--reward-run", str(run), "--init-policy", str(iql), "--steps", "1500", "--interval", "500"]
     for argv, message in (
             (["--reward-run", str(run), "--init-policy", str(empty)], "no agent.safetensors there"),
             (["--reward-run", str(other), "--init-policy", str(iql)], "its critics learned the reward of"),
+            (["--reward-run", str(run), "--init-policy", str(unfinished)], "the policy check has not finished"),
+            (["--reward-run", str(moved), "--init-policy", str(iql)], "the agent's pool must be the reward run's"),
             (base + ["--sac-hidden", "64,64"], "the initial policy's networks are [32, 32] wide")):
         never = tmp_path / "never"
         capsys.readouterr()

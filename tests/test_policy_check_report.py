@@ -44,7 +44,7 @@ def test_the_registered_test_finds_the_metric_that_drives_the_score_and_not_the_
     assert rows["nll"]["rho"] > 0.8  # lower is better: negated, so a good metric correlates positively
     assert rows["ece"]["verdict"] == "no association shown"
     assert rows["epic"]["verdict"] == "too few cells"  # a metric the log lacks is reported, not dropped
-    assert len(report["metrics"]) == len(policy_check.METRICS)
+    assert len(report["metrics"]) == len(policy_check.METRICS) and report["family"] == 16  # as registered
     learners = {r["learner"]: r for r in report["tasks"]["walker"]["learners"]}
     assert learners["mcp"]["paired"] == 10 and "p_holm" in learners["mcp"] and "vs_pebble" not in learners["true"]
 

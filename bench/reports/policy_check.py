@@ -18,8 +18,9 @@ together, a cell taken from the first log that has it). Per task (a grid dataset
    correlation between the metric (negated where lower is better, so that a positive correlation
    always means "better by the metric, better policy") and the policy score across the task's cells
    whose reward is learned; its 95% interval from resampling seeds (a seed's cells together, since
-   they share a dataset), its two-sided permutation p (the scores permuted across cells), Holm's
-   correction across every metric and task. Beside it, not corrected with it: the within-seed reading
+   they share a dataset), its two-sided permutation p (the scores permuted across cells, as
+   registered: cells of one seed share a dataset, so this p is somewhat optimistic beside the seed
+   bootstrap), Holm's correction over the registered family of ``FAMILY`` tests. Beside it, not corrected with it: the within-seed reading
    (the correlation across one seed's learners, averaged over seeds, with a bootstrap interval over
    seeds). Wording: "predicts the policy" where Holm rejects at 0.05, "no association shown" where it
    does not; nothing is called equivalent (no equivalence test was registered).
@@ -46,18 +47,28 @@ METRICS = ("spearman_episode", "spearman_step", "spearman_q4", "accuracy_oracle"
 REFERENCES = ("true", "zero")
 """Cells that train no reward: the resolution's lines, not among the metric test's cells."""
 GAP, SPREAD, ALPHA = 40.0, 5.0, 0.05
+FAMILY = 16
+"""Holm's family as registered: eight metrics on two tasks. A test the logs cannot run yet (a task
+not started, a metric missing) counts with p = 1, so an adjusted p never shrinks as tests are added."""
 
 
 def read_cells(paths: Sequence[Path]) -> dict[str, dict[tuple[str, int], dict]]:
     """{task: {(learner, seed): metrics}} over the logs' finished cells."""
     from eval.results_log import done_records
+    from prefdata.common.errors import PrefDataError
 
     out: dict[str, dict[tuple[str, int], dict]] = {}
+    teachers: dict[str, set] = {}
     for _, r in done_records(list(paths), None):
         a = r["axes"]
-        if "learner" not in a or SCORE not in r.get("metrics", {}):
+        score = r.get("metrics", {}).get(SCORE)
+        if "learner" not in a or not isinstance(score, (int, float)) or not math.isfinite(score):
             continue
+        teachers.setdefault(str(a["dataset"]), set()).add(a.get("teacher"))
         out.setdefault(str(a["dataset"]), {}).setdefault((str(a["learner"]), int(a["seed"])), r["metrics"])
+    mixed = sorted(t for t, s in teachers.items() if len(s) > 1)
+    if mixed:
+        raise PrefDataError(f"the logs hold cells of several teachers on {mixed[0]}: give one policy grid's log a task")
     return out
 
 
@@ -169,10 +180,14 @@ def analyse(paths: Sequence[Path], resamples: int = 10_000) -> dict:
         report["tasks"][task] = {"resolution": resolution(cells, stream("policy-check", task, "resolution")),
                                  "learners": learner_rows(task, cells)}
         report["metrics"] += [metric_test(task, cells, m, resamples) for m in METRICS]
-    for row, adj in zip(report["metrics"], holm([r["p"] for r in report["metrics"]])):
-        row["p_holm"] = adj
-        row["verdict"] = ("predicts the policy" if math.isfinite(adj) and adj < ALPHA else
-                          "no association shown" if math.isfinite(adj) else "too few cells")
+    pvalues = [r["p"] for r in report["metrics"]]
+    family = [p if math.isfinite(p) else 1.0 for p in pvalues] + [1.0] * max(0, FAMILY - len(pvalues))
+    report["family"] = max(FAMILY, len(pvalues))
+    for row, adj in zip(report["metrics"], holm(family)):
+        row["p_holm"] = adj if math.isfinite(row["p"]) else math.nan
+        q = row["p_holm"]
+        row["verdict"] = ("predicts the policy" if math.isfinite(q) and q < ALPHA else
+                          "no association shown" if math.isfinite(q) else "too few cells")
     return report
 
 
@@ -206,7 +221,8 @@ def markdown(report: dict, sources: Sequence[str]) -> str:
     lines += ["", "## Which offline metric predicts the policy", "",
               "Spearman's rho between the metric (lower-is-better metrics negated) and the policy score across a "
               "task's learned-reward cells; the interval resamples seeds with their cells; p is a permutation "
-              "test; Holm across every row. The within-seed reading is not corrected with it.", "",
+              f"test; Holm over the registered family of {report['family']} tests (a test not yet possible counts "
+              "with p = 1). The within-seed reading is not corrected with it.", "",
               "| task | metric | cells (seeds) | rho [95% CI] | p | p (Holm) | verdict | within-seed rho [95% CI] |",
               "|---|---|---:|---:|---:|---:|---|---:|"]
     for r in report["metrics"]:

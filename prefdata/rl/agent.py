@@ -312,7 +312,8 @@ class SACAgent:
         """Take the networks of a trained IQL agent (``prefdata.rl.iql.offline_agent_state``, every
         network on raw observations): the actor's hidden layers and mean head as they are, so the
         deterministic action ``tanh(mean)`` is IQL's; its log-std head's weights zero and its bias the
-        raw value this actor squashes into IQL's state-independent log-std (clipped into the bounds);
+        raw value this actor squashes into IQL's state-independent log-std (clipped to within 0.1% of
+        the bounds' range, where the squash is not flat);
         the twin critics and their targets as IQL trained them (the same layout). The optimisers start
         fresh. The networks' sizes must be IQL's (``hidden``)."""
         if (offline["obs_dim"], offline["act_dim"]) != (self.obs_dim, self.act_dim):
@@ -333,8 +334,9 @@ class SACAgent:
             lin.weight[a:].zero_()
             lin.bias[:a].copy_(b[:a])
             lo, hi = self.config.log_std_min, self.config.log_std_max
-            unit = (offline["log_std"].double().clamp(lo, hi) - lo) / (hi - lo)  # in [0, 1]
-            lin.bias[a:].copy_(torch.atanh((2 * unit - 1).clamp(-1 + 1e-6, 1 - 1e-6)).float())
+            # In [1e-3, 1 - 1e-3] of the range: at its very ends tanh is flat and the head could not move.
+            unit = ((offline["log_std"].double().clamp(lo, hi) - lo) / (hi - lo)).clamp(1e-3, 1 - 1e-3)
+            lin.bias[a:].copy_(torch.atanh(2 * unit - 1).float())
         self.critic.load_state_dict(offline["critic"])
         self.critic_target.load_state_dict(offline["critic_target"])
         self.actor_opt = torch.optim.Adam([{"params": list(self.actor.parameters()), "lr": self.config.actor_lr},

@@ -135,7 +135,10 @@ class Finetune(TrainingRun, OffPolicyLoop):
 
             offline = load_offline_agent(Path(c.init_policy) / INIT_AGENT)
             self.agent.start_from_offline(offline)
-            self.offline_agent = {**offline["meta"], "n_updates": offline["n_updates"]}
+            from prefdata.format.read import file_hash
+
+            self.offline_agent = {**offline["meta"], "n_updates": offline["n_updates"],
+                                  "sha256": file_hash(Path(c.init_policy) / INIT_AGENT)}
         self.buffer = OnlineBuffer(c.steps + self.T, self.env.obs_dim, self.env.act_dim)
         params = parse_teacher(c.teacher)
         self.annotator = Annotator(name=params.name, params=params)
@@ -184,9 +187,13 @@ class Finetune(TrainingRun, OffPolicyLoop):
             self.query_pool = self._dataset_pool()
         if c.pool_ratio > 0:
             self.pool = self._pool_buffer()
+        self.stats_pool: ReplayBuffer | None = None
+        """With --init-policy and no pool replay: the pool, whose rewards join every standardisation
+        (as they do with pool replay), so the reward stays on the scale IQL's critics learned."""
         if c.init_policy and c.standardize:
             # IQL learned on the pool's rewards standardised over its transitions: the agent's start on that scale.
             pool = self.pool if self.pool is not None else self._pool_buffer()
+            self.stats_pool = None if self.pool is not None else pool
             values = self.agent_reward(pool.obs, pool.act).astype(np.float64)
             std = float(values.std())
             self.reward_stats = (float(values.mean()), std if std > 1e-8 else 1.0)
@@ -253,6 +260,7 @@ class Finetune(TrainingRun, OffPolicyLoop):
             "rng": {k: g.bit_generator.state for k, g in self.rng.items()},
             "reward": None if self.reward is None else self.reward.state_dict(),
             "reward_stats": list(self.reward_stats),
+            "init_policy_sha256": None if self.offline_agent is None else self.offline_agent["sha256"],
         }
 
     def checkpointed(self, state: dict) -> None:
@@ -261,6 +269,11 @@ class Finetune(TrainingRun, OffPolicyLoop):
     def restore(self, state: dict, source: Path) -> None:
         if not isinstance(state.get("identity"), dict) or current_names(state["identity"]) != self.config.identity():
             raise PrefDataError(f"{source} belongs to a run with other settings")
+        started = state.get("init_policy_sha256")
+        now = None if self.offline_agent is None else self.offline_agent["sha256"]
+        if started != now:
+            raise PrefDataError(f"{source}: the run started from another initial policy than {self.config.init_policy} "
+                                "holds now (its agent.safetensors changed); start the run over with --force")
         for k in ("step", "episode", "queries_used", "n_sessions", "next_session", "train_returns", "random_policy"):
             setattr(self, k, state[k])
         self.curve = [CurvePoint(**p) for p in state["curve"]]
@@ -427,7 +440,9 @@ class Finetune(TrainingRun, OffPolicyLoop):
             parts = [self.buffer.transitions.reward[:self.buffer.size]]
             if self.pool is not None:
                 parts.append(self.pool.reward[:self.pool.size])
-            values = np.concatenate(parts).astype(np.float64)
+            counted = parts if self.stats_pool is None else [
+                *parts, self.agent_reward(self.stats_pool.obs, self.stats_pool.act)]
+            values = np.concatenate(counted).astype(np.float64)
             mean, std = float(values.mean()), float(values.std())
             self.reward_stats = (mean, std if std > 1e-8 else 1.0)
             for r in parts:
@@ -603,15 +618,24 @@ def sac_settings(config: FinetuneConfig):
 def check_init_policy(config: FinetuneConfig, env) -> None:
     """--init-policy: a finished `reward-eval policy` run on this task, whose reward is this run's
     (the same reward run, or a zero or true reward: a behaviour-cloning or an oracle start)."""
+    from prefdata.common.runfolder import INCOMPLETE, SUMMARY
     from prefdata.envs import env_spec
     from prefdata.rl.iql import load_offline_agent
+    from reward_learning.run import load
 
     folder = Path(str(config.init_policy))
     if not (folder / INIT_AGENT).is_file():
         raise PrefDataError(f"--init-policy {folder}: no {INIT_AGENT} there (a finished `reward-eval policy` run "
                             "writes it; runs finished before it existed must be run again)")
+    if (folder / INCOMPLETE).exists() or not (folder / SUMMARY).is_file():
+        raise PrefDataError(f"--init-policy {folder}: the policy check has not finished (its {INIT_AGENT} is an "
+                            "earlier run's); finish it with `reward-eval policy ... --resume`")
     offline = load_offline_agent(folder / INIT_AGENT)
     meta = offline["meta"]
+    dataset = load(str(config.reward)).dataset
+    if meta.get("dataset_sha256") != dataset.get("sha256"):
+        raise PrefDataError(f"--init-policy {folder}: IQL learned on {meta.get('dataset')}, the reward run on "
+                            f"{dataset.get('path')} (other contents): the agent's pool must be the reward run's")
     if env_spec(str(meta.get("env"))).name != env.spec.name:
         raise PrefDataError(f"--init-policy {folder}: IQL learned {meta.get('env')}, this run is {env.spec.name}")
     if (offline["obs_dim"], offline["act_dim"]) != (env.obs_dim, env.act_dim):
