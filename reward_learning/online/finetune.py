@@ -115,7 +115,12 @@ class Finetune(TrainingRun, OffPolicyLoop):
         self.spec = self.env.spec
         self.metaworld = self.spec.domain == "metaworld"
         self.H = self._segment_length()
-        self.sac_config = sac_settings(c)
+        offline = None
+        if c.init_policy:
+            from prefdata.rl.iql import load_offline_agent
+
+            offline = load_offline_agent(Path(c.init_policy) / INIT_AGENT)
+        self.sac_config = sac_settings(c, offline)
         # New streams go at the end: spawned children keep their index, so older runs keep their draws.
         names = ("act", "sample", "query", "teacher", "reward_train", "reward_init", "critic", "pool")
         streams = dict(zip(names, np.random.SeedSequence(c.seed).spawn(len(names))))
@@ -130,15 +135,12 @@ class Finetune(TrainingRun, OffPolicyLoop):
         self.agent = SACAgent(self.env.obs_dim, self.env.act_dim, self.sac_config, seed=c.seed, compile=c.compile)
         self.offline_agent: dict | None = None
         """The IQL agent's meta (--init-policy): where the initial policy came from."""
-        if c.init_policy:
-            from prefdata.rl.iql import load_offline_agent
-
-            offline = load_offline_agent(Path(c.init_policy) / INIT_AGENT)
+        if offline is not None:
             self.agent.start_from_offline(offline)
             from prefdata.format.read import file_hash
 
             self.offline_agent = {**offline["meta"], "n_updates": offline["n_updates"],
-                                  "sha256": file_hash(Path(c.init_policy) / INIT_AGENT)}
+                                  "sha256": file_hash(Path(str(c.init_policy)) / INIT_AGENT)}
         self.buffer = OnlineBuffer(c.steps + self.T, self.env.obs_dim, self.env.act_dim)
         params = parse_teacher(c.teacher)
         self.annotator = Annotator(name=params.name, params=params)
@@ -599,15 +601,14 @@ class Finetune(TrainingRun, OffPolicyLoop):
         self.learned.save_run(self.folder / REWARD, path, ds_attrs, c.command)
 
 
-def sac_settings(config: FinetuneConfig):
-    """The run's ``prefdata.rl.agent.SACConfig``: the preset with the overrides given."""
+def sac_settings(config: FinetuneConfig, offline: dict | None = None):
+    """The run's ``prefdata.rl.agent.SACConfig``: the preset with the overrides given; with the
+    initial policy's agent (``offline``), its widths (its networks are taken as they are)."""
     from prefdata.rl.agent import sac_preset
 
     sac = sac_preset(config.sac)
-    if config.init_policy:  # the offline agent's widths: its networks are taken as they are
-        from prefdata.rl.iql import load_offline_agent
-
-        sac = replace(sac, hidden=tuple(load_offline_agent(Path(config.init_policy) / INIT_AGENT)["hidden"]))
+    if offline is not None:
+        sac = replace(sac, hidden=tuple(offline["hidden"]))
     elif config.sac_hidden:
         sac = replace(sac, hidden=config.sac_hidden)
     if config.sac_batch:
