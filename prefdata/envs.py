@@ -87,6 +87,53 @@ class Simulator(Protocol):
     def physics_into(self, row: np.ndarray) -> None: ...
 
 
+class _DirectStep:
+    """Walker's and cheetah's step without dm_control's per-step name lookups.
+
+    ``dm_control``'s ``Environment.step`` sets the control, steps the physics, then builds the
+    reward and observation through named indexing (``physics.named.data.xmat['torso', 'zz']``),
+    which costs more than the physics itself on these small models. This does the same with the
+    indices looked up once: the same control write, the same ``physics.step``, the same
+    ``rewards.tolerance`` calls on the same float64 values, so observation and reward are equal bit
+    for bit (``tests/test_envs.py`` steps both side by side). Other tasks keep dm_control's path.
+    """
+
+    def __init__(self, env, name: str):
+        from dm_control.suite import walker
+        from dm_control.utils import rewards
+
+        physics = env.physics
+        self._physics = physics
+        self._data = physics.data
+        self._n_sub_steps = int(env._n_sub_steps)
+        self._tolerance = rewards.tolerance
+        self._speed = int(physics.model.sensor_adr[physics.model.name2id("torso_subtreelinvel", "sensor")])
+        self._name = name
+        if name == "walker":
+            self._torso = int(physics.model.name2id("torso", "body"))
+            self._stand = float(walker._STAND_HEIGHT)
+            self._move = float(env.task._move_speed)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        data = self._data
+        np.copyto(data.ctrl, action)  # base.Task.before_step: physics.set_control(action)
+        self._physics.step(self._n_sub_steps)
+        speed = data.sensordata[self._speed]
+        if self._name == "walker":
+            height = data.xpos[self._torso, 2]
+            standing = self._tolerance(height, bounds=(self._stand, float("inf")), margin=self._stand / 2)
+            upright = (1 + data.xmat[self._torso, 8]) / 2
+            stand_reward = (3 * standing + upright) / 4
+            move_reward = self._tolerance(speed, bounds=(self._move, float("inf")), margin=self._move / 2,
+                                          value_at_margin=0.5, sigmoid="linear")
+            reward = stand_reward * (5 * move_reward + 1) / 6
+            obs = np.concatenate([data.xmat[1:, [0, 2]].ravel(), [height], data.qvel])
+        else:  # cheetah
+            reward = self._tolerance(speed, bounds=(10, float("inf")), margin=10, value_at_margin=0, sigmoid="linear")
+            obs = np.concatenate([data.qpos[1:], data.qvel])
+        return obs.astype(np.float32), float(reward)
+
+
 class DMCSimulator:
     """A dm_control suite task; observation keys flattened in the task's own order."""
 
@@ -107,6 +154,9 @@ class DMCSimulator:
                                "nq": int(model.nq), "nv": int(model.nv),
                                "columns": "qpos (nq) then qvel (nv)"}
         self.physics_width = int(model.nq + model.nv)
+        # walker-walk and cheetah-run step directly; the episode's time limit is the caller's (rollouts
+        # stop at episode_length), since the direct step does not count steps as dm_control's does.
+        self._direct = _DirectStep(self._env, spec.name) if spec.env_id in ("walker-walk", "cheetah-run") else None
 
     def _flat(self, observation) -> np.ndarray:
         # One cast after the concatenation instead of one per key: the same float32 values, less per-step work.
@@ -119,6 +169,9 @@ class DMCSimulator:
         return self._flat(self._env.reset().observation)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool]:
+        if self._direct is not None:
+            obs, reward = self._direct.step(action)
+            return obs, reward, False
         ts = self._env.step(action)
         return self._flat(ts.observation), float(ts.reward or 0.0), False
 

@@ -49,6 +49,21 @@ def test_every_env_is_seeded_and_reports_physics(name):
     assert not np.array_equal(a, b)
 
 
+@pytest.mark.parametrize("name", ["walker", "cheetah"])
+def test_the_direct_step_equals_dm_controls_step_bit_for_bit(name):
+    fast, slow = make_env(name), make_env(name)
+    assert fast._direct is not None
+    slow._direct = None  # dm_control's own Environment.step and named indexing
+    rng = np.random.default_rng(1)
+    for seed in (0, 5):
+        np.testing.assert_array_equal(fast.reset(seed), slow.reset(seed))
+        for _ in range(fast.spec.episode_length):
+            action = rng.uniform(-1.2, 1.2, fast.act_dim)  # beyond the bounds too: the simulator clamps
+            (a, ra, _), (b, rb, _) = fast.step(action), slow.step(action)
+            assert a.dtype == b.dtype == np.float32 and a.tobytes() == b.tobytes() and ra == rb
+        np.testing.assert_array_equal(fast.physics_state(), slow.physics_state())
+
+
 def test_dmc_keys_keep_dm_controls_order_not_sorted():
     env = make_env("walker")
     assert env.obs_keys == ["orientations[14]", "height[1]", "velocity[9]"]

@@ -5,7 +5,7 @@ corruption and an importer; a broken, mistyped or doubly claimed plug-in is one 
 The outside packages here are distributions written into a temporary folder (a ``*.dist-info``
 with ``entry_points.txt`` beside the module) and put on ``PYTHONPATH`` of a subprocess, which is
 how an installed package is found; the example package of examples/external-learner is installed
-the same way in tests/test_external_learner.py."""
+the same way in tests/test_reward_bench.py."""
 
 import os
 import subprocess

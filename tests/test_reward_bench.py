@@ -1,24 +1,42 @@
 """``reward-bench``: a learner scored against the committed baselines in one command, as a user runs
 it from an empty folder: its datasets checked against the committed hashes before any training, its
 cells paired by seed with every committed learner's, resumable, and the committed PEBBLE cells
-reproduced (to the difference the report states)."""
+reproduced (to the difference the report states). Then examples/external-learner, the template for a
+new method, installed from outside as a user would (``pip install``; here into a folder of its own on
+PYTHONPATH, so this environment stays as it was), run through its own tests and one quick-suite cell:
+reward-train, reward-eval and reward-bench find it by name, nothing in this repository changed."""
 
 import json
+import os
+import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 pytestmark = pytest.mark.slow
 
+ARGS = ("reward-bench", "quick", "--learner", "pebble", "--seeds", "1", "--teacher", "mistake,eps=0.2", "--out",
+        "bench", "--json")
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "external-learner"
 
-def sh(*cmd, cwd):
-    return subprocess.run(list(cmd), cwd=cwd, capture_output=True, text=True)
+
+def sh(*cmd, cwd, env=None):
+    return subprocess.run(list(cmd), cwd=cwd, capture_output=True, text=True, env=env)
 
 
-def test_quick_suite_pairs_with_the_committed_cells_resumes_and_stops_on_other_data(tmp_path, monkeypatch):
-    args = ("reward-bench", "quick", "--learner", "pebble", "--seeds", "1", "--teacher", "mistake,eps=0.2", "--out",
-            "bench", "--json")
-    r = sh(*args, cwd=tmp_path)
+@pytest.fixture(scope="module")
+def pebble_bench(tmp_path_factory):
+    """One quick-suite cell of PEBBLE from an empty folder; the plug-in's cell below reuses its pool
+    (the rollouts), as a second reward-bench run into the same folder would."""
+    folder = tmp_path_factory.mktemp("quick")
+    return folder, sh(*ARGS, cwd=folder)
+
+
+def test_quick_suite_pairs_with_the_committed_cells_resumes_and_stops_on_other_data(pebble_bench, monkeypatch):
+    tmp_path, r = pebble_bench
+    args = ARGS
     assert r.returncode == 0, r.stderr
     report = json.loads(r.stdout)
     assert report["cells"] == 1 and report["learner"] == "pebble" and report["cpu"]
@@ -48,6 +66,32 @@ def test_quick_suite_pairs_with_the_committed_cells_resumes_and_stops_on_other_d
     with pytest.raises(PrefDataError, match=r"walker-mistake,eps=0.2-seed0 has sha256 .*, the committed one 0000"):
         suite.run_bench("quick", "mcp", tmp_path / "bench", seeds=1, teachers=("mistake,eps=0.2",))  # cached data
     assert not list((tmp_path / "bench" / "robustness-walker" / "cells").glob("*learner=mcp*"))  # nothing trained
+
+
+def test_the_example_plug_in_installs_passes_its_own_tests_and_runs_a_cell(pebble_bench, tmp_path):
+    site = tmp_path / "site"
+    r = sh(sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation", "--target", str(site),
+           str(EXAMPLE), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert list(site.glob("prefdata_disagree-*.dist-info"))
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    r = sh(sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(EXAMPLE / "tests"), cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "3 passed" in r.stdout
+    # one cell of `reward-bench quick` on it (its first seed, one corruption), paired with the committed learners;
+    # the rollouts are the PEBBLE run's pool, copied, so only the labels and the cell are new
+    pools = tmp_path / "bench" / "robustness-walker" / "datasets"
+    pools.mkdir(parents=True)
+    for pool in (pebble_bench[0] / "bench" / "robustness-walker" / "datasets").glob("pool-*.h5"):
+        shutil.copy(pool, pools / pool.name)
+    r = sh("reward-bench", "quick", "--learner", "disagree", "--seeds", "1", "--teacher", "gap,eps=0.2", "--out", "bench",
+           "--json", cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout)
+    assert report["cells"] == 1 and report["reproduction"] is None  # no committed cells of its own
+    (name, verdict), = report["datasets"].items()  # the copied pool gives the committed bytes where a hash is recorded
+    assert name == "walker-gap,eps=0.2-seed0" and (verdict == "verified" or verdict.startswith("not verified"))
+    assert "pebble" in {row["baseline"] for row in report["comparisons"]}
 
 
 @pytest.mark.parametrize("args, message", [
