@@ -5,6 +5,21 @@ from prefdata.generate import GenerateConfig, generate
 from prefdata.synthetic import SyntheticSource
 from prefdata.teachers import Annotator, parse_teacher
 
+LONG_FIRST = ("tests/test_reward_bench.py", "tests/test_policy_check.py", "tests/test_pebble_run.py",
+              "tests/test_methods.py", "tests/test_sweep.py", "tests/test_quickstart_bytes.py",
+              "tests/test_sweep_online.py", "tests/test_sweep_engines.py", "tests/test_robustness_benchmark.py",
+              "tests/test_examples.py", "tests/faults/test_labellers.py", "tests/test_run_folders.py",
+              "tests/test_wheel.py")
+"""The test files that take longest (the slow tier's ``--durations`` on the 2-core AMD EPYC, longest
+first). They are collected first, so that under ``--dist loadfile`` the workers start on them and the
+short files fill the end, rather than one long file running alone while the other worker idles. Only
+the order changes; a file not named keeps its place after them."""
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))  # stable within a file
+
 
 def make_dataset(path, teacher="mistake", n=200, seed=0, heldout=5, episodes=6, **source_kwargs):
     """A small synthetic dataset written with the public pipeline."""
