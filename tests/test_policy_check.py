@@ -3,6 +3,7 @@ uninterrupted run, and bad input refused before any work."""
 
 import json
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -204,3 +205,21 @@ def test_a_per_seed_policy_grid_draws_a_dataset_a_seed_and_its_references_cover_
     assert by_seed[0]["true"]["dataset"]["key"] != by_seed[1]["true"]["dataset"]["key"]
     with PreferenceDataset(tmp_path / files[0]) as a, PreferenceDataset(tmp_path / files[1]) as b:
         assert a.attrs["seed"] != b.attrs["seed"] and not np.array_equal(a.pool.obs, b.pool.obs)
+
+
+def test_a_finished_runs_final_policy_rescored_on_more_episodes(work):
+    """bench.reports.policy_rescore: the first episodes are the run's own, so they give its final
+    score again, bit for bit; an unfinished folder is refused before any episode runs."""
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "rs", *ARGS, cwd=work)
+    assert r.returncode == 0, r.stderr
+    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "rs", "--episodes", "3", "--out", "rescore.json", cwd=work)
+    assert r.returncode == 0, r.stderr
+    report = json.loads((work / "rescore.json").read_text())
+    (row,) = report["rows"]
+    summary = json.loads((work / "rs" / "summary.json").read_text())
+    assert row["same_as_the_curve"] and row["final_score_again"] == summary["final_score"]
+    assert row["episodes"] == 3 and np.isfinite(row["score"]) and report["summary"]["runs"] == 1
+    (work / "half").mkdir()
+    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "rs", "half", "--episodes", "3", cwd=work)
+    assert r.returncode == 2 and "half holds no finished reward-eval policy run" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

@@ -1,0 +1,109 @@
+"""Finished policy runs' final policies scored again on more evaluation episodes: how much of a
+policy score's seed-to-seed spread is the evaluation's own noise.
+
+    python -m bench.reports.policy_rescore RUN [RUN ...] --episodes N [--out FILE.json]
+
+``RUN``: a finished ``reward-eval policy`` run folder, or a sweep cell folder holding one
+(``work/policy``). Each run's final policy (``policy.safetensors``, deterministic) is run on the
+first ``N`` episodes of the run's own evaluation stream (``prefdata.rl.evaluation.episode_seed``),
+so its first ``eval_episodes`` are the episodes the run's last evaluation used: the script checks
+that it gives the curve's final score again (exactly, same machine; a mismatch is reported), then
+scores the policy on all ``N`` with the run's own references (random and best returns). Across
+runs it prints the mean and seed-to-seed standard deviation of each score.
+
+The policies are the runs' last ones, so this reads the final evaluation (``final_score``), not
+``policy_score_last3`` (the mean of the last three evaluations, whose earlier two policies are not
+kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from prefdata.common.errors import PrefDataError
+
+
+def run_folder(path: Path) -> Path:
+    """The policy run inside ``path`` (the folder itself or a sweep cell's ``work/policy``)."""
+    for candidate in (path, path / "work" / "policy"):
+        if (candidate / "summary.json").is_file() and (candidate / "policy.safetensors").is_file():
+            return candidate
+    raise PrefDataError(f"{path} holds no finished reward-eval policy run (summary.json and policy.safetensors)")
+
+
+def rescore(path: Path, episodes: int) -> dict:
+    """The run's final policy on ``episodes`` evaluation episodes; its scores on the run's first
+    ``eval_episodes`` and on all of them."""
+    from eval.policy import score
+    from prefdata.envs import make_env
+    from prefdata.policy import load_snapshot
+    from prefdata.rl.evaluation import deterministic, evaluate
+
+    folder = run_folder(path)
+    summary = json.loads((folder / "summary.json").read_text())
+    config = json.loads((folder / "config.json").read_text())["config"]
+    if not summary.get("done"):
+        raise PrefDataError(f"{folder} is not finished")
+    first = int(config["eval_episodes"])
+    if episodes < first:
+        raise PrefDataError(f"--episodes {episodes} is fewer than the run's own {first}")
+    env = make_env(summary["env"])
+    policy = load_snapshot(folder / "policy.safetensors")
+    _, eps = evaluate(env, deterministic(policy.name, policy.act), episodes, int(config["seed"]))
+    returns = np.array([float(e.reward.sum(dtype=np.float64)) for e in eps])
+    ref = summary["reference"]
+    if ref["value"] != "return_mean":
+        raise PrefDataError(f"{folder}: rescoring reads returns, the run scored {ref['value']}")
+    again = score(float(np.mean(returns[:first])), ref["random"], ref["best"])
+    return {"run": str(path), "seed": int(config["seed"]), "reward": summary["reward"],
+            "final_score": summary["final_score"], "final_score_again": again,
+            "same_as_the_curve": bool(again == summary["final_score"]),
+            "episodes": episodes, "score": score(float(np.mean(returns)), ref["random"], ref["best"]),
+            "return_sd": float(np.std(returns)), "below_half_best": int(np.sum(returns < 0.5 * ref["best"]))}
+
+
+def summarise(rows: list[dict]) -> dict:
+    def spread(key):
+        v = np.array([r[key] for r in rows], dtype=np.float64)
+        return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else math.nan}
+
+    return {"runs": len(rows), "final_score": spread("final_score"), "score": spread("score"),
+            "episodes": rows[0]["episodes"] if rows else 0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("runs", nargs="+", type=Path, metavar="RUN")
+    p.add_argument("--episodes", type=int, required=True)
+    p.add_argument("--out", type=Path, default=None, help="write the rows and the summary as JSON")
+    args = p.parse_args(argv)
+    try:
+        for r in args.runs:  # every folder checked before any episode runs
+            run_folder(r)
+        rows = [rescore(r, args.episodes) for r in args.runs]
+    except PrefDataError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    report: dict = {"rows": rows, "summary": summarise(rows)}
+    for r in rows:
+        print(f"seed {r['seed']:>3} {r['reward']:<8} final score {r['final_score']:6.1f} (again: {r['final_score_again']:6.1f}"
+              f"{'' if r['same_as_the_curve'] else ', DIFFERS'}), on {r['episodes']} episodes {r['score']:6.1f}, "
+              f"below half the best return {r['below_half_best']}/{r['episodes']}")
+    s = report["summary"]
+    print(f"{s['runs']} runs: final score {s['final_score']['mean']:.1f} sd {s['final_score']['sd']:.1f}; "
+          f"on {s['episodes']} episodes {s['score']['mean']:.1f} sd {s['score']['sd']:.1f}")
+    if args.out is not None:
+        from prefdata.common.atomic import replace_text
+
+        replace_text(args.out, json.dumps(report, indent=1) + "\n", "rescore")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
