@@ -97,10 +97,19 @@ class PolicyCheckConfig:
     """Standardise the pool's observations (mean and std per dimension over its transitions, the std
     plus 1e-3, as CORL's IQL does) for every network; the evaluated and saved actor takes raw
     observations (the standardisation folded into its first layer)."""
+    final_episodes: int = 0
+    """Also run the final policy on this many evaluation episodes (the first ``eval_episodes`` of them
+    are the last evaluation's), for a final score with less evaluation noise: ``final_score_many`` in
+    the summary, scored against the same references (0: off)."""
     command: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
+        if self.final_episodes and self.final_episodes < self.eval_episodes:
+            raise PrefDataError(f"--final-episodes must be 0 (off) or at least --eval-episodes ({self.eval_episodes}), "
+                                f"got {self.final_episodes}")
+        if self.final_episodes < 0:
+            raise PrefDataError(f"--final-episodes must be 0 (off) or at least --eval-episodes, got {self.final_episodes}")
         if self.reward not in REWARDS:
             raise PrefDataError(f"--reward must be one of {', '.join(REWARDS)}, got {self.reward!r}")
         if self.reward == "learned" and not self.run:
@@ -351,8 +360,23 @@ class PolicyCheck(TrainingRun):
                 "steps": self.agent.n_updates, "transitions": self.buffer.size, "final_score": last["score"],
                 "last_score": float(np.mean([r["score"] for r in self.rows[-LAST:]])),
                 "best_score": max(r["score"] for r in self.rows), "final_return": last["return_mean"],
-                "final_success": last["success_rate"], "reference": reference, "wall_s": last["wall_s"],
-                "outputs": [CURVE, CURVE_PNG, POLICY, AGENT, CHECKPOINT]}
+                "final_success": last["success_rate"], **self.final_many(), "reference": reference,
+                "wall_s": last["wall_s"], "outputs": [CURVE, CURVE_PNG, POLICY, AGENT, CHECKPOINT]}
+
+    def final_many(self) -> dict:
+        """With ``final_episodes``: the final policy on that many evaluation episodes."""
+        from prefdata.policy import NumpyPolicy
+        from prefdata.rl.evaluation import deterministic, evaluate
+
+        n = self.config.final_episodes
+        if not n:
+            return {}
+        p = NumpyPolicy.from_arrays(f"iql-step{self.agent.n_updates}", self.actor_arrays(), self.env.obs_dim,
+                                    self.env.act_dim)
+        stats, _ = evaluate(self.env, deterministic(p.name, p.act), n, self.config.seed)
+        return {"final_episodes": n, "final_score_many": score(stats[self.value_key], self.random_stats[self.value_key],
+                                                               self.best),
+                "final_return_many": stats["return_mean"], "final_success_many": stats["success_rate"]}
 
 
 def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: bool = False,
@@ -366,7 +390,7 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
 
 POLICY_KEYS = ("steps", "eval_every", "eval_episodes", "expectile", "temperature", "hidden", "batch_size")
 """What a grid's [policy] table may set (``reward-eval policy`` options; the rest is the cell's)."""
-OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs")
+OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs", "final_episodes")
 """[policy] settings a cell's config holds only when set to something other than the default, so
 that the cells of grids written before them keep their keys."""
 
@@ -392,14 +416,15 @@ def policy_metrics(dataset: str | os.PathLike, run_dir: str | os.PathLike | None
                    seed: int, reward: str = "learned") -> dict[str, float]:
     """A sweep cell's downstream metric: the IQL score of its learned reward (``policy_score``, the
     final normalised score; ``policy_best_score``; ``policy_score_last3``, the mean of the last
-    ``LAST`` evaluations; ``policy_return``), resumed where a killed cell
+    ``LAST`` evaluations; ``policy_return``; with ``final_episodes``, ``policy_score_final_many``), resumed where a killed cell
     left it; with ``reward`` true or zero (and no run), the reference lines on the cell's own data."""
     kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in settings.items()}
     config = PolicyCheckConfig(**{"dataset": str(dataset), "run": None if run_dir is None else str(run_dir),
                                   "reward": reward, "out": str(out), "seed": seed, **kw})
     summary = run_policy_check(config, resume=Path(out).exists())
+    many = {} if "final_score_many" not in summary else {"policy_score_final_many": float(summary["final_score_many"])}
     return {"policy_score": float(summary["final_score"]), "policy_best_score": float(summary["best_score"]),
-            "policy_score_last3": float(summary["last_score"]), "policy_return": float(summary["final_return"])}
+            "policy_score_last3": float(summary["last_score"]), "policy_return": float(summary["final_return"]), **many}
 
 
 def build_parser() -> argparse.ArgumentParser:

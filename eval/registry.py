@@ -94,6 +94,9 @@ BUILTIN: tuple[Metric, ...] = (
     Metric("policy_score_last3", "normalised score of the IQL policy, averaged over its last three evaluations",
            "policy score (last 3)", True, "policy"),
     Metric("policy_return", "mean return of the IQL policy trained on the reward", "policy return", True, "policy"),
+    Metric("policy_score_final_many", "normalised score of the IQL policy's final evaluation on the [policy] "
+           "table's final_episodes episodes (recorded only where it is set)", "policy score (final, many episodes)",
+           True, "policy"),
 )
 
 PLUGIN_SOURCES = ("episodes", "pairs", "labels")

@@ -79,6 +79,8 @@ def test_reference_rewards_need_no_run_and_zero_is_not_true(work):
     (("rm", "--reward", "true", "--dataset", "c.h5", "--out", "x"), "takes no RUN"),
     (("rm", "--dataset", "missing.h5", "--out", "x"), "no such file"),
     (("c.h5", "--dataset", "c.h5", "--out", "x"), "c.h5"),
+    (("--reward", "true", "--dataset", "c.h5", "--out", "x", "--eval-episodes", "4", "--final-episodes", "2"),
+     "--final-episodes must be 0 (off) or at least --eval-episodes (4)"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(work, args, message):
     r = sh("reward-eval", "policy", *args, cwd=work)
@@ -209,9 +211,17 @@ def test_a_per_seed_policy_grid_draws_a_dataset_a_seed_and_its_references_cover_
 
 def test_a_finished_runs_final_policy_rescored_on_more_episodes(work):
     """bench.reports.policy_rescore: the first episodes are the run's own, so they give its final
-    score again, bit for bit; an unfinished folder is refused before any episode runs."""
+    score again, bit for bit; an unfinished folder is refused before any episode runs. A run with
+    --final-episodes records the same many-episode score itself, and only then holds the option in
+    its identity."""
     r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "rs", *ARGS, cwd=work)
     assert r.returncode == 0, r.stderr
+    assert "final_episodes" not in json.loads((work / "rs" / "config.json").read_text())["identity"]
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "rs3", *ARGS, "--final-episodes",
+           "3", "--json", cwd=work)
+    assert r.returncode == 0, r.stderr
+    many = json.loads(r.stdout)
+    assert json.loads((work / "rs3" / "config.json").read_text())["identity"]["final_episodes"] == 3
     r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "rs", "--episodes", "3", "--out", "rescore.json", cwd=work)
     assert r.returncode == 0, r.stderr
     report = json.loads((work / "rescore.json").read_text())
@@ -219,6 +229,8 @@ def test_a_finished_runs_final_policy_rescored_on_more_episodes(work):
     summary = json.loads((work / "rs" / "summary.json").read_text())
     assert row["same_as_the_curve"] and row["final_score_again"] == summary["final_score"]
     assert row["episodes"] == 3 and np.isfinite(row["score"]) and report["summary"]["runs"] == 1
+    assert many["final_episodes"] == 3 and many["final_score"] == summary["final_score"]  # the same run, bit for bit
+    assert many["final_score_many"] == row["score"]
     (work / "half").mkdir()
     r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "rs", "half", "--episodes", "3", cwd=work)
     assert r.returncode == 2 and "half holds no finished reward-eval policy run" in r.stderr

@@ -59,3 +59,19 @@ def test_the_report_is_the_same_bytes_twice_and_a_missing_log_is_one_line(tmp_pa
 
     with pytest.raises(PrefDataError, match="no such results log"):
         policy_check.main([str(tmp_path / "nope.jsonl")])
+
+
+def test_a_grid_with_final_episodes_gets_a_second_resolution_reading_beside_the_verdict(tmp_path):
+    log = _log(tmp_path / "log.jsonl", seeds=4)
+    assert "resolution_many" not in policy_check.analyse([log], resamples=50)["tasks"]["walker"]
+    lines = [json.loads(x) for x in log.read_text().splitlines()]
+    for r in lines:  # the many-episode score: the last-three one plus 3, on every cell but one
+        if (r["axes"]["learner"], r["axes"]["seed"]) != ("zero", 3):
+            r["metrics"]["policy_score_final_many"] = r["metrics"]["policy_score_last3"] + 3
+    log.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    report = policy_check.analyse([log], resamples=50)
+    res, many = report["tasks"]["walker"]["resolution"], report["tasks"]["walker"]["resolution_many"]
+    assert many["true_mean"] == pytest.approx(res["true_mean"] + 3) and many["true_sd"] == pytest.approx(res["true_sd"])
+    assert many["zero_seeds"] == 3 and many["paired_seeds"] == 3 and res["paired_seeds"] == 4  # a cell without it left out
+    text = policy_check.markdown(report, ["log.jsonl"])
+    assert "`policy_score_final_many`), registered beside the verdict" in text

@@ -41,6 +41,9 @@ from typing import Any
 import numpy as np
 
 SCORE = "policy_score_last3"
+MANY = "policy_score_final_many"
+"""The final policy on the [policy] table's final_episodes episodes: a second resolution reading
+where a grid records it (registered in datasets/grids/policy-check-notes.md), not the verdict."""
 METRICS = ("spearman_episode", "spearman_step", "spearman_q4", "accuracy_oracle", "ece", "nll", "epic",
            "accuracy_labels")
 """The offline metrics registered in datasets/grids/policy-check-notes.md, in its order."""
@@ -89,11 +92,12 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
     return float((rx * ry).sum() / den) if den > 0 else math.nan
 
 
-def resolution(cells: dict[tuple[str, int], dict], rng: np.random.Generator) -> dict:
+def resolution(cells: dict[tuple[str, int], dict], rng: np.random.Generator, key: str = SCORE) -> dict:
+    """The reference lines on score ``key`` (cells without it left out)."""
     from eval.stats import bootstrap_ci
 
-    true = {s: m[SCORE] for (lr, s), m in cells.items() if lr == "true"}
-    zero = {s: m[SCORE] for (lr, s), m in cells.items() if lr == "zero"}
+    true = {s: m[key] for (lr, s), m in cells.items() if lr == "true" and key in m}
+    zero = {s: m[key] for (lr, s), m in cells.items() if lr == "zero" and key in m}
     seeds = sorted(set(true) & set(zero))
     t, z = np.array(list(true.values()), float), np.array(list(zero.values()), float)
     gap = np.array([true[s] - zero[s] for s in seeds], float)
@@ -179,6 +183,9 @@ def analyse(paths: Sequence[Path], resamples: int = 10_000) -> dict:
     for task, cells in tasks.items():
         report["tasks"][task] = {"resolution": resolution(cells, stream("policy-check", task, "resolution")),
                                  "learners": learner_rows(task, cells)}
+        if any(MANY in m for m in cells.values()):  # registered beside the verdict (policy-check-notes.md)
+            report["tasks"][task]["resolution_many"] = resolution(cells, stream("policy-check", task, "resolution", MANY),
+                                                                  MANY)
         report["metrics"] += [metric_test(task, cells, m, resamples) for m in METRICS]
     pvalues = [r["p"] for r in report["metrics"]]
     family = [p if math.isfinite(p) else 1.0 for p in pvalues] + [1.0] * max(0, FAMILY - len(pvalues))
@@ -195,6 +202,13 @@ def _f(v: float, fmt: str = ".1f") -> str:
     return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "-"
 
 
+def _resolution_row(task: str, r: dict) -> str:
+    return (f"| {task} | {r['true_seeds']}, {_f(r['true_mean'])} ({_f(r['true_sd'])}) | {r['zero_seeds']}, "
+            f"{_f(r['zero_mean'])} ({_f(r['zero_sd'])}) | {_f(r['gap'])} [{_f(r['gap_low'])}, "
+            f"{_f(r['gap_high'])}], {r['paired_seeds']} | {'yes' if r['gap_met'] else 'no'} | "
+            f"{'yes' if r['spread_met'] else 'no'} |")
+
+
 def markdown(report: dict, sources: Sequence[str]) -> str:
     lines = ["# The policy check", "",
              "Written by `python -m bench.reports.policy_check " + " ".join(sources) + "`; the analysis is the one "
@@ -204,11 +218,15 @@ def markdown(report: dict, sources: Sequence[str]) -> str:
              "| task | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], paired seeds | gap >= 40 "
              "| true sd <= 5 |", "|---|---:|---:|---:|---|---|"]
     for task, t in report["tasks"].items():
-        r = t["resolution"]
-        lines.append(f"| {task} | {r['true_seeds']}, {_f(r['true_mean'])} ({_f(r['true_sd'])}) | {r['zero_seeds']}, "
-                     f"{_f(r['zero_mean'])} ({_f(r['zero_sd'])}) | {_f(r['gap'])} [{_f(r['gap_low'])}, "
-                     f"{_f(r['gap_high'])}], {r['paired_seeds']} | {'yes' if r['gap_met'] else 'no'} | "
-                     f"{'yes' if r['spread_met'] else 'no'} |")
+        lines.append(_resolution_row(task, t["resolution"]))
+    many = {task: t["resolution_many"] for task, t in report["tasks"].items() if "resolution_many" in t}
+    if many:
+        lines += ["", "The same on the final policy's score over the [policy] table's final_episodes episodes "
+                  f"(`{MANY}`), registered beside the verdict, not in its place:", "",
+                  "| task | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], paired seeds | "
+                  "gap >= 40 | true sd <= 5 |", "|---|---:|---:|---:|---|---|"]
+        for task, r in many.items():
+            lines.append(_resolution_row(task, r))
     for task, t in report["tasks"].items():
         lines += ["", f"## Learners on {task}", "",
                   "| learner | seeds | score [95% CI] | minus PEBBLE, paired [95% CI] | p | p (Holm) |",
