@@ -122,7 +122,9 @@ def _add_generate(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--pool-mix", choices=POOL_MIXES, default="uniform",
                    help="how the pool's episodes share the zoo's behaviours: uniform (all in turn), medium-replay "
                         "(random and the snapshots at most half as good as the best), medium-replay+expert (the "
-                        "same, every tenth episode from the best snapshot); docs/pools.md (default: %(default)s)")
+                        "same, every tenth episode from the best snapshot), medium+expert (one medium snapshot, the best "
+                        "at most half as good as the best, and every tenth episode from the best); docs/pools.md "
+                        "(default: %(default)s)")
     g.add_argument("--out", default=None, help="output file (default: datasets/ENV-TEACHER-nN-seedS.h5)")
     g.add_argument("--force", action="store_true", help="overwrite an existing output file")
     g.add_argument("--json", action="store_true", help="print the summary as JSON")

@@ -140,12 +140,13 @@ def zoo_snapshots(env_name: str, directory: str | Path | None = None) -> list[Pa
     return [directory / s["file"] for s in index.get(env_name, [])]
 
 
-POOL_MIXES = ("uniform", "medium-replay", "medium-replay+expert")
+POOL_MIXES = ("uniform", "medium-replay", "medium-replay+expert", "medium+expert")
 """How a pool's episodes are shared among its behaviours (``SimulatorSource.mix``, ``--pool-mix``)."""
 MEDIUM = 0.5
 """A snapshot belongs to ``medium-replay`` when its recorded return is at most this share of the best's."""
 EXPERT_SHARE = 0.1
-"""Share of ``medium-replay+expert``'s episodes that come from the best snapshot, by default."""
+"""Share of ``medium-replay+expert``'s (and ``medium+expert``'s) episodes that come from the best snapshot, by default."""
+EXPERT_MIXES = ("medium-replay+expert", "medium+expert")
 
 
 @dataclass
@@ -159,7 +160,8 @@ class SimulatorSource:
     snapshots whose recorded return is at most ``MEDIUM`` of the best snapshot's, in turn: what a
     training run collected before it reached a medium policy) or ``medium-replay+expert`` (the same,
     with every tenth episode from the best snapshot: a pool in which the reward must find the few
-    good episodes).
+    good episodes) or ``medium+expert`` (D4RL's medium-expert: one medium policy, the best snapshot
+    at or below ``MEDIUM`` of the best's return, and the best snapshot's share of episodes).
     """
 
     env: str
@@ -187,8 +189,8 @@ class SimulatorSource:
         period = 1 / self.expert_share if self.expert_share > 0 else math.inf
         if not (period >= 2 and abs(period - round(period)) < 1e-9):
             raise PrefDataError(f"expert_share must be 1 / k for an integer k >= 2 (0.5, 0.25, 0.1, ...), got {self.expert_share}")
-        if self.expert_share != EXPERT_SHARE and self.mix != "medium-replay+expert":
-            raise PrefDataError("expert_share is a setting of the medium-replay+expert pool mix")
+        if self.expert_share != EXPERT_SHARE and self.mix not in EXPERT_MIXES:
+            raise PrefDataError("expert_share is a setting of the medium-replay+expert and medium+expert pool mixes")
         self.behaviours = self._behaviours()
         self._assign = None if self.mix == "uniform" else self._mixed()
 
@@ -205,6 +207,11 @@ class SimulatorSource:
                if b.info.get("kind") == "uniform" or (b in snapshots and b.info["eval_return"] <= MEDIUM * top)]
         if not low:
             raise PrefDataError(f"{self.name}: pool mix {self.mix}: no behaviour at or below {MEDIUM:g} of the best return")
+        if self.mix == "medium+expert":  # D4RL's medium-expert: one medium policy, the best of those at or below MEDIUM
+            medium = [b for b in low if b in snapshots]
+            if not medium:
+                raise PrefDataError(f"{self.name}: pool mix {self.mix}: no snapshot at or below {MEDIUM:g} of the best return")
+            low = [max(medium, key=lambda b: b.info["eval_return"])]
         if self.mix == "medium-replay":
             self.behaviours = low
             return lambda i: i % len(low)
@@ -246,7 +253,7 @@ class SimulatorSource:
              "episode_length": self.episode_length, "obs_dim": self.obs_dim, "act_dim": self.act_dim,
              "behaviours": [{"label": b.label, "noise": b.noise, **b.info} for b in self.behaviours],
              "assignment": "episode i uses behaviour i mod len(behaviours); seed = SeedSequence([seed, i])"}
-        if self.mix == "medium-replay+expert":
+        if self.mix in EXPERT_MIXES:
             k = round(1 / self.expert_share)
             d["assignment"] = (f"episode i uses the last behaviour (the best snapshot) when i % {k} == {k - 1}, else behaviour "
                                f"(i - i // {k}) mod (len(behaviours) - 1); seed = SeedSequence([seed, i])")

@@ -166,8 +166,14 @@ def test_pool_mixes_choose_and_share_the_behaviours():
     assert quarter.describe()["expert_share"] == 0.25 and "expert_share" not in mx.describe()
     with pytest.raises(PrefDataError, match="1 / k for an integer k >= 2"):
         SimulatorSource("walker", mix="medium-replay+expert", expert_share=0.3)
-    with pytest.raises(PrefDataError, match="a setting of the medium-replay\\+expert pool mix"):
+    with pytest.raises(PrefDataError, match="a setting of the medium-replay\\+expert and medium\\+expert pool mixes"):
         SimulatorSource("walker", expert_share=0.25)
+    # medium+expert: one medium policy (the best snapshot at or below MEDIUM of the best) and the best
+    me = SimulatorSource("walker", mix="medium+expert", expert_share=0.25)
+    medium = max((k for k, v in returns.items() if v <= MEDIUM * top), key=returns.__getitem__)
+    assert [b.label for b in me.behaviours] == [medium, max(returns, key=returns.__getitem__)]
+    assert [me._assign(i) for i in range(8)] == [0, 0, 0, 1, 0, 0, 0, 1]
+    assert me.describe()["mix"] == "medium+expert" and me.describe()["expert_share"] == 0.25
 
 
 def test_generate_with_a_pool_mix(tmp_path, capsys):
