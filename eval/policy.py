@@ -5,8 +5,10 @@ reward, evaluated on the simulator every ``eval_every`` updates.
 Rewards: ``learned`` (the run's ensemble mean), ``true`` (the simulator's, stored in the dataset) or
 ``zero`` (behaviour cloning in disguise: the lower reference line). Learned and true rewards are
 standardised over the pool's transitions (mean 0, std 1), so the temperature means the same for
-both. Pool episodes end by their time limit on the nine tasks, so no transition is terminal; the
-last step of each episode has no next observation and is left out.
+both; ``--reward-scale return-range`` scales them as IQL's paper and CORL do on locomotion instead
+(times 1000 over the range of the pool's episode returns). Pool episodes end by their time limit on
+the nine tasks, so no transition is terminal; the last step of each episode has no next observation
+and is left out.
 
 Score: ``100 * (R - R_random) / (R_best - R_random)`` with R the deterministic policy's mean return
 over ``eval_episodes`` fixed-seed episodes (success rate on Meta-world), R_best the best snapshot
@@ -50,6 +52,7 @@ CONFIG, CURVE, CURVE_PNG, CHECKPOINT, POLICY, AGENT = (
     "config.json", "curve.csv", "curve.png", "checkpoint.safetensors", "policy.safetensors", "agent.safetensors")
 NOTE = "the run has not finished; rerun the same `reward-eval policy` command with --resume to continue it"
 REWARDS = ("learned", "true", "zero")
+REWARD_SCALES = ("standardise", "return-range")
 CHECKPOINT_VERSION = 1
 _MAY_CHANGE = {"steps", "pause_after", "out"}
 LAST = 3
@@ -97,6 +100,10 @@ class PolicyCheckConfig:
     """Standardise the pool's observations (mean and std per dimension over its transitions, the std
     plus 1e-3, as CORL's IQL does) for every network; the evaluated and saved actor takes raw
     observations (the standardisation folded into its first layer)."""
+    reward_scale: str = "standardise"
+    """How the learned or true reward is scaled for IQL: ``standardise`` (mean 0, std 1 over the pool's
+    transitions) or ``return-range`` (IQL's and CORL's locomotion setting: multiplied by 1000 over
+    the range of the pool's episode returns under that reward, not shifted)."""
     final_episodes: int = 0
     """Also run the final policy on this many evaluation episodes (the first ``eval_episodes`` of them
     are the last evaluation's), for a final score with less evaluation noise: ``final_score_many`` in
@@ -108,6 +115,8 @@ class PolicyCheckConfig:
         if self.final_episodes and self.final_episodes < self.eval_episodes:
             raise PrefDataError(f"--final-episodes must be 0 (off) or at least --eval-episodes ({self.eval_episodes}), "
                                 f"got {self.final_episodes}")
+        if self.reward_scale not in REWARD_SCALES:
+            raise PrefDataError(f"--reward-scale must be one of {', '.join(REWARD_SCALES)}, got {self.reward_scale!r}")
         if self.final_episodes < 0:
             raise PrefDataError(f"--final-episodes must be 0 (off) or at least --eval-episodes, got {self.final_episodes}")
         if self.reward not in REWARDS:
@@ -152,9 +161,11 @@ def score(value: float, random: float, best: float) -> float:
     return 100.0 * (value - random) / (best - random) if best != random else math.nan
 
 
-def pool_transitions(dataset: str, reward: str, run: str | None):
+def pool_transitions(dataset: str, reward: str, run: str | None, scale: str = "standardise"):
     """A ``prefdata.rl.buffer.ReplayBuffer`` of every pool step that has a next step in its episode,
-    its reward as chosen (standardised over the transitions unless zero)."""
+    its reward as chosen, scaled by ``scale`` unless zero (``PolicyCheckConfig.reward_scale``; the
+    return range is taken over the transitions kept, each episode's last step left out as from the
+    buffer)."""
     from prefdata.format import load
     from prefdata.rl.buffer import ReplayBuffer
 
@@ -173,8 +184,14 @@ def pool_transitions(dataset: str, reward: str, run: str | None):
 
             assert run is not None  # PolicyCheckConfig requires it for 'learned'
             raw = np.asarray(reward_learning.load(run).predict(buffer.obs, buffer.act), np.float64)
-        std = raw.std()
-        buffer.reward[:] = ((raw - raw.mean()) / (std if std > 0 else 1.0)).astype(np.float32)
+        if scale == "return-range":
+            episode = np.searchsorted(np.asarray(offsets), np.asarray(buffer.source_index), side="right") - 1
+            returns = np.bincount(episode, weights=raw, minlength=len(offsets) - 1)
+            span = float(returns.max() - returns.min())
+            buffer.reward[:] = (raw * (1000.0 / span if span > 0 else 1.0)).astype(np.float32)
+        else:
+            std = raw.std()
+            buffer.reward[:] = ((raw - raw.mean()) / (std if std > 0 else 1.0)).astype(np.float32)
     return buffer
 
 
@@ -268,7 +285,7 @@ class PolicyCheck(TrainingRun):
         self.config, self.env_name = config, env
         self.env = make_env(env)
         self.value_key = "success_rate" if env_spec(env).domain == "metaworld" else "return_mean"
-        self.buffer = pool_transitions(config.dataset, config.reward, config.run)
+        self.buffer = pool_transitions(config.dataset, config.reward, config.run, config.reward_scale)
         self.obs_stats = standardise_obs(self.buffer) if config.normalize_obs else None
         self.iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
                              temperature=config.temperature, total_steps=config.steps)
@@ -350,7 +367,7 @@ class PolicyCheck(TrainingRun):
 
         meta = {"env": self.env_name, "reward": c.reward, "run": c.run, "dataset": c.dataset,
                 "dataset_sha256": file_hash(c.dataset), "seed": c.seed,
-                "eval_episodes": c.eval_episodes, "final_return": last["return_mean"],
+                "eval_episodes": c.eval_episodes, "reward_scale": c.reward_scale, "final_return": last["return_mean"],
                 "final_success": last["success_rate"], "final_score": last["score"]}
         save_state(self.folder / AGENT, offline_agent_state(self.agent, self.obs_stats, meta))
         reference = {"best": self.best, "best_source": self.best_source, "random": self.random_stats[self.value_key],
@@ -390,7 +407,7 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
 
 POLICY_KEYS = ("steps", "eval_every", "eval_episodes", "expectile", "temperature", "hidden", "batch_size")
 """What a grid's [policy] table may set (``reward-eval policy`` options; the rest is the cell's)."""
-OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs", "final_episodes")
+OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs", "final_episodes", "reward_scale")
 """[policy] settings a cell's config holds only when set to something other than the default, so
 that the cells of grids written before them keep their keys."""
 
@@ -443,7 +460,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="run folder to write")
     p.set_defaults(config_fields=add_config_options(p, PolicyCheckConfig, skip=("command", "run", "dataset", "out",
                                                                           "pause_after"),
-                                                    choices={"reward": REWARDS}))
+                                                    choices={"reward": REWARDS, "reward_scale": REWARD_SCALES}))
     p.add_argument("--pause-after", type=positive_int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--force", action="store_true", help="replace the run in --out")

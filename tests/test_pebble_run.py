@@ -206,8 +206,8 @@ def test_fine_tuning_from_an_offline_iql_agent(scratch_run, tmp_path, capsys):
     """--init-policy: SAC starts from a `reward-eval policy` run on the same reward (observations
     standardised, as the policy check's grid runs it): its first evaluation is the IQL run's final
     one, episode for episode; labels are counted offline and online; a paused and resumed run equals
-    the uninterrupted one; a folder without the agent, an IQL run on another reward or other network
-    widths are one line each, exit 2, nothing written."""
+    the uninterrupted one; a folder without the agent, an IQL run on another reward, on another reward
+    scale or with other network widths are one line each, exit 2, nothing written."""
     from eval.cli import main as eval_main
 
     data = scratch_run / "labels.h5"
@@ -259,8 +259,12 @@ def test_fine_tuning_from_an_offline_iql_agent(scratch_run, tmp_path, capsys):
         f.attrs["copied_by"] = "test"
     moved = reward_learning.train(elsewhere, TrainConfig(hidden=32, layers=2, epochs=1, val_fraction=0.0),
                                   tmp_path / "moved")
+    scaled = tmp_path / "iql-return-range"  # IQL's critics in other reward units than fine-tuning's
+    assert eval_main(["policy", str(run), "--dataset", str(data), "--out", str(scaled), "--steps", "20", "--eval-every",
+                      "20", "--eval-episodes", "1", "--hidden", "32,32", "--reward-scale", "return-range"]) == 0
     base = ["--reward-run", str(run), "--init-policy", str(iql), "--steps", "1500", "--interval", "500"]
     for argv, message in (
+            (["--reward-run", str(run), "--init-policy", str(scaled)], "IQL scaled its reward by return-range"),
             (["--reward-run", str(run), "--init-policy", str(empty)], "no agent.safetensors there"),
             (["--reward-run", str(other), "--init-policy", str(iql)], "its critics learned the reward of"),
             (["--reward-run", str(run), "--init-policy", str(unfinished)], "the policy check has not finished"),

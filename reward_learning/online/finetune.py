@@ -642,6 +642,10 @@ def check_init_policy(config: FinetuneConfig, env) -> None:
     if (offline["obs_dim"], offline["act_dim"]) != (env.obs_dim, env.act_dim):
         raise PrefDataError(f"--init-policy {folder}: its networks take obs {offline['obs_dim']} / act "
                             f"{offline['act_dim']}, {env.spec.name} has {env.obs_dim} / {env.act_dim}")
+    if meta.get("reward_scale", "standardise") != "standardise":
+        raise PrefDataError(f"--init-policy {folder}: IQL scaled its reward by {meta['reward_scale']}, fine-tuning "
+                            "standardises it (mean 0, std 1 over the pool), so its critics' values would be in other "
+                            "units; train the initial policy with --reward-scale standardise")
     if config.sac_hidden and tuple(config.sac_hidden) != tuple(offline["hidden"]):
         raise PrefDataError(f"--sac-hidden {list(config.sac_hidden)}: the initial policy's networks are "
                             f"{list(offline['hidden'])} wide, and SAC takes them as they are")
