@@ -235,3 +235,22 @@ def test_a_finished_runs_final_policy_rescored_on_more_episodes(work):
     r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "rs", "half", "--episodes", "3", cwd=work)
     assert r.returncode == 2 and "half holds no finished reward-eval policy run" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_cheetah_diagnostics_read_a_finished_run_and_its_pool(work):
+    """datasets/cheetah_flips.py and datasets/cheetah_iql_values.py (docs/evaluation.md) on a tiny
+    cheetah run: each behaviour of the pool and the run's policy get their flipped share, and every
+    group of transitions its values and its share of the weight mass, the shares summing to 1."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "diag", *ARGS, cwd=work)
+    assert r.returncode == 0, r.stderr
+    r = sh(sys.executable, str(root / "datasets" / "cheetah_flips.py"), "--dataset", "c.h5", "--run", "diag",
+           "--episodes", "1", cwd=work)
+    assert r.returncode == 0, r.stderr
+    assert "of the steps" in r.stdout and "diag: return" in r.stdout and "flipped" in r.stdout
+    r = sh(sys.executable, str(root / "datasets" / "cheetah_iql_values.py"), "diag", cwd=work)
+    assert r.returncode == 0, r.stderr
+    rows = [line.split() for line in r.stdout.splitlines()[2:]]
+    assert rows and sum(float(row[-1].rstrip("%")) for row in rows) == pytest.approx(100, abs=0.3)
