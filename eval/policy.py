@@ -117,8 +117,6 @@ class PolicyCheckConfig:
                                 f"got {self.final_episodes}")
         if self.reward_scale not in REWARD_SCALES:
             raise PrefDataError(f"--reward-scale must be one of {', '.join(REWARD_SCALES)}, got {self.reward_scale!r}")
-        if self.final_episodes < 0:
-            raise PrefDataError(f"--final-episodes must be 0 (off) or at least --eval-episodes, got {self.final_episodes}")
         if self.reward not in REWARDS:
             raise PrefDataError(f"--reward must be one of {', '.join(REWARDS)}, got {self.reward!r}")
         if self.reward == "learned" and not self.run:
@@ -421,6 +419,9 @@ def policy_settings(table: dict) -> dict:
     for option in ("compile", "normalize_obs"):
         if not isinstance(table.get(option, False), bool):
             raise PrefDataError(f"grid: [policy] {option} must be true or false, got {table[option]!r}")
+    episodes = table.get("final_episodes", 0)
+    if isinstance(episodes, bool) or not isinstance(episodes, int):
+        raise PrefDataError(f"grid: [policy] final_episodes must be a whole number, got {episodes!r}")
     kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in table.items()}
     probe = PolicyCheckConfig(**{"dataset": "-", "run": "-", **kw})
     settings = {k: (list(getattr(probe, k)) if k == "hidden" else getattr(probe, k)) for k in POLICY_KEYS}

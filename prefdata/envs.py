@@ -99,7 +99,7 @@ class _DirectStep:
     """
 
     def __init__(self, env, name: str):
-        from dm_control.suite import walker
+        from dm_control.suite import cheetah, walker
         from dm_control.utils import rewards
 
         physics = env.physics
@@ -109,6 +109,7 @@ class _DirectStep:
         self._tolerance = rewards.tolerance
         self._speed = int(physics.model.sensor_adr[physics.model.name2id("torso_subtreelinvel", "sensor")])
         self._name = name
+        self._run = float(cheetah._RUN_SPEED)
         if name == "walker":
             self._torso = int(physics.model.name2id("torso", "body"))
             self._stand = float(walker._STAND_HEIGHT)
@@ -129,7 +130,8 @@ class _DirectStep:
             reward = stand_reward * (5 * move_reward + 1) / 6
             obs = np.concatenate([data.xmat[1:, [0, 2]].ravel(), [height], data.qvel])
         else:  # cheetah
-            reward = self._tolerance(speed, bounds=(10, float("inf")), margin=10, value_at_margin=0, sigmoid="linear")
+            reward = self._tolerance(speed, bounds=(self._run, float("inf")), margin=self._run, value_at_margin=0,
+                                     sigmoid="linear")
             obs = np.concatenate([data.qpos[1:], data.qvel])
         return obs.astype(np.float32), float(reward)
 

@@ -171,7 +171,8 @@ class SimulatorSource:
     expert_noise: Sequence[float] = (0.1, 0.5)
     mix: str = "uniform"
     expert_share: float = EXPERT_SHARE
-    """``medium-replay+expert`` only: the share of episodes from the best snapshot, 1 / k for an integer k >= 2."""
+    """``medium-replay+expert`` and ``medium+expert`` only: the share of episodes from the best snapshot, 1 / k
+    for an integer k >= 2 (D4RL's medium-expert is half and half: 0.5)."""
 
     def __post_init__(self) -> None:
         self.spec = env_spec(self.env)

@@ -13,7 +13,10 @@ LONG_FIRST = ("tests/test_reward_bench.py", "tests/test_policy_check.py", "tests
 """The test files that take longest (the slow tier's ``--durations`` on the 2-core AMD EPYC, longest
 first). They are collected first, so that under ``--dist loadfile`` the workers start on them and the
 short files fill the end, rather than one long file running alone while the other worker idles. Only
-the order changes; a file not named keeps its place after them."""
+the order changes; a file not named keeps its place after them. pytest-xdist would otherwise reorder
+the files by their number of tests, so the slow tier's command carries ``--no-loadscope-reorder``
+(README, .ci/run): 440 s against 454 s with the default, one more test in the first run, on this
+2-core machine on 2026-12-24."""
 
 
 def pytest_collection_modifyitems(config, items):

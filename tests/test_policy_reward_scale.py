@@ -36,3 +36,29 @@ def test_the_option_is_checked_and_joins_the_identity_only_when_set():
         "return-range"
     with pytest.raises(PrefDataError, match="--reward-scale must be one of standardise, return-range"):
         PolicyCheckConfig(dataset="d.h5", reward="true", reward_scale="minmax")
+
+
+def test_grid_tables_refuse_a_fractional_final_episodes_and_an_online_return_range(tmp_path):
+    from bench.cells.online import _start_settings
+    from eval.policy import policy_settings
+
+    assert policy_settings({"final_episodes": 100})["final_episodes"] == 100
+    for bad in (100.0, "100", True):
+        with pytest.raises(PrefDataError, match="final_episodes must be a whole number"):
+            policy_settings({"final_episodes": bad})
+    with pytest.raises(PrefDataError, match="reward_scale must be 'standardise' in an online grid"):
+        _start_settings({"reward_scale": "return-range"}, {"seed": 0})
+    assert _start_settings({"steps": 10}, {"seed": 0})["steps"] == 10
+
+
+def test_rescoring_refuses_a_run_it_cannot_read_before_any_episode(tmp_path, capsys):
+    from bench.reports import policy_rescore
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "policy.safetensors").write_bytes(b"")
+    (run / "summary.json").write_text('{"done": true}')
+    (run / "config.json").write_text("{broken")
+    assert policy_rescore.main([str(run), "--episodes", "5"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot be read" in err and len(err.strip().splitlines()) == 1

@@ -22,3 +22,10 @@ def test_the_long_files_come_first_and_the_rest_keep_their_order():
     assert [i.nodeid for i in items] == [f"{LONG_FIRST[0]}::r", f"{LONG_FIRST[1]}::p", f"{LONG_FIRST[1]}::q",
                                          "tests/faults/test_a.py::x", "tests/test_b.py::y", "tests/test_c.py::z",
                                          "tests/test_b.py::w"]
+
+
+def test_the_slow_tiers_command_keeps_this_order():
+    """xdist's default reorders loadfile's files by their test count, which would undo the order."""
+    for name in ("README.md", ".ci/run"):
+        slow = [line for line in (ROOT / name).read_text().splitlines() if "pytest" in line and "-m slow" in line]
+        assert slow and all("--no-loadscope-reorder" in line for line in slow), name

@@ -109,6 +109,9 @@ def _start_settings(table: object, offline: dict | None) -> dict:
     if reward not in ("learned", "zero"):
         raise PrefDataError(f"grid: [policy] reward must be 'learned' or 'zero' (a behaviour-cloning start), got "
                             f"{reward!r}")
+    if table.get("reward_scale", "standardise") != "standardise":
+        raise PrefDataError("grid: [policy] reward_scale must be 'standardise' in an online grid: fine-tuning "
+                            "standardises the reward, and IQL's critics must be in the same units")
     return {**policy_settings(table), "reward": reward}
 
 

@@ -37,6 +37,27 @@ def run_folder(path: Path) -> Path:
     raise PrefDataError(f"{path} holds no finished reward-eval policy run (summary.json and policy.safetensors)")
 
 
+def check_run(path: Path, episodes: int) -> dict:
+    """Everything ``rescore`` reads from a run, checked before any episode runs: a missing or broken
+    file, an unfinished run, too few episodes or a success-rate score are PrefDataErrors."""
+    folder = run_folder(path)
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+        config = json.loads((folder / "config.json").read_text())["config"]
+        run = {"folder": folder, "env": str(summary["env"]), "reward": summary["reward"], "done": summary.get("done"),
+               "final_score": float(summary["final_score"]), "reference": dict(summary["reference"]),
+               "first": int(config["eval_episodes"]), "seed": int(config["seed"])}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise PrefDataError(f"{folder}: its summary.json or config.json cannot be read ({type(e).__name__}: {e})") from None
+    if not run["done"]:
+        raise PrefDataError(f"{folder} is not finished")
+    if episodes < run["first"]:
+        raise PrefDataError(f"--episodes {episodes} is fewer than {folder}'s own {run['first']}")
+    if run["reference"].get("value") != "return_mean":
+        raise PrefDataError(f"{folder}: rescoring reads returns, the run scored {run['reference'].get('value')}")
+    return run
+
+
 def rescore(path: Path, episodes: int) -> dict:
     """The run's final policy on ``episodes`` evaluation episodes; its scores on the run's first
     ``eval_episodes`` and on all of them."""
@@ -45,25 +66,15 @@ def rescore(path: Path, episodes: int) -> dict:
     from prefdata.policy import load_snapshot
     from prefdata.rl.evaluation import deterministic, evaluate
 
-    folder = run_folder(path)
-    summary = json.loads((folder / "summary.json").read_text())
-    config = json.loads((folder / "config.json").read_text())["config"]
-    if not summary.get("done"):
-        raise PrefDataError(f"{folder} is not finished")
-    first = int(config["eval_episodes"])
-    if episodes < first:
-        raise PrefDataError(f"--episodes {episodes} is fewer than the run's own {first}")
-    env = make_env(summary["env"])
-    policy = load_snapshot(folder / "policy.safetensors")
-    _, eps = evaluate(env, deterministic(policy.name, policy.act), episodes, int(config["seed"]))
+    run = check_run(path, episodes)
+    env = make_env(run["env"])
+    policy = load_snapshot(run["folder"] / "policy.safetensors")
+    _, eps = evaluate(env, deterministic(policy.name, policy.act), episodes, run["seed"])
     returns = np.array([float(e.reward.sum(dtype=np.float64)) for e in eps])
-    ref = summary["reference"]
-    if ref["value"] != "return_mean":
-        raise PrefDataError(f"{folder}: rescoring reads returns, the run scored {ref['value']}")
+    ref, first = run["reference"], run["first"]
     again = score(float(np.mean(returns[:first])), ref["random"], ref["best"])
-    return {"run": str(path), "seed": int(config["seed"]), "reward": summary["reward"],
-            "final_score": summary["final_score"], "final_score_again": again,
-            "same_as_the_curve": bool(again == summary["final_score"]),
+    return {"run": str(path), "seed": run["seed"], "reward": run["reward"], "final_score": run["final_score"],
+            "final_score_again": again, "same_as_the_curve": bool(again == run["final_score"]),
             "episodes": episodes, "score": score(float(np.mean(returns)), ref["random"], ref["best"]),
             "return_sd": float(np.std(returns)), "below_half_best": int(np.sum(returns < 0.5 * ref["best"]))}
 
@@ -84,8 +95,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None, help="write the rows and the summary as JSON")
     args = p.parse_args(argv)
     try:
-        for r in args.runs:  # every folder checked before any episode runs
-            run_folder(r)
+        if args.out is not None and args.out.is_dir():
+            raise PrefDataError(f"--out {args.out} is a folder; give a file")
+        for r in args.runs:  # every run checked before any episode runs
+            check_run(r, args.episodes)
         rows = [rescore(r, args.episodes) for r in args.runs]
     except PrefDataError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -101,7 +114,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None:
         from prefdata.common.atomic import replace_text
 
-        replace_text(args.out, json.dumps(report, indent=1) + "\n", "rescore")
+        try:
+            replace_text(args.out, json.dumps(report, indent=1) + "\n", "rescore")
+        except PrefDataError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     return 0
 
 
