@@ -13,14 +13,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+from eval.policy import zoo_best
 from prefdata.generate import GenerateConfig, generate
-from prefdata.rollouts import SimulatorSource, zoo_snapshots
+from prefdata.rollouts import SimulatorSource, zoo_dir
 from prefdata.teachers import Annotator, parse_teacher
 
 
 def main(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    best = max(zoo_snapshots("cheetah"), key=lambda p: int(p.stem.split("step")[-1]))
+    best = zoo_dir() / zoo_best("cheetah")[0]["file"]  # the best by return, as the score's reference
     source = SimulatorSource(env="cheetah", snapshots=[best], random=False)
     oracle = parse_teacher("oracle")
     data = out / "cheetah-expert50.h5"

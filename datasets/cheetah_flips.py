@@ -44,10 +44,11 @@ def pool_flips(path: str) -> dict[str, dict]:
 
 def policy_flips(run: Path, episodes: int) -> list[tuple[float, float]]:
     """(return, share of steps flipped) of the run's final policy on ``episodes`` episodes."""
+    from bench.reports.policy_rescore import run_folder
     from prefdata.envs import make_env
     from prefdata.policy import load_snapshot
 
-    folder = run if (run / "policy.safetensors").is_file() else run / "work" / "policy"
+    folder = run_folder(run)
     policy = load_snapshot(folder / "policy.safetensors")
     env = make_env("cheetah")
     rows = []

@@ -27,23 +27,22 @@ GAMMA = 0.99
 CLIP = 100.0
 
 
-def forward(state: dict[str, torch.Tensor], x: torch.Tensor) -> torch.Tensor:
-    """A saved StackedMLP on raw inputs: (n, B) outputs."""
-    h = x.unsqueeze(0)
-    layers = len([k for k in state if k.startswith("weight")])
-    for i in range(layers):
-        h = torch.baddbmm(state[f"bias{i}"], h.expand(state[f"weight{i}"].shape[0], -1, -1), state[f"weight{i}"])
-        if i < layers - 1:
-            h = h.relu()
-    return h.squeeze(-1)
+def forward(state: dict[str, torch.Tensor], sizes: list[int], x: torch.Tensor) -> torch.Tensor:
+    """A saved ``prefdata.rl.nets.StackedMLP`` (its first layer taking raw inputs) on ``x``: (n, B)."""
+    from prefdata.rl.nets import StackedMLP
+
+    net = StackedMLP(sizes, torch.Generator(), n=state["weight0"].shape[0])
+    net.load_state_dict(state)
+    return net.stacked(x).squeeze(-1)
 
 
 def main(run: Path) -> None:
     import prefdata
-    from eval.policy import pool_transitions
+    from bench.reports.policy_rescore import run_folder
+    from eval.policy import pool_transitions, zoo_best
     from prefdata.rl.iql import load_offline_agent
 
-    folder = run if (run / "agent.safetensors").is_file() else run / "work" / "policy"
+    folder = run_folder(run)
     config = json.loads((folder / "config.json").read_text())["config"]
     agent = load_offline_agent(folder / "agent.safetensors")
     buffer = pool_transitions(config["dataset"], config["reward"], config["run"], config.get("reward_scale", "standardise"))
@@ -61,15 +60,17 @@ def main(run: Path) -> None:
         for j in rows[::-1]:
             acc = reward[j] + GAMMA * acc
             togo[j] = acc
-    best = max(set(source), key=lambda s: int(str(s).split("step")[-1].split("+")[0]) if "step" in str(s) else -1)
+    best = Path(zoo_best("cheetah")[0]["file"]).stem  # the pool labels a snapshot's episodes "<stem>+noise<x>"
     flipped = np.cos(physics[idx, PITCH]) < 0
-    expert = source[episode] == best
+    expert = np.array([str(label).split("+")[0] == best for label in source])[episode]
     groups = {"expert's episodes": expert, "others, upright": ~expert & ~flipped, "others, on its back": ~expert & flipped}
     obs = torch.from_numpy(buffer.obs[:n].astype(np.float32))
     act = torch.from_numpy(buffer.act[:n].astype(np.float32))
+    hidden = [int(h) for h in agent["hidden"]]
     with torch.no_grad():
-        q = forward(agent["critic"], torch.cat([obs, act], -1)).min(0).values.double().numpy()
-        v = forward(agent["value"], obs)[0].double().numpy()
+        q = forward(agent["critic"], [agent["obs_dim"] + agent["act_dim"], *hidden, 1], torch.cat([obs, act], -1))
+        v = forward(agent["value"], [agent["obs_dim"], *hidden, 1], obs)[0].double().numpy()
+    q = q.min(0).values.double().numpy()
     adv = q - v
     w = np.minimum(np.exp(float(config["temperature"]) * adv), CLIP)
     print(f"{folder}: reward {config['reward']} ({config.get('reward_scale', 'standardise')}), {n} transitions, "

@@ -141,8 +141,9 @@ class PolicyCheckConfig:
         return d
 
 
-def zoo_reference(env: str) -> tuple[float, str]:
-    """(R_best, what it is) for the score: the best zoo snapshot's return, or success rate on Meta-world."""
+def zoo_best(env: str) -> tuple[dict, str]:
+    """The zoo index's entry of the task's best snapshot (by return, success rate on Meta-world) and
+    the key it was ranked by."""
     from prefdata.envs import env_spec
     from prefdata.rollouts import zoo_dir
 
@@ -151,7 +152,12 @@ def zoo_reference(env: str) -> tuple[float, str]:
     if not index:
         raise PrefDataError(f"the policy zoo has no snapshot of {spec.name}, so the score has no reference")
     key = "eval_success" if spec.domain == "metaworld" else "eval_return"
-    best = max(index, key=lambda s: s[key])
+    return max(index, key=lambda s: s[key]), key
+
+
+def zoo_reference(env: str) -> tuple[float, str]:
+    """(R_best, what it is) for the score: the best zoo snapshot's return, or success rate on Meta-world."""
+    best, key = zoo_best(env)
     return float(best[key]), f"zoo snapshot {best['file']} ({key} {best[key]:.3f})"
 
 
@@ -316,12 +322,8 @@ class PolicyCheck(TrainingRun):
 
     def evaluate(self) -> None:
         """The deterministic policy on the simulator: a row of the curve, scored against the references."""
-        from prefdata.policy import NumpyPolicy
-        from prefdata.rl.evaluation import deterministic, evaluate
-
         n = self.agent.n_updates
-        p = NumpyPolicy.from_arrays(f"iql-step{n}", self.actor_arrays(), self.env.obs_dim, self.env.act_dim)
-        stats, _ = evaluate(self.env, deterministic(p.name, p.act), self.config.eval_episodes, self.config.seed)
+        stats = self.evaluate_policy(self.config.eval_episodes)
         self.rows.append({"step": n, "return_mean": stats["return_mean"], "return_std": stats["return_std"],
                           "success_rate": stats["success_rate"],
                           "score": score(stats[self.value_key], self.random_stats[self.value_key], self.best),
@@ -378,17 +380,22 @@ class PolicyCheck(TrainingRun):
                 "final_success": last["success_rate"], **self.final_many(), "reference": reference,
                 "wall_s": last["wall_s"], "outputs": [CURVE, CURVE_PNG, POLICY, AGENT, CHECKPOINT]}
 
-    def final_many(self) -> dict:
-        """With ``final_episodes``: the final policy on that many evaluation episodes."""
+    def evaluate_policy(self, episodes: int) -> dict:
+        """The deterministic policy of now on the run's first ``episodes`` evaluation episodes."""
         from prefdata.policy import NumpyPolicy
         from prefdata.rl.evaluation import deterministic, evaluate
 
+        p = NumpyPolicy.from_arrays(f"iql-step{self.agent.n_updates}", self.actor_arrays(), self.env.obs_dim,
+                                    self.env.act_dim)
+        stats, _ = evaluate(self.env, deterministic(p.name, p.act), episodes, self.config.seed)
+        return stats
+
+    def final_many(self) -> dict:
+        """With ``final_episodes``: the final policy on that many evaluation episodes."""
         n = self.config.final_episodes
         if not n:
             return {}
-        p = NumpyPolicy.from_arrays(f"iql-step{self.agent.n_updates}", self.actor_arrays(), self.env.obs_dim,
-                                    self.env.act_dim)
-        stats, _ = evaluate(self.env, deterministic(p.name, p.act), n, self.config.seed)
+        stats = self.evaluate_policy(n)
         return {"final_episodes": n, "final_score_many": score(stats[self.value_key], self.random_stats[self.value_key],
                                                                self.best),
                 "final_return_many": stats["return_mean"], "final_success_many": stats["success_rate"]}

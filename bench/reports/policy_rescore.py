@@ -44,7 +44,7 @@ def check_run(path: Path, episodes: int) -> dict:
     try:
         summary = json.loads((folder / "summary.json").read_text())
         config = json.loads((folder / "config.json").read_text())["config"]
-        run = {"folder": folder, "env": str(summary["env"]), "reward": summary["reward"], "done": summary.get("done"),
+        run = {"path": path, "folder": folder, "env": str(summary["env"]), "reward": summary["reward"], "done": summary.get("done"),
                "final_score": float(summary["final_score"]), "reference": dict(summary["reference"]),
                "first": int(config["eval_episodes"]), "seed": int(config["seed"])}
     except (OSError, ValueError, KeyError, TypeError) as e:
@@ -58,22 +58,21 @@ def check_run(path: Path, episodes: int) -> dict:
     return run
 
 
-def rescore(path: Path, episodes: int) -> dict:
-    """The run's final policy on ``episodes`` evaluation episodes; its scores on the run's first
-    ``eval_episodes`` and on all of them."""
+def rescore(run: dict, episodes: int) -> dict:
+    """The final policy of a run ``check_run`` read, on ``episodes`` evaluation episodes; its scores on
+    the run's first ``eval_episodes`` and on all of them."""
     from eval.policy import score
     from prefdata.envs import make_env
     from prefdata.policy import load_snapshot
     from prefdata.rl.evaluation import deterministic, evaluate
 
-    run = check_run(path, episodes)
     env = make_env(run["env"])
     policy = load_snapshot(run["folder"] / "policy.safetensors")
     _, eps = evaluate(env, deterministic(policy.name, policy.act), episodes, run["seed"])
     returns = np.array([float(e.reward.sum(dtype=np.float64)) for e in eps])
     ref, first = run["reference"], run["first"]
     again = score(float(np.mean(returns[:first])), ref["random"], ref["best"])
-    return {"run": str(path), "seed": run["seed"], "reward": run["reward"], "final_score": run["final_score"],
+    return {"run": str(run["path"]), "seed": run["seed"], "reward": run["reward"], "final_score": run["final_score"],
             "final_score_again": again, "same_as_the_curve": bool(again == run["final_score"]),
             "episodes": episodes, "score": score(float(np.mean(returns)), ref["random"], ref["best"]),
             "return_sd": float(np.std(returns)), "below_half_best": int(np.sum(returns < 0.5 * ref["best"]))}
@@ -97,9 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.out is not None and args.out.is_dir():
             raise PrefDataError(f"--out {args.out} is a folder; give a file")
-        for r in args.runs:  # every run checked before any episode runs
-            check_run(r, args.episodes)
-        rows = [rescore(r, args.episodes) for r in args.runs]
+        runs = [check_run(r, args.episodes) for r in args.runs]  # every run checked before any episode runs
+        rows = [rescore(run, args.episodes) for run in runs]
     except PrefDataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
