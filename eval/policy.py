@@ -108,6 +108,11 @@ class PolicyCheckConfig:
     """Also run the final policy on this many evaluation episodes (the first ``eval_episodes`` of them
     are the last evaluation's), for a final score with less evaluation noise: ``final_score_many`` in
     the summary, scored against the same references (0: off)."""
+    keep_top: float = 1.0
+    """Train on the pool's best episodes alone: the top fraction by their return under the chosen
+    reward (over the steps kept as transitions), ties at the threshold kept, so a zero reward keeps
+    every episode; the reward is then scaled over the kept transitions. With ``temperature`` 0 this
+    is %BC (D4RL, CORL: 0.1 is 10% BC). 1: the whole pool."""
     command: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -127,8 +132,10 @@ class PolicyCheckConfig:
             raise PrefDataError("--steps, --eval-every and --eval-episodes must be >= 1")
         if not 0 < self.expectile < 1:
             raise PrefDataError(f"--expectile must lie in (0, 1), got {self.expectile}")
-        if not self.temperature > 0:
-            raise PrefDataError(f"--temperature must be > 0, got {self.temperature}")
+        if not self.temperature >= 0:
+            raise PrefDataError(f"--temperature must be >= 0 (0: behaviour cloning), got {self.temperature}")
+        if not 0 < self.keep_top <= 1:
+            raise PrefDataError(f"--keep-top must lie in (0, 1], got {self.keep_top}")
 
     def identity(self) -> dict:
         d = asdict(self)
@@ -165,11 +172,13 @@ def score(value: float, random: float, best: float) -> float:
     return 100.0 * (value - random) / (best - random) if best != random else math.nan
 
 
-def pool_transitions(dataset: str, reward: str, run: str | None, scale: str = "standardise"):
+def pool_transitions(dataset: str, reward: str, run: str | None, scale: str = "standardise",
+                     keep_top: float = 1.0):
     """A ``prefdata.rl.buffer.ReplayBuffer`` of every pool step that has a next step in its episode,
     its reward as chosen, scaled by ``scale`` unless zero (``PolicyCheckConfig.reward_scale``; the
     return range is taken over the transitions kept, each episode's last step left out as from the
-    buffer)."""
+    buffer); with ``keep_top`` below 1, only the episodes whose return under that reward is among
+    the top fraction (``PolicyCheckConfig.keep_top``), the scaling taken over them."""
     from prefdata.format import load
     from prefdata.rl.buffer import ReplayBuffer
 
@@ -180,23 +189,36 @@ def pool_transitions(dataset: str, reward: str, run: str | None, scale: str = "s
         buffer = ReplayBuffer.from_episodes(obs, act, offsets)
     except PrefDataError:
         raise PrefDataError(f"{dataset}: the pool's episodes are one step long; IQL needs transitions") from None
-    if reward != "zero":
-        if reward == "true":
-            raw = np.asarray(true_reward, np.float64)[buffer.source_index]
-        else:
-            import reward_learning
+    episode = np.searchsorted(np.asarray(offsets), np.asarray(buffer.source_index), side="right") - 1
+    raw = np.zeros(buffer.size)
+    if reward == "true":
+        raw = np.asarray(true_reward, np.float64)[buffer.source_index]
+    elif reward == "learned":
+        import reward_learning
 
-            assert run is not None  # PolicyCheckConfig requires it for 'learned'
-            raw = np.asarray(reward_learning.load(run).predict(buffer.obs, buffer.act), np.float64)
+        assert run is not None  # PolicyCheckConfig requires it for 'learned'
+        raw = np.asarray(reward_learning.load(run).predict(buffer.obs, buffer.act), np.float64)
+    if keep_top < 1:
+        kept = top_episodes(np.bincount(episode, weights=raw, minlength=len(offsets) - 1), keep_top)
+        mask = kept[episode]
+        buffer, raw, episode = buffer.select(mask), raw[mask], episode[mask]
+    if reward != "zero":
         if scale == "return-range":
-            episode = np.searchsorted(np.asarray(offsets), np.asarray(buffer.source_index), side="right") - 1
-            returns = np.bincount(episode, weights=raw, minlength=len(offsets) - 1)
+            returns = np.bincount(episode, weights=raw, minlength=len(offsets) - 1)[np.unique(episode)]
             span = float(returns.max() - returns.min())
             buffer.reward[:] = (raw * (1000.0 / span if span > 0 else 1.0)).astype(np.float32)
         else:
             std = raw.std()
             buffer.reward[:] = ((raw - raw.mean()) / (std if std > 0 else 1.0)).astype(np.float32)
     return buffer
+
+
+def top_episodes(returns: np.ndarray, fraction: float) -> np.ndarray:
+    """(E,) bool: the episodes whose return is at least the ``ceil(fraction * E)``-th largest (ties at
+    the threshold kept, so equal returns keep every episode)."""
+    k = max(1, math.ceil(fraction * len(returns) - 1e-9))
+    threshold = np.sort(returns)[::-1][k - 1]
+    return returns >= threshold
 
 
 def standardise_obs(buffer, eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
@@ -289,7 +311,7 @@ class PolicyCheck(TrainingRun):
         self.config, self.env_name = config, env
         self.env = make_env(env)
         self.value_key = "success_rate" if env_spec(env).domain == "metaworld" else "return_mean"
-        self.buffer = pool_transitions(config.dataset, config.reward, config.run, config.reward_scale)
+        self.buffer = pool_transitions(config.dataset, config.reward, config.run, config.reward_scale, config.keep_top)
         self.obs_stats = standardise_obs(self.buffer) if config.normalize_obs else None
         self.iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
                              temperature=config.temperature, total_steps=config.steps)
@@ -377,7 +399,7 @@ class PolicyCheck(TrainingRun):
                 "steps": self.agent.n_updates, "transitions": self.buffer.size, "final_score": last["score"],
                 "last_score": float(np.mean([r["score"] for r in self.rows[-LAST:]])),
                 "best_score": max(r["score"] for r in self.rows), "final_return": last["return_mean"],
-                "final_success": last["success_rate"], **self.final_many(), "reference": reference,
+                "final_success": last["success_rate"], **self.final_many(), **self.kept(), "reference": reference,
                 "wall_s": last["wall_s"], "outputs": [CURVE, CURVE_PNG, POLICY, AGENT, CHECKPOINT]}
 
     def evaluate_policy(self, episodes: int) -> dict:
@@ -389,6 +411,14 @@ class PolicyCheck(TrainingRun):
                                     self.env.act_dim)
         stats, _ = evaluate(self.env, deterministic(p.name, p.act), episodes, self.config.seed)
         return stats
+
+    def kept(self) -> dict:
+        """With ``keep_top``: how many of the pool's episodes the run trained on (a kept episode's
+        transitions have consecutive steps; between two episodes the steps jump)."""
+        if self.config.keep_top == 1:
+            return {}
+        steps = np.asarray(self.buffer.source_index)
+        return {"keep_top": self.config.keep_top, "episodes_kept": int(1 + np.count_nonzero(np.diff(steps) != 1))}
 
     def final_many(self) -> dict:
         """With ``final_episodes``: the final policy on that many evaluation episodes."""
@@ -412,7 +442,7 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
 
 POLICY_KEYS = ("steps", "eval_every", "eval_episodes", "expectile", "temperature", "hidden", "batch_size")
 """What a grid's [policy] table may set (``reward-eval policy`` options; the rest is the cell's)."""
-OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs", "final_episodes", "reward_scale")
+OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs", "final_episodes", "reward_scale", "keep_top")
 """[policy] settings a cell's config holds only when set to something other than the default, so
 that the cells of grids written before them keep their keys."""
 

@@ -74,6 +74,26 @@ def test_reference_rewards_need_no_run_and_zero_is_not_true(work):
     assert scores["true"]["best"] > scores["true"]["random"]
 
 
+def test_percent_bc_trains_on_the_top_episodes_with_every_weight_one(work):
+    """--keep-top 0.5 --temperature 0 (50% BC): half the pool's episodes, the best by the true return,
+    and an actor whose advantage weights are all exp(0) = 1."""
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "pbc", *ARGS, "--keep-top", "0.5",
+           "--temperature", "0", "--json", cwd=work)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    from prefdata.format import load
+
+    with load(work / "c.h5") as ds:
+        episodes = len(ds.pool.offsets) - 1
+    assert summary["keep_top"] == 0.5 and summary["episodes_kept"] == -(-episodes // 2)
+    import csv
+
+    rows = list(csv.DictReader(open(work / "pbc" / "curve.csv")))
+    assert [float(row["mean_weight"]) for row in rows] == [1.0] * len(rows)
+    identity = json.loads((work / "pbc" / "config.json").read_text())["identity"]
+    assert identity["keep_top"] == 0.5 and identity["temperature"] == 0.0
+
+
 @pytest.mark.parametrize("args, message", [
     (("--dataset", "c.h5", "--out", "x"), "needs a reward-train run"),
     (("rm", "--reward", "true", "--dataset", "c.h5", "--out", "x"), "takes no RUN"),
@@ -81,6 +101,7 @@ def test_reference_rewards_need_no_run_and_zero_is_not_true(work):
     (("c.h5", "--dataset", "c.h5", "--out", "x"), "c.h5"),
     (("--reward", "true", "--dataset", "c.h5", "--out", "x", "--eval-episodes", "4", "--final-episodes", "2"),
      "--final-episodes must be 0 (off) or at least --eval-episodes (4)"),
+    (("--reward", "true", "--dataset", "c.h5", "--out", "x", "--keep-top", "0"), "--keep-top must lie in (0, 1]"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(work, args, message):
     r = sh("reward-eval", "policy", *args, cwd=work)

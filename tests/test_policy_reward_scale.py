@@ -1,6 +1,7 @@
-"""reward-eval policy's reward scaling for IQL: standardised by default, or IQL's return-range
-scaling (times 1000 over the range of the pool's episode returns, not shifted); a run's identity
-holds the option only when it is not the default."""
+"""reward-eval policy's pool and reward for IQL: the reward standardised by default, or IQL's
+return-range scaling (times 1000 over the range of the pool's episode returns, not shifted); the
+pool's best episodes alone with --keep-top (%BC with --temperature 0); a run's identity holds each
+option only when it is not the default."""
 
 import numpy as np
 import pytest
@@ -29,6 +30,42 @@ def test_return_range_scales_by_1000_over_the_episode_return_range_and_standardi
     assert not zero.reward[:zero.size].any()
 
 
+def _episode_returns(path):
+    from prefdata.format import load
+
+    with load(path) as ds:
+        raw, offsets = np.asarray(ds.pool.reward, np.float64), np.asarray(ds.pool.offsets)
+    full = pool_transitions(str(path), "zero", None)
+    episode = np.searchsorted(offsets, full.source_index, side="right") - 1
+    return raw, offsets, np.bincount(episode, weights=raw[full.source_index], minlength=len(offsets) - 1)
+
+
+def test_keep_top_trains_on_the_best_episodes_by_the_rewards_return_and_scales_over_them(tmp_path):
+    path = make_dataset(tmp_path / "d.h5", episodes=8)
+    raw, offsets, returns = _episode_returns(path)
+    top = pool_transitions(str(path), "true", None, keep_top=0.25)
+    episode = np.searchsorted(offsets, top.source_index, side="right") - 1
+    assert sorted(set(episode)) == sorted(np.argsort(returns)[::-1][:2])  # ceil(0.25 * 8) = 2 episodes
+    steps = np.concatenate([np.arange(offsets[e], offsets[e + 1] - 1) for e in sorted(set(episode))])
+    np.testing.assert_array_equal(top.source_index, steps)  # every transition of the kept episodes, in order
+    kept = raw[top.source_index]
+    full = pool_transitions(str(path), "zero", None)
+    same = np.isin(full.source_index, steps)
+    for name in ("obs", "act", "next_obs"):
+        np.testing.assert_array_equal(getattr(top, name)[:top.size], getattr(full, name)[:full.size][same])
+    np.testing.assert_allclose(top.reward[:top.size], (kept - kept.mean()) / kept.std(), rtol=1e-5, atol=1e-5)
+    assert pool_transitions(str(path), "zero", None, keep_top=0.25).size == pool_transitions(str(path), "zero", None).size
+
+
+def test_top_episodes_keeps_ties_at_the_threshold():
+    from eval.policy import top_episodes
+
+    assert top_episodes(np.array([1.0, 3.0, 2.0, 3.0]), 0.25).tolist() == [False, True, False, True]
+    assert top_episodes(np.array([1.0, 3.0, 2.0, 0.0]), 0.5).tolist() == [False, True, True, False]
+    assert top_episodes(np.zeros(5), 0.1).all()
+    assert top_episodes(np.array([1.0, 2.0]), 1.0).all()
+
+
 def test_the_option_is_checked_and_joins_the_identity_only_when_set():
     base = PolicyCheckConfig(dataset="d.h5", reward="true")
     assert "reward_scale" not in base.identity()
@@ -36,6 +73,13 @@ def test_the_option_is_checked_and_joins_the_identity_only_when_set():
         "return-range"
     with pytest.raises(PrefDataError, match="--reward-scale must be one of standardise, return-range"):
         PolicyCheckConfig(dataset="d.h5", reward="true", reward_scale="minmax")
+    assert "keep_top" not in base.identity()
+    assert PolicyCheckConfig(dataset="d.h5", reward="true", keep_top=0.1, temperature=0.0).identity()["keep_top"] == 0.1
+    for bad in (0.0, 1.5, -0.1):
+        with pytest.raises(PrefDataError, match=r"--keep-top must lie in \(0, 1\]"):
+            PolicyCheckConfig(dataset="d.h5", reward="true", keep_top=bad)
+    with pytest.raises(PrefDataError, match="--temperature must be >= 0"):
+        PolicyCheckConfig(dataset="d.h5", reward="true", temperature=-1.0)
 
 
 def test_grid_tables_refuse_a_fractional_final_episodes_and_an_online_return_range(tmp_path):

@@ -104,6 +104,19 @@ class ReplayBuffer:
         buf.source_index = idx
         return buf
 
+    def select(self, mask: np.ndarray) -> ReplayBuffer:
+        """A new buffer of the filled part's transitions where ``mask`` ((size,) bool) is true, in
+        their order (``source_index`` carried along)."""
+        idx = np.flatnonzero(np.asarray(mask, bool)[:self.size])
+        if len(idx) == 0:
+            raise PrefDataError("replay buffer: the selection keeps no transition")
+        buf = ReplayBuffer(len(idx), self.obs_dim, self.act_dim)
+        for name in _FIELDS:
+            getattr(buf, name)[:] = getattr(self, name)[idx]
+        buf.size, buf.pos = len(idx), 0
+        buf.source_index = None if self.source_index is None else self.source_index[idx]
+        return buf
+
     def arrays(self) -> dict[str, np.ndarray]:
         """The filled part, for a checkpoint."""
         n = self.size
