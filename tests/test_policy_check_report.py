@@ -75,3 +75,35 @@ def test_a_grid_with_final_episodes_gets_a_second_resolution_reading_beside_the_
     assert many["zero_seeds"] == 3 and many["paired_seeds"] == 3 and res["paired_seeds"] == 4  # a cell without it left out
     text = policy_check.markdown(report, ["log.jsonl"])
     assert "`policy_score_final_many`), registered beside the verdict" in text
+
+
+def _stop_cell(sweep, learner, seed, scores):
+    cell = sweep / "cells" / f"walker-learner={learner}-seed={seed}-{seed:012d}"
+    policy = cell / "work" / "policy"
+    policy.mkdir(parents=True)
+    (cell / "cell.json").write_text(json.dumps({"axes": {"learner": learner, "seed": seed}}))
+    (policy / "summary.json").write_text('{"done": true}')
+    rows = ["step,return_mean,score"] + [f"{10 * (i + 1)},0,{s}" for i, s in enumerate(scores)]
+    (policy / "curve.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_the_stopping_table_scores_each_evaluation_by_its_last_three_and_skips_unfinished_cells(tmp_path, capsys):
+    from bench.reports import policy_stop
+
+    sweep = tmp_path / "sweep"
+    _stop_cell(sweep, "true", 0, [10, 20, 30, 40])
+    _stop_cell(sweep, "true", 1, [30, 40, 50, 80])
+    _stop_cell(sweep, "zero", 0, [0, 0, 3, 6])
+    _stop_cell(sweep, "pebble", 0, [99, 99, 99, 99])
+    unfinished = sweep / "cells" / "walker-learner=zero-seed=1-x" / "work" / "policy"
+    unfinished.mkdir(parents=True)
+    assert policy_stop.main([str(sweep)]) == 0
+    rows = capsys.readouterr().out.strip().splitlines()
+    assert "2 seeds" in rows[0] and "1 seeds" in rows[0] and "1 paired" in rows[0]
+    # at 30 updates: true 20 and 40 (sd 14.1), zero 1, gap 20 - 1; at 40: true 30 and 56.7, zero 3, gap 27
+    assert rows[2] == "| 30 | 75% | 30.0 | 14.1 | 1.0 | 19.0 |"
+    assert rows[3] == "| 40 | 100% | 43.3 | 18.9 | 3.0 | 27.0 |"
+    assert len(rows) == 4
+    assert policy_stop.main([str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err
+    assert "no cells folder" in err and len(err.strip().splitlines()) == 1
