@@ -390,7 +390,8 @@ class PolicyCheck(TrainingRun):
         meta = {"env": self.env_name, "reward": c.reward, "run": c.run, "dataset": c.dataset,
                 "dataset_sha256": file_hash(c.dataset), "seed": c.seed,
                 "eval_episodes": c.eval_episodes, "reward_scale": c.reward_scale, "final_return": last["return_mean"],
-                "final_success": last["success_rate"], "final_score": last["score"]}
+                "final_success": last["success_rate"], "final_score": last["score"],
+                "critics_trained": not self.agent.cloning}
         save_state(self.folder / AGENT, offline_agent_state(self.agent, self.obs_stats, meta))
         reference = {"best": self.best, "best_source": self.best_source, "random": self.random_stats[self.value_key],
                      "random_source": f"uniform-random policy on the same {c.eval_episodes} episodes",

@@ -87,6 +87,30 @@ def test_zero_reward_makes_the_actor_update_behaviour_cloning():
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
 
 
+def test_at_temperature_zero_only_the_actor_trains_and_it_is_the_full_updates_actor_bit_for_bit():
+    """Every weight is exp(0 * A) = 1 whatever the critics say, so the update skips them: the actor and
+    log-std equal those of the full update (forced) exactly, and the critics stay at their initialisation."""
+    config = IQLConfig(hidden=(16, 16), batch_size=32, total_steps=10, temperature=0.0)
+    cloning, full = IQLAgent(5, 2, config, seed=5), IQLAgent(5, 2, config, seed=5)
+    assert cloning.cloning
+    full.cloning = False
+    critic_before = copy.deepcopy(cloning.critic.state_dict())
+    buf, rng = buffer(), np.random.default_rng(3)
+    for _ in range(6):
+        batch = buf.sample(32, rng)
+        cloning.update(batch)
+        full.update(batch)
+    for a, b in zip(cloning.actor.parameters(), full.actor.parameters()):
+        assert torch.equal(a, b)
+    assert torch.equal(cloning.log_std, full.log_std)
+    assert all(torch.equal(v, critic_before[k]) for k, v in cloning.critic.state_dict().items())
+    assert not all(torch.equal(v, critic_before[k]) for k, v in full.critic.state_dict().items())
+    m, f = cloning.metrics(), full.metrics()
+    assert m["mean_weight"] == f["mean_weight"] == 1.0 and m["actor_loss"] == f["actor_loss"]
+    assert np.isnan(m["q_loss"]) and np.isnan(m["v_loss"]) and not np.isnan(f["q_loss"])
+    assert not IQLAgent(5, 2, TINY, seed=5).cloning
+
+
 def test_snapshot_arrays_act_like_the_actor():
     from prefdata.policy import NumpyPolicy
 

@@ -11,7 +11,10 @@ Per update, on a batch (s, a, r, s', not_done), in the order of the reference im
    Gaussian with mean ``tanh(net(s))`` and a state-independent log-std, its learning rate on a cosine
    schedule over ``total_steps``.
 With a zero reward everywhere and Q, V at zero, every weight is exp(0) = 1: the actor's update is
-behaviour cloning (tests/test_iql.py).
+behaviour cloning (tests/test_iql.py). At temperature 0 every weight is exp(0) = 1 whatever the
+critics say, so nothing reads them: the update is the actor's alone (behaviour cloning, %BC on a
+filtered pool), the same actor bit for bit as the full update gives, and the critics and the value
+network stay at their initialisation.
 
 Settings (``IQLConfig`` defaults) are those of Preference Transformer, Uni-RLHF and CORL's IQL on
 MuJoCo locomotion: 2 x 256 networks, batch 256, lr 3e-4, expectile 0.7, temperature 3.0, gamma 0.99,
@@ -101,6 +104,9 @@ class IQLAgent:
         self._metric_count = 0
         # compile: the gradient function as an inductor graph (as SACAgent's; not the eager bits)
         self._compiled = torch.compile(self._gradients, dynamic=False) if compile else None
+        self.cloning = config.temperature == 0
+        """Every advantage weight is 1: only the actor is trained (``update``)."""
+        self._compiled_cloning = torch.compile(self._cloning_gradients, dynamic=False) if compile else None
 
     def actor_lr(self, step: int) -> float:
         """Cosine schedule from ``lr`` to 0 over ``total_steps`` updates."""
@@ -113,12 +119,15 @@ class IQLAgent:
         reads the parameters as they were before the step (the value regresses on the target critics,
         the critics on V(s') and the actor weighs by the advantage, all taken first), so one pure
         function computes them all and the three Adam steps follow it."""
-        gradients = self._compiled or self._gradients
-        v_grads, q_grads, a_grads, stats = gradients(batch.obs, batch.act, batch.reward, batch.not_done,
-                                                     batch.next_obs)
-        fused_adam(self.value_opt, [v_grads])
-        fused_adam(self.critic_opt, [q_grads])
-        ops.foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), self.config.tau)
+        if self.cloning:
+            a_grads, stats = (self._compiled_cloning or self._cloning_gradients)(batch.obs, batch.act)
+        else:
+            gradients = self._compiled or self._gradients
+            v_grads, q_grads, a_grads, stats = gradients(batch.obs, batch.act, batch.reward, batch.not_done,
+                                                         batch.next_obs)
+            fused_adam(self.value_opt, [v_grads])
+            fused_adam(self.critic_opt, [q_grads])
+            ops.foreach_lerp_(list(self.critic_target.parameters()), list(self.critic.parameters()), self.config.tau)
         self.actor_opt.param_groups[0]["lr"] = self.actor_lr(self.n_updates)
         fused_adam(self.actor_opt, [a_grads])
         self.n_updates += 1
@@ -148,6 +157,22 @@ class IQLAgent:
         q_grads, _ = self.critic.backward(q_acts, diff.mul_(2.0 / diff.numel()))
         # 3. Actor: advantage-weighted log-likelihood of the dataset's actions.
         w = (adv * c.temperature).exp_().clamp_(max=c.max_weight)  # (B, 1)
+        a_grads, actor_loss = self._actor_gradients(obs, act, w)
+        stats = torch.stack([q_loss, v_loss, actor_loss, w.mean(), adv.mean()])
+        return v_grads, q_grads, a_grads, stats
+
+    def _cloning_gradients(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """The actor's gradients with every weight 1 (temperature 0), and the metrics (the critics'
+        and the advantage's NaN: not computed)."""
+        w = torch.ones((obs.shape[0], 1))
+        a_grads, actor_loss = self._actor_gradients(obs, act, w)
+        nan = torch.tensor(math.nan)
+        return a_grads, torch.stack([nan, nan, actor_loss, w.mean(), nan])
+
+    def _actor_gradients(self, obs: torch.Tensor, act: torch.Tensor,
+                         w: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """The actor's (with its log-std's) gradients of ``mean(w * -log pi(act | obs))``, written out."""
+        B = obs.shape[0]
         layers = linears(self.actor)
         out, a_acts = linear_forward(layers, obs)
         mean = torch.tanh(out)
@@ -161,8 +186,7 @@ class IQLAgent:
         grads = linear_backward(layers, a_acts, d_out)
         inside = (self.log_std >= LOG_STD_MIN) & (self.log_std <= LOG_STD_MAX)
         d_log_std = -((w / B) * (z.square() * inv_var - 1)).sum(0) * inside
-        stats = torch.stack([q_loss, v_loss, actor_loss, w.mean(), adv.mean()])
-        return v_grads, q_grads, [*grads, d_log_std], stats
+        return [*grads, d_log_std], actor_loss
 
     def metrics(self) -> dict[str, float]:
         """Means over the updates since the last call."""
