@@ -14,7 +14,6 @@ sizes (obs 24, act 6), sampling from a 100 000-transition buffer included.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
@@ -24,6 +23,9 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from iql_stacking_bound import ACT_DIM, OBS_DIM, parse, synthetic_buffer  # noqa: E402
 
 from prefdata.common.machine import cpu_name  # noqa: E402
 from prefdata.rl.buffer import ReplayBuffer  # noqa: E402
@@ -38,18 +40,11 @@ def seconds_per_update(agent: IQLAgent, buffer: ReplayBuffer, updates: int, rng:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--updates", type=int, default=200)
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--hidden", default="256,256")
-    args = p.parse_args()
-    torch.set_num_threads(1)
-    hidden = tuple(int(h) for h in args.hidden.split(","))
+    args = parse(__doc__.splitlines()[0])
+    hidden = args.hidden
     rng = np.random.default_rng(0)
-    n, obs_dim, act_dim = 100_000, 24, 6
-    obs = rng.standard_normal((n + 1, obs_dim)).astype(np.float32)
-    act = rng.uniform(-1, 1, (n + 1, act_dim)).astype(np.float32)
-    buffer = ReplayBuffer.from_episodes(obs, act, np.array([0, n + 1]), rng.standard_normal(n + 1).astype(np.float32))
+    obs_dim, act_dim = OBS_DIM, ACT_DIM
+    buffer = synthetic_buffer(rng)
     iql = IQLAgent(obs_dim, act_dim, IQLConfig(hidden=hidden), seed=0)
     before = IQLAgent(obs_dim, act_dim, IQLConfig(hidden=hidden, temperature=0.0), seed=0)
     before.cloning = False

@@ -37,20 +37,37 @@ def rate(agent: IQLAgent, buffer: ReplayBuffer, batch: int, updates: int, rng: n
     return (time.perf_counter() - start) / updates
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--k", type=int, default=4)
+OBS_DIM, ACT_DIM = 24, 6
+"""Walker's sizes."""
+
+
+def parse(description: str, **extra: int) -> argparse.Namespace:
+    """--updates, --repeats, --hidden (and ``extra`` integer options); one torch thread from here on."""
+    p = argparse.ArgumentParser(description=description)
+    for name, default in extra.items():
+        p.add_argument(f"--{name}", type=int, default=default)
     p.add_argument("--updates", type=int, default=200)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--hidden", default="256,256")
     args = p.parse_args()
+    args.hidden = tuple(int(h) for h in args.hidden.split(","))
     torch.set_num_threads(1)
-    hidden = tuple(int(h) for h in args.hidden.split(","))
+    return args
+
+
+def synthetic_buffer(rng: np.random.Generator, n: int = 100_000) -> ReplayBuffer:
+    """``n`` random transitions of walker's sizes with random rewards."""
+    obs = rng.standard_normal((n + 1, OBS_DIM)).astype(np.float32)
+    act = rng.uniform(-1, 1, (n + 1, ACT_DIM)).astype(np.float32)
+    return ReplayBuffer.from_episodes(obs, act, np.array([0, n + 1]), rng.standard_normal(n + 1).astype(np.float32))
+
+
+def main() -> None:
+    args = parse(__doc__.splitlines()[0], k=4)
+    hidden = args.hidden
     rng = np.random.default_rng(0)
-    n, obs_dim, act_dim = 100_000, 24, 6
-    obs = rng.standard_normal((n + 1, obs_dim)).astype(np.float32)
-    act = rng.uniform(-1, 1, (n + 1, act_dim)).astype(np.float32)
-    buffer = ReplayBuffer.from_episodes(obs, act, np.array([0, n + 1]), rng.standard_normal(n + 1).astype(np.float32))
+    obs_dim, act_dim = OBS_DIM, ACT_DIM
+    buffer = synthetic_buffer(rng)
     one = IQLAgent(obs_dim, act_dim, IQLConfig(hidden=hidden, batch_size=256), seed=0)
     big = IQLAgent(obs_dim, act_dim, IQLConfig(hidden=hidden, batch_size=256 * args.k), seed=0)
     rate(one, buffer, 256, 20, rng)
