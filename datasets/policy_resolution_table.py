@@ -30,9 +30,10 @@ from eval.stats import bootstrap_ci  # noqa: E402
 
 SCORES = (("policy_score_last3", "last 3"), ("policy_score", "final"), ("policy_best_score", "best"))
 GAP, SPREAD = 40.0, 5.0
-DEFAULTS = {"normalize_obs": False, "temperature": 3.0, "expectile": 0.7, "steps": 100000}
+DEFAULTS = {"normalize_obs": False, "temperature": 3.0, "expectile": 0.7, "steps": 100000, "keep_top": 1.0}
 LABELS = {"normalize_obs": lambda v: "standardised obs", "temperature": lambda v: f"temperature {v:g}",
-          "expectile": lambda v: f"expectile {v:g}", "steps": lambda v: f"{v // 1000}k updates"}
+          "expectile": lambda v: f"expectile {v:g}", "steps": lambda v: f"{v // 1000}k updates",
+          "keep_top": lambda v: f"top {v:g} of the episodes"}
 
 
 def settings(record: dict, *, ignore_temperature: bool = False) -> tuple[str, ...]:
@@ -70,11 +71,14 @@ def table(paths: list[Path]) -> list[str]:
              "| std <= 5 |",
              "|---|---|---|---:|---:|---:|---:|---|---|"]
     rng = np.random.default_rng(0)
-    rows = list(true_lines) + [k for k in zero_lines if k not in true_lines]
+    def plain_of(options: tuple) -> tuple:
+        return tuple(o for o in options if not o.startswith("temperature"))
+
+    matched = {(name, plain_of(options)) for name, options in true_lines}
+    rows = list(true_lines) + [k for k in zero_lines if k not in matched]
     for name, options in rows:
         true = true_lines.get((name, options), {})
-        plain = tuple(o for o in options if not o.startswith("temperature"))
-        zero = zero_lines.get((name, plain), {})
+        zero = zero_lines.get((name, plain_of(options)), {})
         seeds = sorted(set(true) & set(zero))
         for key, label in SCORES:
             t = np.array([true[s][key] for s in sorted(true)], float)
