@@ -77,6 +77,27 @@ def test_a_grid_with_final_episodes_gets_a_second_resolution_reading_beside_the_
     assert "`policy_score_final_many`), registered beside the verdict" in text
 
 
+def test_each_tasks_policy_learner_is_named_and_a_task_of_two_learners_is_refused(tmp_path):
+    from prefdata.common.errors import PrefDataError
+
+    iql, bc = _log(tmp_path / "walker.jsonl", seeds=3), _log(tmp_path / "cheetah.jsonl", seeds=3)
+    lines = [json.loads(x) for x in bc.read_text().splitlines()]
+    for r in lines:
+        r["axes"]["dataset"] = "cheetah"
+        r["config"] = {"policy": {"keep_top": 0.1, "temperature": 0.0}}
+    bc.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    report = policy_check.analyse([iql, bc], resamples=50)
+    assert report["tasks"]["walker"]["policy"] == "IQL" and report["tasks"]["cheetah"]["policy"] == "10% BC"
+    text = policy_check.markdown(report, ["walker.jsonl", "cheetah.jsonl"])
+    assert "| cheetah | 10% BC | 3, " in text and "## Learners on cheetah (10% BC)" in text
+    assert policy_check.policy_learner({"temperature": 0.0}) == "behaviour cloning"
+    assert policy_check.policy_learner({"keep_top": 0.25}) == "IQL on the top 25% of episodes"
+    lines[0]["config"] = {"policy": {}}
+    bc.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    with pytest.raises(PrefDataError, match="several policy learners on cheetah"):
+        policy_check.analyse([bc], resamples=50)
+
+
 def _stop_cell(sweep, learner, seed, scores):
     cell = sweep / "cells" / f"walker-learner={learner}-seed={seed}-{seed:012d}"
     policy = cell / "work" / "policy"

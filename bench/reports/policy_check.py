@@ -7,11 +7,13 @@ grid ran.
 ``LOG``: results logs of policy grids (``datasets/grids/policy-check-*.toml``; several are read
 together, a cell taken from the first log that has it). Per task (a grid dataset):
 
-1. **Resolution**: IQL on the true reward and on a zero reward, each seed on its own data: their
+1. **Resolution**: the task's policy learner (IQL, or %BC where a grid's [policy] table sets
+   ``keep_top`` and temperature 0; named in the tables) on the true reward and on a zero reward,
+   each seed on its own data: their
    means and seed-to-seed standard deviations, true minus zero paired by seed with its 95% bootstrap
    interval over seeds, and the two targets (a gap of at least 40 points, a true-reward standard
    deviation of at most 5).
-2. **Learners**: every learner's policy score (``policy_score_last3``: the mean of IQL's last three
+2. **Learners**: every learner's policy score (``policy_score_last3``: the mean of the policy's last three
    evaluations) with its interval over seeds, and its paired difference from PEBBLE by seed (bootstrap
    interval, Wilcoxon p, Holm across the task's comparisons).
 3. **Which offline metric predicts the policy**: for each metric of ``METRICS`` the Spearman rank
@@ -55,23 +57,41 @@ FAMILY = 16
 not started, a metric missing) counts with p = 1, so an adjusted p never shrinks as tests are added."""
 
 
-def read_cells(paths: Sequence[Path]) -> dict[str, dict[tuple[str, int], dict]]:
-    """{task: {(learner, seed): metrics}} over the logs' finished cells."""
+def policy_learner(policy: dict) -> str:
+    """What trained a cell's policy, from its [policy] settings: IQL, or behaviour cloning (temperature
+    0), on the whole pool or its top episodes (``keep_top``: %BC)."""
+    top = float(policy.get("keep_top", 1.0))
+    if float(policy.get("temperature", 3.0)) == 0:
+        return f"{top:.0%} BC" if top < 1 else "behaviour cloning"
+    return f"IQL on the top {top:.0%} of episodes" if top < 1 else "IQL"
+
+
+def read_cells(paths: Sequence[Path], learners: dict[str, str] | None = None) -> dict[str, dict[tuple[str, int], dict]]:
+    """{task: {(learner, seed): metrics}} over the logs' finished cells; ``learners``, if given, gets
+    each task's policy learner (``policy_learner``)."""
     from eval.results_log import done_records
     from prefdata.common.errors import PrefDataError
 
     out: dict[str, dict[tuple[str, int], dict]] = {}
     teachers: dict[str, set] = {}
+    policies: dict[str, set] = {}
     for _, r in done_records(list(paths), None):
         a = r["axes"]
         score = r.get("metrics", {}).get(SCORE)
         if "learner" not in a or not isinstance(score, (int, float)) or not math.isfinite(score):
             continue
         teachers.setdefault(str(a["dataset"]), set()).add(a.get("teacher"))
+        policies.setdefault(str(a["dataset"]), set()).add(policy_learner(r.get("config", {}).get("policy", {})))
         out.setdefault(str(a["dataset"]), {}).setdefault((str(a["learner"]), int(a["seed"])), r["metrics"])
     mixed = sorted(t for t, s in teachers.items() if len(s) > 1)
     if mixed:
         raise PrefDataError(f"the logs hold cells of several teachers on {mixed[0]}: give one policy grid's log a task")
+    mixed = sorted(t for t, s in policies.items() if len(s) > 1)
+    if mixed:
+        raise PrefDataError(f"the logs hold cells of several policy learners on {mixed[0]} "
+                            f"({', '.join(sorted(policies[mixed[0]]))}): give one policy grid's log a task")
+    if learners is not None:
+        learners.update({t: next(iter(s)) for t, s in policies.items()})
     return out
 
 
@@ -182,10 +202,12 @@ def metric_test(task: str, cells: dict[tuple[str, int], dict], metric: str, resa
 def analyse(paths: Sequence[Path], resamples: int = 10_000) -> dict:
     from eval.stats import holm, stream
 
-    tasks = read_cells(paths)
+    policy: dict[str, str] = {}
+    tasks = read_cells(paths, policy)
     report: dict = {"tasks": {}, "metrics": []}
     for task, cells in tasks.items():
-        report["tasks"][task] = {"resolution": resolution(cells, stream("policy-check", task, "resolution")),
+        report["tasks"][task] = {"policy": policy[task],
+                                 "resolution": resolution(cells, stream("policy-check", task, "resolution")),
                                  "learners": learner_rows(task, cells)}
         if any(MANY in m for m in cells.values()):  # registered beside the verdict (policy-check-notes.md)
             report["tasks"][task]["resolution_many"] = resolution(cells, stream("policy-check", task, "resolution", MANY),
@@ -206,8 +228,8 @@ def _f(v: float, fmt: str = ".1f") -> str:
     return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "-"
 
 
-def _resolution_row(task: str, r: dict) -> str:
-    return (f"| {task} | {r['true_seeds']}, {_f(r['true_mean'])} ({_f(r['true_sd'])}) | {r['zero_seeds']}, "
+def _resolution_row(task: str, r: dict, policy: str) -> str:
+    return (f"| {task} | {policy} | {r['true_seeds']}, {_f(r['true_mean'])} ({_f(r['true_sd'])}) | {r['zero_seeds']}, "
             f"{_f(r['zero_mean'])} ({_f(r['zero_sd'])}) | {_f(r['gap'])} [{_f(r['gap_low'])}, "
             f"{_f(r['gap_high'])}], {r['paired_seeds']} | {'yes' if r['gap_met'] else 'no'} | "
             f"{'yes' if r['spread_met'] else 'no'} |")
@@ -216,23 +238,24 @@ def _resolution_row(task: str, r: dict) -> str:
 def markdown(report: dict, sources: Sequence[str]) -> str:
     lines = ["# The policy check", "",
              "Written by `python -m bench.reports.policy_check " + " ".join(sources) + "`; the analysis is the one "
-             "registered in `datasets/grids/policy-check-notes.md` before the grid ran. Score: IQL's normalised "
-             "score averaged over its last three evaluations (0 random, 100 the zoo's best).", "",
+             "registered in `datasets/grids/policy-check-notes.md` before the grid ran. Score: the policy's normalised "
+             "score averaged over its last three evaluations (0 random, 100 the zoo's best); the policy learner "
+             "of each task is named beside it.", "",
              "## Resolution", "",
-             "| task | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], paired seeds | gap >= 40 "
-             "| true sd <= 5 |", "|---|---:|---:|---:|---|---|"]
+             "| task | policy learner | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], "
+             "paired seeds | gap >= 40 | true sd <= 5 |", "|---|---|---:|---:|---:|---|---|"]
     for task, t in report["tasks"].items():
-        lines.append(_resolution_row(task, t["resolution"]))
+        lines.append(_resolution_row(task, t["resolution"], t["policy"]))
     many = {task: t["resolution_many"] for task, t in report["tasks"].items() if "resolution_many" in t}
     if many:
         lines += ["", "The same on the final policy's score over the [policy] table's final_episodes episodes "
                   f"(`{MANY}`), registered beside the verdict, not in its place:", "",
-                  "| task | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], paired seeds | "
-                  "gap >= 40 | true sd <= 5 |", "|---|---:|---:|---:|---|---|"]
+                  "| task | policy learner | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], "
+                  "paired seeds | gap >= 40 | true sd <= 5 |", "|---|---|---:|---:|---:|---|---|"]
         for task, r in many.items():
-            lines.append(_resolution_row(task, r))
+            lines.append(_resolution_row(task, r, report["tasks"][task]["policy"]))
     for task, t in report["tasks"].items():
-        lines += ["", f"## Learners on {task}", "",
+        lines += ["", f"## Learners on {task} ({t['policy']})", "",
                   "| learner | seeds | score [95% CI] | minus PEBBLE, paired [95% CI] | p | p (Holm) |",
                   "|---|---:|---:|---:|---:|---:|"]
         for r in t["learners"]:
