@@ -113,6 +113,10 @@ class PolicyCheckConfig:
     reward (over the steps kept as transitions), ties at the threshold kept, so a zero reward keeps
     every episode; the reward is then scaled over the kept transitions. With ``temperature`` 0 this
     is %BC (D4RL, CORL: 0.1 is 10% BC). 1: the whole pool."""
+    train_critics: bool = False
+    """At ``temperature`` 0 the actor reads no critic, so the critics and the value network are not
+    trained (the actor is the same either way, bit for bit); on: train them anyway, as IQL on the
+    kept transitions, for a fine-tuning start (``pebble-finetune --init-policy``) that wants them."""
     command: str = field(default="", compare=False)
 
     def __post_init__(self) -> None:
@@ -315,7 +319,8 @@ class PolicyCheck(TrainingRun):
         self.obs_stats = standardise_obs(self.buffer) if config.normalize_obs else None
         self.iql = IQLConfig(hidden=config.hidden, batch_size=config.batch_size, expectile=config.expectile,
                              temperature=config.temperature, total_steps=config.steps)
-        self.agent = IQLAgent(self.env.obs_dim, self.env.act_dim, self.iql, seed=config.seed, compile=config.compile)
+        self.agent = IQLAgent(self.env.obs_dim, self.env.act_dim, self.iql, seed=config.seed, compile=config.compile,
+                              train_critics=config.train_critics)
         self.rng = np.random.default_rng(np.random.SeedSequence([config.seed, 4]))
         self.best, self.best_source = zoo_reference(env)
         self.rows: list[dict] = []
@@ -443,7 +448,7 @@ def run_policy_check(config: PolicyCheckConfig, resume: bool = False, force: boo
 
 POLICY_KEYS = ("steps", "eval_every", "eval_episodes", "expectile", "temperature", "hidden", "batch_size")
 """What a grid's [policy] table may set (``reward-eval policy`` options; the rest is the cell's)."""
-OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs", "final_episodes", "reward_scale", "keep_top")
+OPTIONAL_POLICY_KEYS = ("compile", "normalize_obs", "final_episodes", "reward_scale", "keep_top", "train_critics")
 """[policy] settings a cell's config holds only when set to something other than the default, so
 that the cells of grids written before them keep their keys."""
 
@@ -454,7 +459,7 @@ def policy_settings(table: dict) -> dict:
     unknown = sorted(set(table) - set(known))
     if unknown:
         raise PrefDataError(f"grid: [policy] does not know {', '.join(unknown)}; known: {', '.join(known)}")
-    for option in ("compile", "normalize_obs"):
+    for option in ("compile", "normalize_obs", "train_critics"):
         if not isinstance(table.get(option, False), bool):
             raise PrefDataError(f"grid: [policy] {option} must be true or false, got {table[option]!r}")
     episodes = table.get("final_episodes", 0)

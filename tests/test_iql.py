@@ -108,7 +108,7 @@ def test_at_temperature_zero_only_the_actor_trains_and_it_is_the_full_updates_ac
     m, f = cloning.metrics(), full.metrics()
     assert m["mean_weight"] == f["mean_weight"] == 1.0 and m["actor_loss"] == f["actor_loss"]
     assert np.isnan(m["q_loss"]) and np.isnan(m["v_loss"]) and not np.isnan(f["q_loss"])
-    assert not IQLAgent(5, 2, TINY, seed=5).cloning
+    assert not IQLAgent(5, 2, TINY, seed=5).cloning and not IQLAgent(5, 2, config, seed=5, train_critics=True).cloning
 
 
 def test_snapshot_arrays_act_like_the_actor():

@@ -86,9 +86,12 @@ METRICS = ("q_loss", "v_loss", "actor_loss", "mean_weight", "mean_advantage")
 class IQLAgent:
     """Actor, twin critics with targets, value network and their optimisers; deterministic given
     ``seed`` (weights from the agent's own generator; updates draw nothing). ``compile``: the
-    gradient function as a ``torch.compile`` graph (docs/performance.md), off by default."""
+    gradient function as a ``torch.compile`` graph (docs/performance.md), off by default.
+    ``train_critics``: at temperature 0, train the critics and the value network anyway (the actor
+    does not read them; a fine-tuning start does)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, config: IQLConfig, seed: int = 0, compile: bool = False):
+    def __init__(self, obs_dim: int, act_dim: int, config: IQLConfig, seed: int = 0, compile: bool = False,
+                 train_critics: bool = False):
         self.obs_dim, self.act_dim, self.config = obs_dim, act_dim, config
         g = torch.Generator().manual_seed(int(np.random.SeedSequence([seed, 0]).generate_state(1)[0]))
         self.actor = linear_stack([obs_dim, *config.hidden, act_dim], g)
@@ -104,8 +107,8 @@ class IQLAgent:
         self._metric_count = 0
         # compile: the gradient function as an inductor graph (as SACAgent's; not the eager bits)
         self._compiled = torch.compile(self._gradients, dynamic=False) if compile else None
-        self.cloning = config.temperature == 0
-        """Every advantage weight is 1: only the actor is trained (``update``)."""
+        self.cloning = config.temperature == 0 and not train_critics
+        """Every advantage weight is 1 and nothing else asks for the critics: only the actor is trained."""
         self._compiled_cloning = torch.compile(self._cloning_gradients, dynamic=False) if compile else None
 
     def actor_lr(self, step: int) -> float:
