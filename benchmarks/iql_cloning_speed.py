@@ -53,7 +53,8 @@ def main() -> None:
         batch = buffer.sample(256, rng)
         before.update(batch)
         now.update(batch)
-    if not all(torch.equal(a, b) for a, b in zip(before.actor.parameters(), now.actor.parameters())):
+    if not all(torch.equal(a, b) for a, b in zip([*before.actor.parameters(), before.log_std],
+                                                  [*now.actor.parameters(), now.log_std])):
         raise SystemExit("the actor-only update's actor differs from the full update's at temperature 0")
     times: dict[str, list[float]] = {"iql": [], "before": [], "now": []}
     for agent in (iql, before, now):

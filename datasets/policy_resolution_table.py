@@ -10,8 +10,9 @@ minus zero paired by seed (mean, 95% bootstrap interval over seeds), for each of
 cell records: the final evaluation, the mean of the last three, the best. The targets: true minus
 zero at least 40, the true score's standard deviation at most 5.
 
-Cells whose IQL settings differ (``[policy]`` of their grid: standardised observations, temperature,
-expectile, steps) are rows of their own, the settings beside the pool's name. A zero reward weighs
+Cells whose policy settings differ (``[policy]`` of their grid: standardised observations,
+temperature, expectile, steps, ``keep_top``; temperature 0 with ``keep_top`` is %BC) are rows of their
+own, the settings beside the pool's name (the column says IQL for all of them). A zero reward weighs
 every transition exp(0) = 1 whatever the temperature, so a true-reward row at another temperature
 pairs with the zero line of its other settings.
 """

@@ -6,9 +6,12 @@ Rewards: ``learned`` (the run's ensemble mean), ``true`` (the simulator's, store
 ``zero`` (behaviour cloning in disguise: the lower reference line). Learned and true rewards are
 standardised over the pool's transitions (mean 0, std 1), so the temperature means the same for
 both; ``--reward-scale return-range`` scales them as IQL's paper and CORL do on locomotion instead
-(times 1000 over the range of the pool's episode returns). Pool episodes end by their time limit on
-the nine tasks, so no transition is terminal; the last step of each episode has no next observation
-and is left out.
+(times 1000 over the range of the pool's episode returns). ``--keep-top F`` trains on the pool's
+best episodes alone (the top fraction F by their return under the chosen reward); with
+``--temperature 0`` every advantage weight is 1 and the actor is behaviour cloning of them, D4RL's
+and CORL's %BC (10% BC at F = 0.1), and only the actor is trained (``--train-critics``: the critics
+too, for a fine-tuning start). Pool episodes end by their time limit on the nine tasks, so no
+transition is terminal; the last step of each episode has no next observation and is left out.
 
 Score: ``100 * (R - R_random) / (R_best - R_random)`` with R the deterministic policy's mean return
 over ``eval_episodes`` fixed-seed episodes (success rate on Meta-world), R_best the best snapshot
@@ -115,7 +118,7 @@ class PolicyCheckConfig:
     is %BC (D4RL, CORL: 0.1 is 10% BC). 1: the whole pool."""
     train_critics: bool = False
     """At ``temperature`` 0 the actor reads no critic, so the critics and the value network are not
-    trained (the actor is the same either way, bit for bit); on: train them anyway, as IQL on the
+    trained (the actor is the same either way, bit for bit in eager mode); on: train them anyway, as IQL on the
     kept transitions, for a fine-tuning start (``pebble-finetune --init-policy``) that wants them."""
     command: str = field(default="", compare=False)
 
@@ -138,8 +141,11 @@ class PolicyCheckConfig:
             raise PrefDataError(f"--expectile must lie in (0, 1), got {self.expectile}")
         if not self.temperature >= 0:
             raise PrefDataError(f"--temperature must be >= 0 (0: behaviour cloning), got {self.temperature}")
-        if not 0 < self.keep_top <= 1:
-            raise PrefDataError(f"--keep-top must lie in (0, 1], got {self.keep_top}")
+        if isinstance(self.keep_top, bool) or not isinstance(self.keep_top, (int, float)) or not 0 < self.keep_top <= 1:
+            raise PrefDataError(f"--keep-top must be a number in (0, 1], got {self.keep_top!r}")
+        if self.train_critics and self.temperature != 0:
+            raise PrefDataError("--train-critics needs --temperature 0 (at any other temperature the critics are "
+                                "trained anyway)")
 
     def identity(self) -> dict:
         d = asdict(self)
@@ -203,7 +209,13 @@ def pool_transitions(dataset: str, reward: str, run: str | None, scale: str = "s
         assert run is not None  # PolicyCheckConfig requires it for 'learned'
         raw = np.asarray(reward_learning.load(run).predict(buffer.obs, buffer.act), np.float64)
     if keep_top < 1:
-        kept = top_episodes(np.bincount(episode, weights=raw, minlength=len(offsets) - 1), keep_top)
+        present = np.unique(episode)  # the episodes with transitions (all of them on the nine tasks)
+        returns = np.bincount(episode, weights=raw, minlength=len(offsets) - 1)[present]
+        if not np.isfinite(returns).all():
+            raise PrefDataError(f"{run or dataset}: the reward gives non-finite episode returns, so --keep-top "
+                                "cannot rank them")
+        kept = np.zeros(len(offsets) - 1, bool)
+        kept[present[top_episodes(returns, keep_top)]] = True
         mask = kept[episode]
         buffer, raw, episode = buffer.select(mask), raw[mask], episode[mask]
     if reward != "zero":

@@ -118,7 +118,8 @@ def test_percent_bc_trains_on_the_top_episodes_with_every_weight_one(work):
     (("c.h5", "--dataset", "c.h5", "--out", "x"), "c.h5"),
     (("--reward", "true", "--dataset", "c.h5", "--out", "x", "--eval-episodes", "4", "--final-episodes", "2"),
      "--final-episodes must be 0 (off) or at least --eval-episodes (4)"),
-    (("--reward", "true", "--dataset", "c.h5", "--out", "x", "--keep-top", "0"), "--keep-top must lie in (0, 1]"),
+    (("--reward", "true", "--dataset", "c.h5", "--out", "x", "--keep-top", "0"), "--keep-top must be a number in (0, 1]"),
+    (("--reward", "true", "--dataset", "c.h5", "--out", "x", "--train-critics"), "--train-critics needs --temperature 0"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(work, args, message):
     r = sh("reward-eval", "policy", *args, cwd=work)

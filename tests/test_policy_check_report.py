@@ -102,7 +102,7 @@ def _stop_cell(sweep, learner, seed, scores):
     cell = sweep / "cells" / f"walker-learner={learner}-seed={seed}-{seed:012d}"
     policy = cell / "work" / "policy"
     policy.mkdir(parents=True)
-    (cell / "cell.json").write_text(json.dumps({"axes": {"learner": learner, "seed": seed}}))
+    (cell / "cell.json").write_text(json.dumps({"axes": {"dataset": "walker", "learner": learner, "seed": seed}}))
     (policy / "summary.json").write_text('{"done": true}')
     rows = ["step,return_mean,score"] + [f"{10 * (i + 1)},0,{s}" for i, s in enumerate(scores)]
     (policy / "curve.csv").write_text("\n".join(rows) + "\n")
@@ -128,3 +128,12 @@ def test_the_stopping_table_scores_each_evaluation_by_its_last_three_and_skips_u
     assert policy_stop.main([str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err
     assert "no cells folder" in err and len(err.strip().splitlines()) == 1
+    assert policy_stop.main([str(sweep), "--last", "5"]) == 2
+    assert "fewer than --last 5" in capsys.readouterr().err
+    other = sweep / "cells" / "cheetah-learner=true-seed=2-x"
+    (other / "work" / "policy").mkdir(parents=True)
+    (other / "cell.json").write_text(json.dumps({"axes": {"dataset": "cheetah", "learner": "true", "seed": 2}}))
+    (other / "work" / "policy" / "summary.json").write_text('{"done": true}')
+    (other / "work" / "policy" / "curve.csv").write_text("step,return_mean,score\n10,0,1\n")
+    assert policy_stop.main([str(sweep)]) == 2
+    assert "several datasets" in capsys.readouterr().err

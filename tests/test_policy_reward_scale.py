@@ -57,6 +57,19 @@ def test_keep_top_trains_on_the_best_episodes_by_the_rewards_return_and_scales_o
     assert pool_transitions(str(path), "zero", None, keep_top=0.25).size == pool_transitions(str(path), "zero", None).size
 
 
+def test_return_range_with_keep_top_is_taken_over_the_kept_episodes_alone(tmp_path):
+    path = make_dataset(tmp_path / "d.h5", episodes=8)
+    raw, offsets, returns = _episode_returns(path)
+    top = pool_transitions(str(path), "true", None, "return-range", keep_top=0.5)
+    kept = np.sort(np.argsort(returns)[::-1][:4])
+    span = returns[kept].max() - returns[kept].min()
+    np.testing.assert_array_equal(top.reward[:top.size], (raw[top.source_index] * (1000.0 / span)).astype(np.float32))
+    from prefdata.rl.buffer import ReplayBuffer
+
+    with pytest.raises(PrefDataError, match="the selection has shape"):
+        ReplayBuffer.select(top, np.ones(top.size + 1, bool))
+
+
 def test_top_episodes_keeps_ties_at_the_threshold():
     from eval.policy import top_episodes
 
@@ -76,8 +89,17 @@ def test_the_option_is_checked_and_joins_the_identity_only_when_set():
     assert "keep_top" not in base.identity()
     assert PolicyCheckConfig(dataset="d.h5", reward="true", keep_top=0.1, temperature=0.0).identity()["keep_top"] == 0.1
     for bad in (0.0, 1.5, -0.1):
-        with pytest.raises(PrefDataError, match=r"--keep-top must lie in \(0, 1\]"):
+        with pytest.raises(PrefDataError, match=r"--keep-top must be a number in \(0, 1\]"):
             PolicyCheckConfig(dataset="d.h5", reward="true", keep_top=bad)
+    from eval.policy import policy_settings
+
+    for bad in ("0.1", True):  # a grid's [policy] table: one line, not a traceback
+        with pytest.raises(PrefDataError, match="--keep-top must be a number"):
+            policy_settings({"keep_top": bad})
+    with pytest.raises(PrefDataError, match="--train-critics needs --temperature 0"):
+        policy_settings({"train_critics": True})
+    assert policy_settings({"keep_top": 0.1, "temperature": 0.0, "train_critics": True})["train_critics"] is True
+    assert "keep_top" not in policy_settings({"keep_top": 1})  # the default: cells keep their keys
     with pytest.raises(PrefDataError, match="--temperature must be >= 0"):
         PolicyCheckConfig(dataset="d.h5", reward="true", temperature=-1.0)
 

@@ -36,6 +36,7 @@ def read_curves(sweep: Path) -> dict[str, dict[int, list[tuple[int, float]]]]:
     if not cells.is_dir():
         raise PrefDataError(f"{sweep}: no cells folder; give a sweep's folder (runs/sweeps/NAME)")
     curves: dict[str, dict[int, list[tuple[int, float]]]] = {line: {} for line in LINES}
+    datasets: set[str] = set()
     for cell in sorted(cells.iterdir()):
         policy = cell / "work" / "policy"
         if not (cell / "cell.json").is_file() or not (policy / "summary.json").is_file():
@@ -47,7 +48,11 @@ def read_curves(sweep: Path) -> dict[str, dict[int, list[tuple[int, float]]]]:
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise PrefDataError(f"{cell}: its cell.json or curve.csv cannot be read ({type(e).__name__}: {e})") from None
         if axes.get("learner") in LINES:
+            datasets.add(str(axes.get("dataset")))
             curves[axes["learner"]][int(axes["seed"])] = rows
+    if len(datasets) > 1:
+        raise PrefDataError(f"{sweep}: its cells train on several datasets ({', '.join(sorted(datasets))}); "
+                            "the table reads one policy grid of one task")
     return curves
 
 
@@ -59,6 +64,8 @@ def table(curves: dict[str, dict[int, list[tuple[int, float]]]], last: int = 3) 
     if any([s for s, _ in c] != steps for c in (*true.values(), *zero.values())):
         raise PrefDataError("the cells' curves are evaluated at different steps")
     paired = sorted(set(true) & set(zero))
+    if len(steps) < last:
+        raise PrefDataError(f"the curves have {len(steps)} evaluations, fewer than --last {last}")
 
     def at(curve: list[tuple[int, float]], i: int) -> float:
         return float(np.mean([v for _, v in curve[i - last + 1:i + 1]]))

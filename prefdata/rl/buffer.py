@@ -107,7 +107,10 @@ class ReplayBuffer:
     def select(self, mask: np.ndarray) -> ReplayBuffer:
         """A new buffer of the filled part's transitions where ``mask`` ((size,) bool) is true, in
         their order (``source_index`` carried along)."""
-        idx = np.flatnonzero(np.asarray(mask, bool)[:self.size])
+        mask = np.asarray(mask, bool)
+        if mask.shape != (self.size,):
+            raise PrefDataError(f"replay buffer: the selection has shape {mask.shape}, the buffer {self.size} transitions")
+        idx = np.flatnonzero(mask)
         if len(idx) == 0:
             raise PrefDataError("replay buffer: the selection keeps no transition")
         buf = ReplayBuffer(len(idx), self.obs_dim, self.act_dim)

@@ -12,9 +12,9 @@ Per update, on a batch (s, a, r, s', not_done), in the order of the reference im
    schedule over ``total_steps``.
 With a zero reward everywhere and Q, V at zero, every weight is exp(0) = 1: the actor's update is
 behaviour cloning (tests/test_iql.py). At temperature 0 every weight is exp(0) = 1 whatever the
-critics say, so nothing reads them: the update is the actor's alone (behaviour cloning, %BC on a
-filtered pool), the same actor bit for bit as the full update gives, and the critics and the value
-network stay at their initialisation.
+(finite) critics say, so nothing reads them: the update is the actor's alone (behaviour cloning, %BC
+on a filtered pool), the same actor bit for bit as the full update gives in eager mode (compiled,
+the two are different graphs), and the critics and the value network stay at their initialisation.
 
 Settings (``IQLConfig`` defaults) are those of Preference Transformer, Uni-RLHF and CORL's IQL on
 MuJoCo locomotion: 2 x 256 networks, batch 256, lr 3e-4, expectile 0.7, temperature 3.0, gamma 0.99,
