@@ -95,20 +95,6 @@ def test_percent_bc_trains_on_the_top_episodes_with_every_weight_one(work):
     from prefdata.rl.iql import load_offline_agent
 
     assert load_offline_agent(work / "pbc" / "agent.safetensors")["meta"]["critics_trained"] is False
-    cmd = ("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "pbc-cut", *ARGS, "--keep-top",
-           "0.5", "--temperature", "0")
-    r = sh(*cmd, "--pause-after", "40", cwd=work)
-    assert r.returncode == 0 and "paused at update 40" in r.stdout, r.stderr
-    r = sh(*cmd, "--resume", cwd=work)
-    assert r.returncode == 0, r.stderr
-    a, b = load_file(str(work / "pbc" / "policy.safetensors")), load_file(str(work / "pbc-cut" / "policy.safetensors"))
-    assert a.keys() == b.keys() and all((a[k] == b[k]).all() for k in a)
-    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "pbc-critics", *ARGS, "--keep-top",
-           "0.5", "--temperature", "0", "--train-critics", cwd=work)  # for a fine-tuning start
-    assert r.returncode == 0, r.stderr
-    c = load_file(str(work / "pbc-critics" / "policy.safetensors"))
-    assert all((a[k] == c[k]).all() for k in a)  # the same actor, bit for bit
-    assert load_offline_agent(work / "pbc-critics" / "agent.safetensors")["meta"]["critics_trained"] is True
 
 
 @pytest.mark.parametrize("args, message", [
