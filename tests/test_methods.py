@@ -191,13 +191,24 @@ def cli(*argv, cwd):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("spec", sorted(METHODS))
-def test_every_method_trains_from_the_cli_with_mcp_on_top(spec, tmp_path):
+def test_every_method_trains_from_the_cli_with_mcp_on_top(spec, tmp_path, monkeypatch, capsys):
+    """Each learner through reward-train's command line. Two of them (PEBBLE and SURF, whose spec has
+    its own syntax) in a process of their own as a user runs it; the others through the same parser
+    and command in this process, which costs them the interpreter's and torch's start-up, not a check."""
     make_dataset(tmp_path / "d.h5", teacher="mistake,eps_mistake=0.3", n=80)
     args = ["d.h5", "--out", "run", "--method", "surf,mu=1,crop=5-15" if spec == "surf" else spec, "--hidden", "8",
             "--layers", "1", "--epochs", "2", "--mixup", "beta=8", "--json"]
-    proc = cli(*args, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout)["done"] is True
+    if spec in ("pebble", "surf"):
+        proc = cli(*args, cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        out = proc.stdout
+    else:
+        from reward_learning.cli import main
+
+        monkeypatch.chdir(tmp_path)
+        assert main(args) == 0
+        out = capsys.readouterr().out
+    assert json.loads(out)["done"] is True
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["method"]["name"] == spec
 

@@ -30,6 +30,15 @@ def work(tmp_path_factory):
 ARGS = ("--steps", "60", "--eval-every", "30", "--eval-episodes", "1")
 
 
+@pytest.fixture(scope="module")
+def true_run(work):
+    """One finished run on the true reward, which the tests below only read: its summary (--json)."""
+    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "ref-true", *ARGS, "--json",
+           cwd=work)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
 def test_tiny_run_end_to_end_and_resume_equals_uninterrupted(work):
     r = sh("reward-eval", "policy", "rm", "--dataset", "c.h5", "--out", "full", *ARGS, "--json", cwd=work)
     assert r.returncode == 0, r.stderr
@@ -64,13 +73,12 @@ def test_a_compiled_run_resumes_compiled_and_never_eagerly(work):
     assert json.loads((work / "ccut" / "config.json").read_text())["identity"]["compile"] is True
 
 
-def test_reference_rewards_need_no_run_and_zero_is_not_true(work):
-    scores = {}
-    for reward in ("true", "zero"):
-        r = sh("reward-eval", "policy", "--reward", reward, "--dataset", "c.h5", "--out", f"ref-{reward}", *ARGS,
-               "--json", cwd=work)
-        assert r.returncode == 0, r.stderr
-        scores[reward] = json.loads(r.stdout)["reference"]
+def test_reference_rewards_need_no_run_and_zero_is_not_true(work, true_run):
+    r = sh("reward-eval", "policy", "--reward", "zero", "--dataset", "c.h5", "--out", "ref-zero", *ARGS, "--json",
+           cwd=work)
+    assert r.returncode == 0, r.stderr
+    scores = {"true": true_run["reference"], "zero": json.loads(r.stdout)["reference"]}
+    assert true_run["reward"] == "true" and json.loads(r.stdout)["reward"] == "zero"
     assert scores["true"]["best"] > scores["true"]["random"]
 
 
@@ -234,48 +242,44 @@ def test_a_per_seed_policy_grid_draws_a_dataset_a_seed_and_its_references_cover_
         assert a.attrs["seed"] != b.attrs["seed"] and not np.array_equal(a.pool.obs, b.pool.obs)
 
 
-def test_a_finished_runs_final_policy_rescored_on_more_episodes(work):
+def test_a_finished_runs_final_policy_rescored_on_more_episodes(work, true_run):
     """bench.reports.policy_rescore: the first episodes are the run's own, so they give its final
     score again, bit for bit; an unfinished folder is refused before any episode runs. A run with
     --final-episodes records the same many-episode score itself, and only then holds the option in
     its identity."""
-    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "rs", *ARGS, cwd=work)
-    assert r.returncode == 0, r.stderr
-    assert "final_episodes" not in json.loads((work / "rs" / "config.json").read_text())["identity"]
+    assert "final_episodes" not in json.loads((work / "ref-true" / "config.json").read_text())["identity"]
     r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "rs3", *ARGS, "--final-episodes",
            "3", "--json", cwd=work)
     assert r.returncode == 0, r.stderr
     many = json.loads(r.stdout)
     assert json.loads((work / "rs3" / "config.json").read_text())["identity"]["final_episodes"] == 3
-    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "rs", "--episodes", "3", "--out", "rescore.json", cwd=work)
+    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "ref-true", "--episodes", "3", "--out", "rescore.json", cwd=work)
     assert r.returncode == 0, r.stderr
     report = json.loads((work / "rescore.json").read_text())
     (row,) = report["rows"]
-    summary = json.loads((work / "rs" / "summary.json").read_text())
+    summary = json.loads((work / "ref-true" / "summary.json").read_text())
     assert row["same_as_the_curve"] and row["final_score_again"] == summary["final_score"]
     assert row["episodes"] == 3 and np.isfinite(row["score"]) and report["summary"]["runs"] == 1
     assert many["final_episodes"] == 3 and many["final_score"] == summary["final_score"]  # the same run, bit for bit
     assert many["final_score_many"] == row["score"]
     (work / "half").mkdir()
-    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "rs", "half", "--episodes", "3", cwd=work)
+    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "ref-true", "half", "--episodes", "3", cwd=work)
     assert r.returncode == 2 and "half holds no finished reward-eval policy run" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-def test_the_cheetah_diagnostics_read_a_finished_run_and_its_pool(work):
+def test_the_cheetah_diagnostics_read_a_finished_run_and_its_pool(work, true_run):
     """datasets/cheetah_flips.py and datasets/cheetah_iql_values.py (docs/evaluation.md) on a tiny
     cheetah run: each behaviour of the pool and the run's policy get their flipped share, and every
     group of transitions its values and its share of the weight mass, the shares summing to 1."""
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    r = sh("reward-eval", "policy", "--reward", "true", "--dataset", "c.h5", "--out", "diag", *ARGS, cwd=work)
-    assert r.returncode == 0, r.stderr
-    r = sh(sys.executable, str(root / "datasets" / "cheetah_flips.py"), "--dataset", "c.h5", "--run", "diag",
+    r = sh(sys.executable, str(root / "datasets" / "cheetah_flips.py"), "--dataset", "c.h5", "--run", "ref-true",
            "--episodes", "1", cwd=work)
     assert r.returncode == 0, r.stderr
-    assert "of the steps" in r.stdout and "diag: return" in r.stdout and "flipped" in r.stdout
-    r = sh(sys.executable, str(root / "datasets" / "cheetah_iql_values.py"), "diag", cwd=work)
+    assert "of the steps" in r.stdout and "ref-true: return" in r.stdout and "flipped" in r.stdout
+    r = sh(sys.executable, str(root / "datasets" / "cheetah_iql_values.py"), "ref-true", cwd=work)
     assert r.returncode == 0, r.stderr
     rows = [line.split() for line in r.stdout.splitlines()[2:]]
     assert rows and sum(float(row[-1].rstrip("%")) for row in rows) == pytest.approx(100, abs=0.3)
