@@ -43,10 +43,78 @@ def test_the_registered_test_finds_the_metric_that_drives_the_score_and_not_the_
     assert rows["spearman_episode"]["low"] <= rows["spearman_episode"]["rho"] <= rows["spearman_episode"]["high"]
     assert rows["nll"]["rho"] > 0.8  # lower is better: negated, so a good metric correlates positively
     assert rows["ece"]["verdict"] == "no association shown"
-    assert rows["epic"]["verdict"] == "too few cells"  # a metric the log lacks is reported, not dropped
+    assert rows["epic"]["verdict"] == "not computable on this task"  # a metric no cell has is reported, not dropped
     assert len(report["metrics"]) == len(policy_check.METRICS) and report["family"] == 16  # as registered
     learners = {r["learner"]: r for r in report["tasks"]["walker"]["learners"]}
     assert learners["mcp"]["paired"] == 10 and "p_holm" in learners["mcp"] and "vs_pebble" not in learners["true"]
+
+
+def test_the_learners_family_is_mcp_coteach_and_rime_on_both_tasks_and_the_oracles_are_outside_it(tmp_path):
+    """Holm over six comparisons (three learners, two tasks) although one task is in the logs: the
+    missing three count with p = 1; oracle and oracle-1000 are compared but not corrected with them."""
+    from eval.stats import holm
+
+    report = policy_check.analyse([_log(tmp_path / "log.jsonl")], resamples=50)
+    rows = {r["learner"]: r for r in report["tasks"]["walker"]["learners"]}
+    assert report["versus_family"] == 6
+    family = [rows[n]["p"] for n in ("mcp", "coteach", "rime")]
+    assert [rows[n]["p_holm"] for n in ("mcp", "coteach", "rime")] == holm(family + [1.0, 1.0, 1.0])[:3]
+    for ref in ("oracle", "oracle-1000"):
+        assert "vs_pebble" in rows[ref] and "p_holm" not in rows[ref]
+        assert rows[ref]["verdict"] == "reference, outside the family"
+    assert all(rows[n]["verdict"] in ("no difference shown", "better than PEBBLE", "worse than PEBBLE")
+               for n in ("mcp", "coteach", "rime"))
+    # a learner equal to PEBBLE on every seed: no Wilcoxon p, counted with p = 1, not dropped
+    lines = [json.loads(x) for x in (tmp_path / "log.jsonl").read_text().splitlines()]
+    pebble = {r["axes"]["seed"]: r["metrics"]["policy_score_last3"] for r in lines if r["axes"]["learner"] == "pebble"}
+    for r in lines:
+        if r["axes"]["learner"] == "rime":
+            r["metrics"]["policy_score_last3"] = pebble[r["axes"]["seed"]]
+    (tmp_path / "same.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    same = {r["learner"]: r for r in policy_check.analyse([tmp_path / "same.jsonl"], resamples=50)["tasks"]["walker"]["learners"]}
+    assert same["rime"]["vs_pebble"] == 0 and same["rime"]["p_holm"] == 1.0
+    assert same["rime"]["verdict"] == "no difference shown"
+
+
+def test_a_metric_that_predicts_the_policy_inversely_says_so(tmp_path):
+    log = _log(tmp_path / "log.jsonl")
+    lines = [json.loads(x) for x in log.read_text().splitlines()]
+    for r in lines:
+        if "spearman_episode" in r["metrics"]:
+            r["metrics"]["spearman_episode"] = -r["metrics"]["spearman_episode"]
+            r["metrics"]["accuracy_oracle"] = None  # a null in the log reads as missing, not as an error
+    log.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    rows = {r["metric"]: r for r in policy_check.analyse([log], resamples=400)["metrics"]}
+    assert rows["spearman_episode"]["rho"] < -0.8 and rows["spearman_episode"]["verdict"] == "predicts the policy (inversely)"
+    assert rows["accuracy_oracle"]["verdict"] == "not computable on this task"
+
+
+def test_rescored_final_policies_give_a_resolution_table_matched_to_their_cells_by_key(tmp_path, capsys):
+    log = _log(tmp_path / "log.jsonl", seeds=4)
+    lines = [json.loads(x) for x in log.read_text().splitlines()]
+    for i, r in enumerate(lines):
+        r["key"] = f"{i:012x}" + "f" * 52
+    log.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    rows = [{"run": f"sweep/cells/walker-learner={r['axes']['learner']}-seed={r['axes']['seed']}-{r['key'][:12]}",
+             "score": r["metrics"]["policy_score_last3"] - 2, "episodes": 100}
+            for r in lines if r["axes"]["learner"] in ("true", "zero")]
+    (tmp_path / "rescore.json").write_text(json.dumps({"rows": rows}))
+    assert policy_check.main([str(log), "--rescore", str(tmp_path / "rescore.json"), "--resamples", "50",
+                              "--out", str(tmp_path / "r.md")]) == 0
+    report = policy_check.analyse([log], resamples=50, rescores=[tmp_path / "rescore.json"])
+    res, again = report["tasks"]["walker"]["resolution"], report["tasks"]["walker"]["resolution_rescored"]
+    assert again["true_mean"] == pytest.approx(res["true_mean"] - 2) and again["gap"] == pytest.approx(res["gap"])
+    text = (tmp_path / "r.md").read_text()
+    assert "rescored after the run on 100 episodes" in text and "--rescore" in text.splitlines()[2]
+    from prefdata.common.errors import PrefDataError
+
+    (tmp_path / "stray.json").write_text(json.dumps({"rows": [{"run": "cells/x-learner=true-seed=9-abcdefabcdef",
+                                                               "score": 1.0, "episodes": 100}]}))
+    with pytest.raises(PrefDataError, match="no finished cell of the logs given"):
+        policy_check.analyse([log], resamples=50, rescores=[tmp_path / "stray.json"])
+    (tmp_path / "twice.json").write_text(json.dumps({"rows": rows + rows[:1]}))
+    with pytest.raises(PrefDataError, match="rescored twice"):
+        policy_check.analyse([log], resamples=50, rescores=[tmp_path / "twice.json"])
 
 
 def test_the_report_is_the_same_bytes_twice_and_a_missing_log_is_one_line(tmp_path, capsys):
@@ -57,7 +125,7 @@ def test_the_report_is_the_same_bytes_twice_and_a_missing_log_is_one_line(tmp_pa
     assert "| walker | spearman_episode |" in (tmp_path / "a.md").read_text()
     from prefdata.common.errors import PrefDataError
 
-    with pytest.raises(PrefDataError, match="no such results log"):
+    with pytest.raises(PrefDataError, match="no such file"):
         policy_check.main([str(tmp_path / "nope.jsonl")])
 
 

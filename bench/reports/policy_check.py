@@ -2,7 +2,7 @@
 metric predicts the policy, as ``datasets/grids/policy-check-notes.md`` registered it before the
 grid ran.
 
-    python -m bench.reports.policy_check LOG [LOG ...] [--out FILE] [--resamples N]
+    python -m bench.reports.policy_check LOG [LOG ...] [--rescore FILE ...] [--out FILE] [--resamples N]
 
 ``LOG``: results logs of policy grids (``datasets/grids/policy-check-*.toml``; several are read
 together, a cell taken from the first log that has it). Per task (a grid dataset):
@@ -13,9 +13,14 @@ together, a cell taken from the first log that has it). Per task (a grid dataset
    means and seed-to-seed standard deviations, true minus zero paired by seed with its 95% bootstrap
    interval over seeds, and the two targets (a gap of at least 40 points, a true-reward standard
    deviation of at most 5).
+   With ``--rescore FILE`` (``bench.reports.policy_rescore --out``: the cells' final policies scored
+   again on more episodes after the run, matched to their cells by folder key), the same table on that
+   score, labelled as rescored.
 2. **Learners**: every learner's policy score (``policy_score_last3``: the mean of the policy's last three
    evaluations) with its interval over seeds, and its paired difference from PEBBLE by seed (bootstrap
-   interval, Wilcoxon p, Holm across the task's comparisons).
+   interval, Wilcoxon p). Holm runs over the registered family (``VERSUS``: mcp, coteach and rime on
+   every task, a comparison not yet possible or of all-zero differences counting with p = 1);
+   ``oracle`` and ``oracle-1000`` are shown against PEBBLE the same way, outside the family.
 3. **Which offline metric predicts the policy**: for each metric of ``METRICS`` the Spearman rank
    correlation between the metric (negated where lower is better, so that a positive correlation
    always means "better by the metric, better policy") and the policy score across the task's cells
@@ -24,8 +29,10 @@ together, a cell taken from the first log that has it). Per task (a grid dataset
    registered: cells of one seed share a dataset, so this p is somewhat optimistic beside the seed
    bootstrap), Holm's correction over the registered family of ``FAMILY`` tests. Beside it, not corrected with it: the within-seed reading
    (the correlation across one seed's learners, averaged over seeds, with a bootstrap interval over
-   seeds). Wording: "predicts the policy" where Holm rejects at 0.05, "no association shown" where it
-   does not; nothing is called equivalent (no equivalence test was registered).
+   seeds). Wording: "predicts the policy" where Holm rejects at 0.05 ("(inversely)" with a negative
+   rho), "no association shown" where it does not, "not computable on this task" for a metric no
+   learned-reward cell of the task has (EPIC on the simulators); nothing is called equivalent (no
+   equivalence test was registered).
 
 Everything random is drawn from ``eval.stats.stream`` keyed by what it computes: the same logs give
 the same bytes.
@@ -51,7 +58,16 @@ METRICS = ("spearman_episode", "spearman_step", "spearman_q4", "accuracy_oracle"
 """The offline metrics registered in datasets/grids/policy-check-notes.md, in its order."""
 REFERENCES = ("true", "zero")
 """Cells that train no reward: the resolution's lines, not among the metric test's cells."""
+RESCORED = "policy_score_rescored"
+"""A cell's final policy scored again after the run (``--rescore``): walker's registered 100-episode reading."""
 GAP, SPREAD, ALPHA = 40.0, 5.0, 0.05
+VERSUS = ("mcp", "coteach", "rime")
+"""The learners tested against PEBBLE, on every task: Holm's family of the learner comparisons
+(registered in datasets/grids/policy-check-notes.md, point 3). Other learned rewards (oracle,
+oracle-1000) are compared the same way as references outside it."""
+VERSUS_TASKS = 2
+"""Tasks the learner family was registered on (walker and cheetah): the family is at least
+``len(VERSUS) * VERSUS_TASKS`` tests, a comparison not yet possible counting with p = 1."""
 FAMILY = 16
 """Holm's family as registered: eight metrics on two tasks. A test the logs cannot run yet (a task
 not started, a metric missing) counts with p = 1, so an adjusted p never shrinks as tests are added."""
@@ -66,9 +82,11 @@ def policy_learner(policy: dict) -> str:
     return f"IQL on the top {top:.0%} of episodes" if top < 1 else "IQL"
 
 
-def read_cells(paths: Sequence[Path], learners: dict[str, str] | None = None) -> dict[str, dict[tuple[str, int], dict]]:
+def read_cells(paths: Sequence[Path], learners: dict[str, str] | None = None,
+               keys: dict[str, tuple[str, str, int]] | None = None) -> dict[str, dict[tuple[str, int], dict]]:
     """{task: {(learner, seed): metrics}} over the logs' finished cells; ``learners``, if given, gets
-    each task's policy learner (``policy_learner``)."""
+    each task's policy learner (``policy_learner``), ``keys`` each cell's folder key (the first 12
+    hex digits of its key) -> (task, learner, seed)."""
     from eval.results_log import done_records
     from prefdata.common.errors import PrefDataError
 
@@ -82,7 +100,11 @@ def read_cells(paths: Sequence[Path], learners: dict[str, str] | None = None) ->
             continue
         teachers.setdefault(str(a["dataset"]), set()).add(a.get("teacher"))
         policies.setdefault(str(a["dataset"]), set()).add(policy_learner(r.get("config", {}).get("policy", {})))
-        out.setdefault(str(a["dataset"]), {}).setdefault((str(a["learner"]), int(a["seed"])), r["metrics"])
+        cell = (str(a["learner"]), int(a["seed"]))
+        if cell not in out.setdefault(str(a["dataset"]), {}):
+            out[str(a["dataset"])][cell] = dict(r["metrics"])
+            if keys is not None and r.get("key"):
+                keys[str(r["key"])[:12]] = (str(a["dataset"]), *cell)
     mixed = sorted(t for t, s in teachers.items() if len(s) > 1)
     if mixed:
         raise PrefDataError(f"the logs hold cells of several teachers on {mixed[0]}: give one policy grid's log a task")
@@ -134,8 +156,13 @@ def resolution(cells: dict[tuple[str, int], dict], rng: np.random.Generator, key
             "gap_met": bool(len(gap) and gap.mean() >= GAP), "spread_met": bool(math.isfinite(t_sd) and t_sd <= SPREAD)}
 
 
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def learner_rows(task: str, cells: dict[tuple[str, int], dict]) -> list[dict]:
-    from eval.stats import bootstrap_ci, holm, paired_stats, stream
+    """Each learner's score and its paired difference from PEBBLE; Holm is ``analyse``'s, over every task."""
+    from eval.stats import bootstrap_ci, paired_stats, stream
 
     by: dict[str, dict[int, float]] = {}
     for (lr, s), m in cells.items():
@@ -150,12 +177,18 @@ def learner_rows(task: str, cells: dict[tuple[str, int], dict]) -> list[dict]:
             seeds = sorted(set(by[lr]) & set(base))
             d = np.array([by[lr][s] - base[s] for s in seeds], float)
             mean, dlo, dhi, p = paired_stats(d, stream("policy-check", task, lr, "pebble"))
-            row.update(vs_pebble=mean, vs_low=dlo, vs_high=dhi, p=p, paired=len(d))
+            row.update(vs_pebble=mean, vs_low=dlo, vs_high=dhi, p=p, paired=len(d), family=lr in VERSUS)
         rows.append(row)
-    compared = [r for r in rows if "p" in r]
-    for r, adj in zip(compared, holm([r["p"] for r in compared])):
-        r["p_holm"] = adj
     return rows
+
+
+def versus_verdict(row: dict) -> str:
+    if not row.get("family"):
+        return "reference, outside the family"
+    q = row.get("p_holm", math.nan)
+    if _finite(q) and q < ALPHA:
+        return "better than PEBBLE" if row["vs_pebble"] > 0 else "worse than PEBBLE"
+    return "no difference shown"
 
 
 def metric_test(task: str, cells: dict[tuple[str, int], dict], metric: str, resamples: int) -> dict:
@@ -164,14 +197,15 @@ def metric_test(task: str, cells: dict[tuple[str, int], dict], metric: str, resa
     from eval.stats import stream
 
     sign = -1.0 if lower_is_better(metric) else 1.0
-    keys = sorted(k for k, m in cells.items() if k[0] not in REFERENCES and math.isfinite(m.get(metric, math.nan)))
+    learned = [k for k in cells if k[0] not in REFERENCES]
+    keys = sorted(k for k in learned if _finite(cells[k].get(metric)))
     x = np.array([sign * cells[k][metric] for k in keys], float)
     y = np.array([cells[k][SCORE] for k in keys], float)
     seeds = np.array([k[1] for k in keys])
     rho = spearman(x, y)
     out = {"task": task, "metric": metric, "cells": len(keys), "seeds": len(set(seeds.tolist())), "rho": rho,
            "low": math.nan, "high": math.nan, "p": math.nan, "within": math.nan, "within_low": math.nan,
-           "within_high": math.nan}
+           "within_high": math.nan, "computable": bool(keys) or not learned}
     if not math.isfinite(rho):
         return out
     rng = stream("policy-check", task, metric, "bootstrap")
@@ -199,12 +233,47 @@ def metric_test(task: str, cells: dict[tuple[str, int], dict], metric: str, resa
     return out
 
 
-def analyse(paths: Sequence[Path], resamples: int = 10_000) -> dict:
+def read_rescores(paths: Sequence[Path], keys: dict[str, tuple[str, str, int]]) -> tuple[dict, int]:
+    """{(task, learner, seed): score} from ``policy_rescore --out`` files, each row matched to its cell
+    by the 12-hex key that ends its cell folder's name; and the episodes they were scored on. A row of
+    no cell in the logs, a cell rescored twice or files of different episode counts are refused."""
+    import json
+    import re
+
+    from prefdata.common.errors import PrefDataError
+
+    scores: dict[tuple[str, str, int], float] = {}
+    episodes: set[int] = set()
+    for path in paths:
+        try:
+            rows = json.loads(Path(path).read_text())["rows"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise PrefDataError(f"{path} is not a policy_rescore file ({type(e).__name__}: {e})") from None
+        for row in rows:
+            found = [m.group(1) for part in Path(str(row.get("run", ""))).parts
+                     if (m := re.search(r"-([0-9a-f]{12})$", part))]
+            cell = keys.get(found[-1]) if found else None
+            if cell is None:
+                raise PrefDataError(f"{path}: {row.get('run')} is no finished cell of the logs given")
+            if cell in scores:
+                raise PrefDataError(f"{path}: the cell {row.get('run')} is rescored twice")
+            scores[cell] = float(row["score"])
+            episodes.add(int(row["episodes"]))
+    if len(episodes) > 1:
+        raise PrefDataError(f"the rescore files score on different numbers of episodes ({sorted(episodes)})")
+    return scores, episodes.pop() if episodes else 0
+
+
+def analyse(paths: Sequence[Path], resamples: int = 10_000, rescores: Sequence[Path] = ()) -> dict:
     from eval.stats import holm, stream
 
     policy: dict[str, str] = {}
-    tasks = read_cells(paths, policy)
-    report: dict = {"tasks": {}, "metrics": []}
+    keys: dict[str, tuple[str, str, int]] = {}
+    tasks = read_cells(paths, policy, keys)
+    rescored, episodes = read_rescores(rescores, keys) if rescores else ({}, 0)
+    for (task, learner, seed), v in rescored.items():
+        tasks[task][(learner, seed)][RESCORED] = v
+    report: dict = {"tasks": {}, "metrics": [], "rescored_episodes": episodes}
     for task, cells in tasks.items():
         report["tasks"][task] = {"policy": policy[task],
                                  "resolution": resolution(cells, stream("policy-check", task, "resolution")),
@@ -212,15 +281,31 @@ def analyse(paths: Sequence[Path], resamples: int = 10_000) -> dict:
         if any(MANY in m for m in cells.values()):  # registered beside the verdict (policy-check-notes.md)
             report["tasks"][task]["resolution_many"] = resolution(cells, stream("policy-check", task, "resolution", MANY),
                                                                   MANY)
+        if any(RESCORED in m for m in cells.values()):
+            report["tasks"][task]["resolution_rescored"] = resolution(
+                cells, stream("policy-check", task, "resolution", RESCORED), RESCORED)
         report["metrics"] += [metric_test(task, cells, m, resamples) for m in METRICS]
+    # the learners against PEBBLE: Holm over the registered family, across the tasks
+    versus = [r for t in report["tasks"].values() for r in t["learners"] if r.get("family")]
+    padded = [r["p"] if _finite(r["p"]) else 1.0 for r in versus]
+    padded += [1.0] * max(0, len(VERSUS) * VERSUS_TASKS - len(padded))
+    report["versus_family"] = len(padded)
+    for r, adj in zip(versus, holm(padded)):
+        r["p_holm"] = adj
+    for t in report["tasks"].values():
+        for r in t["learners"]:
+            if "vs_pebble" in r:
+                r["verdict"] = versus_verdict(r)
     pvalues = [r["p"] for r in report["metrics"]]
     family = [p if math.isfinite(p) else 1.0 for p in pvalues] + [1.0] * max(0, FAMILY - len(pvalues))
     report["family"] = max(FAMILY, len(pvalues))
     for row, adj in zip(report["metrics"], holm(family)):
         row["p_holm"] = adj if math.isfinite(row["p"]) else math.nan
         q = row["p_holm"]
-        row["verdict"] = ("predicts the policy" if math.isfinite(q) and q < ALPHA else
-                          "no association shown" if math.isfinite(q) else "too few cells")
+        row["verdict"] = (("predicts the policy (inversely)" if row["rho"] < 0 else "predicts the policy")
+                          if math.isfinite(q) and q < ALPHA else
+                          "no association shown" if math.isfinite(q) else
+                          "not computable on this task" if not row["computable"] else "too few cells")
     return report
 
 
@@ -254,15 +339,27 @@ def markdown(report: dict, sources: Sequence[str]) -> str:
                   "paired seeds | gap >= 40 | true sd <= 5 |", "|---|---|---:|---:|---:|---|---|"]
         for task, r in many.items():
             lines.append(_resolution_row(task, r, report["tasks"][task]["policy"]))
+    rescored = {task: t["resolution_rescored"] for task, t in report["tasks"].items() if "resolution_rescored" in t}
+    if rescored:
+        lines += ["", f"The same on the cells' final policies rescored after the run on {report['rescored_episodes']} "
+                  "episodes (`bench.reports.policy_rescore`, `--rescore`), registered beside the verdict, not in its place:",
+                  "", "| task | policy learner | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], "
+                  "paired seeds | gap >= 40 | true sd <= 5 |", "|---|---|---:|---:|---:|---|---|"]
+        for task, r in rescored.items():
+            lines.append(_resolution_row(task, r, report["tasks"][task]["policy"]))
     for task, t in report["tasks"].items():
         lines += ["", f"## Learners on {task} ({t['policy']})", "",
-                  "| learner | seeds | score [95% CI] | minus PEBBLE, paired [95% CI] | p | p (Holm) |",
-                  "|---|---:|---:|---:|---:|---:|"]
+                  "| learner | seeds | score [95% CI] | minus PEBBLE, paired [95% CI] | p | p (Holm) | verdict |",
+                  "|---|---:|---:|---:|---:|---:|---|"]
         for r in t["learners"]:
-            paired = (f"{r['vs_pebble']:+.1f} [{r['vs_low']:+.1f}, {r['vs_high']:+.1f}] ({r['paired']} seeds) | "
-                      f"{_f(r['p'], '.3g')} | {_f(r.get('p_holm', math.nan), '.3g')}") if "vs_pebble" in r else "- | - | -"
+            paired = (f"{_f(r['vs_pebble'], '+.1f')} [{_f(r['vs_low'], '+.1f')}, {_f(r['vs_high'], '+.1f')}] "
+                      f"({r['paired']} seeds) | {_f(r['p'], '.3g')} | {_f(r.get('p_holm', math.nan), '.3g')} | "
+                      f"{r['verdict']}") if "vs_pebble" in r else "- | - | - | -"
             lines.append(f"| {r['learner']} | {r['seeds']} | {_f(r['mean'])} [{_f(r['low'])}, {_f(r['high'])}] | "
                          f"{paired} |")
+        lines += ["", f"Holm over the registered family of {report['versus_family']} comparisons ({', '.join(VERSUS)} "
+                  "against PEBBLE on every task; one not yet possible counts with p = 1); oracle and oracle-1000 are "
+                  "references outside it."]
     lines += ["", "## Which offline metric predicts the policy", "",
               "Spearman's rho between the metric (lower-is-better metrics negated) and the policy score across a "
               "task's learned-reward cells; the interval resamples seeds with their cells; p is a permutation "
@@ -275,21 +372,27 @@ def markdown(report: dict, sources: Sequence[str]) -> str:
                      f"[{_f(r['low'], '.2f')}, {_f(r['high'], '.2f')}] | {_f(r['p'], '.3g')} | "
                      f"{_f(r['p_holm'], '.3g')} | {r['verdict']} | {_f(r['within'], '.2f')} "
                      f"[{_f(r['within_low'], '.2f')}, {_f(r['within_high'], '.2f')}] |")
+    lines += ["", "`accuracy_labels` is accuracy against the cell's own teacher: on the oracle and oracle-1000 cells that "
+              "teacher is the oracle, so there it is close to `accuracy_oracle` (datasets/grids/policy-check-notes.md, "
+              "point 2)."]
     return "\n".join(lines) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.reports.policy_check", description=__doc__.splitlines()[0])
     p.add_argument("logs", nargs="+", help="results logs of policy grids")
+    p.add_argument("--rescore", nargs="+", default=[], metavar="FILE",
+                   help="policy_rescore --out files: a resolution table on the rescored final policies")
     p.add_argument("--out", default=None, help="write the markdown here (default: print it)")
     p.add_argument("--resamples", type=int, default=10_000, help="bootstrap resamples and permutations (10 000)")
     args = p.parse_args(argv)
     from prefdata.common.errors import PrefDataError
 
-    missing = [x for x in args.logs if not Path(x).is_file()]
+    missing = [x for x in [*args.logs, *args.rescore] if not Path(x).is_file()]
     if missing:
-        raise PrefDataError(f"no such results log: {missing[0]}")
-    text = markdown(analyse([Path(x) for x in args.logs], args.resamples), args.logs)
+        raise PrefDataError(f"no such file: {missing[0]}")
+    sources = [*args.logs, *(["--rescore", *args.rescore] if args.rescore else [])]
+    text = markdown(analyse([Path(x) for x in args.logs], args.resamples, [Path(x) for x in args.rescore]), sources)
     if args.out is None:
         print(text, end="")
         return 0
