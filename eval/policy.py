@@ -190,7 +190,7 @@ def pool_transitions(dataset: str, reward: str, run: str | None, scale: str = "s
     buffer); with ``keep_top`` below 1, only the episodes whose return under that reward is among
     the top fraction (``PolicyCheckConfig.keep_top``), the scaling taken over them."""
     from prefdata.format import load
-    from prefdata.rl.buffer import ReplayBuffer
+    from prefdata.rl.buffer import ReplayBuffer, top_episode_mask
 
     with load(dataset) as ds:
         pool = ds.pool
@@ -209,14 +209,7 @@ def pool_transitions(dataset: str, reward: str, run: str | None, scale: str = "s
         assert run is not None  # PolicyCheckConfig requires it for 'learned'
         raw = np.asarray(reward_learning.load(run).predict(buffer.obs, buffer.act), np.float64)
     if keep_top < 1:
-        present = np.unique(episode)  # the episodes with transitions (all of them on the nine tasks)
-        returns = np.bincount(episode, weights=raw, minlength=len(offsets) - 1)[present]
-        if not np.isfinite(returns).all():
-            raise PrefDataError(f"{run or dataset}: the reward gives non-finite episode returns, so --keep-top "
-                                "cannot rank them")
-        kept = np.zeros(len(offsets) - 1, bool)
-        kept[present[top_episodes(returns, keep_top)]] = True
-        mask = kept[episode]
+        mask = top_episode_mask(buffer, offsets, raw, keep_top, str(run or dataset))
         buffer, raw, episode = buffer.select(mask), raw[mask], episode[mask]
     if reward != "zero":
         if scale == "return-range":
@@ -227,14 +220,6 @@ def pool_transitions(dataset: str, reward: str, run: str | None, scale: str = "s
             std = raw.std()
             buffer.reward[:] = ((raw - raw.mean()) / (std if std > 0 else 1.0)).astype(np.float32)
     return buffer
-
-
-def top_episodes(returns: np.ndarray, fraction: float) -> np.ndarray:
-    """(E,) bool: the episodes whose return is at least the ``ceil(fraction * E)``-th largest (ties at
-    the threshold kept, so equal returns keep every episode)."""
-    k = max(1, math.ceil(fraction * len(returns) - 1e-9))
-    threshold = np.sort(returns)[::-1][k - 1]
-    return returns >= threshold
 
 
 def standardise_obs(buffer, eps: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:

@@ -276,3 +276,32 @@ def test_fine_tuning_from_an_offline_iql_agent(scratch_run, tmp_path, capsys):
         assert main(args) == 2
         err = capsys.readouterr().err
         assert message in err and len(err.strip().splitlines()) == 1 and not never.exists()
+
+
+def test_fine_tuning_from_a_percent_bc_start_standardises_over_the_episodes_it_kept(scratch_run, tmp_path, capsys):
+    """--init-policy from a run on the pool's top episodes (--keep-top, 50% BC with its critics
+    trained): the agent's reward starts on the statistics of the transitions that run kept, the
+    scale its critics learned, not the whole pool's; the replayed pool (pool_ratio 0.5) is the whole
+    pool but its rewards do not join the standardisation, the agent's own transitions and the kept
+    ones do."""
+    from eval.cli import main as eval_main
+    from reward_learning.online.finetune import Finetune
+
+    data = scratch_run / "labels.h5"
+    run = reward_learning.train(data, TrainConfig(hidden=32, layers=2, epochs=3, val_fraction=0.0), tmp_path / "offline")
+    bc = tmp_path / "bc"
+    assert eval_main(["policy", str(run), "--dataset", str(data), "--out", str(bc), "--steps", "20", "--eval-every",
+                      "20", "--eval-episodes", "1", "--hidden", "32,32", "--keep-top", "0.5", "--temperature", "0",
+                      "--train-critics", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    ft = Finetune(tiny_config(reward=str(run), init_policy=str(bc), sac_hidden=None, pool_ratio=0.5), tmp_path / "ft",
+                  False)
+    assert ft.pool is not None and ft.stats_pool is not None
+    assert ft.stats_pool.size == summary["transitions"] < ft.pool.size  # the kept episodes' transitions
+    kept = ft.agent_reward(ft.stats_pool.obs, ft.stats_pool.act).astype(np.float64)
+    whole = ft.agent_reward(ft.pool.obs, ft.pool.act).astype(np.float64)
+    assert ft.reward_stats == pytest.approx((kept.mean(), kept.std()))
+    assert abs(kept.mean() - whole.mean()) > 1e-3  # the whole pool's statistics would be another scale
+    ft.relabel()  # nothing in the agent's buffer yet: the kept transitions' statistics alone, as at the start
+    assert ft.reward_stats == pytest.approx((kept.mean(), kept.std()))
+    assert not (tmp_path / "ft").exists()

@@ -71,7 +71,7 @@ def test_return_range_with_keep_top_is_taken_over_the_kept_episodes_alone(tmp_pa
 
 
 def test_top_episodes_keeps_ties_at_the_threshold():
-    from eval.policy import top_episodes
+    from prefdata.rl.buffer import top_episodes
 
     assert top_episodes(np.array([1.0, 3.0, 2.0, 3.0]), 0.25).tolist() == [False, True, False, True]
     assert top_episodes(np.array([1.0, 3.0, 2.0, 0.0]), 0.5).tolist() == [False, True, True, False]

@@ -7,6 +7,7 @@ torch views with ``index_select``: one gather per field, no per-batch numpy-to-t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -134,3 +135,30 @@ class ReplayBuffer:
         for name in _FIELDS:
             getattr(self, name)[:n] = arrays[name]
         self.size, self.pos = n, int(arrays["pos"])
+
+
+def top_episodes(returns: np.ndarray, fraction: float) -> np.ndarray:
+    """(E,) bool: the episodes whose return is at least the ``ceil(fraction * E)``-th largest (ties at
+    the threshold kept, so equal returns keep every episode)."""
+    k = max(1, math.ceil(fraction * len(returns) - 1e-9))
+    threshold = np.sort(returns)[::-1][k - 1]
+    return returns >= threshold
+
+
+def top_episode_mask(buffer: ReplayBuffer, offsets: np.ndarray, raw: np.ndarray, fraction: float,
+                     what: str) -> np.ndarray:
+    """(N,) bool over the transitions of a buffer built from a pool's episodes (``offsets``):
+    those of the episodes whose return under ``raw`` (one reward a transition) is in the top
+    ``fraction`` (``top_episodes``), counted over the episodes that have transitions. %BC's and
+    ``--keep-top``'s selection: ``reward-eval policy`` trains on it, and fine-tuning from such a run
+    standardises its reward over it. A non-finite return is a PrefDataError naming ``what``."""
+    if buffer.source_index is None:
+        raise PrefDataError(f"{what}: the buffer was not built from a pool's episodes, so it has no episodes to rank")
+    episode = np.searchsorted(np.asarray(offsets), np.asarray(buffer.source_index), side="right") - 1
+    present = np.unique(episode)  # the episodes with transitions (all of them on the nine tasks)
+    returns = np.bincount(episode, weights=raw, minlength=len(offsets) - 1)[present]
+    if not np.isfinite(returns).all():
+        raise PrefDataError(f"{what}: the reward gives non-finite episode returns, so --keep-top cannot rank them")
+    kept = np.zeros(len(offsets) - 1, bool)
+    kept[present[top_episodes(returns, fraction)]] = True
+    return kept[episode]

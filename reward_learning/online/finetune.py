@@ -190,12 +190,19 @@ class Finetune(TrainingRun, OffPolicyLoop):
         if c.pool_ratio > 0:
             self.pool = self._pool_buffer()
         self.stats_pool: ReplayBuffer | None = None
-        """With --init-policy and no pool replay: the pool, whose rewards join every standardisation
-        (as they do with pool replay), so the reward stays on the scale IQL's critics learned."""
+        """With --init-policy, the transitions the offline agent learned on where the replayed pool is
+        not them (no pool replay, or an IQL / %BC run on its top episodes, ``--keep-top``): their
+        rewards, not the replayed pool's, join every standardisation, so the reward stays on the scale
+        IQL's critics learned."""
         if c.init_policy and c.standardize:
-            # IQL learned on the pool's rewards standardised over its transitions: the agent's start on that scale.
-            pool = self.pool if self.pool is not None else self._pool_buffer()
-            self.stats_pool = None if self.pool is not None else pool
+            # IQL learned on its transitions' rewards standardised over them: the agent's start on that scale.
+            keep_top = self._offline_keep_top()
+            if keep_top < 1:
+                self.stats_pool = self._offline_transitions(keep_top)
+            elif self.pool is None:
+                self.stats_pool = self._pool_buffer()
+            pool = self.stats_pool if self.stats_pool is not None else self.pool
+            assert pool is not None
             values = self.agent_reward(pool.obs, pool.act).astype(np.float64)
             std = float(values.std())
             self.reward_stats = (float(values.mean()), std if std > 1e-8 else 1.0)
@@ -443,7 +450,7 @@ class Finetune(TrainingRun, OffPolicyLoop):
             if self.pool is not None:
                 parts.append(self.pool.reward[:self.pool.size])
             counted = parts if self.stats_pool is None else [
-                *parts, self.agent_reward(self.stats_pool.obs, self.stats_pool.act)]
+                parts[0], self.agent_reward(self.stats_pool.obs, self.stats_pool.act)]  # the offline agent's, not the replayed pool's
             values = np.concatenate(counted).astype(np.float64)
             mean, std = float(values.mean()), float(values.std())
             self.reward_stats = (mean, std if std > 1e-8 else 1.0)
@@ -463,10 +470,7 @@ class Finetune(TrainingRun, OffPolicyLoop):
         """The reward run's dataset pool (true rewards), which ``setting`` needs."""
         from prefdata.format import load as load_dataset
 
-        base = self.learned.base or {}
-        path = (base.get("dataset") or {}).get("path")
-        if not path or not Path(path).is_file():
-            raise PrefDataError(f"{setting} needs the reward run's dataset, but {path} is not there")
+        path = self._dataset_path(setting)
         with load_dataset(path) as ds:
             if ds.segment_length != self.H and setting == "pool_queries":
                 raise PrefDataError(f"{path}: segments of {ds.segment_length} steps, the online run uses {self.H}; "
@@ -474,6 +478,40 @@ class Finetune(TrainingRun, OffPolicyLoop):
             pool = ds.pool
             return EpisodeSet(obs=pool.obs, act=pool.act, reward=pool.reward, offsets=pool.offsets,
                               source_policy=pool.source_policy, source_seed=pool.source_seed)
+
+    def _offline_keep_top(self) -> float:
+        """The fraction of the pool's episodes the --init-policy run trained on (its config.json; 1 for
+        a run on the whole pool)."""
+        import json
+
+        path = Path(str(self.config.init_policy)) / "config.json"
+        try:
+            return float(json.loads(path.read_text())["config"].get("keep_top", 1.0))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise PrefDataError(f"--init-policy: {path} cannot be read ({type(e).__name__}: {e})") from None
+
+    def _offline_transitions(self, keep_top: float) -> ReplayBuffer:
+        """The transitions an --init-policy run on the pool's top episodes kept: the same ranking
+        (``prefdata.rl.buffer.top_episode_mask``), by the same reward (its reward run, checked to be
+        this run's, or the true or a zero one), as ``reward-eval policy`` made for it."""
+        from prefdata.rl.buffer import top_episode_mask
+
+        pool = self._dataset_pool("pool_ratio")
+        buffer = ReplayBuffer.from_episodes(pool.obs, pool.act, pool.offsets)
+        reward = str((self.offline_agent or {}).get("reward", "learned"))
+        if reward == "zero":  # every episode ties: all kept
+            return buffer
+        raw = (np.asarray(pool.reward, np.float64)[buffer.source_index] if reward == "true" else
+               np.asarray(self.learned.predict(buffer.obs, buffer.act), np.float64))
+        return buffer.select(top_episode_mask(buffer, pool.offsets, raw, keep_top,
+                                              str(self.config.init_policy)))
+
+    def _dataset_path(self, setting: str) -> str:
+        base = self.learned.base or {}
+        path = (base.get("dataset") or {}).get("path")
+        if not path or not Path(path).is_file():
+            raise PrefDataError(f"{setting} needs the reward run's dataset, but {path} is not there")
+        return str(path)
 
     def _pool_buffer(self) -> ReplayBuffer:
         pool = self._dataset_pool("pool_ratio")
