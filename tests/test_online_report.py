@@ -61,3 +61,43 @@ def test_bad_only_or_reference_is_one_line_and_writes_nothing(tmp_path):
     r = report(tmp_path, "--only", "learner=mcp", "--reference", "learner=pebble")
     assert r.returncode == 2 and "is left out by --only" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_runs_from_an_offline_policy_get_the_labels_the_collapse_check_and_the_labels_curve(tmp_path):
+    """Fine-tuned cells (an initial return, offline labels) beside from-scratch ones: the labels
+    table counts both kinds, the no-collapse check reads the evaluations from 20k steps on (the
+    mean over seeds against 80% of the mean initial return, each seed against 60% of its own), the
+    paired difference gets a t interval, and --labels-figure draws return against online labels."""
+    lines = []
+    tuned = {0: (100.0, [50.0, 90.0, 85.0]), 1: (100.0, [95.0, 85.0, 55.0])}  # seed 1 ends at 55%: below 60%
+    scratch = {0: [10.0, 20.0, 30.0], 1: [12.0, 22.0, 40.0]}
+    for seed, (initial, returns) in tuned.items():
+        m = {"final_return": returns[-1], "best_return": max(returns), "wall_s": 60.0, "initial_return": initial,
+             "labels": 100.0, "queries": 100.0, "offline_labels": 500.0}
+        for i, r in enumerate(returns):
+            m[f"return_at_{10000 * (i + 1):07d}"] = r
+            m[f"queries_at_{10000 * (i + 1):07d}"] = 40.0 * i
+        lines.append(json.dumps({"status": "done", "axes": {"seed": seed, "start": "iql"}, "dataset": {}, "metrics": m}))
+    for seed, returns in scratch.items():
+        m = {"final_return": returns[-1], "best_return": max(returns), "wall_s": 60.0, "labels": 700.0, "queries": 700.0,
+             "offline_labels": 0.0}
+        for i, r in enumerate(returns):
+            m[f"return_at_{10000 * (i + 1):07d}"] = r
+            m[f"queries_at_{10000 * (i + 1):07d}"] = 300.0 * i
+        lines.append(json.dumps({"status": "done", "axes": {"seed": seed, "start": "none"}, "dataset": {}, "metrics": m}))
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "sweep" / "results.jsonl").write_text("\n".join(lines) + "\n")
+    r = report(tmp_path, "--reference", "start=none", "--labels-figure", "out/labels.png")
+    assert r.returncode == 0, r.stderr
+    text = (tmp_path / "out" / "r.md").read_text()
+    assert "| start=iql | 500 | 100 | 600 |" in text and "| start=none | 0 | 700 | 700 |" in text
+    # from 20k on: the means are 87.5 (20k) and 70 (30k) of 100; the worst seed is seed 1 at 30k, 55%
+    assert "| start=iql | 100.0 | 70% (30000) | 55% (seed 1, 30000) | no |" in text
+    assert "| start=none |" not in text.split("No collapse")[1].split("Final return minus")[0]  # no initial policy
+    from scipy.stats import t
+
+    d = np.array([85.0 - 30.0, 55.0 - 40.0])
+    half = t.ppf(0.975, 1) * d.std(ddof=1) / np.sqrt(2)
+    assert f"[{d.mean() - half:.1f}, {d.mean() + half:.1f}]" in text
+    assert (tmp_path / "out" / "labels.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "![return against online labels](labels.png)" in text

@@ -67,7 +67,7 @@ def test_from_scratch_and_the_true_reward_line_as_cells(scratch):
     assert len(done) == 2
     by = {r["axes"]["baseline"]: r["metrics"] for r in done}
     for m in by.values():
-        assert set(m) >= {"final_return", "best_return", "return_at_0000450", "return_at_0000900", "wall_s"}
+        assert set(m) >= {"final_return", "best_return", "return_at_0000450", "return_at_0000900", "queries_at_0000900", "wall_s"}
         assert m["final_return"] == pytest.approx(m["return_at_0000900"], abs=1e-3)  # curve.csv keeps 4 decimals
     assert by["none"]["queries"] == 10 and by["sac"]["queries"] == 0
 

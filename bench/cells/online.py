@@ -165,4 +165,5 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
                "offline_labels": float(summary.get("offline_labels", 0)), "wall_s": float(summary["wall_s"]), **start}
     for row in rows:
         metrics[f"return_at_{int(float(row['step'])):07d}"] = num(row, "eval_return")
+        metrics[f"queries_at_{int(float(row['step'])):07d}"] = num(row, "queries")  # online labels asked by then
     return metrics

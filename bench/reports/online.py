@@ -9,7 +9,15 @@ differences against a reference setting.
 A setting is a cell's grid axes other than its seed (``learner=mcp``, ``baseline=sac``,
 ``pool_queries=0.5``), prefixed by the grid's name when several logs are read. Every interval is a
 percentile bootstrap of the mean over seeds (10000 resamples, seeded); differences against the
-reference are paired by seed, with Wilcoxon's signed-rank p and Holm's adjustment over the table.
+reference are paired by seed, with Wilcoxon's signed-rank p and Holm's adjustment over the table, and
+a t interval beside the bootstrap one (with five seeds a percentile bootstrap covers less than its
+95%).
+
+Also, where the cells record them: the labels each setting spent (offline, the reward's dataset;
+online, the queries asked), the curves against online labels (``--labels-figure``), and, for runs
+that start from an offline policy (``initial_return``), the no-collapse check: after the first
+``COLLAPSE_AFTER`` online steps the mean return over seeds never below ``COLLAPSE_MEAN`` of the mean
+initial return, and no seed below ``COLLAPSE_SEED`` of its own.
 """
 
 from __future__ import annotations
@@ -33,6 +41,9 @@ from prefdata.common.cli import example, run_cli
 from prefdata.common.errors import PrefDataError
 
 _HIDDEN_AXES = ("seed", "data_seed", "dataset")
+COLLAPSE_AFTER, COLLAPSE_MEAN, COLLAPSE_SEED = 20_000, 0.8, 0.6
+"""The no-collapse check of a run from an offline policy: evaluations at or after this step, the
+seeds' mean against this share of the mean initial return, each seed against this share of its own."""
 
 
 def online_rows(paths: Sequence[Path]) -> list[dict]:
@@ -45,8 +56,9 @@ def online_rows(paths: Sequence[Path]) -> list[dict]:
             name = f"{path.parent.name}: {name}"
         m = r["metrics"]
         curve = {int(k.rsplit("_", 1)[1]): float(v) for k, v in m.items() if k.startswith("return_at_")}
+        asked = {int(k.rsplit("_", 1)[1]): float(v) for k, v in m.items() if k.startswith("queries_at_")}
         out.append({"setting": name, "seed": int(r["axes"]["seed"]), "metrics": m, "curve": curve,
-                    "cpu": r.get("cpu")})
+                    "queries": asked, "cpu": r.get("cpu")})
     return out
 
 
@@ -56,6 +68,63 @@ def mean_ci(x: np.ndarray, rng: np.random.Generator) -> tuple[float, float, floa
     if len(x) == 0:
         return math.nan, math.nan, math.nan
     return (float(x.mean()), *bootstrap_ci(x, rng))
+
+
+def t_ci(d: np.ndarray) -> tuple[float, float]:
+    """The 95% t interval of a mean (NaN under two values)."""
+    d = np.asarray(d, float)
+    if len(d) < 2:
+        return math.nan, math.nan
+    from scipy.stats import t
+
+    half = float(t.ppf(0.975, len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d)))
+    return float(d.mean()) - half, float(d.mean()) + half
+
+
+def collapse(seeds: dict[int, dict]) -> dict | None:
+    """The no-collapse check (module docstring) of one setting, or None where its cells record no
+    initial return (runs from scratch)."""
+    initial = {s: r["metrics"].get("initial_return") for s, r in seeds.items()}
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in initial.values()):
+        return None
+    steps = sorted(set.intersection(*(set(r["curve"]) for r in seeds.values())))
+    steps = [s for s in steps if s >= COLLAPSE_AFTER]
+    if not steps:
+        return None
+    base = float(np.mean(list(initial.values())))
+    mean_ratio = {s: float(np.mean([r["curve"][s] for r in seeds.values()])) / base for s in steps}
+    seed_ratio = {(seed, s): r["curve"][s] / float(initial[seed]) for seed, r in seeds.items() for s in steps}
+    worst_step = min(mean_ratio, key=lambda s: mean_ratio[s])
+    (worst_seed, worst_seed_step) = min(seed_ratio, key=lambda k: seed_ratio[k])
+    return {"initial": base, "steps": len(steps), "mean_ratio": mean_ratio[worst_step], "mean_step": worst_step,
+            "seed_ratio": seed_ratio[(worst_seed, worst_seed_step)], "seed": worst_seed, "seed_step": worst_seed_step,
+            "met": mean_ratio[worst_step] >= COLLAPSE_MEAN and seed_ratio[(worst_seed, worst_seed_step)] >= COLLAPSE_SEED}
+
+
+def plot_labels(table: dict[str, dict[int, dict]], out: Path, title: str, show: dict[str, str]) -> Path:
+    """The true return against the online labels asked by each evaluation, mean over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, seeds in table.items():
+        steps = sorted(set.intersection(*(set(r["curve"]) & set(r["queries"]) for r in seeds.values())))
+        if not steps:
+            continue
+        x = [float(np.mean([r["queries"][s] for r in seeds.values()])) for s in steps]
+        y = [float(np.mean([r["curve"][s] for r in seeds.values()])) for s in steps]
+        offline = float(np.mean([r["metrics"].get("offline_labels", 0.0) for r in seeds.values()]))
+        label = f"{show[name]} ({len(seeds)} seeds" + (f", {offline:.0f} offline labels before" if offline else "") + ")"
+        ax.plot(x, y, marker="o", markersize=3, label=label)
+    ax.set_xlabel("online labels asked")
+    ax.set_ylabel("true evaluation return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return save_figure(fig, out, force=True, dpi=100, crop=False)
 
 
 def by_setting(records: list[dict]) -> dict[str, dict[int, dict]]:
@@ -124,12 +193,37 @@ def curve_table(table: dict[str, dict[int, dict]], show: dict[str, str], rng: np
     return lines
 
 
+def budget_tables(table: dict[str, dict[int, dict]], show: dict[str, str]) -> list[str]:
+    """The labels each setting spent, and the no-collapse check of the runs from an offline policy."""
+    lines: list[str] = []
+    spent = {name: seeds for name, seeds in table.items() if all("labels" in r["metrics"] for r in seeds.values())}
+    if spent:
+        lines += ["", "Labels a run spent, mean over seeds: offline (the reward's dataset, before the first online step) "
+                  "and online (queries asked, skipped ones included, as the budget counts them); both count toward "
+                  "the budget.", "", "| setting | offline | online | in all |", "|---|---:|---:|---:|"]
+        for name, seeds in spent.items():
+            off = float(np.mean([r["metrics"].get("offline_labels", 0.0) for r in seeds.values()]))
+            on = float(np.mean([r["metrics"].get("queries", r["metrics"]["labels"]) for r in seeds.values()]))
+            lines.append(f"| {show[name]} | {fmt(off, 0)} | {fmt(on, 0)} | {fmt(off + on, 0)} |")
+    checks = {name: c for name, seeds in table.items() if (c := collapse(seeds)) is not None}
+    if checks:
+        lines += ["", f"No collapse, for runs from an offline policy: at every evaluation from step {COLLAPSE_AFTER} on, "
+                  f"the mean return over seeds at least {COLLAPSE_MEAN:.0%} of the mean initial return, and no seed "
+                  f"below {COLLAPSE_SEED:.0%} of its own.", "",
+                  "| setting | initial return | lowest mean / initial (step) | lowest seed / its initial (seed, step) "
+                  "| met |", "|---|---:|---:|---:|---|"]
+        for name, c in checks.items():
+            lines.append(f"| {show[name]} | {fmt(c['initial'], 1)} | {c['mean_ratio']:.0%} ({c['mean_step']}) | "
+                         f"{c['seed_ratio']:.0%} (seed {c['seed']}, {c['seed_step']}) | {'yes' if c['met'] else 'no'} |")
+    return lines
+
+
 def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str | None, command: str,
                  force: bool = False, names: dict[str, str] | None = None,
-                 only: Sequence[str] | None = None) -> Path:
+                 only: Sequence[str] | None = None, labels_figure: Path | None = None) -> Path:
     """``names`` maps a setting (as the logs name it) to the name the report and the figure show;
     ``only`` keeps those settings (in that order), so one log gives several figures."""
-    for target in (out, figure):
+    for target in (out, figure, *([labels_figure] if labels_figure is not None else [])):
         check_writable(target, force)
     records = online_rows(logs)
     if not records:
@@ -140,6 +234,8 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
     show = {name: names.get(name, name) for name in table}
     rng = np.random.default_rng(0)
     plot(table, figure, ", ".join(p.parent.name for p in logs), rng, show)
+    if labels_figure is not None:
+        plot_labels(table, labels_figure, ", ".join(p.parent.name for p in logs), show)
     lines = ["# Online runs: true return over seeds", "",
              f"Written by `{command}` ({len(records)} finished cells). Intervals: 95% percentile bootstrap "
              "of the mean over seeds.", "",
@@ -151,6 +247,7 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
         lines.append(f"| {show[name]} | {len(seeds)} | {fmt(final[0], 1)} [{fmt(final[1], 1)}, {fmt(final[2], 1)}] | "
                      f"{fmt(best[0], 1)} [{fmt(best[1], 1)}, {fmt(best[2], 1)}] | {fmt(wall, 1)} |")
     lines += curve_table(table, show, rng)
+    lines += budget_tables(table, show)
     if reference is not None:
         rows, pvals = [], []
         for name, seeds in table.items():
@@ -161,14 +258,17 @@ def write_report(logs: Sequence[Path], out: Path, figure: Path, reference: str |
                           for s in common])
             p = wilcoxon_p(d)
             pvals.append(p)
-            rows.append((name, mean_ci(d, rng), p, len(d)))
-        lines += ["", f"Final return minus `{show[reference]}`, paired by seed: mean [95% CI] (Wilcoxon p; Holm-adjusted "
-                  f"over the {len(pvals)} comparisons).", "", "| setting | paired seeds | difference | p | Holm |",
-                  "|---|---:|---|---:|---:|"]
-        for (name, (m, lo, hi), p, n), adj in zip(rows, holm(pvals)):
-            lines.append(f"| {show[name]} | {n} | {fmt(m, 1)} [{fmt(lo, 1)}, {fmt(hi, 1)}] | {fmt(p, 3)} | {fmt(adj, 3)} |")
+            rows.append((name, mean_ci(d, rng), t_ci(d), p, len(d)))
+        lines += ["", f"Final return minus `{show[reference]}`, paired by seed: mean [95% bootstrap CI] and the 95% t "
+                  f"interval (Wilcoxon p; Holm-adjusted over the {len(pvals)} comparisons).", "",
+                  "| setting | paired seeds | difference | t interval | p | Holm |", "|---|---:|---|---|---:|---:|"]
+        for (name, (m, lo, hi), (tlo, thi), p, n), adj in zip(rows, holm(pvals)):
+            lines.append(f"| {show[name]} | {n} | {fmt(m, 1)} [{fmt(lo, 1)}, {fmt(hi, 1)}] | [{fmt(tlo, 1)}, {fmt(thi, 1)}] "
+                         f"| {fmt(p, 3)} | {fmt(adj, 3)} |")
     lines += ["", machines_text([r["cpu"] for r in records]),
               "", f"![learning curves]({os.path.relpath(figure, out.parent)})", ""]
+    if labels_figure is not None:
+        lines += [f"![return against online labels]({os.path.relpath(labels_figure, out.parent)})", ""]
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out, force) as tmp:
         Path(tmp).write_text("\n".join(lines))
@@ -183,6 +283,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("logs", nargs="+", type=Path, help="results.jsonl of online sweeps")
     parser.add_argument("--out", type=Path, required=True, help="the report (markdown)")
     parser.add_argument("--figure", type=Path, required=True, help="the learning curves (PNG)")
+    parser.add_argument("--labels-figure", type=Path, default=None,
+                        help="also the true return against the online labels asked (PNG)")
     parser.add_argument("--reference", default=None, help="the setting the others are compared with, paired by seed")
     parser.add_argument("--name", nargs=2, action="append", default=[], metavar=("SETTING", "NAME"),
                         help="show SETTING (as the logs name it) as NAME in the tables and the legend; repeatable")
@@ -193,7 +295,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     def run(args: argparse.Namespace) -> int:
         command = " ".join([parser.prog, shlex.join(sys.argv[1:] if argv is None else list(argv))])
         write_report(args.logs, args.out, args.figure, args.reference, command, args.force, dict(args.name),
-                     args.only)
+                     args.only, args.labels_figure)
         print(args.out)
         return 0
 
