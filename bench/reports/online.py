@@ -70,6 +70,17 @@ def mean_ci(x: np.ndarray, rng: np.random.Generator) -> tuple[float, float, floa
     return (float(x.mean()), *bootstrap_ci(x, rng))
 
 
+def _finish(fig, ax, out: Path, xlabel: str, title: str) -> Path:
+    """Label, title and write a curve figure (check_writable ran before any work)."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("true evaluation return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return save_figure(fig, out, force=True, dpi=100, crop=False)
+
+
 def t_ci(d: np.ndarray) -> tuple[float, float]:
     """The 95% t interval of a mean (NaN under two values)."""
     d = np.asarray(d, float)
@@ -118,13 +129,7 @@ def plot_labels(table: dict[str, dict[int, dict]], out: Path, title: str, show: 
         offline = float(np.mean([r["metrics"].get("offline_labels", 0.0) for r in seeds.values()]))
         label = f"{show[name]} ({len(seeds)} seeds" + (f", {offline:.0f} offline labels before" if offline else "") + ")"
         ax.plot(x, y, marker="o", markersize=3, label=label)
-    ax.set_xlabel("online labels asked")
-    ax.set_ylabel("true evaluation return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return save_figure(fig, out, force=True, dpi=100, crop=False)
+    return _finish(fig, ax, out, "online labels asked", title)
 
 
 def by_setting(records: list[dict]) -> dict[str, dict[int, dict]]:
@@ -150,13 +155,7 @@ def plot(table: dict[str, dict[int, dict]], out: Path, title: str, rng: np.rando
         lo, hi = [a for _, a, _ in stats], [b for _, _, b in stats]
         if all(math.isfinite(v) for v in lo + hi):
             ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("true evaluation return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return save_figure(fig, out, force=True, dpi=100, crop=False)  # check_writable ran before any work
+    return _finish(fig, ax, out, "environment steps", title)
 
 
 def select(table: dict[str, dict[int, dict]], only: Sequence[str] | None, reference: str | None,
