@@ -4,6 +4,7 @@ uninterrupted run, and bad input refused before any work."""
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -240,6 +241,13 @@ def test_a_per_seed_policy_grid_draws_a_dataset_a_seed_and_its_references_cover_
     assert by_seed[0]["true"]["dataset"]["key"] != by_seed[1]["true"]["dataset"]["key"]
     with PreferenceDataset(tmp_path / files[0]) as a, PreferenceDataset(tmp_path / files[1]) as b:
         assert a.attrs["seed"] != b.attrs["seed"] and not np.array_equal(a.pool.obs, b.pool.obs)
+    # the registered rescore of a grid's finished cells, found from its log (policy_rescore --sweep)
+    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "--sweep", "sweep", "--episodes", "1", "--out",
+           "rescore.json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((tmp_path / "rescore.json").read_text())["rows"]
+    assert len(rows) == 6 and all(row["same_as_the_curve"] for row in rows)
+    assert {Path(row["run"]).name[-12:] for row in rows} == {x["key"][:12] for x in done}
 
 
 def test_a_finished_runs_final_policy_rescored_on_more_episodes(work, true_run):
@@ -262,6 +270,8 @@ def test_a_finished_runs_final_policy_rescored_on_more_episodes(work, true_run):
     assert row["episodes"] == 3 and np.isfinite(row["score"]) and report["summary"]["runs"] == 1
     assert many["final_episodes"] == 3 and many["final_score"] == summary["final_score"]  # the same run, bit for bit
     assert many["final_score_many"] == row["score"]
+    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "--sweep", "sweep", "--episodes", "3", cwd=work)
+    assert r.returncode == 2 and "no results.jsonl and cells/ there" in r.stderr
     (work / "half").mkdir()
     r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "ref-true", "half", "--episodes", "3", cwd=work)
     assert r.returncode == 2 and "half holds no finished reward-eval policy run" in r.stderr

@@ -2,9 +2,11 @@
 policy score's seed-to-seed spread is the evaluation's own noise.
 
     python -m bench.reports.policy_rescore RUN [RUN ...] --episodes N [--out FILE.json]
+    python -m bench.reports.policy_rescore --sweep SWEEP --episodes N [--out FILE.json]
 
 ``RUN``: a finished ``reward-eval policy`` run folder, or a sweep cell folder holding one
-(``work/policy``). Each run's final policy (``policy.safetensors``, deterministic) is run on the
+(``work/policy``); ``--sweep``: every cell its results log records as done, in the log's order (a
+policy grid's sweep folder: ``results.jsonl`` and ``cells/``). Each run's final policy (``policy.safetensors``, deterministic) is run on the
 first ``N`` episodes of the run's own evaluation stream (``prefdata.rl.evaluation.episode_seed``),
 so its first ``eval_episodes`` are the episodes the run's last evaluation used: the script checks
 that it gives the curve's final score again (exactly, same machine; a mismatch is reported), then
@@ -27,6 +29,24 @@ from pathlib import Path
 import numpy as np
 
 from prefdata.common.errors import PrefDataError
+
+
+def sweep_cells(sweep: Path) -> list[Path]:
+    """The folders of a sweep's finished cells, found by the key that ends their names."""
+    from eval.results_log import done_records
+
+    log, cells = sweep / "results.jsonl", sweep / "cells"
+    if not log.is_file() or not cells.is_dir():
+        raise PrefDataError(f"--sweep {sweep}: no results.jsonl and cells/ there")
+    out = []
+    for _, r in done_records([log]):
+        found = sorted(cells.glob(f"*-{str(r['key'])[:12]}"))
+        if len(found) != 1:
+            raise PrefDataError(f"--sweep {sweep}: {len(found)} cell folders for the finished cell {r.get('label')}")
+        out.append(found[0])
+    if not out:
+        raise PrefDataError(f"--sweep {sweep}: its log records no finished cell")
+    return out
 
 
 def run_folder(path: Path) -> Path:
@@ -89,14 +109,18 @@ def summarise(rows: list[dict]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("runs", nargs="+", type=Path, metavar="RUN")
+    p.add_argument("runs", nargs="*", type=Path, metavar="RUN")
+    p.add_argument("--sweep", type=Path, default=None, help="every finished cell of this sweep folder, instead of RUNs")
     p.add_argument("--episodes", type=int, required=True)
     p.add_argument("--out", type=Path, default=None, help="write the rows and the summary as JSON")
     args = p.parse_args(argv)
     try:
         if args.out is not None and args.out.is_dir():
             raise PrefDataError(f"--out {args.out} is a folder; give a file")
-        runs = [check_run(r, args.episodes) for r in args.runs]  # every run checked before any episode runs
+        if (args.sweep is None) == (not args.runs):
+            raise PrefDataError("give RUN folders or --sweep SWEEP, one of the two")
+        folders = sweep_cells(args.sweep) if args.sweep is not None else args.runs
+        runs = [check_run(r, args.episodes) for r in folders]  # every run checked before any episode runs
         rows = [rescore(run, args.episodes) for run in runs]
     except PrefDataError as e:
         print(f"error: {e}", file=sys.stderr)
