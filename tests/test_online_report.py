@@ -101,3 +101,20 @@ def test_runs_from_an_offline_policy_get_the_labels_the_collapse_check_and_the_l
     assert f"[{d.mean() - half:.1f}, {d.mean() + half:.1f}]" in text
     assert (tmp_path / "out" / "labels.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "![return against online labels](labels.png)" in text
+
+
+def test_the_collapse_check_reads_each_seed_at_all_its_evaluations_and_says_when_it_cannot():
+    """A seed that collapses at an evaluation another seed lacks still fails the per-seed test; a
+    setting whose initial return is missing is named, not dropped."""
+    from bench.reports.online import collapse
+
+    def cell(initial, curve):
+        return {"metrics": {"initial_return": initial}, "curve": curve}
+
+    seeds = {0: cell(100.0, {20000: 90.0, 30000: 10.0}), 1: cell(100.0, {20000: 95.0})}
+    c = collapse(seeds)
+    assert c["steps"] == 1 and c["mean_ratio"] == 0.925 and c["seed_ratio"] == 0.1 and (c["seed"], c["seed_step"]) == (0, 30000)
+    assert c["met"] is False
+    assert collapse({0: cell(None, {20000: 1.0}), 1: cell(None, {20000: 1.0})}) is None  # from scratch
+    assert "missing" in collapse({0: cell(100.0, {20000: 1.0}), 1: cell(None, {20000: 1.0})})["na"]
+    assert "no evaluation from step 20000" in collapse({0: cell(100.0, {10000: 1.0})})["na"]

@@ -305,3 +305,10 @@ def test_fine_tuning_from_a_percent_bc_start_standardises_over_the_episodes_it_k
     ft.relabel()  # nothing in the agent's buffer yet: the kept transitions' statistics alone, as at the start
     assert ft.reward_stats == pytest.approx((kept.mean(), kept.std()))
     assert not (tmp_path / "ft").exists()
+    # a kept set that does not match the run's own count is refused, not used
+    summary_path = bc / "summary.json"
+    changed = {**json.loads(summary_path.read_text()), "transitions": summary["transitions"] + 1}
+    summary_path.write_text(json.dumps(changed))
+    with pytest.raises(PrefDataError, match="ranking them again here kept"):
+        Finetune(tiny_config(reward=str(run), init_policy=str(bc), sac_hidden=None, pool_ratio=0.5), tmp_path / "ft2",
+                 False)

@@ -110,8 +110,11 @@ def test_rescored_final_policies_give_a_resolution_table_matched_to_their_cells_
 
     (tmp_path / "stray.json").write_text(json.dumps({"rows": [{"run": "cells/x-learner=true-seed=9-abcdefabcdef",
                                                                "score": 1.0, "episodes": 100}]}))
-    with pytest.raises(PrefDataError, match="no finished cell of the logs given"):
+    with pytest.raises(PrefDataError, match="is no cell the report reads"):
         policy_check.analyse([log], resamples=50, rescores=[tmp_path / "stray.json"])
+    (tmp_path / "null.json").write_text(json.dumps({"rows": [{**rows[0], "score": None}]}))
+    with pytest.raises(PrefDataError, match="no usable score"):
+        policy_check.analyse([log], resamples=50, rescores=[tmp_path / "null.json"])
     (tmp_path / "twice.json").write_text(json.dumps({"rows": rows + rows[:1]}))
     with pytest.raises(PrefDataError, match="rescored twice"):
         policy_check.analyse([log], resamples=50, rescores=[tmp_path / "twice.json"])

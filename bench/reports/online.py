@@ -93,21 +93,24 @@ def t_ci(d: np.ndarray) -> tuple[float, float]:
 
 
 def collapse(seeds: dict[int, dict]) -> dict | None:
-    """The no-collapse check (module docstring) of one setting, or None where its cells record no
-    initial return (runs from scratch)."""
+    """The no-collapse check (module docstring) of one setting: None for runs from scratch (no cell
+    records an initial return); ``{"na": reason}`` where it cannot be read. The mean over seeds is
+    taken at the evaluations every seed has from ``COLLAPSE_AFTER`` on, each seed at all of its own."""
     initial = {s: r["metrics"].get("initial_return") for s, r in seeds.items()}
+    if all(v is None for v in initial.values()):
+        return None
     if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in initial.values()):
-        return None
-    steps = sorted(set.intersection(*(set(r["curve"]) for r in seeds.values())))
-    steps = [s for s in steps if s >= COLLAPSE_AFTER]
-    if not steps:
-        return None
+        return {"na": "an initial return is missing or not positive"}
+    own = {seed: [s for s in sorted(r["curve"]) if s >= COLLAPSE_AFTER] for seed, r in seeds.items()}
+    shared = sorted(set.intersection(*(set(v) for v in own.values())))
+    if not shared:
+        return {"na": f"no evaluation from step {COLLAPSE_AFTER} on that every seed has"}
     base = float(np.mean(list(initial.values())))
-    mean_ratio = {s: float(np.mean([r["curve"][s] for r in seeds.values()])) / base for s in steps}
-    seed_ratio = {(seed, s): r["curve"][s] / float(initial[seed]) for seed, r in seeds.items() for s in steps}
+    mean_ratio = {s: float(np.mean([r["curve"][s] for r in seeds.values()])) / base for s in shared}
+    seed_ratio = {(seed, s): seeds[seed]["curve"][s] / float(initial[seed]) for seed, steps in own.items() for s in steps}
     worst_step = min(mean_ratio, key=lambda s: mean_ratio[s])
     (worst_seed, worst_seed_step) = min(seed_ratio, key=lambda k: seed_ratio[k])
-    return {"initial": base, "steps": len(steps), "mean_ratio": mean_ratio[worst_step], "mean_step": worst_step,
+    return {"initial": base, "steps": len(shared), "mean_ratio": mean_ratio[worst_step], "mean_step": worst_step,
             "seed_ratio": seed_ratio[(worst_seed, worst_seed_step)], "seed": worst_seed, "seed_step": worst_seed_step,
             "met": mean_ratio[worst_step] >= COLLAPSE_MEAN and seed_ratio[(worst_seed, worst_seed_step)] >= COLLAPSE_SEED}
 
@@ -212,6 +215,9 @@ def budget_tables(table: dict[str, dict[int, dict]], show: dict[str, str]) -> li
                   "| setting | initial return | lowest mean / initial (step) | lowest seed / its initial (seed, step) "
                   "| met |", "|---|---:|---:|---:|---|"]
         for name, c in checks.items():
+            if "na" in c:
+                lines.append(f"| {show[name]} | - | - | - | not read: {c['na']} |")
+                continue
             lines.append(f"| {show[name]} | {fmt(c['initial'], 1)} | {c['mean_ratio']:.0%} ({c['mean_step']}) | "
                          f"{c['seed_ratio']:.0%} (seed {c['seed']}, {c['seed_step']}) | {'yes' if c['met'] else 'no'} |")
     return lines

@@ -2,7 +2,7 @@
 metric predicts the policy, as ``datasets/grids/policy-check-notes.md`` registered it before the
 grid ran.
 
-    python -m bench.reports.policy_check LOG [LOG ...] [--rescore FILE ...] [--out FILE] [--resamples N]
+    python -m bench.reports.policy_check LOG [LOG ...] [--rescore FILE] [--out FILE] [--resamples N]
 
 ``LOG``: results logs of policy grids (``datasets/grids/policy-check-*.toml``; several are read
 together, a cell taken from the first log that has it). Per task (a grid dataset):
@@ -254,11 +254,16 @@ def read_rescores(paths: Sequence[Path], keys: dict[str, tuple[str, str, int]]) 
                      if (m := re.search(r"-([0-9a-f]{12})$", part))]
             cell = keys.get(found[-1]) if found else None
             if cell is None:
-                raise PrefDataError(f"{path}: {row.get('run')} is no finished cell of the logs given")
+                raise PrefDataError(f"{path}: {row.get('run')} is no cell the report reads from the logs given "
+                                    "(a finished cell of theirs, the first log's where two hold it)")
             if cell in scores:
                 raise PrefDataError(f"{path}: the cell {row.get('run')} is rescored twice")
-            scores[cell] = float(row["score"])
-            episodes.add(int(row["episodes"]))
+            try:
+                scores[cell] = float(row["score"])
+                episodes.add(int(row["episodes"]))
+            except (KeyError, TypeError, ValueError) as e:
+                raise PrefDataError(f"{path}: the row of {row.get('run')} has no usable score and episodes "
+                                    f"({type(e).__name__}: {e})") from None
     if len(episodes) > 1:
         raise PrefDataError(f"the rescore files score on different numbers of episodes ({sorted(episodes)})")
     return scores, episodes.pop() if episodes else 0
@@ -381,8 +386,8 @@ def markdown(report: dict, sources: Sequence[str]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.reports.policy_check", description=__doc__.splitlines()[0])
     p.add_argument("logs", nargs="+", help="results logs of policy grids")
-    p.add_argument("--rescore", nargs="+", default=[], metavar="FILE",
-                   help="policy_rescore --out files: a resolution table on the rescored final policies")
+    p.add_argument("--rescore", action="append", default=[], metavar="FILE",
+                   help="a policy_rescore --out file: a resolution table on the rescored final policies; repeatable")
     p.add_argument("--out", default=None, help="write the markdown here (default: print it)")
     p.add_argument("--resamples", type=int, default=10_000, help="bootstrap resamples and permutations (10 000)")
     args = p.parse_args(argv)
@@ -391,7 +396,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     missing = [x for x in [*args.logs, *args.rescore] if not Path(x).is_file()]
     if missing:
         raise PrefDataError(f"no such file: {missing[0]}")
-    sources = [*args.logs, *(["--rescore", *args.rescore] if args.rescore else [])]
+    sources = [*args.logs, *(x for f in args.rescore for x in ("--rescore", f))]
     text = markdown(analyse([Path(x) for x in args.logs], args.resamples, [Path(x) for x in args.rescore]), sources)
     if args.out is None:
         print(text, end="")

@@ -199,6 +199,7 @@ class Finetune(TrainingRun, OffPolicyLoop):
             keep_top = self._offline_keep_top()
             if keep_top < 1:
                 self.stats_pool = self._offline_transitions(keep_top)
+                self._check_kept(self.stats_pool.size)
             elif self.pool is None:
                 self.stats_pool = self._pool_buffer()
             pool = self.stats_pool if self.stats_pool is not None else self.pool
@@ -489,6 +490,20 @@ class Finetune(TrainingRun, OffPolicyLoop):
             return float(json.loads(path.read_text())["config"].get("keep_top", 1.0))
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise PrefDataError(f"--init-policy: {path} cannot be read ({type(e).__name__}: {e})") from None
+
+    def _check_kept(self, size: int) -> None:
+        """The kept transitions ranked again here are as many as the --init-policy run trained on (its
+        summary's ``transitions``): a tie at the threshold broken otherwise would be refused, not used."""
+        import json
+
+        path = Path(str(self.config.init_policy)) / "summary.json"
+        try:
+            trained = int(json.loads(path.read_text())["transitions"])
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise PrefDataError(f"--init-policy: {path} cannot be read ({type(e).__name__}: {e})") from None
+        if trained != size:
+            raise PrefDataError(f"--init-policy {self.config.init_policy}: its run trained on {trained} transitions of "
+                                f"the pool's top episodes, ranking them again here kept {size}")
 
     def _offline_transitions(self, keep_top: float) -> ReplayBuffer:
         """The transitions an --init-policy run on the pool's top episodes kept: the same ranking
