@@ -1,7 +1,9 @@
 """Rollout speed: our collector (numpy policy, action noise, physics recording) against the raw
 simulator replaying the same actions from the same seeds, on the same env in one process, and (on
 walker and cheetah, which step without dm_control's named indexing: ``prefdata.envs._DirectStep``)
-against our collector on dm_control's own step, the path before it; then the end-to-end wall time of
+against our collector on dm_control's own step, the path before it, and on the direct step of before
+2026-12-24 (through dm_control's ``Physics.step`` and ``rewards.tolerance``:
+``_DirectStep.through_dm_control``); then the end-to-end wall time of
 ``prefdata generate --env walker --n 1000 --teacher mistake``.
 
     python benchmarks/rollout_speed.py [--envs walker,cheetah,quadruped,door-open] [--repeats 3]
@@ -64,11 +66,13 @@ def rollout_table(envs: list[str], repeats: int) -> list[dict]:
         behaviour = (snapshot_behaviour(load_snapshot(snaps[-1]), noise=0.1) if snaps
                      else random_behaviour(env.act_dim))
         episodes = 2 if env.spec.domain == "dmc" else 4
-        before = None
+        before = previous = None
         if getattr(env, "_direct", None) is not None:
             before = make_env(name)
             before._direct = None  # the collector on dm_control's Environment.step
-        raw, mine, old = [], [], []
+            previous = make_env(name)
+            previous._direct.through_dm_control = True  # the direct step of before 2026-12-24
+        raw, mine, old, prev = [], [], [], []
         for _ in range(repeats):
             rate, made = ours(env, behaviour, episodes)
             mine.append(rate)
@@ -78,12 +82,19 @@ def rollout_table(envs: list[str], repeats: int) -> list[dict]:
                 assert (made_before.obs.tobytes(), made_before.reward.tobytes()) == (made.obs.tobytes(), made.reward.tobytes()), \
                     "the direct step changed the episodes"
                 old.append(rate_before)
+            if previous is not None:
+                rate_prev, made_prev = ours(previous, behaviour, episodes)
+                assert made_prev.obs.tobytes() == made.obs.tobytes(), "the direct step changed the episodes"
+                prev.append(rate_prev)
         r, o = float(np.median(raw)), float(np.median(mine))
         row = {"env": env.spec.name, "policy": behaviour.label, "raw_steps_per_s": round(r),
                "ours_steps_per_s": round(o), "ratio": round(o / r, 3)}
         if old:
             b = float(np.median(old))
             row |= {"ours_on_dm_control_step_per_s": round(b), "direct_vs_dm_control": round(o / b, 3)}
+        if prev:
+            q = float(np.median(prev))
+            row |= {"ours_on_previous_direct_step_per_s": round(q), "direct_vs_previous": round(o / q, 3)}
         rows.append(row)
     return rows
 
@@ -147,10 +158,12 @@ def main() -> None:
         return
     print(f"CPU: {report['cpu']}")
     print(f"{'env':<12} {'policy':<28} {'raw steps/s':>12} {'ours steps/s':>13} {'ratio':>6} "
-          f"{'ours on dm_control step':>24} {'ratio':>6}")
+          f"{'ours on dm_control step':>24} {'ratio':>6} {'ours on previous direct':>24} {'ratio':>6}")
     for r in report["rollouts"]:
         before = (f"{r['ours_on_dm_control_step_per_s']:>24} {r['direct_vs_dm_control']:>6}"
                   if "direct_vs_dm_control" in r else f"{'-':>24} {'-':>6}")
+        before += (f" {r['ours_on_previous_direct_step_per_s']:>24} {r['direct_vs_previous']:>6}"
+                   if "direct_vs_previous" in r else f" {'-':>24} {'-':>6}")
         print(f"{r['env']:<12} {r['policy']:<28} {r['raw_steps_per_s']:>12} {r['ours_steps_per_s']:>13} {r['ratio']:>6} "
               + before)
     for r in report.get("breakdown", []):

@@ -93,20 +93,31 @@ class _DirectStep:
     ``dm_control``'s ``Environment.step`` sets the control, steps the physics, then builds the
     reward and observation through named indexing (``physics.named.data.xmat['torso', 'zz']``),
     which costs more than the physics itself on these small models. This does the same with the
-    indices looked up once: the same control write, the same ``physics.step``, the same
-    ``rewards.tolerance`` calls on the same float64 values, so observation and reward are equal bit
-    for bit (``tests/test_envs.py`` steps both side by side). Other tasks keep dm_control's path.
+    indices looked up once: the same control write, the same MuJoCo calls ``physics.step`` makes
+    (its legacy step: ``mj_step2``, ``mj_step`` for the other sub-steps, ``mj_step1``) with its check
+    for an invalid state (a new MuJoCo warning raises dm_control's ``PhysicsError``), and the same
+    arithmetic as ``rewards.tolerance`` on the same float64 values (its one transcendental, the
+    gaussian's ``np.exp``, through numpy as there), without that function's array dispatch; so
+    observation and reward are equal bit for bit (``tests/test_envs.py`` steps both side by side).
+    Other tasks keep dm_control's path.
     """
 
     def __init__(self, env, name: str):
+        import mujoco
         from dm_control.suite import cheetah, walker
-        from dm_control.utils import rewards
 
         physics = env.physics
         self._physics = physics
         self._data = physics.data
         self._n_sub_steps = int(env._n_sub_steps)
-        self._tolerance = rewards.tolerance
+        # physics.step's legacy path, as dm_control takes it for these tasks (Euler integration)
+        self._mujoco = mujoco
+        self._ptrs = (physics.model.ptr, physics.data.ptr)
+        self._legacy = bool(physics.legacy_step) and (
+            physics.model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4.value)
+        self._warnings = physics.data.warning.number
+        self._warnings_before = np.empty_like(self._warnings)
+        self._gaussian_scale = np.sqrt(-2 * np.log(0.1))  # rewards.tolerance's default value_at_margin
         self._speed = int(physics.model.sensor_adr[physics.model.name2id("torso_subtreelinvel", "sensor")])
         self._name = name
         self._run = float(cheetah._RUN_SPEED)
@@ -115,23 +126,81 @@ class _DirectStep:
             self._stand = float(walker._STAND_HEIGHT)
             self._move = float(env.task._move_speed)
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+    def _physics_step(self) -> None:
+        """dm_control's ``Physics.step(n)`` for a legacy-step, non-RK4 model, and its invalid-state check."""
+        if not self._legacy:
+            self._physics.step(self._n_sub_steps)
+            return
+        mujoco, (model, data), n = self._mujoco, self._ptrs, self._n_sub_steps
+        np.copyto(self._warnings_before, self._warnings)
+        mujoco.mj_step2(model, data)
+        if n > 1:
+            mujoco.mj_step(model, data, n - 1)
+        mujoco.mj_step1(model, data)
+        new = self._warnings > self._warnings_before
+        if new.any():
+            from dm_control.rl import control
+
+            names = np.compress(new, list(mujoco.mjtWarning.__members__))
+            raise control.PhysicsError(f"Physics state is invalid. Warning(s) raised: {', '.join(names)}")
+
+    def _above(self, x: float, lower: float, margin: float) -> float:
+        """``rewards.tolerance(x, bounds=(lower, inf), margin)`` (gaussian, value 0.1 at the margin)."""
+        if x >= lower:
+            return 1.0
+        t = (lower - x) / margin * self._gaussian_scale
+        return float(np.exp(-0.5 * (t * t)))
+
+    @staticmethod
+    def _above_linear(x: float, lower: float, margin: float, value_at_margin: float) -> float:
+        """``rewards.tolerance(x, bounds=(lower, inf), margin, value_at_margin, sigmoid="linear")``."""
+        if x >= lower:
+            return 1.0
+        scaled = (lower - x) / margin * (1 - value_at_margin)
+        return 1 - scaled if abs(scaled) < 1 else 0.0
+
+    through_dm_control = False
+    """True: the step of before 2026-12-24, through ``physics.step`` and ``rewards.tolerance`` (the
+    baseline of ``benchmarks/rollout_speed.py``; the same values, ``tests/test_envs.py``)."""
+
+    def _reference_step(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        from dm_control.utils.rewards import tolerance
+
         data = self._data
-        np.copyto(data.ctrl, action)  # base.Task.before_step: physics.set_control(action)
+        np.copyto(data.ctrl, action)
         self._physics.step(self._n_sub_steps)
         speed = data.sensordata[self._speed]
         if self._name == "walker":
             height = data.xpos[self._torso, 2]
-            standing = self._tolerance(height, bounds=(self._stand, float("inf")), margin=self._stand / 2)
+            standing = tolerance(height, bounds=(self._stand, float("inf")), margin=self._stand / 2)
+            upright = (1 + data.xmat[self._torso, 8]) / 2
+            move = tolerance(speed, bounds=(self._move, float("inf")), margin=self._move / 2, value_at_margin=0.5,
+                             sigmoid="linear")
+            reward = (3 * standing + upright) / 4 * (5 * move + 1) / 6
+            obs = np.concatenate([data.xmat[1:, [0, 2]].ravel(), [height], data.qvel])
+        else:
+            reward = tolerance(speed, bounds=(self._run, float("inf")), margin=self._run, value_at_margin=0,
+                               sigmoid="linear")
+            obs = np.concatenate([data.qpos[1:], data.qvel])
+        return obs.astype(np.float32), float(reward)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        if self.through_dm_control:
+            return self._reference_step(action)
+        data = self._data
+        np.copyto(data.ctrl, action)  # base.Task.before_step: physics.set_control(action)
+        self._physics_step()
+        speed = float(data.sensordata[self._speed])
+        if self._name == "walker":
+            height = data.xpos[self._torso, 2]
+            standing = self._above(float(height), self._stand, self._stand / 2)
             upright = (1 + data.xmat[self._torso, 8]) / 2
             stand_reward = (3 * standing + upright) / 4
-            move_reward = self._tolerance(speed, bounds=(self._move, float("inf")), margin=self._move / 2,
-                                          value_at_margin=0.5, sigmoid="linear")
+            move_reward = self._above_linear(speed, self._move, self._move / 2, 0.5)
             reward = stand_reward * (5 * move_reward + 1) / 6
             obs = np.concatenate([data.xmat[1:, [0, 2]].ravel(), [height], data.qvel])
         else:  # cheetah
-            reward = self._tolerance(speed, bounds=(self._run, float("inf")), margin=self._run, value_at_margin=0,
-                                     sigmoid="linear")
+            reward = self._above_linear(speed, self._run, self._run, 0)
             obs = np.concatenate([data.qpos[1:], data.qvel])
         return obs.astype(np.float32), float(reward)
 

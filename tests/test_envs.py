@@ -51,17 +51,38 @@ def test_every_env_is_seeded_and_reports_physics(name):
 
 @pytest.mark.parametrize("name", ["walker", "cheetah"])
 def test_the_direct_step_equals_dm_controls_step_bit_for_bit(name):
-    fast, slow = make_env(name), make_env(name)
-    assert fast._direct is not None
+    fast, slow, before = make_env(name), make_env(name), make_env(name)
+    assert fast._direct is not None and before._direct is not None
     slow._direct = None  # dm_control's own Environment.step and named indexing
+    before._direct.through_dm_control = True  # the direct step of before: physics.step, rewards.tolerance
     rng = np.random.default_rng(1)
     for seed in (0, 5):
         np.testing.assert_array_equal(fast.reset(seed), slow.reset(seed))
+        before.reset(seed)
         for _ in range(fast.spec.episode_length):
             action = rng.uniform(-1.2, 1.2, fast.act_dim)  # beyond the bounds too: the simulator clamps
-            (a, ra, _), (b, rb, _) = fast.step(action), slow.step(action)
-            assert a.dtype == b.dtype == np.float32 and a.tobytes() == b.tobytes() and ra == rb
+            (a, ra, _), (b, rb, _), (c, rc, _) = fast.step(action), slow.step(action), before.step(action)
+            assert a.dtype == b.dtype == np.float32 and a.tobytes() == b.tobytes() == c.tobytes() and ra == rb == rc
         np.testing.assert_array_equal(fast.physics_state(), slow.physics_state())
+
+
+@pytest.mark.parametrize("name", ["walker", "cheetah"])
+def test_the_direct_step_refuses_an_invalid_physics_state_as_dm_control_does(name):
+    """A state MuJoCo warns about (here an infinite velocity: its accelerations go bad) raises
+    dm_control's PhysicsError with dm_control's message on both paths."""
+    from dm_control.rl.control import PhysicsError
+
+    messages = []
+    for direct in (True, False):
+        env = make_env(name)
+        if not direct:
+            env._direct = None
+        env.reset(0)
+        env._env.physics.data.qvel[0] = np.inf
+        with pytest.raises(PhysicsError) as raised:
+            env.step(np.zeros(env.act_dim))
+        messages.append(str(raised.value))
+    assert messages[0] == messages[1] and "Physics state is invalid" in messages[0]
 
 
 def test_dmc_keys_keep_dm_controls_order_not_sorted():
