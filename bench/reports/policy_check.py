@@ -138,12 +138,8 @@ def resolution(cells: dict[tuple[str, int], dict], rng: np.random.Generator, key
     """The reference lines on score ``key`` (cells without it left out)."""
     from eval.stats import bootstrap_ci
 
-    def usable(m: dict) -> bool:
-        v = m.get(key)
-        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-    true = {s: m[key] for (lr, s), m in cells.items() if lr == "true" and usable(m)}
-    zero = {s: m[key] for (lr, s), m in cells.items() if lr == "zero" and usable(m)}
+    true = {s: m[key] for (lr, s), m in cells.items() if lr == "true" and _finite(m.get(key))}
+    zero = {s: m[key] for (lr, s), m in cells.items() if lr == "zero" and _finite(m.get(key))}
     seeds = sorted(set(true) & set(zero))
     t, z = np.array(list(true.values()), float), np.array(list(zero.values()), float)
     gap = np.array([true[s] - zero[s] for s in seeds], float)

@@ -471,7 +471,10 @@ class Finetune(TrainingRun, OffPolicyLoop):
         """The reward run's dataset pool (true rewards), which ``setting`` needs."""
         from prefdata.format import load as load_dataset
 
-        path = self._dataset_path(setting)
+        base = self.learned.base or {}
+        path = (base.get("dataset") or {}).get("path")
+        if not path or not Path(path).is_file():
+            raise PrefDataError(f"{setting} needs the reward run's dataset, but {path} is not there")
         with load_dataset(path) as ds:
             if ds.segment_length != self.H and setting == "pool_queries":
                 raise PrefDataError(f"{path}: segments of {ds.segment_length} steps, the online run uses {self.H}; "
@@ -480,27 +483,25 @@ class Finetune(TrainingRun, OffPolicyLoop):
             return EpisodeSet(obs=pool.obs, act=pool.act, reward=pool.reward, offsets=pool.offsets,
                               source_policy=pool.source_policy, source_seed=pool.source_seed)
 
+    def _init_policy_value(self, name: str, read):
+        """``read(json of the --init-policy run's file name)``; an unreadable file or field is one line."""
+        import json
+
+        path = Path(str(self.config.init_policy)) / name
+        try:
+            return read(json.loads(path.read_text()))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise PrefDataError(f"--init-policy: {path} cannot be read ({type(e).__name__}: {e})") from None
+
     def _offline_keep_top(self) -> float:
         """The fraction of the pool's episodes the --init-policy run trained on (its config.json; 1 for
         a run on the whole pool)."""
-        import json
-
-        path = Path(str(self.config.init_policy)) / "config.json"
-        try:
-            return float(json.loads(path.read_text())["config"].get("keep_top", 1.0))
-        except (OSError, ValueError, KeyError, TypeError) as e:
-            raise PrefDataError(f"--init-policy: {path} cannot be read ({type(e).__name__}: {e})") from None
+        return self._init_policy_value("config.json", lambda d: float(d["config"].get("keep_top", 1.0)))
 
     def _check_kept(self, size: int) -> None:
         """The kept transitions ranked again here are as many as the --init-policy run trained on (its
         summary's ``transitions``): a tie at the threshold broken otherwise would be refused, not used."""
-        import json
-
-        path = Path(str(self.config.init_policy)) / "summary.json"
-        try:
-            trained = int(json.loads(path.read_text())["transitions"])
-        except (OSError, ValueError, KeyError, TypeError) as e:
-            raise PrefDataError(f"--init-policy: {path} cannot be read ({type(e).__name__}: {e})") from None
+        trained = self._init_policy_value("summary.json", lambda d: int(d["transitions"]))
         if trained != size:
             raise PrefDataError(f"--init-policy {self.config.init_policy}: its run trained on {trained} transitions of "
                                 f"the pool's top episodes, ranking them again here kept {size}")
@@ -520,13 +521,6 @@ class Finetune(TrainingRun, OffPolicyLoop):
                np.asarray(self.learned.predict(buffer.obs, buffer.act), np.float64))
         return buffer.select(top_episode_mask(buffer, pool.offsets, raw, keep_top,
                                               str(self.config.init_policy)))
-
-    def _dataset_path(self, setting: str) -> str:
-        base = self.learned.base or {}
-        path = (base.get("dataset") or {}).get("path")
-        if not path or not Path(path).is_file():
-            raise PrefDataError(f"{setting} needs the reward run's dataset, but {path} is not there")
-        return str(path)
 
     def _pool_buffer(self) -> ReplayBuffer:
         pool = self._dataset_pool("pool_ratio")
