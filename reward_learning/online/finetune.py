@@ -30,8 +30,10 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
@@ -54,6 +56,8 @@ from reward_learning.online.methods import AGENT_METHODS
 from reward_learning.online.replay import OnlineBuffer
 from reward_learning.online.reward_update import LearnedReward, check_dims
 from reward_learning.trainer import TrainConfig
+
+_T = TypeVar("_T")
 
 CHECKPOINT_VERSION = 2
 """2: the fast agent of prefdata.rl.agent (other state layout) and evaluation keys return_mean / success_rate."""
@@ -483,7 +487,7 @@ class Finetune(TrainingRun, OffPolicyLoop):
             return EpisodeSet(obs=pool.obs, act=pool.act, reward=pool.reward, offsets=pool.offsets,
                               source_policy=pool.source_policy, source_seed=pool.source_seed)
 
-    def _init_policy_value(self, name: str, read):
+    def _init_policy_value(self, name: str, read: Callable[[Any], _T]) -> _T:
         """``read(json of the --init-policy run's file name)``; an unreadable file or field is one line."""
         import json
 
