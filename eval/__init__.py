@@ -17,12 +17,12 @@ from prefdata.common.lazy import lazy_names
 from prefdata.common.moved import announce_moves
 
 if TYPE_CHECKING:
-    from eval.compare import CompareConfig, compare_results
-    from eval.config import EvalConfig
+    from eval.compare import compare_results
+    from eval.config import CompareConfig, EvalConfig
     from eval.evaluation import evaluate, evaluate_model
 
 __all__ = ["CompareConfig", "EvalConfig", "compare_results", "evaluate", "evaluate_model"]
-_HOME = {"CompareConfig": "eval.compare", "compare_results": "eval.compare", "EvalConfig": "eval.config",
+_HOME = {"CompareConfig": "eval.config", "compare_results": "eval.compare", "EvalConfig": "eval.config",
          "evaluate": "eval.evaluation", "evaluate_model": "eval.evaluation"}
 
 __getattr__ = lazy_names(__name__, _HOME)

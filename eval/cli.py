@@ -20,6 +20,7 @@ from prefdata.common.cli import example, positive_int, print_json, run_cli
 from prefdata.common.errors import PrefDataError
 from prefdata.common.options import add_config_options, config_values
 from prefdata.common.outputs import check_output_file, check_output_folder
+from reward_learning.folder import check_finished
 
 _SUMMARY_KEYS = SUMMARY
 
@@ -77,6 +78,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     config = EvalConfig(**config_values(args, _EVAL_OPTIONS))
     check_plots(args.plots, RUN_PLOTS, args.force)
     check_pairs_fit(args.dataset, args.n_pairs)
+    check_finished(args.run, args.epoch)  # the run folder, as reward_learning.load checks it, without PyTorch
     from eval.evaluation import evaluate  # PyTorch: after the checks that need none
 
     result = evaluate(args.run, args.dataset, config, epoch=args.epoch)
@@ -188,7 +190,7 @@ def build_compare_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="*", help="run folders written by reward-train")
     p.add_argument("--results", action="append", default=[], metavar="FILE.jsonl",
                    help="also read evaluation results, one JSON object a line (repeatable)")
-    from eval.compare import CompareConfig
+    from eval.config import CompareConfig
 
     p.set_defaults(compare_fields=add_config_options(p, CompareConfig, skip=("metrics", "aggregate_metrics"), unset=True,
                                                      metavars={"baseline": "METHOD"}, order=("baseline",)))

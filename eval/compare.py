@@ -17,46 +17,16 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from eval.registry import ACROSS_TASKS, COMPARED, lower_is_better, with_plugins
+from eval.config import METRICS as METRICS  # re-exported: where the default selection was first defined
+from eval.config import CompareConfig
+from eval.registry import lower_is_better
 from eval.stats import bootstrap_ci, iqm, iqm_over_tasks, probability_of_improvement, stratified_bootstrap_ci, wilcoxon_p
 from prefdata.common.errors import PrefDataError
 from prefdata.common.readers import Num, Opt, check
-
-METRICS = COMPARED
-"""The metrics aggregated by default (keys of an evaluation result, declared in ``eval.registry``)."""
-
-
-@dataclass(frozen=True)
-class CompareConfig:
-    """How runs are aggregated."""
-
-    metrics: tuple[str, ...] = METRICS
-    """Evaluation keys to aggregate."""
-    baseline: str = "none"
-    """Method the others are paired against; it must be among the runs' methods (none: the PEBBLE runs, where there are any)."""
-    n_resamples: int = 10000
-    """Bootstrap resamples per interval."""
-    bootstrap_seed: int = 0
-    """Seed of the bootstrap's generator."""
-    confidence: float = 0.95
-    """Confidence level of the intervals."""
-    aggregate_metrics: tuple[str, ...] = ACROSS_TASKS
-    """Metrics aggregated over tasks (IQM, probability of improvement)."""
-    aggregate_resamples: int = 2000
-    """Stratified bootstrap resamples of the across-task aggregates (each resample is a Python loop)."""
-
-    def __post_init__(self) -> None:
-        if tuple(self.metrics) == METRICS:  # the default selection compares every plug-in metric too
-            object.__setattr__(self, "metrics", with_plugins(METRICS))
-        if not 0 < self.confidence < 1:
-            raise PrefDataError(f"compare: confidence must lie in (0, 1), got {self.confidence}")
-        if self.n_resamples < 100:
-            raise PrefDataError(f"compare: use at least 100 bootstrap resamples, got {self.n_resamples}")
 
 
 def summarize(values: Sequence[float | None], config: CompareConfig = CompareConfig()) -> dict[str, Any]:

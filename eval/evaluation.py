@@ -151,12 +151,7 @@ def evaluate_model(model: RewardModelProtocol, ds: PreferenceDataset, config: Ev
 def load_run(run_dir: str | os.PathLike, epoch: int | None = None):
     """The reward model of a run folder (its final weights, or the snapshot after ``epoch``), with a
     clear error for a missing or broken run."""
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise PrefDataError(f"{run_dir}: no such run folder")
-    if not (run_dir / "config.json").is_file():
-        raise PrefDataError(f"{run_dir}: not a reward-learning run (no config.json)")
-    return reward_learning.load(run_dir, epoch)
+    return reward_learning.load(Path(run_dir), epoch)  # reward_learning.folder.check_finished first
 
 
 def run_identity(model) -> dict[str, Any]:

@@ -31,17 +31,14 @@ from safetensors.torch import load_file, save
 from prefdata.common.atomic import atomic_path, write_bytes
 from prefdata.common.checkpoint import load_state, save_state
 from prefdata.common.errors import PrefDataError
-from prefdata.common.readers import read_json_inside, read_reward_run
+from prefdata.common.readers import read_json_inside
 from prefdata.common.runfolder import RunFolder, settings_that_differ, write_json
 from prefdata.common.version import __version__
 from reward_learning.config import Plan, State, TrainConfig
+from reward_learning.folder import CHECKPOINT, CONFIG, KIND, METRICS, SNAPSHOTS, WEIGHTS, check_finished, snapshot_path
 from reward_learning.mixup import MixupSpec
 from reward_learning.model import RewardEnsemble, RewardModel
 
-CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.safetensors"
-WEIGHTS, SUMMARY = "weights.safetensors", "summary.json"
-KIND = "reward-train"
-SNAPSHOTS = "snapshots"
 META_KEY = "reward_learning"
 
 
@@ -156,10 +153,6 @@ def _save_weights(path: Path, model: RewardEnsemble) -> None:
         write_bytes(tmp, save({k: _cpu(v) for k, v in model.state_dict().items()}, metadata=_one_key(meta)), "weights")
 
 
-def snapshot_path(run_dir: Path, epoch: int) -> Path:
-    return run_dir / SNAPSHOTS / f"epoch-{epoch:04d}.safetensors"
-
-
 def save_snapshot(out: Path, model: RewardEnsemble, epoch: int) -> None:
     """The weights after ``epoch`` (``--save-every``), in the final weights' format."""
     (out / SNAPSHOTS).mkdir(exist_ok=True)
@@ -177,22 +170,9 @@ def load(run_dir: str | os.PathLike, epoch: int | None = None) -> RewardModel:
     """Open a finished run folder for inference (CPU): its final weights, or with ``epoch`` the
     snapshot kept after that epoch (``reward-train --save-every``)."""
     run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise PrefDataError(f"{run_dir}: no such run folder")
-    if not (run_dir / CONFIG).exists():
-        raise PrefDataError(f"{run_dir}: not a run folder (no {CONFIG})")
-    if not (run_dir / SUMMARY).exists() or not (run_dir / WEIGHTS).exists():
-        raise PrefDataError(f"{run_dir}: the run has not finished (no {SUMMARY}); resume it with --resume")
-    info, summary = read_reward_run(run_dir, (CONFIG, METRICS, CHECKPOINT, WEIGHTS, SNAPSHOTS))  # validated
+    info, summary, path = check_finished(run_dir, epoch)  # validated, before any tensor is built
     m = info["model"]
     model = RewardEnsemble(int(m["in_dim"]), int(m["hidden"]), int(m["layers"]), int(m["members"]))
-    path = run_dir / WEIGHTS
-    if epoch is not None:
-        path = snapshot_path(run_dir, epoch)
-        if not path.exists():
-            kept = sorted(int(p.stem.split("-")[1]) for p in (run_dir / SNAPSHOTS).glob("epoch-*.safetensors"))
-            raise PrefDataError(f"{run_dir}: no snapshot of epoch {epoch} (kept: "
-                                f"{', '.join(map(str, kept)) or 'none; train with --save-every K'})")
     try:
         weights = load_file(str(path))
         model.load_state_dict(weights)

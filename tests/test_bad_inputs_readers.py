@@ -153,7 +153,7 @@ def test_robustness_report_reads_logs_with_care(work, log, needle):
                                          "--figures", "figs"])
 
 
-# reward-eval and reward-sweep load torch (seconds per run), hence slow.
+# Each is refused before PyTorch is imported (well under a second a command; compare's about 2 s, SciPy).
 TRAINERS = [
     ("reward-eval", ("no-model", "--dataset", "d.h5"), "no-model/config.json: no field model"),
     ("reward-eval", ("hidden-abc", "--dataset", "d.h5"), "config.json: model.hidden is \"abc\", expected a whole number"),
@@ -176,10 +176,32 @@ def _id(case) -> str:
     return f"{script} {' '.join(argv)}"
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("script,argv,needle", TRAINERS, ids=[_id(t) for t in TRAINERS])
 def test_trainers_read_back_with_care(work, script, argv, needle):
     assert needle in refused(work, script, *argv)
+
+
+_REFUSED_WITHOUT_TORCH = (
+    "import sys\n"
+    "from eval.cli import main\n"
+    "code = main({argv!r})\n"
+    "print(code, 'torch' in sys.modules)\n"
+)
+
+
+@pytest.mark.parametrize("run, needle", [
+    ("dump", "tensor 'weights.1' has shape [2, 8, 3]"),
+    ("summary-list", "summary.json: the top level is [], expected an object"),
+    ("no-such-run", "no-such-run: no such run folder"),
+])
+def test_reward_eval_refuses_a_bad_run_before_importing_pytorch(work, run, needle):
+    """The run folder is checked as ``reward_learning.load`` checks it, before PyTorch is imported."""
+    before = snapshot(work)
+    proc = subprocess.run([sys.executable, "-c", _REFUSED_WITHOUT_TORCH.format(argv=[run, "--dataset", "d.h5"])],
+                          cwd=work, capture_output=True, text=True, env=ENV, timeout=300)
+    assert proc.stdout.split() == ["2", "False"], proc.stdout + proc.stderr  # exit 2, PyTorch never imported
+    assert needle in proc.stderr and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert snapshot(work) == before
 
 
 def test_a_one_cell_log_writes_tables_of_even_width(work):

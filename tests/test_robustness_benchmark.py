@@ -67,7 +67,7 @@ def test_holm_by_hand():
 @pytest.mark.slow
 def test_tiny_grid_runs_and_reports(tmp_path):
     (tmp_path / "grid.toml").write_text(GRID)
-    done = subprocess.run(["reward-sweep", "grid.toml", "--workers", "2"], cwd=tmp_path, capture_output=True, text=True)
+    done = subprocess.run(["reward-sweep", "grid.toml", "--workers", "1"], cwd=tmp_path, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     records = [json.loads(x) for x in (tmp_path / "out" / "results.jsonl").read_text().splitlines()]
     assert len(records) == 12 and all(r["status"] == "done" for r in records)

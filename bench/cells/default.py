@@ -66,7 +66,7 @@ def _numeric(value) -> bool:
 
 def run(dataset: Path, config: dict, workdir: Path) -> dict:
     """Train (resuming a run a killed attempt left behind), evaluate, return the numeric metrics."""
-    from eval.compare import METRICS
+    from eval.config import METRICS
     from eval.evaluation import EvalConfig, evaluate
     from reward_learning.trainer import TrainConfig, train
 

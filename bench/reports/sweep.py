@@ -42,7 +42,8 @@ def _teacher(record: dict) -> str:
 
 def comparison(grid: Grid, done: list[dict]) -> dict | None:
     """``eval.compare_results`` over the done cells, grouped by dataset/teacher and method."""
-    from eval.compare import METRICS, CompareConfig, compare_results
+    from eval.compare import compare_results
+    from eval.config import METRICS, CompareConfig
 
     if not done:
         return None

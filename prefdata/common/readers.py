@@ -215,7 +215,7 @@ def check_tensor_shapes(path: str | os.PathLike, expected: Mapping[str, tuple[in
     from safetensors import safe_open
 
     try:
-        with safe_open(str(path), framework="pt") as f:
+        with safe_open(str(path), framework="numpy") as f:  # the header only; "pt" would import PyTorch
             shapes = {k: tuple(f.get_slice(k).get_shape()) for k in f.keys()}
     except Exception as e:  # safetensors raises its own types on damaged files
         raise PrefDataError(f"{path}: unreadable weights ({type(e).__name__}: {' '.join(str(e).split())[:160]})") from None
