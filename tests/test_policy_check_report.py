@@ -208,3 +208,17 @@ def test_the_stopping_table_scores_each_evaluation_by_its_last_three_and_skips_u
     (other / "work" / "policy" / "curve.csv").write_text("step,return_mean,score\n10,0,1\n")
     assert policy_stop.main([str(sweep)]) == 2
     assert "several datasets" in capsys.readouterr().err
+
+
+def test_a_report_of_a_grid_still_running_says_how_many_cells_have_finished(tmp_path):
+    log = _log(tmp_path / "log.jsonl", seeds=4)
+    lines = log.read_text().splitlines()
+    pending = [{**json.loads(x), "status": "pending", "metrics": {}} for x in lines[:3]]
+    log.write_text("\n".join(lines[3:] + [json.dumps(x) for x in pending]) + "\n")
+    report = policy_check.analyse([log], resamples=50)
+    assert report["completeness"] == {"walker": {"done": len(lines) - 3, "cells": len(lines)}}
+    text = policy_check.markdown(report, [str(log)])
+    assert f"Cells finished: walker {len(lines) - 3} of {len(lines)}. A grid still running" in text
+    log.write_text("\n".join(lines) + "\n")
+    assert f"Cells finished: walker {len(lines)} of {len(lines)}.\n" in policy_check.markdown(
+        policy_check.analyse([log], resamples=50), [str(log)])

@@ -5,7 +5,9 @@ grid ran.
     python -m bench.reports.policy_check LOG [LOG ...] [--rescore FILE] [--out FILE] [--resamples N]
 
 ``LOG``: results logs of policy grids (``datasets/grids/policy-check-*.toml``; several are read
-together, a cell taken from the first log that has it). Per task (a grid dataset):
+together, a cell taken from the first log that has it). A first line says how many of each task's
+cells have finished (a grid's log lists its pending cells too), so that the report of a grid still
+running says so. Per task (a grid dataset):
 
 1. **Resolution**: the task's policy learner (IQL, or %BC where a grid's [policy] table sets
    ``keep_top`` and temperature 0; named in the tables) on the true reward and on a zero reward,
@@ -265,6 +267,24 @@ def read_rescores(paths: Sequence[Path], keys: dict[str, tuple[str, str, int]]) 
     return scores, episodes.pop() if episodes else 0
 
 
+def completeness(paths: Sequence[Path]) -> dict[str, dict[str, int]]:
+    """{task: {"done": n, "cells": n}}: how many of each task's cells in the logs have finished (a grid's
+    log lists every cell of the grid, pending ones included), so that a report of a grid still running
+    says so."""
+    from eval.results_log import load_results
+
+    out: dict[str, dict[str, int]] = {}
+    for path in paths:
+        for r in load_results(path):
+            task = (r.get("axes") or {}).get("dataset")
+            if task is None:
+                continue
+            row = out.setdefault(str(task), {"done": 0, "cells": 0})
+            row["cells"] += 1
+            row["done"] += r.get("status") == "done"
+    return out
+
+
 def analyse(paths: Sequence[Path], resamples: int = 10_000, rescores: Sequence[Path] = ()) -> dict:
     from eval.stats import holm, stream
 
@@ -274,7 +294,7 @@ def analyse(paths: Sequence[Path], resamples: int = 10_000, rescores: Sequence[P
     rescored, episodes = read_rescores(rescores, keys) if rescores else ({}, 0)
     for (task, learner, seed), v in rescored.items():
         tasks[task][(learner, seed)][RESCORED] = v
-    report: dict = {"tasks": {}, "metrics": [], "rescored_episodes": episodes}
+    report: dict = {"tasks": {}, "metrics": [], "rescored_episodes": episodes, "completeness": completeness(paths)}
     for task, cells in tasks.items():
         report["tasks"][task] = {"policy": policy[task],
                                  "resolution": resolution(cells, stream("policy-check", task, "resolution")),
@@ -326,8 +346,14 @@ def markdown(report: dict, sources: Sequence[str]) -> str:
              "Written by `python -m bench.reports.policy_check " + " ".join(sources) + "`; the analysis is the one "
              "registered in `datasets/grids/policy-check-notes.md` before the grid ran. Score: the policy's normalised "
              "score averaged over its last three evaluations (0 random, 100 the zoo's best); the policy learner "
-             "of each task is named beside it.", "",
-             "## Resolution", "",
+             "of each task is named beside it.", ""]
+    done = report.get("completeness", {})
+    if done:
+        lines += ["Cells finished: " + "; ".join(f"{task} {c['done']} of {c['cells']}" for task, c in done.items())
+                  + (". A grid still running: every figure below is over its finished cells, and a verdict may "
+                     "change as the others finish." if any(c["done"] < c["cells"] for c in done.values()) else "."),
+                  ""]
+    lines += ["## Resolution", "",
              "| task | policy learner | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], "
              "paired seeds | gap >= 40 | true sd <= 5 |", "|---|---|---:|---:|---:|---|---|"]
     for task, t in report["tasks"].items():
