@@ -213,6 +213,7 @@ n_pairs = 20
 [policy]
 steps = 10
 eval_every = 10
+keep_top = 0.5
 eval_episodes = 1
 hidden = [16, 16]
 """
@@ -248,6 +249,14 @@ def test_a_per_seed_policy_grid_draws_a_dataset_a_seed_and_its_references_cover_
     rows = json.loads((tmp_path / "rescore.json").read_text())["rows"]
     assert len(rows) == 6 and all(row["same_as_the_curve"] for row in rows)
     assert {Path(row["run"]).name[-12:] for row in rows} == {x["key"][:12] for x in done}
+    # what a --keep-top cell trained on (datasets/policy_check_kept.py): the learned rewards' cells, one
+    # of the two episodes each, selected as the training selected them (the script checks the count)
+    root = Path(__file__).resolve().parents[1]
+    r = sh(sys.executable, str(root / "datasets" / "policy_check_kept.py"), "sweep", "--json", "kept.json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    kept = json.loads((tmp_path / "kept.json").read_text())["rows"]
+    assert [(x["learner"], x["seed"], x["kept"]) for x in kept] == [("oracle-20", 0, 1), ("oracle-20", 1, 1)]
+    assert all(x["expert_share"] in (0.0, 1.0) and x["true_top_share"] in (0.0, 1.0) for x in kept)
 
 
 def test_a_finished_runs_final_policy_rescored_on_more_episodes(work, true_run):
