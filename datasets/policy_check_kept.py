@@ -10,7 +10,8 @@ selection ``reward-eval policy --keep-top`` trains on, ``eval.policy.pool_transi
 of them from the pool's best behaviour (the one with the highest mean true return: the expert's
 snapshot on the medium-replay+expert pools), the share that is also in the true reward's top
 fraction, and the cell's policy score; then, over the cells, Spearman's rho of each share with the
-score. Exploratory: no test of it was registered before the grid ran.
+score. Exploratory: no test of it was registered before the grid ran. Run it from the folder the
+sweep ran in: a cell's summary names its dataset by the path the sweep gave it.
 """
 
 from __future__ import annotations
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         best, names = behaviours[dataset]
         rows.append({"learner": learner, "seed": r["axes"]["seed"], "score": r["metrics"][SCORE],
                      "kept": len(kept), "expert_share": float(np.mean(names[kept] == best)),
-                     "true_top_share": len(true_top[dataset] & set(kept.tolist())) / len(kept),
+                     "true_top_share": len(true_top[dataset] & set(kept.tolist())) / max(1, len(kept)),
                      "spearman_episode": r["metrics"].get("spearman_episode"),
                      "spearman_q4": r["metrics"].get("spearman_q4")})
     rows.sort(key=lambda x: (x["learner"], x["seed"]))

@@ -125,7 +125,7 @@ def write_compare_plots(comparison: dict[str, Any], out_dir: Path, force: bool,
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from eval.compare import CompareConfig, compare_results, format_table
+    from eval.config import CompareConfig
 
     if not args.runs and not args.results:
         raise PrefDataError("compare: give run folders and/or --results FILE.jsonl")
@@ -135,6 +135,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     compare = CompareConfig(**config_values(args, args.compare_fields, given_only=True))  # refused before any work
     results = [r for path in args.results for r in read_results_file(path)]
     config = EvalConfig(**config_values(args, _EVAL_OPTIONS))
+    for run in args.runs:  # every run folder checked before the first is evaluated, without PyTorch
+        check_finished(run)
+    from eval.compare import compare_results, format_table
+
     results += evaluate_runs(args.runs, config, progress=not args.json)
     methods = sorted({str(r["method"]) for r in results if r.get("method") is not None})
     if args.baseline is not None and args.baseline not in methods:

@@ -27,7 +27,7 @@ def check_finished(run_dir: str | os.PathLike, epoch: int | None = None) -> tupl
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise PrefDataError(f"{run_dir}: no such run folder")
-    if not (run_dir / CONFIG).exists():
+    if not (run_dir / CONFIG).is_file():
         raise PrefDataError(f"{run_dir}: not a run folder of {KIND} (no {CONFIG})")
     if not (run_dir / SUMMARY).exists() or not (run_dir / WEIGHTS).exists():
         raise PrefDataError(f"{run_dir}: the run has not finished (no {SUMMARY}); resume it with --resume")

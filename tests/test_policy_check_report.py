@@ -216,9 +216,13 @@ def test_a_report_of_a_grid_still_running_says_how_many_cells_have_finished(tmp_
     pending = [{**json.loads(x), "status": "pending", "metrics": {}} for x in lines[:3]]
     log.write_text("\n".join(lines[3:] + [json.dumps(x) for x in pending]) + "\n")
     report = policy_check.analyse([log], resamples=50)
-    assert report["completeness"] == {"walker": {"done": len(lines) - 3, "cells": len(lines)}}
+    assert report["completeness"] == {"walker": {"done": len(lines) - 3, "failed": 0, "cells": len(lines)}}
     text = policy_check.markdown(report, [str(log)])
     assert f"Cells finished: walker {len(lines) - 3} of {len(lines)}. A grid still running" in text
-    log.write_text("\n".join(lines) + "\n")
+    done = tmp_path / "done.jsonl"  # the same cells, finished, in a second log: each counts once
+    done.write_text("\n".join(lines) + "\n")
     assert f"Cells finished: walker {len(lines)} of {len(lines)}.\n" in policy_check.markdown(
+        policy_check.analyse([log, done], resamples=50), [str(log), str(done)])
+    log.write_text("\n".join(lines[3:] + [json.dumps({**x, "status": "failed"}) for x in pending]) + "\n")
+    assert f"Cells finished: walker {len(lines) - 3} of {len(lines)} (3 failed).\n" in policy_check.markdown(
         policy_check.analyse([log], resamples=50), [str(log)])

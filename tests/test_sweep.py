@@ -97,7 +97,7 @@ def run_toy(tmp_path: Path, out: str, workers: int, seeds=(0, 1), teachers=TEACH
 def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, capsys):
     path = toy_grid(tmp_path, seeds=(0, 1, 2))
     monkeypatch.setenv(sweep_toy_cell.FAIL, "1")
-    assert main([str(path), "--out", str(tmp_path / "out"), "--workers", "1"]) == 1
+    assert main([str(path), "--out", str(tmp_path / "out"), "--workers", "2"]) == 1
     err = capsys.readouterr().err
     assert "told to fail on seed 1" in err
     grid = read_grid(path, out=tmp_path / "out")
@@ -116,7 +116,7 @@ def test_failing_cell_is_reported_and_the_others_finish(tmp_path, monkeypatch, c
     # Next run: only the failed cells run again, the done ones are left alone.
     monkeypatch.delenv(sweep_toy_cell.FAIL)
     before = {c.key: (cell_dir(grid, c) / RESULT).stat().st_mtime_ns for c in grid.cells if c not in failed}
-    assert main([str(path), "--out", str(tmp_path / "out"), "--workers", "1", "--json"]) == 0
+    assert main([str(path), "--out", str(tmp_path / "out"), "--workers", "2", "--json"]) == 0
     after = {k: (cell_dir(grid, c) / RESULT).stat().st_mtime_ns for c in grid.cells for k in [c.key] if k in before}
     assert before == after
     assert all(r["status"] == "done" for r in load_records(grid).values())

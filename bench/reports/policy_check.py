@@ -43,6 +43,7 @@ the same bytes.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from collections.abc import Sequence
@@ -268,20 +269,26 @@ def read_rescores(paths: Sequence[Path], keys: dict[str, tuple[str, str, int]]) 
 
 
 def completeness(paths: Sequence[Path]) -> dict[str, dict[str, int]]:
-    """{task: {"done": n, "cells": n}}: how many of each task's cells in the logs have finished (a grid's
-    log lists every cell of the grid, pending ones included), so that a report of a grid still running
-    says so."""
+    """{task: {"done": n, "failed": n, "cells": n}}: how many of each task's cells in the logs have
+    finished (a grid's log lists every cell of the grid, pending ones included), so that a report of a
+    grid still running says so. A cell (its axes) in several logs counts once, done where any log has it done."""
     from eval.results_log import load_results
 
-    out: dict[str, dict[str, int]] = {}
+    status: dict[tuple[str, str], str] = {}
     for path in paths:
         for r in load_results(path):
-            task = (r.get("axes") or {}).get("dataset")
-            if task is None:
+            axes = r.get("axes") or {}
+            if "dataset" not in axes:
                 continue
-            row = out.setdefault(str(task), {"done": 0, "cells": 0})
-            row["cells"] += 1
-            row["done"] += r.get("status") == "done"
+            cell = (str(axes["dataset"]), json.dumps(axes, sort_keys=True, default=str))  # a cell is its axes
+            now, before = str(r.get("status")), status.get(cell)
+            status[cell] = "done" if "done" in (now, before) else "failed" if "failed" in (now, before) else now
+    out: dict[str, dict[str, int]] = {}
+    for (task, _), state in status.items():
+        row = out.setdefault(task, {"done": 0, "failed": 0, "cells": 0})
+        row["cells"] += 1
+        row["done"] += state == "done"
+        row["failed"] += state == "failed"
     return out
 
 
@@ -349,9 +356,12 @@ def markdown(report: dict, sources: Sequence[str]) -> str:
              "of each task is named beside it.", ""]
     done = report.get("completeness", {})
     if done:
-        lines += ["Cells finished: " + "; ".join(f"{task} {c['done']} of {c['cells']}" for task, c in done.items())
+        running = any(c["done"] + c["failed"] < c["cells"] for c in done.values())
+        lines += ["Cells finished: " + "; ".join(
+                      f"{task} {c['done']} of {c['cells']}" + (f" ({c['failed']} failed)" if c["failed"] else "")
+                      for task, c in done.items())
                   + (". A grid still running: every figure below is over its finished cells, and a verdict may "
-                     "change as the others finish." if any(c["done"] < c["cells"] for c in done.values()) else "."),
+                     "change as the others finish." if running else "."),
                   ""]
     lines += ["## Resolution", "",
              "| task | policy learner | true: seeds, mean (sd) | zero: seeds, mean (sd) | true - zero [95% CI], "
