@@ -51,6 +51,7 @@ nav:
   - Results:
       - Robustness offline: results.md
       - Leaderboard: leaderboard.md
+      - "Policy check: the verdict": results/policy-check.md
       - "reward-bench quick: PEBBLE reproduced": results/reward-bench-quick-pebble/report.md
       - "Online: Figure 2, walker": results/online/figure2-walker.md
       - "Online: MCP": results/online/figure2-walker-mcp.md
