@@ -64,3 +64,16 @@ def train_killed(path, config, out, epoch, monkeypatch) -> None:
         m.setattr(runs, "save_checkpoint", save_then_die)
         with pytest.raises(Killed):
             train(path, config, out)
+
+
+WITHOUT_TORCH = """
+import sys
+from {module} import main
+try:
+    code = main({argv!r})
+except SystemExit as e:
+    code = e.code
+print(code, 'torch' in sys.modules)
+"""
+"""A console script's ``main`` run in a fresh interpreter (``python -c``): prints its exit code and
+whether PyTorch got imported, for the tests that refusals come before PyTorch."""

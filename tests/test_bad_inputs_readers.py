@@ -15,7 +15,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
-from conftest import make_dataset
+from conftest import WITHOUT_TORCH, make_dataset
 from test_bad_inputs import ROOT, command, refused, snapshot
 
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MUJOCO_GL": "osmesa", "OMP_NUM_THREADS": "1"}
@@ -181,14 +181,6 @@ def test_trainers_read_back_with_care(work, script, argv, needle):
     assert needle in refused(work, script, *argv)
 
 
-_REFUSED_WITHOUT_TORCH = (
-    "import sys\n"
-    "from eval.cli import main\n"
-    "code = main({argv!r})\n"
-    "print(code, 'torch' in sys.modules)\n"
-)
-
-
 @pytest.mark.parametrize("run, needle", [
     ("dump", "tensor 'weights.1' has shape [2, 8, 3]"),
     ("summary-list", "summary.json: the top level is [], expected an object"),
@@ -197,7 +189,7 @@ _REFUSED_WITHOUT_TORCH = (
 def test_reward_eval_refuses_a_bad_run_before_importing_pytorch(work, run, needle):
     """The run folder is checked as ``reward_learning.load`` checks it, before PyTorch is imported."""
     before = snapshot(work)
-    proc = subprocess.run([sys.executable, "-c", _REFUSED_WITHOUT_TORCH.format(argv=[run, "--dataset", "d.h5"])],
+    proc = subprocess.run([sys.executable, "-c", WITHOUT_TORCH.format(module="eval.cli", argv=[run, "--dataset", "d.h5"])],
                           cwd=work, capture_output=True, text=True, env=ENV, timeout=300)
     assert proc.stdout.split() == ["2", "False"], proc.stdout + proc.stderr  # exit 2, PyTorch never imported
     assert needle in proc.stderr and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr, proc.stderr

@@ -14,6 +14,7 @@ from prefdata.format import PairTable, write_dataset
 from prefdata.synthetic import SyntheticSource
 from reward_learning import run as runs
 from reward_learning.cli import main
+from tests.conftest import WITHOUT_TORCH
 from tests.test_reward_train import make_dataset
 
 TINY = dict(hidden=16, layers=1, epochs=2, batch=32)
@@ -156,17 +157,6 @@ def test_cli_trains_and_a_finished_run_resumes_as_a_no_op(data, tmp_path, capsys
     assert info["command"].startswith("reward-train ") and "--mixup beta=8" in info["command"]
 
 
-_WITHOUT_TORCH = """
-import sys
-from {module} import main
-try:
-    code = main({argv!r})
-except SystemExit as e:
-    code = e.code
-print(code, 'torch' in sys.modules)
-"""
-
-
 @pytest.mark.parametrize("module, argv, said", [
     ("reward_learning.cli", ["--help"], "usage: reward-train"),
     ("reward_learning.cli", ["nope.h5", "--out", "run"], "error: nope.h5: no such file"),
@@ -182,7 +172,7 @@ def test_refusals_and_help_come_without_importing_pytorch(tmp_path, module, argv
     """A typo gets its answer in about a second: the file, folder and setting checks run before the
     modules that import PyTorch (several seconds on a small machine) are imported."""
     (tmp_path / "notes.txt").write_text("mine")
-    done = subprocess.run([sys.executable, "-c", _WITHOUT_TORCH.format(module=module, argv=argv)],
+    done = subprocess.run([sys.executable, "-c", WITHOUT_TORCH.format(module=module, argv=argv)],
                           cwd=tmp_path, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     *printed, last = done.stdout.rstrip("\n").split("\n")
