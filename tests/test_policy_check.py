@@ -249,6 +249,33 @@ def test_a_per_seed_policy_grid_draws_a_dataset_a_seed_and_its_references_cover_
     rows = json.loads((tmp_path / "rescore.json").read_text())["rows"]
     assert len(rows) == 6 and all(row["same_as_the_curve"] for row in rows)
     assert {Path(row["run"]).name[-12:] for row in rows} == {x["key"][:12] for x in done}
+    # --update, for a grid run across machines: rows kept, cells here rescored, cells on neither listed
+    (tmp_path / "part.json").write_text(json.dumps({"rows": [rows[0], rows[2], rows[3]]}))
+    away, adopted = Path(rows[4]["run"]), Path(rows[5]["run"])
+    (tmp_path / away).rename(tmp_path / "away")  # its folder was on another machine
+    (tmp_path / adopted / "work").rename(tmp_path / "adopted-work")  # as `reward-sweep adopt` leaves a cell
+    r = sh(sys.executable, "-m", "bench.reports.policy_rescore", "--sweep", "sweep", "--episodes", "1", "--update",
+           "--out", "part.json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "3 rows kept from part.json, 1 cells rescored here, 2 finished cells with neither" in r.stdout
+    updated = json.loads((tmp_path / "part.json").read_text())
+    assert updated["rows"] == rows[:4]  # the log's order; the rescored row bit for bit
+    label = {x["key"][:12]: x["label"] for x in done}
+    assert updated["missing"] == [label[away.name[-12:]], label[adopted.name[-12:]]]
+    assert updated["summary"]["runs"] == 4
+    before = (tmp_path / "part.json").read_bytes()
+    for args, message in ((("--episodes", "2"), "holds rows on [1] episodes, not --episodes 2"),
+                          (("--episodes", "1", "--sweep", "other"), "no results.jsonl"), ((), "--update needs --sweep and --out")):
+        cmd = [sys.executable, "-m", "bench.reports.policy_rescore", "--update", "--out", "part.json", *args]
+        if not args:
+            cmd = [sys.executable, "-m", "bench.reports.policy_rescore", "--update", "away", "--episodes", "1"]
+        elif "--sweep" not in args:
+            cmd += ["--sweep", "sweep"]
+        r = sh(*cmd, cwd=tmp_path)
+        assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert (tmp_path / "part.json").read_bytes() == before
+    (tmp_path / "away").rename(tmp_path / away)
+    (tmp_path / "adopted-work").rename(tmp_path / adopted / "work")
     # what a --keep-top cell trained on (datasets/policy_check_kept.py): the learned rewards' cells, one
     # of the two episodes each, selected as the training selected them (the script checks the count)
     root = Path(__file__).resolve().parents[1]

@@ -237,8 +237,8 @@ def read_rescores(paths: Sequence[Path], keys: dict[str, tuple[str, str, int]]) 
     by the 12-hex key that ends its cell folder's name; and the episodes they were scored on. A row of
     no cell in the logs, a cell rescored twice or files of different episode counts are refused."""
     import json
-    import re
 
+    from bench.reports.policy_rescore import row_key
     from prefdata.common.errors import PrefDataError
 
     scores: dict[tuple[str, str, int], float] = {}
@@ -249,9 +249,8 @@ def read_rescores(paths: Sequence[Path], keys: dict[str, tuple[str, str, int]]) 
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise PrefDataError(f"{path} is not a policy_rescore file ({type(e).__name__}: {e})") from None
         for row in rows:
-            found = [m.group(1) for part in Path(str(row.get("run", ""))).parts
-                     if (m := re.search(r"-([0-9a-f]{12})$", part))]
-            cell = keys.get(found[-1]) if found else None
+            key = row_key(row)
+            cell = keys.get(key) if key is not None else None
             if cell is None:
                 raise PrefDataError(f"{path}: {row.get('run')} is no cell the report reads from the logs given "
                                     "(a finished cell of theirs, the first log's where two hold it)")

@@ -3,6 +3,7 @@ policy score's seed-to-seed spread is the evaluation's own noise.
 
     python -m bench.reports.policy_rescore RUN [RUN ...] --episodes N [--out FILE.json]
     python -m bench.reports.policy_rescore --sweep SWEEP --episodes N [--out FILE.json]
+    python -m bench.reports.policy_rescore --sweep SWEEP --episodes N --update --out FILE.json
 
 ``RUN``: a finished ``reward-eval policy`` run folder, or a sweep cell folder holding one
 (``work/policy``); ``--sweep``: every cell its results log records as done, in the log's order (a
@@ -12,6 +13,13 @@ so its first ``eval_episodes`` are the episodes the run's last evaluation used: 
 that it gives the curve's final score again (exactly, same machine; a mismatch is reported), then
 scores the policy on all ``N`` with the run's own references (random and best returns). Across
 runs it prints the mean and seed-to-seed standard deviation of each score.
+
+``--update`` is for a grid that runs across machines, whose cell folders stay on the machine that
+ran them while its log is committed: the rows already in ``--out`` are kept, the finished cells
+whose runs are here and that have no row yet are rescored and added, and the finished cells that
+have neither (a cell ``reward-sweep adopt`` marked done has its record here, not its run) are
+listed as not rescored (``missing`` in the file). Run it before a machine goes, so
+each cell is rescored where it ran.
 
 The policies are the runs' last ones, so this reads the final evaluation (``final_score``), not
 ``policy_score_last3`` (the mean of the last three evaluations, whose earlier two policies are not
@@ -23,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -31,22 +40,78 @@ import numpy as np
 from prefdata.common.errors import PrefDataError
 
 
-def sweep_cells(sweep: Path) -> list[Path]:
-    """The folders of a sweep's finished cells, found by the key that ends their names."""
+def finished_cells(sweep: Path, present_only: bool = False) -> list[tuple[dict, Path | None]]:
+    """A sweep's finished cells (log records) in the log's order, each with its folder, found by the
+    key that ends its name; a cell without its folder is refused, or with ``present_only`` given
+    None (its folder was on another machine)."""
     from eval.results_log import done_records
 
     log, cells = sweep / "results.jsonl", sweep / "cells"
-    if not log.is_file() or not cells.is_dir():
+    if not log.is_file() or not (cells.is_dir() or present_only):
         raise PrefDataError(f"--sweep {sweep}: no results.jsonl and cells/ there")
-    out = []
+    out: list[tuple[dict, Path | None]] = []
     for _, r in done_records([log]):
-        found = sorted(cells.glob(f"*-{str(r['key'])[:12]}"))
-        if len(found) != 1:
+        found = sorted(cells.glob(f"*-{cell_key(r)}")) if cells.is_dir() else []
+        if len(found) > 1 or (len(found) == 0 and not present_only):
             raise PrefDataError(f"--sweep {sweep}: {len(found)} cell folders for the finished cell {r.get('label')}")
-        out.append(found[0])
+        out.append((r, found[0] if found else None))
     if not out:
         raise PrefDataError(f"--sweep {sweep}: its log records no finished cell")
     return out
+
+
+def sweep_cells(sweep: Path) -> list[Path]:
+    """The folders of a sweep's finished cells, found by the key that ends their names."""
+    return [folder for _, folder in finished_cells(sweep) if folder is not None]
+
+
+def cell_key(record: dict) -> str:
+    """The 12 hex digits of a cell's key that end its folder's name."""
+    return str(record["key"])[:12]
+
+
+def row_key(row: dict) -> str | None:
+    """The cell key a rescore row's run path ends with (its cell folder's name), or None."""
+    found = [m.group(1) for part in Path(str(row.get("run", ""))).parts if (m := re.search(r"-([0-9a-f]{12})$", part))]
+    return found[-1] if found else None
+
+
+def read_rows(path: Path, episodes: int) -> list[dict]:
+    """The rows of an earlier ``--out`` file, each a cell's, all on ``episodes`` episodes."""
+    try:
+        rows = json.loads(path.read_text())["rows"]
+        if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+            raise TypeError("rows is not a list of objects")
+        counts = {int(r["episodes"]) for r in rows}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise PrefDataError(f"--out {path} is not a rescore file ({type(e).__name__}: {e})") from None
+    if counts - {episodes}:
+        raise PrefDataError(f"--out {path} holds rows on {sorted(counts)} episodes, not --episodes {episodes}")
+    for r in rows:
+        if row_key(r) is None:
+            raise PrefDataError(f"--out {path}: the row of {r.get('run')} names no cell folder")
+    return rows
+
+
+def update(sweep: Path, out: Path, episodes: int) -> tuple[list[dict], list[tuple[dict, dict]], list[str]]:
+    """For ``--update``: the rows of ``out`` kept (in the log's order), the runs still to rescore
+    (checked, each with its log record) and the labels of the finished cells neither holds: no
+    folder here, or one without its run (``reward-sweep adopt`` writes a cell's record alone)."""
+    cells = finished_cells(sweep, present_only=True)
+    old = {row_key(r): r for r in read_rows(out, episodes)} if out.exists() else {}
+    known = {cell_key(r) for r, _ in cells}
+    stale = [r["run"] for k, r in old.items() if k not in known]
+    if stale:
+        raise PrefDataError(f"--out {out}: {stale[0]} is no finished cell of --sweep {sweep}")
+    kept, todo, missing = [], [], []
+    for record, folder in cells:
+        if cell_key(record) in old:
+            kept.append(old[cell_key(record)])
+        elif folder is not None and any((f / "summary.json").exists() for f in (folder, folder / "work" / "policy")):
+            todo.append((record, check_run(folder, episodes)))
+        else:
+            missing.append(str(record.get("label")))
+    return kept, todo, missing
 
 
 def run_folder(path: Path) -> Path:
@@ -101,7 +166,7 @@ def rescore(run: dict, episodes: int) -> dict:
 def summarise(rows: list[dict]) -> dict:
     def spread(key):
         v = np.array([r[key] for r in rows], dtype=np.float64)
-        return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else math.nan}
+        return {"mean": float(v.mean()) if len(v) else math.nan, "sd": float(v.std(ddof=1)) if len(v) > 1 else math.nan}
 
     return {"runs": len(rows), "final_score": spread("final_score"), "score": spread("score"),
             "episodes": rows[0]["episodes"] if rows else 0}
@@ -113,19 +178,35 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sweep", type=Path, default=None, help="every finished cell of this sweep folder, instead of RUNs")
     p.add_argument("--episodes", type=int, required=True)
     p.add_argument("--out", type=Path, default=None, help="write the rows and the summary as JSON")
+    p.add_argument("--update", action="store_true",
+                   help="with --sweep and --out: keep --out's rows, add the finished cells here that it lacks")
     args = p.parse_args(argv)
+    missing: list[str] = []
     try:
         if args.out is not None and args.out.is_dir():
             raise PrefDataError(f"--out {args.out} is a folder; give a file")
         if (args.sweep is None) == (not args.runs):
             raise PrefDataError("give RUN folders or --sweep SWEEP, one of the two")
-        folders = sweep_cells(args.sweep) if args.sweep is not None else args.runs
-        runs = [check_run(r, args.episodes) for r in folders]  # every run checked before any episode runs
-        rows = [rescore(run, args.episodes) for run in runs]
+        if args.update and (args.sweep is None or args.out is None):
+            raise PrefDataError("--update needs --sweep and --out")
+        if args.update:
+            kept, todo, missing = update(args.sweep, args.out, args.episodes)
+            fresh = {cell_key(record): rescore(run, args.episodes) for record, run in todo}
+            order = [cell_key(r) for r, _ in finished_cells(args.sweep, present_only=True)]
+            by_key = {row_key(r): r for r in kept} | fresh
+            rows = [by_key[k] for k in order if k in by_key]
+            print(f"{len(kept)} rows kept from {args.out}, {len(fresh)} cells rescored here, "
+                  f"{len(missing)} finished cells with neither (their folders are not on this machine)")
+        else:
+            folders = sweep_cells(args.sweep) if args.sweep is not None else args.runs
+            runs = [check_run(r, args.episodes) for r in folders]  # every run checked before any episode runs
+            rows = [rescore(run, args.episodes) for run in runs]
     except PrefDataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     report: dict = {"rows": rows, "summary": summarise(rows)}
+    if args.update:
+        report["missing"] = missing
     for r in rows:
         print(f"seed {r['seed']:>3} {r['reward']:<8} final score {r['final_score']:6.1f} (again: {r['final_score_again']:6.1f}"
               f"{'' if r['same_as_the_curve'] else ', DIFFERS'}), on {r['episodes']} episodes {r['score']:6.1f}, "
