@@ -2,7 +2,7 @@
 fraction, and how many of them the expert's (a diagnostic of the cheetah check, docs/evaluation.md;
 read after the grid ran, not part of its registered analysis).
 
-    python datasets/policy_check_kept.py SWEEP [--learner NAME ...] [--json OUT]
+    python datasets/policy_check_kept.py SWEEP [--learner NAME ...] [--present-only] [--json OUT]
 
 SWEEP: a policy grid's sweep folder (``runs/sweeps/policy-check-cheetah``) whose [policy] table sets
 ``keep_top``. For every finished cell with a learned reward: the episodes %BC kept (the same
@@ -11,7 +11,10 @@ of them from the pool's best behaviour (the one with the highest mean true retur
 snapshot on the medium-replay+expert pools), the share that is also in the true reward's top
 fraction, and the cell's policy score; then, over the cells, Spearman's rho of each share with the
 score. Exploratory: no test of it was registered before the grid ran. Run it from the folder the
-sweep ran in: a cell's summary names its dataset by the path the sweep gave it.
+sweep ran in: a cell's summary names its dataset by the path the sweep gave it. A finished cell whose
+policy or reward run is not on this machine (the grid ran across machines, and ``reward-sweep adopt``
+took up its record alone) is refused before any pool is read, or with ``--present-only`` left out and
+named.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -48,25 +52,55 @@ def best_behaviour(dataset: str) -> tuple[str, np.ndarray]:
     return max(means, key=lambda n: means[n]), names
 
 
+def finished_runs(sweep: Path, learners: list[str] | None) -> tuple[list[tuple[dict, Path, dict]], list[str]]:
+    """The finished learned-reward cells of ``sweep`` whose policy runs are here (record, folder,
+    summary), and the labels of those whose runs are not (checked before any pool is read)."""
+    from eval.results_log import done_records
+
+    if not (sweep / "results.jsonl").is_file():
+        raise ValueError(f"{sweep}: no results.jsonl (give a sweep folder)")
+    here, absent = [], []
+    for _, r in done_records([sweep / "results.jsonl"], None):
+        learner = r["axes"].get("learner")
+        if learner in ("true", "zero") or (learners and learner not in learners):
+            continue
+        found = sorted(sweep.glob(f"cells/*-{str(r['key'])[:12]}"))
+        summary = found[0] / "work" / "policy" / "summary.json" if len(found) == 1 else None
+        run = json.loads(summary.read_text()) if summary is not None and summary.is_file() else {}
+        if run.get("run") and Path(run["run"]).is_dir():  # the policy run and the reward run it read
+            here.append((r, found[0], run))
+        else:
+            absent.append(str(r.get("label")))
+    return here, absent
+
+
 def _f(v: object) -> str:
     return f"{v:.3f}" if isinstance(v, (int, float)) and math.isfinite(v) else "-"
 
 
 def main(argv: list[str] | None = None) -> int:
-    from eval.results_log import done_records
-
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("sweep", type=Path)
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
     p.add_argument("--learner", action="append", default=None, help="only these learners (repeatable)")
+    p.add_argument("--present-only", action="store_true",
+                   help="read the finished cells whose runs are here and name the others, instead of refusing")
     args = p.parse_args(argv)
+    try:
+        cells, absent = finished_runs(args.sweep, args.learner)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if absent and not args.present_only:
+        print(f"error: {len(absent)} of {len(cells) + len(absent)} finished cells of {args.sweep} have no policy run "
+              f"here (first: {absent[0]}; a cell `reward-sweep adopt` took up from a log has its record alone); "
+              "--present-only reads the others", file=sys.stderr)
+        return 2
+    if absent:
+        print(f"{len(absent)} finished cells left out, their runs not here: {', '.join(absent)}")
     rows, true_top, behaviours = [], {}, {}
-    for _, r in done_records([args.sweep / "results.jsonl"], None):
+    for r, cell, summary in cells:
         learner = r["axes"].get("learner")
-        if learner in ("true", "zero") or (args.learner and learner not in args.learner):
-            continue
-        cell = next(args.sweep.glob(f"cells/*-{r['key'][:12]}"))
-        summary = json.loads((cell / "work" / "policy" / "summary.json").read_text())
         dataset, top = summary["dataset"], float(summary.get("keep_top", 1.0))
         if dataset not in true_top:
             true_top[dataset] = set(kept_episodes(dataset, "true", None, top).tolist())

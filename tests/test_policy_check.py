@@ -284,6 +284,18 @@ def test_a_per_seed_policy_grid_draws_a_dataset_a_seed_and_its_references_cover_
     kept = json.loads((tmp_path / "kept.json").read_text())["rows"]
     assert [(x["learner"], x["seed"], x["kept"]) for x in kept] == [("oracle-20", 0, 1), ("oracle-20", 1, 1)]
     assert all(x["expert_share"] in (0.0, 1.0) and x["true_top_share"] in (0.0, 1.0) for x in kept)
+    # a cell whose runs were on another machine: refused in one line before any pool is read, or left out
+    (cell,) = (tmp_path / "sweep" / "cells").glob(f"*-{by_seed[1]['oracle-20']['key'][:12]}")
+    (cell / "work").rename(tmp_path / "elsewhere")
+    before = (tmp_path / "kept.json").read_bytes()
+    r = sh(sys.executable, str(root / "datasets" / "policy_check_kept.py"), "sweep", "--json", "kept.json", cwd=tmp_path)
+    assert r.returncode == 2 and "1 of 2 finished cells" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert (tmp_path / "kept.json").read_bytes() == before
+    r = sh(sys.executable, str(root / "datasets" / "policy_check_kept.py"), "sweep", "--present-only", "--json", "kept.json",
+           cwd=tmp_path)
+    assert r.returncode == 0 and "1 finished cells left out" in r.stdout, r.stderr
+    assert [x["seed"] for x in json.loads((tmp_path / "kept.json").read_text())["rows"]] == [0]
+    (tmp_path / "elsewhere").rename(cell / "work")
 
 
 def test_a_finished_runs_final_policy_rescored_on_more_episodes(work, true_run):
