@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from datetime import timedelta
 
 from prefdata.common.cli import example, print_json, run_cli
-from prefdata.common.options import add_config_options
+from prefdata.common.options import add_config_options, duration_seconds
 from prefdata.common.outputs import check_output_folder
 
 
@@ -32,6 +34,10 @@ class SweepArgs:
     """The sweep's folder (default: [sweep] out in the grid, else runs/sweeps/NAME)."""
     json: bool = False
     """Print the final status as JSON."""
+    drain_after: float | None = None
+    """Start no cell once this long has passed since the sweep started (90m, 2h30m, 3600 seconds):
+    the cells in flight finish and are recorded, the rest stay pending for the next run. For a
+    machine or a scheduler's job that ends at a known time; a killed sweep loses its cells in flight."""
 
 
 def _summary(grid, records) -> dict:
@@ -61,18 +67,28 @@ def cmd_run(args: argparse.Namespace) -> int:
     from bench.grid import read_grid
     from bench.run import run_sweep
 
-    opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json)
+    opts = SweepArgs(grid=args.grid, engine=args.engine, workers=args.workers, out=args.out, json=args.json,
+                     drain_after=args.drain_after)
     grid = read_grid(opts.grid, out=opts.out)
     check_output_folder(grid.out)
     signal.signal(signal.SIGTERM, _interrupt)  # a scheduler's stop request: leave as on Ctrl-C
+    deadline = None if opts.drain_after is None else time.monotonic() + opts.drain_after
+
+    def drained() -> bool:
+        return deadline is not None and time.monotonic() >= deadline
+
     try:
-        records = run_sweep(grid, engine=opts.engine, workers=opts.workers, progress=not opts.json)
+        records = run_sweep(grid, engine=opts.engine, workers=opts.workers, progress=not opts.json, stop=drained)
     except KeyboardInterrupt:
         print(f"interrupted; finished cells are kept in {grid.out}; run the same command to resume",
               file=sys.stderr)
         return 130
     summary = _summary(grid, records)
+    summary["drained"] = bool(drained() and summary["pending"])
     _print(summary, opts.json)
+    if summary["drained"] and not opts.json:
+        print(f"--drain-after: no cell started after {timedelta(seconds=round(opts.drain_after or 0))}; "
+              f"{summary['pending']} cells pending, run the same command to go on")
     if not opts.json:
         print(f"table: {summary['table']}")
     return 1 if summary["failed"] else 0
@@ -126,7 +142,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 def build_run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="reward-sweep",
-        usage="%(prog)s [-h] [--version] GRID.toml [--engine {local,ray}] [--workers N] [--out DIR] [--json]\n"
+        usage="%(prog)s [-h] [--version] GRID.toml [--engine {local,ray}] [--workers N] [--drain-after TIME]\n"
+              "                    [--out DIR] [--json]\n"
               "       %(prog)s status GRID.toml [--out DIR] [--json]\n"
               "       %(prog)s adopt GRID.toml RESULTS.jsonl [--out DIR] [--json]",
         description="Run the cells of a grid (datasets x teachers x mixup settings x seeds x ...) that are "
@@ -138,7 +155,8 @@ def build_run_parser() -> argparse.ArgumentParser:
                     "docs/sweeps.md.",
         epilog=example("reward-sweep datasets/grids/beta-grid-small.toml --workers 2"))
     _add_common(p)
-    add_config_options(p, SweepArgs, skip=("grid", "out", "json"), choices={"engine": ("local", "ray")})
+    add_config_options(p, SweepArgs, skip=("grid", "out", "json"), choices={"engine": ("local", "ray")},
+                       kinds={"drain_after": duration_seconds}, metavars={"drain_after": "TIME"})
     p.set_defaults(func=cmd_run)
     return p
 

@@ -1,7 +1,8 @@
 """Where a sweep's tasks run: single-thread worker processes here, or Ray tasks on a cluster.
 
-An engine takes a picklable top-level function and a list of arguments and yields
-``(index, Outcome)`` as tasks finish, in any order. A task that raises, or whose worker dies, gives a
+An engine takes a picklable top-level function, a list of arguments and optionally ``stop`` (once it
+returns True no task starts; those in flight finish) and yields ``(index, Outcome)`` as tasks
+finish, in any order. A task that raises, or whose worker dies, gives a
 failed outcome; the others go on. Each worker runs PyTorch (and the BLAS libraries) on one thread:
 on small models several single-thread processes do more work than one multi-thread process.
 """
@@ -77,6 +78,11 @@ def default_workers() -> int:
 _DIED = "worker process died (killed or crashed) during this task"
 
 
+def never() -> bool:
+    """The default ``stop`` of an engine's run: every task runs."""
+    return False
+
+
 class LocalPool:
     """Spawned single-thread worker processes (no state inherited from the parent), kept for every
     batch of tasks of a sweep so that each worker imports PyTorch once."""
@@ -106,13 +112,15 @@ class LocalPool:
             pool.shutdown(wait=True, cancel_futures=True)
         self._pools.clear()
 
-    def _batch(self, fn: Callable, args: Sequence, queue: deque, size: int) -> Iterator[tuple[int, Outcome | None]]:
-        """Run tasks taken from the front of ``queue`` until it is empty or the pool breaks. Tasks in
-        flight when a worker dies yield None (any of them may be the cause); unstarted ones stay queued."""
+    def _batch(self, fn: Callable, args: Sequence, queue: deque, size: int,
+               stop: Callable[[], bool]) -> Iterator[tuple[int, Outcome | None]]:
+        """Run tasks taken from the front of ``queue`` until it is empty, ``stop()`` holds and nothing
+        is in flight, or the pool breaks. Tasks in flight when a worker dies yield None (any of them
+        may be the cause); unstarted ones stay queued."""
         pool = self._pool(size)
         running: dict[Future, int] = {}
-        while queue or running:
-            while queue and len(running) < size:
+        while (queue and not stop()) or running:
+            while queue and len(running) < size and not stop():
                 i = queue.popleft()
                 running[pool.submit(guarded, fn, args[i])] = i
             done, _ = wait(running, return_when=FIRST_COMPLETED)
@@ -130,20 +138,21 @@ class LocalPool:
                 self._drop(size)
                 return
 
-    def run(self, fn: Callable, args: Sequence) -> Iterator[tuple[int, Outcome]]:
+    def run(self, fn: Callable, args: Sequence, stop: Callable[[], bool] = never) -> Iterator[tuple[int, Outcome]]:
         """At most ``workers`` tasks at once. When a worker dies (killed, out of memory, a crash in
         native code) every task in flight is lost; those are rerun one at a time, so only a task
-        that kills its worker on its own is failed."""
+        that kills its worker on its own is failed. Once ``stop()`` holds no task starts: those in
+        flight finish, and the unstarted ones are not yielded."""
         queue = deque(range(len(args)))
-        while queue:
+        while queue and not stop():
             suspects: deque[int] = deque()
-            for i, outcome in self._batch(fn, args, queue, self.workers):
+            for i, outcome in self._batch(fn, args, queue, self.workers, stop):
                 if outcome is None:
                     suspects.append(i)
                 else:
                     yield i, outcome
-            while suspects:
-                for j, outcome in self._batch(fn, args, suspects, 1):
+            while suspects and not stop():
+                for j, outcome in self._batch(fn, args, suspects, 1, stop):
                     yield j, outcome or Outcome(ok=False, error=_DIED)
 
 
@@ -155,13 +164,14 @@ def _import_ray():
     return ray
 
 
-def _run_ray(ray, fn: Callable, args: Sequence, workers: int | None) -> Iterator[tuple[int, Outcome]]:
+def _run_ray(ray, fn: Callable, args: Sequence, workers: int | None,
+             stop: Callable[[], bool] = never) -> Iterator[tuple[int, Outcome]]:
     task = ray.remote(num_cpus=1, max_retries=0)(guarded)
     pending = deque(range(len(args)))
     running: dict[Any, int] = {}
     limit = workers or len(args)
-    while pending or running:
-        while pending and len(running) < limit:
+    while (pending and not stop()) or running:
+        while pending and len(running) < limit and not stop():
             i = pending.popleft()
             running[task.remote(fn, args[i])] = i
         done, _ = ray.wait(list(running), num_returns=1)
@@ -174,8 +184,8 @@ def _run_ray(ray, fn: Callable, args: Sequence, workers: int | None) -> Iterator
 
 
 @contextlib.contextmanager
-def open_engine(engine: str, workers: int | None = None) -> Iterator[Callable[[Callable, Sequence], Iterator[tuple[int, Outcome]]]]:
-    """``with open_engine("local", 2) as run: for i, outcome in run(fn, args): ...``
+def open_engine(engine: str, workers: int | None = None) -> Iterator[Callable[..., Iterator[tuple[int, Outcome]]]]:
+    """``with open_engine("local", 2) as run: for i, outcome in run(fn, args[, stop]): ...``
 
     ``ray`` connects to the cluster in RAY_ADDRESS, or starts a local one with ``workers`` CPUs when
     none is set, and shuts it down afterwards; a Ray session the caller started is used as it is.
@@ -199,7 +209,10 @@ def open_engine(engine: str, workers: int | None = None) -> Iterator[Callable[[C
         else:
             ray.init(num_cpus=workers or default_workers(), include_dashboard=False)
     try:
-        yield lambda fn, args: _run_ray(ray, fn, args, workers)
+        def run(fn: Callable, args: Sequence, stop: Callable[[], bool] = never) -> Iterator[tuple[int, Outcome]]:
+            return _run_ray(ray, fn, args, workers, stop)
+
+        yield run
     finally:
         if started:
             ray.shutdown()

@@ -23,7 +23,7 @@ import math
 import os
 import platform
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,7 +31,7 @@ from typing import Any
 from tqdm import tqdm
 
 from bench.data import dataset_path, ensure_dataset
-from bench.engine import Outcome, open_engine
+from bench.engine import Outcome, never, open_engine
 from bench.grid import Cell, DatasetSpec, Grid, load_cell_module
 from bench.reports.sweep import write_plots, write_tables
 from eval.results_log import load_results
@@ -243,8 +243,11 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def run_sweep(grid: Grid, engine: str = "local", workers: int | None = None, progress: bool = False) -> dict[str, dict]:
-    """Run every cell of ``grid`` that has no done marker; return every cell's record by key."""
+def run_sweep(grid: Grid, engine: str = "local", workers: int | None = None, progress: bool = False,
+              stop: Callable[[], bool] | None = None) -> dict[str, dict]:
+    """Run every cell of ``grid`` that has no done marker; return every cell's record by key. Once
+    ``stop()`` holds (``reward-sweep --drain-after``) no dataset or cell starts: those in flight
+    finish and are recorded, the others stay pending, as after an interruption."""
     # What the tables and plots import, imported now rather than when the first cell ends: a sweep runs
     # for hours, and a module first imported then would be whatever its source is by then (a checkout
     # edited meanwhile gave an ImportError and a stopped sweep).
@@ -253,10 +256,11 @@ def run_sweep(grid: Grid, engine: str = "local", workers: int | None = None, pro
 
     grid.out.mkdir(parents=True, exist_ok=True)
     with sweep_lock(grid.out):
-        return _run_unlocked(grid, engine, workers, progress)
+        return _run_unlocked(grid, engine, workers, progress, stop or never)
 
 
-def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool) -> dict[str, dict]:
+def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool,
+                  stop: Callable[[], bool]) -> dict[str, dict]:
     write_json(grid.out / "grid.json", {"name": grid.name, "source": str(grid.source), "cell": grid.cell_module,
                                         "cache": str(grid.cache), "cells": [_describe(c) for c in grid.cells]})
     records = load_records(grid)
@@ -267,7 +271,7 @@ def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool) 
         groups = _dataset_groups(grid, todo)
         failed_data: set[str] = set()
         bar = tqdm(total=len(groups), desc="datasets", unit="pool", disable=not progress or not groups)
-        for i, outcome in run(prepare_datasets, groups):
+        for i, outcome in run(prepare_datasets, groups, stop):
             bar.update()
             if not outcome.ok:
                 broken = {s.key for s in groups[i][1]}
@@ -281,7 +285,7 @@ def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool) 
         tasks = [CellTask(c, grid.cell_module, str(cell_dir(grid, c)), str(grid.cache)) for c in runnable]
         throttle = TableThrottle()
         bar = tqdm(total=len(tasks), desc=f"cells ({engine})", unit="cell", disable=not progress)
-        for i, outcome in run(execute_cell, tasks):
+        for i, outcome in run(execute_cell, tasks, stop):
             cell = runnable[i]
             d = cell_dir(grid, cell)
             if outcome.ok:

@@ -192,6 +192,8 @@ TRAINERS = [
     ("pebble-finetune", ("--out", "run", "--method", "rune"), "--method is now --agent-method (--agent-method rune"),
     ("pebble-finetune", ("--method", "mrn"), "--method is now --agent-method"),
     ("reward-sweep", ("missing.toml",), "missing.toml"),
+    ("reward-sweep", ("missing.toml", "--drain-after", "2x"), "expected a duration such as 90m"),
+    ("reward-sweep", ("missing.toml", "--drain-after", "-5m"), "--drain-after"),
     ("reward-train", ("d.h5", "--method", "sce,alpha=0,beta=0", "--out", "run"), "alpha and beta are both 0"),
     ("reward-train", ("d.h5", "--device", "cuda:abc", "--out", "run"), "is not a device"),
     ("reward-train", ("d.h5", "--method", "gce", "--surf", "auto", "--out", "run"), "--method only"),

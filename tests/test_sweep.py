@@ -191,6 +191,25 @@ def test_killed_sweep_resumes_without_redoing_finished_cells(tmp_path, capsys):
     assert {c.key: records[c.key]["pid"] for c in finished} == pids
 
 
+def test_a_drained_sweep_finishes_its_cells_in_flight_and_starts_no_other(tmp_path, capsys):
+    """``reward-sweep --drain-after``: once the time is up no dataset or cell starts; the cells in
+    flight finish and are recorded; the rest stay pending, and the next run goes on from there."""
+    path = toy_grid(tmp_path, seeds=(0, 1, 2))
+    out = tmp_path / "out"
+    assert main([str(path), "--out", str(out), "--workers", "2", "--drain-after", "0", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["drained"] and summary["pending"] == 6 and summary["done"] == 0
+    assert not list(out.glob("datasets/*.h5"))  # not even a pool was generated
+    grid = read_grid(path, out=out)
+    # drained after the first result: with two workers the second cell was in flight, and finishes
+    records = run_sweep(grid, workers=2, stop=lambda: len(list(out.glob(f"cells/*/{RESULT}"))) >= 1)
+    assert sorted(r["status"] for r in records.values()) == ["done"] * 2 + ["pending"] * 4
+    assert [records[c.key]["status"] for c in grid.cells][:2] == ["done", "done"]
+    assert main([str(path), "--out", str(out), "--workers", "1", "--drain-after", "1h"]) == 0
+    assert "--drain-after" not in capsys.readouterr().out  # it ran out of cells before its time was up
+    assert all(r["status"] == "done" for r in load_records(grid).values())
+
+
 def test_cli_bad_grid_exits_2_without_traceback(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[grid]\nseed = [0]\n")

@@ -60,6 +60,21 @@ finite_float = number_type(float, math.isfinite, "must be a finite number")
 unit_float = number_type(float, lambda v: 0.0 <= v < 1.0, "must lie in [0, 1)")
 
 
+def _seconds(text: str) -> float:
+    """``"90"`` (seconds), ``"45s"``, ``"90m"``, ``"2h30m"``, ``"1h15m30s"`` -> seconds."""
+    import re
+
+    parts = re.fullmatch(r"\s*(?:(\d+(?:\.\d+)?)h)?\s*(?:(\d+(?:\.\d+)?)m)?\s*(?:(\d+(?:\.\d+)?)s?)?\s*", text)
+    if not text.strip() or parts is None or not any(parts.groups()):
+        raise ValueError(text)
+    h, m, s = (float(x) if x else 0.0 for x in parts.groups())
+    return h * 3600 + m * 60 + s
+
+
+duration_seconds = number_type(_seconds, lambda v: v >= 0 and math.isfinite(v), "must be >= 0",
+                               "a duration such as 90m, 2h30m or 3600 (seconds)")
+
+
 def widths(text: str) -> tuple[int, ...]:
     """``256,256`` -> (256, 256): layer widths, each >= 1."""
     try:
