@@ -93,10 +93,11 @@ def read_rows(path: Path, episodes: int) -> list[dict]:
     return rows
 
 
-def update(sweep: Path, out: Path, episodes: int) -> tuple[list[dict], list[tuple[dict, dict]], list[str]]:
+def update(sweep: Path, out: Path, episodes: int) -> tuple[list[dict], list[tuple[dict, dict]], list[str], list[str]]:
     """For ``--update``: the rows of ``out`` kept (in the log's order), the runs still to rescore
-    (checked, each with its log record) and the labels of the finished cells neither holds: no
-    folder here, or one without its run (``reward-sweep adopt`` writes a cell's record alone)."""
+    (checked, each with its log record), the labels of the finished cells neither holds (no folder
+    here, or one without its run: ``reward-sweep adopt`` writes a cell's record alone) and every
+    finished cell's key in the log's order."""
     cells = finished_cells(sweep, present_only=True)
     old = {row_key(r): r for r in read_rows(out, episodes)} if out.exists() else {}
     known = {cell_key(r) for r, _ in cells}
@@ -111,7 +112,7 @@ def update(sweep: Path, out: Path, episodes: int) -> tuple[list[dict], list[tupl
             todo.append((record, check_run(folder, episodes)))
         else:
             missing.append(str(record.get("label")))
-    return kept, todo, missing
+    return kept, todo, missing, [cell_key(r) for r, _ in cells]
 
 
 def run_folder(path: Path) -> Path:
@@ -190,9 +191,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.update and (args.sweep is None or args.out is None):
             raise PrefDataError("--update needs --sweep and --out")
         if args.update:
-            kept, todo, missing = update(args.sweep, args.out, args.episodes)
+            kept, todo, missing, order = update(args.sweep, args.out, args.episodes)
             fresh = {cell_key(record): rescore(run, args.episodes) for record, run in todo}
-            order = [cell_key(r) for r, _ in finished_cells(args.sweep, present_only=True)]
             by_key = {row_key(r): r for r in kept} | fresh
             rows = [by_key[k] for k in order if k in by_key]
             print(f"{len(kept)} rows kept from {args.out}, {len(fresh)} cells rescored here, "
