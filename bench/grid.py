@@ -46,7 +46,11 @@ class CellFunction(Protocol):
 
     def run(self, dataset: Path, config: dict, workdir: Path) -> dict:
         """Do the cell's work on ``dataset`` with the resolved ``config`` in ``workdir`` (kept across
-        attempts, so a killed cell may resume) and return its metrics: a flat dict of numbers."""
+        attempts, so a killed cell may resume) and return its metrics: a flat dict of numbers.
+
+        A ``run`` that also takes a ``shared`` keyword gets the sweep's ``OUT/shared`` folder, for work
+        that several cells would otherwise repeat: what it keeps there must be a pure function of a key
+        it computes from its inputs, and it must lock what cells in other workers may build at once."""
 
 
 def canonical_json(obj: Any) -> str:

@@ -6,6 +6,8 @@ Layout of a sweep folder::
     OUT/datasets/            generated datasets by content key (unless [sweep] cache says elsewhere)
     OUT/cells/LABEL-KEY/     cell.json (its config), work/ (the cell function's files),
                              result.json (written last, atomically: the done marker), error.json
+    OUT/shared/              runs several cells would otherwise repeat, for a cell function that takes
+                             ``shared`` (each a pure function of its own key: the online cell's start)
     OUT/results.jsonl        one line per cell in grid order: done, failed or pending
     OUT/table.md, table.json the results table, rewritten after every cell
     OUT/*.png                the grid's plots, at the end
@@ -18,6 +20,7 @@ computes on one thread, so engines and worker counts give the same table.
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import math
 import os
@@ -46,6 +49,7 @@ RESULT = "result.json"
 ERROR = "error.json"
 CONFIG = "cell.json"
 WORK = "work"
+SHARED = "shared"
 LOCK = ".lock"
 
 
@@ -99,6 +103,7 @@ class CellTask:
     cell_module: str
     dir: str
     cache: str
+    shared: str | None = None
 
 
 def execute_cell(task: CellTask) -> dict:
@@ -109,7 +114,10 @@ def execute_cell(task: CellTask) -> dict:
     dataset = ensure_dataset(Path(task.cache), task.cell.dataset)
     workdir = out / WORK
     workdir.mkdir(parents=True, exist_ok=True)
-    metrics = module.run(dataset, task.cell.config, workdir)
+    if task.shared is not None and "shared" in inspect.signature(module.run).parameters:
+        metrics = module.run(dataset, task.cell.config, workdir, shared=Path(task.shared))
+    else:
+        metrics = module.run(dataset, task.cell.config, workdir)
     bad = [k for k, v in metrics.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
     if bad:
         raise PrefDataError(f"cell function {task.cell_module}.run returned non-numeric metrics: {', '.join(bad)}")
@@ -282,7 +290,8 @@ def _run_unlocked(grid: Grid, engine: str, workers: int | None, progress: bool,
                         write_json(cell_dir(grid, cell) / ERROR, records[cell.key])
         bar.close()
         runnable = [c for c in todo if c.dataset.key not in failed_data]
-        tasks = [CellTask(c, grid.cell_module, str(cell_dir(grid, c)), str(grid.cache)) for c in runnable]
+        tasks = [CellTask(c, grid.cell_module, str(cell_dir(grid, c)), str(grid.cache), str(grid.out / SHARED))
+                 for c in runnable]
         throttle = TableThrottle()
         bar = tqdm(total=len(tasks), desc=f"cells ({engine})", unit="cell", disable=not progress)
         for i, outcome in run(execute_cell, tasks, stop):

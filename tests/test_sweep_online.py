@@ -2,7 +2,9 @@
 from a reward trained offline on the cell's dataset, through the reward-sweep command."""
 
 import json
+import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -48,9 +50,10 @@ reward_layers = 1
 """
 
 
-def _sweep(tmp_path, text):
+def _sweep(tmp_path, text, workers=1):
     (tmp_path / "g.toml").write_text(text)
-    r = subprocess.run(["reward-sweep", "g.toml", "--workers", "1"], cwd=tmp_path, capture_output=True, text=True)
+    r = subprocess.run(["reward-sweep", "g.toml", "--workers", str(workers)], cwd=tmp_path, capture_output=True,
+                       text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     return [json.loads(x) for x in (tmp_path / "sweep" / "results.jsonl").read_text().splitlines()]
 
@@ -72,10 +75,7 @@ def test_from_scratch_and_the_true_reward_line_as_cells(scratch):
     assert by["none"]["queries"] == 10 and by["sac"]["queries"] == 0
 
 
-def test_an_offline_table_trains_the_reward_first_and_fine_tunes_from_it(tmp_path):
-    """[offline] trains the reward, [policy] then IQL on it, and the online run starts from both."""
-    text = TINY.replace('baseline = ["none", "sac"]', 'pool_queries = [0.4]').replace(
-        "sac_hidden = [16, 16]\n", "") + """
+STARTED = """
 [offline]
 hidden = 16
 layers = 1
@@ -88,6 +88,12 @@ eval_episodes = 1
 hidden = [16, 16]
 normalize_obs = true
 """
+
+
+def test_an_offline_table_trains_the_reward_first_and_fine_tunes_from_it(tmp_path):
+    """[offline] trains the reward, [policy] then IQL on it, and the online run starts from both."""
+    text = TINY.replace('baseline = ["none", "sac"]', 'pool_queries = [0.4]').replace(
+        "sac_hidden = [16, 16]\n", "") + STARTED
     records = _sweep(tmp_path, text)
     (cell,) = [r for r in records if r.get("status") == "done"]
     m = cell["metrics"]
@@ -97,6 +103,64 @@ normalize_obs = true
     summary = json.loads(next(folder.rglob("online/summary.json")).read_text())
     assert summary["started_from"]["dataset"]["path"].endswith(".h5")
     assert summary["initial_policy"]["reward"] == "learned" and summary["initial_policy"]["n_updates"] == 20
+
+
+def _files(folder):
+    return {str(p.relative_to(folder)): (p.stat().st_mtime_ns, p.read_bytes()) for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_cells_that_differ_online_share_one_start_and_get_what_their_own_would_give(tmp_path, monkeypatch):
+    """Two pool_ratio settings of one seed, on two workers (both cells start at once and meet at the
+    lock): the reward and the IQL start are trained once, in OUT/shared, and each cell's metrics equal
+    those of the cell function run alone, training its own; a cell rerun from nothing reads the
+    shared start without reopening it."""
+    from bench.cells import online
+
+    text = TINY.replace('baseline = ["none", "sac"]', "pool_ratio = [0.5, 0.0]").replace(
+        "sac_hidden = [16, 16]\n", "") + STARTED
+    records = {r["axes"]["pool_ratio"]: r for r in _sweep(tmp_path, text, workers=2) if r.get("status") == "done"}
+    assert set(records) == {0.5, 0.0}
+    (start,) = [p for p in (tmp_path / "sweep" / "shared").iterdir() if p.is_dir()]
+    assert {p.name for p in start.iterdir()} == {"reward", "iql"}
+    assert json.loads((start / "iql" / "summary.json").read_text())["steps"] == 20
+    cells = sorted((tmp_path / "sweep" / "cells").iterdir())
+    for cell in cells:
+        work = cell / "work"
+        assert not (work / "reward").exists() and not (work / "iql").exists()
+        assert (tmp_path / json.loads((work / "start.json").read_text())["start"]).resolve() == start.resolve()
+
+    def numbers(metrics):  # as JSON, so that a NaN (walker has no success rate) equals a NaN
+        return json.dumps({k: v for k, v in metrics.items() if k != "wall_s"}, sort_keys=True)
+
+    cell = records[0.0]
+    monkeypatch.chdir(tmp_path)  # the sweep's paths are relative to where it ran
+    alone = online.run(Path(cell["dataset_file"]), cell["config"], Path("alone"))
+    assert (tmp_path / "alone" / "reward").is_dir() and (tmp_path / "alone" / "iql").is_dir()
+    assert numbers(alone) == numbers(cell["metrics"])
+    assert records[0.5]["metrics"]["initial_return"] == cell["metrics"]["initial_return"]
+
+    before = _files(start)
+    (folder,) = [c for c in cells if c.name.endswith(cell["key"][:12])]
+    shutil.rmtree(folder)
+    rerun = {r["axes"]["pool_ratio"]: r for r in _sweep(tmp_path, text)}
+    assert numbers(rerun[0.0]["metrics"]) == numbers(cell["metrics"])
+    assert _files(start) == before  # read under the lock, never trained or rewritten again
+
+
+def test_a_shared_start_is_held_by_one_process_at_a_time(tmp_path):
+    from bench.cells.online import _held, start_folder
+
+    assert start_folder(Path("d.h5"), {"offline": None}, tmp_path / "w", tmp_path / "shared") == tmp_path / "w"
+    (tmp_path / "w" / "reward").mkdir(parents=True)  # a cell begun before starts were shared keeps its own
+    assert start_folder(Path("d.h5"), {"offline": {}}, tmp_path / "w", tmp_path / "shared") == tmp_path / "w"
+    folder = tmp_path / "shared" / "start-0123"
+    probe = ("import fcntl, sys; f = open(sys.argv[1], 'a')\n"
+             "try:\n    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)\nexcept BlockingIOError:\n    sys.exit(3)")
+    with _held(folder, tmp_path / "w"):
+        held = subprocess.run(["python", "-c", probe, str(tmp_path / "shared" / "start-0123.lock")])
+    free = subprocess.run(["python", "-c", probe, str(tmp_path / "shared" / "start-0123.lock")])
+    assert (held.returncode, free.returncode) == (3, 0)
 
 
 def test_the_iql_start_is_in_a_cell_config_only_when_asked_for():

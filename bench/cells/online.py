@@ -25,8 +25,11 @@ learning curves.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -115,8 +118,48 @@ def _start_settings(table: object, offline: dict | None) -> dict:
     return {**policy_settings(table), "reward": reward}
 
 
-def run(dataset: Path, config: dict, workdir: Path) -> dict:
-    """Train the offline reward (resuming), run or resume the online run, return the metrics."""
+def start_folder(dataset: Path, config: dict, workdir: Path, shared: Path | None) -> Path:
+    """Where a cell's offline reward (``reward/``) and IQL start (``iql/``) are trained.
+
+    With a sweep's ``shared`` folder: ``shared/start-KEY``, KEY the sha256 of the dataset file's bytes,
+    the ``[offline]`` and ``[policy]`` settings and the seed, so the cells that differ only in their
+    online settings (pool_ratio, the reward updates, ...) train their start once: it is the same run
+    either way, since every random stream of it is seeded from those settings. A cell that began
+    before starts were shared (``work/reward`` exists), or one run outside a sweep, keeps ``workdir``."""
+    from bench.grid import content_key
+    from prefdata.format.read import file_hash
+
+    if shared is None or config["offline"] is None or (workdir / "reward").exists():
+        return workdir
+    key = content_key({"dataset": file_hash(dataset), "offline": config["offline"], "policy": config.get("policy"),
+                       "seed": config["online"]["seed"]})
+    return shared / f"start-{key[:16]}"
+
+
+@contextlib.contextmanager
+def _held(folder: Path, workdir: Path) -> Iterator[None]:
+    """An exclusive lock on a shared start while it is trained or read (the cells of other workers wait;
+    the lock goes with the process that holds it, so a killed cell leaves a start the next one resumes)."""
+    if folder == workdir:
+        yield
+        return
+    import fcntl
+
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with open(folder.parent / f"{folder.name}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def run(dataset: Path, config: dict, workdir: Path, shared: Path | None = None) -> dict:
+    """Train the offline reward (resuming), run or resume the online run, return the metrics.
+
+    ``shared`` (the sweep's ``OUT/shared``): train the reward and the IQL start there, once for every
+    cell with the same dataset, offline and policy settings and seed (``start_folder``); the metrics
+    are the same as from a cell that trains its own."""
     from prefdata.format import PreferenceDataset
     from reward_learning.online.config import current_names
     from reward_learning.online.finetune import FinetuneConfig, finetune
@@ -124,25 +167,36 @@ def run(dataset: Path, config: dict, workdir: Path) -> dict:
 
     with PreferenceDataset(dataset) as ds:
         env = str(ds.attrs.get("env"))
-    reward = None
-    if config["offline"] is not None:
-        reward = str(train(dataset, TrainConfig(**config["offline"]), workdir / "reward", resume=True))
     online = current_names(config["online"])
     if online.get("sac_hidden") is not None:
         online["sac_hidden"] = tuple(online["sac_hidden"])
+    reward = None
     start: dict = {}
-    if config.get("policy") is not None:
-        from eval.policy import PolicyCheckConfig, run_policy_check
+    folder = start_folder(dataset, config, workdir, shared)
+    with _held(folder, workdir):
+        if config["offline"] is not None:
+            reward = str(train(dataset, TrainConfig(**config["offline"]), folder / "reward", resume=True))
+        if config.get("policy") is not None:
+            from eval.policy import PolicyCheck, PolicyCheckConfig, run_policy_check
 
-        settings = dict(config["policy"])
-        iql_reward = settings.pop("reward")
-        kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in settings.items()}
-        iql_out = workdir / "iql"
-        iql = run_policy_check(PolicyCheckConfig(dataset=str(dataset), run=reward if iql_reward == "learned" else None,
-                                                 reward=iql_reward, out=str(iql_out), seed=online["seed"], **kw),
-                               resume=iql_out.exists())
-        online["init_policy"] = str(iql_out)
-        start = {"initial_return": float(iql["final_return"]), "initial_score": float(iql["final_score"])}
+            settings = dict(config["policy"])
+            iql_reward = settings.pop("reward")
+            kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in settings.items()}
+            iql_out = folder / "iql"
+            done = PolicyCheck.folder_at(iql_out)
+            if folder != workdir and done.finished():  # another cell's: read, never reopened
+                iql = json.loads((iql_out / done.summary).read_text())
+            else:
+                iql = run_policy_check(PolicyCheckConfig(dataset=str(dataset),
+                                                         run=reward if iql_reward == "learned" else None,
+                                                         reward=iql_reward, out=str(iql_out), seed=online["seed"],
+                                                         **kw),
+                                       resume=iql_out.exists())
+            online["init_policy"] = str(iql_out)
+            start = {"initial_return": float(iql["final_return"]), "initial_score": float(iql["final_score"])}
+    if folder != workdir:  # where this cell's start is, for a reader of the cell's folder
+        (workdir / "start.json").write_text(json.dumps({"start": str(folder), "reward": reward,
+                                                        "init_policy": online.get("init_policy")}, indent=1) + "\n")
     fc = FinetuneConfig(**online, env=env, reward=reward, command="reward-sweep (bench.cells.online)")
     out = workdir / "online"
     summary = finetune(fc, out, resume=(out / "config.json").exists())
