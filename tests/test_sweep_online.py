@@ -124,6 +124,8 @@ def test_cells_that_differ_online_share_one_start_and_get_what_their_own_would_g
     (start,) = [p for p in (tmp_path / "sweep" / "shared").iterdir() if p.is_dir()]
     assert {p.name for p in start.iterdir()} == {"reward", "iql"}
     assert json.loads((start / "iql" / "summary.json").read_text())["steps"] == 20
+    epochs = json.loads((start / "reward" / "summary.json").read_text())["epochs"]
+    assert len((start / "reward" / "metrics.jsonl").read_text().splitlines()) == epochs  # trained once, not twice
     cells = sorted((tmp_path / "sweep" / "cells").iterdir())
     for cell in cells:
         work = cell / "work"
@@ -146,6 +148,41 @@ def test_cells_that_differ_online_share_one_start_and_get_what_their_own_would_g
     rerun = {r["axes"]["pool_ratio"]: r for r in _sweep(tmp_path, text)}
     assert numbers(rerun[0.0]["metrics"]) == numbers(cell["metrics"])
     assert _files(start) == before  # read under the lock, never trained or rewritten again
+
+    # killed between the IQL run's summary and the removal of its INCOMPLETE flag: the next cell
+    # finishes it again (resuming), rather than reading a run fine-tuning refuses as unfinished
+    (start / "iql" / "INCOMPLETE").write_text("killed\n")
+    shutil.rmtree(folder)
+    mended = {r["axes"]["pool_ratio"]: r for r in _sweep(tmp_path, text)}
+    assert numbers(mended[0.0]["metrics"]) == numbers(cell["metrics"])
+    assert not (start / "iql" / "INCOMPLETE").exists()
+
+
+def test_the_start_key_holds_what_the_start_depends_on_and_nothing_online(tmp_path):
+    """The dataset's bytes, [offline], [policy] and the seed name the start; an online setting does not."""
+    from bench.cells.online import start_folder
+
+    data, other = tmp_path / "a.h5", tmp_path / "b.h5"
+    data.write_bytes(b"pool")
+    other.write_bytes(b"another pool")
+    offline = resolve({"offline": {"hidden": 16}, "policy": {"steps": 20}})
+
+    def where(config, dataset=data):
+        return start_folder(dataset, config, tmp_path / "w", tmp_path / "shared")
+
+    def variant(**change):
+        config = json.loads(json.dumps(offline))
+        for table, fields in change.items():
+            config[table] = {**config[table], **fields}
+        return config
+
+    base = where(offline)
+    assert base.parent == tmp_path / "shared" and base.name.startswith("start-")
+    assert where(variant(online={"pool_ratio": 0.5, "reward_epochs": 9})) == base
+    assert where(offline, other) != base
+    for change in ({"online": {"seed": 1}}, {"offline": {"epochs": 3}}, {"policy": {"steps": 21}},
+                   {"policy": {"reward": "zero"}}):
+        assert where(variant(**change)) != base, change
 
 
 def test_a_shared_start_is_held_by_one_process_at_a_time(tmp_path):

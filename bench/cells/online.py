@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
@@ -125,7 +124,10 @@ def start_folder(dataset: Path, config: dict, workdir: Path, shared: Path | None
     the ``[offline]`` and ``[policy]`` settings and the seed, so the cells that differ only in their
     online settings (pool_ratio, the reward updates, ...) train their start once: it is the same run
     either way, since every random stream of it is seeded from those settings. A cell that began
-    before starts were shared (``work/reward`` exists), or one run outside a sweep, keeps ``workdir``."""
+    before starts were shared (``work/reward`` exists), or one run outside a sweep, keeps ``workdir``.
+    The code's version is not in KEY, as it is not in a cell's: a sweep resumed after a change to the
+    reward or IQL code reuses the starts it has. The runs record their paths as the sweep gave them
+    (relative to where it ran, for a relative ``--out``), so resume a sweep from the same folder."""
     from bench.grid import content_key
     from prefdata.format.read import file_hash
 
@@ -160,6 +162,7 @@ def run(dataset: Path, config: dict, workdir: Path, shared: Path | None = None) 
     ``shared`` (the sweep's ``OUT/shared``): train the reward and the IQL start there, once for every
     cell with the same dataset, offline and policy settings and seed (``start_folder``); the metrics
     are the same as from a cell that trains its own."""
+    from prefdata.common.runfolder import INCOMPLETE, read_json, write_json
     from prefdata.format import PreferenceDataset
     from reward_learning.online.config import current_names
     from reward_learning.online.finetune import FinetuneConfig, finetune
@@ -184,8 +187,8 @@ def run(dataset: Path, config: dict, workdir: Path, shared: Path | None = None) 
             kw: dict[str, Any] = {k: (tuple(v) if k == "hidden" else v) for k, v in settings.items()}
             iql_out = folder / "iql"
             done = PolicyCheck.folder_at(iql_out)
-            if folder != workdir and done.finished():  # another cell's: read, never reopened
-                iql = json.loads((iql_out / done.summary).read_text())
+            if folder != workdir and done.finished() and not (iql_out / INCOMPLETE).exists():
+                iql = read_json(iql_out / done.summary)  # another cell's, finished: read, never reopened
             else:
                 iql = run_policy_check(PolicyCheckConfig(dataset=str(dataset),
                                                          run=reward if iql_reward == "learned" else None,
@@ -195,8 +198,8 @@ def run(dataset: Path, config: dict, workdir: Path, shared: Path | None = None) 
             online["init_policy"] = str(iql_out)
             start = {"initial_return": float(iql["final_return"]), "initial_score": float(iql["final_score"])}
     if folder != workdir:  # where this cell's start is, for a reader of the cell's folder
-        (workdir / "start.json").write_text(json.dumps({"start": str(folder), "reward": reward,
-                                                        "init_policy": online.get("init_policy")}, indent=1) + "\n")
+        write_json(workdir / "start.json", {"start": str(folder), "reward": reward,
+                                            "init_policy": online.get("init_policy")}, indent=1)
     fc = FinetuneConfig(**online, env=env, reward=reward, command="reward-sweep (bench.cells.online)")
     out = workdir / "online"
     summary = finetune(fc, out, resume=(out / "config.json").exists())
