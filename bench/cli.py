@@ -122,15 +122,24 @@ def cmd_adopt(args: argparse.Namespace) -> int:
 
     grid = read_grid(args.grid, out=args.out)
     check_output_folder(grid.out)
-    n = adopt_results(grid, Path(args.log))
+    n = adopt_results(grid, Path(args.log), rerun=args.rerun)
     summary = {**n, **counts(load_records(grid)), "cells": len(grid.cells), "out": str(grid.out)}
     if args.json:
         print_json(summary)
     else:
         print(f"adopted {n['adopted']} done cells from {args.log} ({n['already_done']} already done here, "
-              f"{n['not_in_grid']} not in this grid); sweep {grid.name}: {summary['done']} of "
+              f"{n['not_in_grid']} not in this grid"
+              + (f", {n['left_to_rerun']} left to run again" if args.rerun else "")
+              + f"); sweep {grid.name}: {summary['done']} of "
               f"{summary['cells']} cells done ({grid.out})")
     return 0
+
+
+def _axis_value(text: str) -> tuple[str, str]:
+    axis, sep, value = text.partition("=")
+    if not sep or not axis.strip() or not value.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is not AXIS=VALUE (say learner=zero)")
+    return axis.strip(), value.strip()
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -145,7 +154,7 @@ def build_run_parser() -> argparse.ArgumentParser:
         usage="%(prog)s [-h] [--version] GRID.toml [--engine {local,ray}] [--workers N] [--drain-after TIME]\n"
               "                    [--out DIR] [--json]\n"
               "       %(prog)s status GRID.toml [--out DIR] [--json]\n"
-              "       %(prog)s adopt GRID.toml RESULTS.jsonl [--out DIR] [--json]",
+              "       %(prog)s adopt GRID.toml RESULTS.jsonl [--rerun AXIS=VALUE] [--out DIR] [--json]",
         description="Run the cells of a grid (datasets x teachers x mixup settings x seeds x ...) that are "
                     "not done yet, each a reward-model training run and its evaluation, and write "
                     "results.jsonl, table.md, table.json and plots in the sweep's folder. Run it again "
@@ -181,6 +190,9 @@ def build_adopt_parser() -> argparse.ArgumentParser:
                        "docs/results/online/finetune-walker/results.jsonl"))
     _add_common(p)
     p.add_argument("log", metavar="RESULTS.jsonl", help="the results log to adopt done cells from")
+    p.add_argument("--rerun", action="append", default=[], type=_axis_value, metavar="AXIS=VALUE",
+                   help="do not adopt the cells whose AXIS has VALUE (say learner=zero), so that the next run "
+                        "trains them again: a check that their logged results reproduce (repeatable)")
     p.set_defaults(func=cmd_adopt)
     return p
 

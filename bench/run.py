@@ -26,7 +26,7 @@ import math
 import os
 import platform
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -321,18 +321,36 @@ def read_results_log(path: Path) -> list[dict]:
     return records
 
 
-def adopt_results(grid: Grid, log: Path) -> dict[str, int]:
+def adopt_results(grid: Grid, log: Path, rerun: Sequence[tuple[str, str]] = ()) -> dict[str, int]:
     """Mark done the cells of ``grid`` that a results log (one committed from an earlier run of the
     same grid, say) records as done: their result.json is that record, with ``adopted_from`` added,
     so the next run skips them. A cell is matched by its key, the content hash of its whole config,
     so a record from a cell whose settings have changed since matches nothing. Cells already done
-    here are left as they are. Everything is checked before anything is written."""
+    here are left as they are. Everything is checked before anything is written.
+
+    ``rerun`` lists ``(axis, value)`` pairs: a cell whose axis has that value (compared as text, as
+    the cell's label writes it) is not adopted, so the next run trains it again, to check that a
+    logged result reproduces. Each pair must name an axis of the grid and a value some cell has."""
+    rerun = [(str(a), str(v)) for a, v in rerun]
+    for axis, value in rerun:
+        if not any(axis in c.axes for c in grid.cells):
+            raise PrefDataError(f"--rerun {axis}={value}: {axis!r} is not an axis of grid {grid.name} "
+                                f"(its axes: {', '.join(_axis_names(grid))})")
+        values = sorted({str(c.axes[axis]) for c in grid.cells if axis in c.axes})
+        if value not in values:
+            raise PrefDataError(f"--rerun {axis}={value}: no cell of grid {grid.name} has {axis} {value!r} "
+                                f"(its values: {', '.join(values)})")
+
+    def again(cell: Cell) -> bool:
+        return any(axis in cell.axes and str(cell.axes[axis]) == value for axis, value in rerun)
+
     done = {r["key"]: r for r in read_results_log(log) if r.get("status") == "done"}
     grid.out.mkdir(parents=True, exist_ok=True)
     with sweep_lock(grid.out):
         records = load_records(grid)
         keys = {c.key for c in grid.cells}
-        adopt = [c for c in grid.cells if c.key in done and records[c.key]["status"] != "done"]
+        logged = [c for c in grid.cells if c.key in done and records[c.key]["status"] != "done"]
+        adopt = [c for c in logged if not again(c)]
         for cell in adopt:
             folder = cell_folder(cell_dir(grid, cell))
             folder.check_is_folder()
@@ -343,8 +361,13 @@ def adopt_results(grid: Grid, log: Path) -> dict[str, int]:
             folder.finish(records[cell.key], indent=1, allow_nan=True)
             (folder / ERROR).unlink(missing_ok=True)
         write_outputs(grid, records)
-    return {"adopted": len(adopt), "already_done": sum(1 for k in done if k in keys) - len(adopt),
+    return {"adopted": len(adopt), "left_to_rerun": len(logged) - len(adopt),
+            "already_done": sum(1 for k in done if k in keys) - len(logged),
             "not_in_grid": sum(1 for k in done if k not in keys)}
+
+
+def _axis_names(grid: Grid) -> list[str]:
+    return list(dict.fromkeys(a for c in grid.cells for a in c.axes))
 
 
 def counts(records: dict[str, dict]) -> dict[str, int]:

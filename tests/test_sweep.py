@@ -279,6 +279,52 @@ def test_adopted_results_log_skips_its_done_cells_in_a_new_folder(tmp_path, caps
     assert json.loads(capsys.readouterr().out)["already_done"] == 1
 
 
+def _done_log(grid, path: Path) -> Path:
+    """A results log recording every cell of ``grid`` done, as a finished sweep writes it."""
+    path.write_text("".join(json.dumps({"key": c.key, "label": c.label, "status": "done", "axes": c.axes,
+                                        "dataset": {"key": c.dataset.key, "teacher": c.axes["teacher"]},
+                                        "metrics": {"score": float(c.index)}}) + "\n"
+                            for c in grid.cells))
+    return path
+
+
+def test_adopt_rerun_leaves_the_named_cells_to_run_again(tmp_path, capsys):
+    """``--rerun AXIS=VALUE`` adopts every logged cell but those, which the next run trains again."""
+    path = toy_grid(tmp_path, seeds=(0, 1))
+    log = _done_log(read_grid(path, out=tmp_path / "x"), tmp_path / "committed.jsonl")
+    out = tmp_path / "again"
+    assert main(["adopt", str(path), str(log), "--out", str(out), "--rerun", "teacher=oracle", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["adopted"], summary["left_to_rerun"], summary["done"], summary["pending"]) == (2, 2, 2, 2)
+    records = load_records(read_grid(path, out=out))
+    assert {r["axes"]["teacher"] for r in records.values() if r["status"] == "pending"} == {"oracle"}
+    assert all(r["adopted_from"] == str(log) for r in records.values() if r["status"] == "done")
+
+    # Two pairs leave the cells matching either; the values are compared as the label writes them.
+    out2 = tmp_path / "both"
+    assert main(["adopt", str(path), str(log), "--out", str(out2), "--rerun", "teacher=oracle",
+                 "--rerun", "seed=1"]) == 0
+    assert "3 left to run again" in capsys.readouterr().out
+    assert [(r["axes"]["teacher"], r["axes"]["seed"]) for r in load_records(read_grid(path, out=out2)).values()
+            if r["status"] == "done"] == [("mistake,eps_mistake=0.3", 0)]
+
+
+@pytest.mark.parametrize("flag, message", [("colour=red", "'colour' is not an axis of grid toy (its axes: dataset, teacher, seed)"),
+                                           ("seed=7", "no cell of grid toy has seed '7' (its values: 0, 1)"),
+                                           ("seed", "'seed' is not AXIS=VALUE")])
+def test_adopt_refuses_a_rerun_that_names_no_cell_before_writing(tmp_path, capsys, flag, message):
+    path = toy_grid(tmp_path)
+    log = _done_log(read_grid(path, out=tmp_path / "x"), tmp_path / "committed.jsonl")
+    try:
+        code = main(["adopt", str(path), str(log), "--out", str(tmp_path / "out"), "--rerun", flag])
+    except SystemExit as e:  # a usage error exits from inside argparse
+        code = e.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("text, message", [("{not json\n", "bad.jsonl:1: not a JSON line"),
                                            ('{"status": "pending"}\n', "(record 1): no field key"),
                                            ('{"key": "k", "status": "done", "axes": {"seed": 0}, "dataset": {}}\n',
