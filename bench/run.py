@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from bench.data import dataset_path, ensure_dataset
 from bench.engine import Outcome, never, open_engine
-from bench.grid import Cell, DatasetSpec, Grid, load_cell_module
+from bench.grid import Cell, DatasetSpec, Grid, load_cell_module, safe_name
 from bench.reports.sweep import write_plots, write_tables
 from eval.results_log import load_results
 from prefdata.common.atomic import atomic_path
@@ -328,27 +328,38 @@ def adopt_results(grid: Grid, log: Path, rerun: Sequence[tuple[str, str]] = ()) 
     so a record from a cell whose settings have changed since matches nothing. Cells already done
     here are left as they are. Everything is checked before anything is written.
 
-    ``rerun`` lists ``(axis, value)`` pairs: a cell whose axis has that value (compared as text, as
-    the cell's label writes it) is not adopted, so the next run trains it again, to check that a
-    logged result reproduces. Each pair must name an axis of the grid and a value some cell has."""
+    ``rerun`` lists ``(axis, value)`` pairs: a cell whose axis has that value is not adopted, so the
+    next run trains it again, to check that a logged result reproduces. The value is matched as the
+    grid file writes it (``true``, ``0.001``), as Python prints it, or as the cell's label writes it
+    (``mistake_eps=0.2`` for ``mistake,eps=0.2``). Each pair must name an axis of the grid and a
+    value some cell has. A cell to train again that is done here already with the logged result
+    (adopted, or the very run the log recorded: this is the folder that trained it) is refused:
+    the rerun goes to a fresh ``--out``."""
     rerun = [(str(a), str(v)) for a, v in rerun]
     for axis, value in rerun:
         if not any(axis in c.axes for c in grid.cells):
             raise PrefDataError(f"--rerun {axis}={value}: {axis!r} is not an axis of grid {grid.name} "
                                 f"(its axes: {', '.join(_axis_names(grid))})")
-        values = sorted({str(c.axes[axis]) for c in grid.cells if axis in c.axes})
-        if value not in values:
+        if not any(axis in c.axes and value in _spellings(c.axes[axis]) for c in grid.cells):
+            values = dict.fromkeys(str(c.axes[axis]) for c in grid.cells if axis in c.axes)
             raise PrefDataError(f"--rerun {axis}={value}: no cell of grid {grid.name} has {axis} {value!r} "
                                 f"(its values: {', '.join(values)})")
 
     def again(cell: Cell) -> bool:
-        return any(axis in cell.axes and str(cell.axes[axis]) == value for axis, value in rerun)
+        return any(axis in cell.axes and value in _spellings(cell.axes[axis]) for axis, value in rerun)
 
     done = {r["key"]: r for r in read_results_log(log) if r.get("status") == "done"}
     grid.out.mkdir(parents=True, exist_ok=True)
     with sweep_lock(grid.out):
         records = load_records(grid)
         keys = {c.key for c in grid.cells}
+        for cell in grid.cells:
+            here = records[cell.key]
+            if rerun and again(cell) and cell.key in done and here["status"] == "done" and (
+                    "adopted_from" in here or same_run(here, done[cell.key])):
+                raise PrefDataError(f"--rerun: cell {cell.label} is done in {grid.out} already with the result "
+                                    f"{log} records ({'adopted' if 'adopted_from' in here else 'trained here'}); "
+                                    "give a fresh --out to train it again")
         logged = [c for c in grid.cells if c.key in done and records[c.key]["status"] != "done"]
         adopt = [c for c in logged if not again(c)]
         for cell in adopt:
@@ -364,6 +375,24 @@ def adopt_results(grid: Grid, log: Path, rerun: Sequence[tuple[str, str]] = ()) 
     return {"adopted": len(adopt), "left_to_rerun": len(logged) - len(adopt),
             "already_done": sum(1 for k in done if k in keys) - len(logged),
             "not_in_grid": sum(1 for k in done if k not in keys)}
+
+
+def same_run(a: dict, b: dict) -> bool:
+    """Whether two done records of a cell are one run (the same host, process and wall time), not a
+    rerun: a record copied from one log into another."""
+    fields = ("host", "pid", "wall_s")
+    return all(f in a and f in b for f in fields) and all(a[f] == b[f] for f in fields)
+
+
+def _spellings(value: object) -> set[str]:
+    """How a user may write an axis value: as the grid file (TOML), as Python prints it, as the label."""
+    text = str(value)
+    out = {text, safe_name(text)}
+    if isinstance(value, bool):
+        out.add(text.lower())
+    elif isinstance(value, float):
+        out |= {repr(value), format(value, "g")}
+    return out
 
 
 def _axis_names(grid: Grid) -> list[str]:

@@ -300,13 +300,20 @@ def test_adopt_rerun_leaves_the_named_cells_to_run_again(tmp_path, capsys):
     assert {r["axes"]["teacher"] for r in records.values() if r["status"] == "pending"} == {"oracle"}
     assert all(r["adopted_from"] == str(log) for r in records.values() if r["status"] == "done")
 
-    # Two pairs leave the cells matching either; the values are compared as the label writes them.
+    # A cell to train again that this folder holds with the logged result is refused: a rerun
+    # into the folder that has the results would compare them with themselves.
+    assert main(["adopt", str(path), str(log), "--out", str(out), "--rerun", "seed=0"]) == 2
+    assert "is done in" in capsys.readouterr().err
+
+    # Two pairs leave the cells matching either; a value may be written as the cell's label writes it.
     out2 = tmp_path / "both"
     assert main(["adopt", str(path), str(log), "--out", str(out2), "--rerun", "teacher=oracle",
                  "--rerun", "seed=1"]) == 0
     assert "3 left to run again" in capsys.readouterr().out
     assert [(r["axes"]["teacher"], r["axes"]["seed"]) for r in load_records(read_grid(path, out=out2)).values()
             if r["status"] == "done"] == [("mistake,eps_mistake=0.3", 0)]
+    assert main(["adopt", str(path), str(log), "--out", str(tmp_path / "label"), "--rerun", "teacher=mistake_eps_mistake=0.3"]) == 0
+    assert "2 left to run again" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("flag, message", [("colour=red", "'colour' is not an axis of grid toy (its axes: dataset, teacher, seed)"),
