@@ -170,6 +170,10 @@ def test_bad_settings_are_refused():
         FinetuneConfig(env="walkr")
     with pytest.raises(PrefDataError, match="takes no --reward"):
         FinetuneConfig(baseline="sac", reward="runs/x")
+    with pytest.raises(PrefDataError, match="feedback 0 keeps the reward as it starts: it needs a reward run"):
+        FinetuneConfig(feedback=0)
+    with pytest.raises(PrefDataError, match="feedback must be >= 0, got -1"):
+        FinetuneConfig(feedback=-1, reward="runs/x")
 
 
 def test_labels_that_fit_count_the_sessions_before_the_last_step():
@@ -183,3 +187,4 @@ def test_labels_that_fit_count_the_sessions_before_the_last_step():
     scratch = FinetuneConfig(env="walker", steps=100_000, feedback=700, queries=70, interval=10000)
     assert (scratch.first_session(), scratch.labels_that_fit()) == (5000, 700)
     assert FinetuneConfig(env="walker", baseline="sac").labels_that_fit() == 0
+    assert FinetuneConfig(steps=100_000, **{**tuned, "feedback": 0}).labels_that_fit() == 0  # a frozen reward

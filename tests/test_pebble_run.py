@@ -135,6 +135,19 @@ def test_from_a_reward_run_and_the_true_reward_baseline(scratch_run, tmp_path, c
     assert validate(out / "labels.h5") == []
     assert reward_learning.load(out / "reward").info["mixup"]["spec"].startswith("beta=8.0")
 
+    # feedback 0: no session, so the agent trains on the offline reward as it was (the ablation of
+    # the online reward updates): its reward's weights are the offline run's, bit for bit.
+    frozen = tmp_path / "frozen"
+    summary = finetune(tiny_config(reward=str(run), steps=1500, interval=500, feedback=0), frozen)
+    assert (summary["queries"], summary["labels"], summary["sessions"]) == (0, 0, [])
+    assert "labels" not in summary["outputs"] and not (frozen / "labels.h5").exists()
+    assert summary["offline_labels"] == n_offline and summary["online_labels"] == 0
+    reward = load_state(frozen / "checkpoint.safetensors")["reward"]
+    assert reward["updates"] == []
+    offline = reward_learning.load(run).model.state_dict()
+    assert set(reward["ensemble"]) == set(offline)
+    assert all(torch.equal(reward["ensemble"][k], offline[k]) for k in offline)
+
     base = tmp_path / "sac"
     assert main(TINY + ["--baseline", "sac", "--steps", "1000", "--out", str(base), "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)

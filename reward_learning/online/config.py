@@ -32,7 +32,9 @@ class FinetuneConfig:
     teacher: str = "mistake"
     """B-Pref teacher spec (prefdata.teachers): oracle, mistake, equal, skip, myopic, stochastic, key=value."""
     feedback: int = 200
-    """Total queries the teacher may be asked (skipped ones count: the teacher was asked)."""
+    """Total queries the teacher may be asked (skipped ones count: the teacher was asked). 0 with a
+    reward run: no feedback session, the reward stays as the offline labels left it (the ablation of
+    the online reward updates)."""
     queries: int = 20
     """Queries per feedback session (the final feedback session takes what is left of the budget)."""
     interval: int = 5000
@@ -155,12 +157,12 @@ class FinetuneConfig:
         self._check_agent_method()
 
     def _check_numbers(self) -> None:
-        for name in ("feedback", "queries", "interval", "steps", "reward_epochs", "reward_hidden", "reward_layers",
+        for name in ("queries", "interval", "steps", "reward_epochs", "reward_hidden", "reward_layers",
                      "reward_members", "init_factor", "query_window", "knn_k", "eval_every", "eval_episodes",
                      "checkpoint_every", "threads"):
             if int(getattr(self, name)) < 1:
                 raise PrefDataError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("seed_steps", "unsup_steps", "reset_updates", "seed", "reward_min_steps"):
+        for name in ("feedback", "seed_steps", "unsup_steps", "reset_updates", "seed", "reward_min_steps"):
             if int(getattr(self, name)) < 0:
                 raise PrefDataError(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("pause_after", "meta_every"):
@@ -175,6 +177,9 @@ class FinetuneConfig:
             raise PrefDataError(f"baseline must be 'none' or 'sac', got {self.baseline!r}")
         if self.baseline == "sac" and self.reward is not None:
             raise PrefDataError("--baseline sac trains on the true reward: it takes no --reward-run")
+        if self.feedback == 0 and self.from_scratch:
+            raise PrefDataError("feedback 0 keeps the reward as it starts: it needs a reward run (--reward-run) "
+                                "to start from")
         if self.query not in QUERY_METHODS:
             raise PrefDataError(f"query must be one of {', '.join(QUERY_METHODS)}, got {self.query!r}")
         if self.offline_labels not in ("drop", "keep"):
