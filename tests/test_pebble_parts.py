@@ -174,6 +174,10 @@ def test_bad_settings_are_refused():
         FinetuneConfig(feedback=0)
     with pytest.raises(PrefDataError, match="feedback must be >= 0, got -1"):
         FinetuneConfig(feedback=-1, reward="runs/x")
+    with pytest.raises(PrefDataError, match="feedback 0 asks none"):
+        FinetuneConfig(feedback=0, reward="runs/x", pool_queries=0.5)
+    with pytest.raises(PrefDataError, match="mrn steps the reward on the labels, and feedback 0 asks none"):
+        FinetuneConfig(feedback=0, reward="runs/x", agent_method="mrn")
 
 
 def test_labels_that_fit_count_the_sessions_before_the_last_step():

@@ -135,18 +135,29 @@ def test_from_a_reward_run_and_the_true_reward_baseline(scratch_run, tmp_path, c
     assert validate(out / "labels.h5") == []
     assert reward_learning.load(out / "reward").info["mixup"]["spec"].startswith("beta=8.0")
 
-    # feedback 0: no session, so the agent trains on the offline reward as it was (the ablation of
-    # the online reward updates): its reward's weights are the offline run's, bit for bit.
+    # feedback 0: no query and no reward update, so the agent trains on the offline reward as it was
+    # (the ablation of the online reward updates), relabelled at the sessions' steps (1000, 1500) as a
+    # run with labels is. The last checkpoint (step 2000) comes after both.
     frozen = tmp_path / "frozen"
-    summary = finetune(tiny_config(reward=str(run), steps=1500, interval=500, feedback=0), frozen)
+    summary = finetune(tiny_config(reward=str(run), steps=2000, interval=500, feedback=0), frozen)
     assert (summary["queries"], summary["labels"], summary["sessions"]) == (0, 0, [])
     assert "labels" not in summary["outputs"] and not (frozen / "labels.h5").exists()
     assert summary["offline_labels"] == n_offline and summary["online_labels"] == 0
-    reward = load_state(frozen / "checkpoint.safetensors")["reward"]
-    assert reward["updates"] == []
-    offline = reward_learning.load(run).model.state_dict()
-    assert set(reward["ensemble"]) == set(offline)
-    assert all(torch.equal(reward["ensemble"][k], offline[k]) for k in offline)
+    state = load_state(frozen / "checkpoint.safetensors")
+    assert state["step"] == 2000 and state["n_sessions"] == 2 and state["reward"]["updates"] == []
+    offline = reward_learning.load(run)
+    weights = offline.model.state_dict()
+    assert set(state["reward"]["ensemble"]) == set(weights)
+    assert all(torch.equal(state["reward"]["ensemble"][k], weights[k]) for k in weights)
+    # Relabelled at the last session (step 1500) with the offline reward and standardised over the
+    # buffer; the steps after it use the same stats.
+    mean, std = state["reward_stats"]
+    assert (mean, std) != (0.0, 1.0)
+    buffer = state["buffer"]
+    n = len(buffer["true_reward"])
+    raw = offline.predict(buffer["transitions/obs"][:n], buffer["transitions/act"][:n]).astype(np.float64)
+    np.testing.assert_allclose(buffer["transitions/reward"][:n], (raw - mean) / std, rtol=1e-4, atol=1e-4)
+    assert mean == pytest.approx(raw[:1500].mean(), rel=1e-4) and std == pytest.approx(raw[:1500].std(), rel=1e-4)
 
     base = tmp_path / "sac"
     assert main(TINY + ["--baseline", "sac", "--steps", "1000", "--out", str(base), "--json"]) == 0

@@ -33,8 +33,8 @@ class FinetuneConfig:
     """B-Pref teacher spec (prefdata.teachers): oracle, mistake, equal, skip, myopic, stochastic, key=value."""
     feedback: int = 200
     """Total queries the teacher may be asked (skipped ones count: the teacher was asked). 0 with a
-    reward run: no feedback session, the reward stays as the offline labels left it (the ablation of
-    the online reward updates)."""
+    reward run: no query, the reward stays as the offline labels left it, relabelled at the sessions'
+    steps as with labels (the ablation of the online reward updates)."""
     queries: int = 20
     """Queries per feedback session (the final feedback session takes what is left of the budget)."""
     interval: int = 5000
@@ -180,6 +180,8 @@ class FinetuneConfig:
         if self.feedback == 0 and self.from_scratch:
             raise PrefDataError("feedback 0 keeps the reward as it starts: it needs a reward run (--reward-run) "
                                 "to start from")
+        if self.feedback == 0 and self.pool_queries > 0:
+            raise PrefDataError("pool_queries is a share of the online queries, and feedback 0 asks none")
         if self.query not in QUERY_METHODS:
             raise PrefDataError(f"query must be one of {', '.join(QUERY_METHODS)}, got {self.query!r}")
         if self.offline_labels not in ("drop", "keep"):
@@ -226,6 +228,8 @@ class FinetuneConfig:
         if self.agent_method != "pebble" and self.baseline == "sac":
             raise PrefDataError(f"--agent-method {self.agent_method} changes how the learned reward is used; "
                                 "--baseline sac has none")
+        if self.agent_method == "mrn" and self.feedback == 0:
+            raise PrefDataError("--agent-method mrn steps the reward on the labels, and feedback 0 asks none")
         AGENT_METHODS[self.agent_method].check(self)
         RuneSchedule(self.rune_beta0, self.rune_rho)  # checked whichever method runs: the settings are recorded
 

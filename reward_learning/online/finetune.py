@@ -391,14 +391,30 @@ class Finetune(TrainingRun, OffPolicyLoop):
             update = self.learned.update(*self._training_pairs(), self.H)
             self.relabel()
         self.store.sessions[-1]["reward_update"] = update
+        self._end_session()
+        self.log(f"session {self.n_sessions}: {n} queries ({n_pool} against the pool), {answered} answered "
+                 f"(threshold mean return {mean_return:.1f}); reward update {update}")
+
+    def frozen_session(self) -> None:
+        """A session of a run with ``feedback`` 0 (a reward run kept as it is): no query and no reward
+        update, but at the same steps the relabelling (with ``standardize``, the stats over the
+        buffer and the pool) and after the first the critic reset that a run with labels has, so
+        that the ablation takes away the reward updates alone. It is not listed among the sessions
+        (no label was asked)."""
+        self.relabel()
+        self._end_session()
+        self.log(f"session {self.n_sessions} (feedback 0): no queries, no reward update; relabelled "
+                 f"(reward stats {self.reward_stats[0]:.4g}, {self.reward_stats[1]:.4g})")
+
+    def _end_session(self) -> None:
+        """After the first session the critics are reset (PEBBLE), unless they came from the offline agent."""
+        c = self.config
         if self.n_sessions == 0 and c.reset_critic and not c.init_policy:
             self.agent.reset_critic(seed=self.critic_seed)
             for _ in range(c.reset_updates):
                 self.agent.update(self.buffer.sample(self.sac_config.batch_size, self.rng["sample"]))
         self.n_sessions += 1
         self.next_session += c.interval
-        self.log(f"session {self.n_sessions}: {n} queries ({n_pool} against the pool), {answered} answered "
-                 f"(threshold mean return {mean_return:.1f}); reward update {update}")
 
     def _training_pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(obs (S, obs_dim), act (S, act_dim), start (N, 2), label (N, 2)) over every label: the online
@@ -595,8 +611,11 @@ class Finetune(TrainingRun, OffPolicyLoop):
         c = self.config
         if self.evaluation_due():
             self.evaluate()
-        if c.baseline == "none" and self.step == self.next_session and self.queries_used < c.feedback:
-            self.session(episode_return, episode_steps)
+        if c.baseline == "none" and self.step == self.next_session:
+            if self.queries_used < c.feedback:
+                self.session(episode_return, episode_steps)
+            elif c.feedback == 0:
+                self.frozen_session()
 
     def record(self, obs: np.ndarray, act: np.ndarray, reward: float, success: bool, next_obs: np.ndarray) -> None:
         learned = reward if self.reward is None else self.step_reward(obs, act)
