@@ -1,6 +1,6 @@
 """What ``compile = true`` gives a whole online run, not only its SAC update: ``pebble-finetune`` on
 walker from scratch with the settings of ``datasets/grids/online-baselines-256-walker.toml``: SAC
-2 x 256, a 3 x 256 reward, 70 queries a session every 10k steps and 10 evaluation episodes, over
+2 x 256, a 3 x 256 reward, 70 queries a feedback round every 10k steps and 10 evaluation episodes, over
 ``--steps`` environment steps, eager and compiled, each run in a process of its own, alternating in ``--rounds``
 rounds (the order rotating). The wall time includes the compilation, as a grid cell pays it.
 

@@ -149,7 +149,7 @@ def test_from_a_reward_run_and_the_true_reward_baseline(scratch_run, tmp_path, c
     weights = offline.model.state_dict()
     assert set(state["reward"]["ensemble"]) == set(weights)
     assert all(torch.equal(state["reward"]["ensemble"][k], weights[k]) for k in weights)
-    # Relabelled at the last session (step 1500) with the offline reward and standardised over the
+    # Relabelled at the last feedback round's step (1500) with the offline reward and standardised over the
     # buffer; the steps after it use the same stats.
     mean, std = state["reward_stats"]
     assert (mean, std) != (0.0, 1.0)

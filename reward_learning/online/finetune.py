@@ -396,7 +396,7 @@ class Finetune(TrainingRun, OffPolicyLoop):
                  f"(threshold mean return {mean_return:.1f}); reward update {update}")
 
     def frozen_session(self) -> None:
-        """A session of a run with ``feedback`` 0 (a reward run kept as it is): no query and no reward
+        """A feedback round of a run with ``feedback`` 0 (a reward run kept as it is): no query and no reward
         update, but at the same steps the relabelling (with ``standardize``, the stats over the
         buffer and the pool) and after the first the critic reset that a run with labels has, so
         that the ablation takes away the reward updates alone. It is not listed among the sessions
