@@ -226,3 +226,31 @@ def test_a_report_of_a_grid_still_running_says_how_many_cells_have_finished(tmp_
     log.write_text("\n".join(lines[3:] + [json.dumps({**x, "status": "failed"}) for x in pending]) + "\n")
     assert f"Cells finished: walker {len(lines) - 3} of {len(lines)} (3 failed).\n" in policy_check.markdown(
         policy_check.analyse([log], resamples=50), [str(log)])
+
+
+def test_the_cost_table_reads_each_cells_wall_time_and_names_the_cpus(tmp_path):
+    """Median, range and total per learner from the records' wall_s, the first log's record where two
+    hold a cell, a record without wall_s counted as untimed, and the CPUs named."""
+    def rec(learner, seed, wall, cpu="CPU A"):
+        r = {"status": "done", "axes": {"dataset": "walker", "learner": learner, "seed": seed}, "dataset": {},
+             "metrics": {"policy_score_last3": 50.0}, "cpu": cpu}
+        if wall is not None:
+            r["wall_s"] = wall
+        return json.dumps(r) + "\n"
+
+    first = tmp_path / "a" / "results.jsonl"
+    first.parent.mkdir()
+    first.write_text(rec("pebble", 0, 600.0) + rec("pebble", 1, 1200.0) + rec("pebble", 2, 3000.0, "CPU B")
+                     + rec("true", 0, None))
+    second = tmp_path / "b" / "results.jsonl"
+    second.parent.mkdir()
+    second.write_text(rec("pebble", 0, 99999.0) + rec("zero", 0, 60.0))
+    costs = policy_check.costs([first, second])["walker"]
+    assert costs["learners"]["pebble"] == {"cells": 3, "median_s": 1200.0, "min_s": 600.0, "max_s": 3000.0,
+                                           "total_s": 4800.0}
+    assert costs["learners"]["zero"]["total_s"] == 60.0 and "true" not in costs["learners"]
+    assert costs["untimed"] == 1 and costs["cpus"] == ["CPU A", "CPU B"] and costs["total_s"] == 4860.0
+    text = policy_check.markdown(policy_check.analyse([first, second], resamples=20), [str(first), str(second)])
+    cost = text.split("## Cost", 1)[1]
+    assert "| walker | pebble | 3 | 20.0 | 10.0-50.0 | 80 |" in cost
+    assert "1.4 worker-hours" in cost and "CPU A, CPU B" in cost and "1 cell has no wall time" in cost

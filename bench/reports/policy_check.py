@@ -1,6 +1,6 @@
 """The policy check's report: its resolution per task, the learners' policy scores, and which offline
-metric predicts the policy, as ``datasets/grids/policy-check-notes.md`` registered it before the
-grid ran.
+metric predicts the policy, as ``datasets/grids/policy-check-notes.md`` registered it (its list and
+test before the grid ran; each later addition dated there against the grid's progress).
 
     python -m bench.reports.policy_check LOG [LOG ...] [--rescore FILE] [--out FILE] [--resamples N]
 
@@ -34,7 +34,12 @@ running says so. Per task (a grid dataset):
    seeds). Wording: "predicts the policy" where Holm rejects at 0.05 ("(inversely)" with a negative
    rho), "no association shown" where it does not, "not computable on this task" for a metric no
    learned-reward cell of the task has (EPIC on the simulators); nothing is called equivalent (no
-   equivalence test was registered).
+   equivalence test was registered). A bootstrap resample with no defined rho (every drawn cell tied
+   on the metric or the score) is left out of the interval, and the report counts any it left out.
+4. **Cost**: each learner's wall time per cell from the records (``wall_s``: the attempt that
+   finished the cell, with whatever ran beside it and any pause; a cell resumed after a stop counts only that
+   attempt, and the first cell of a seed includes building the seed's dataset), its median, range
+   and total, and the CPUs the records name.
 
 Everything random is drawn from ``eval.stats.stream`` keyed by what it computes: the same logs give
 the same bytes.
@@ -216,6 +221,7 @@ def metric_test(task: str, cells: dict[tuple[str, int], dict], metric: str, resa
         boot.append(spearman(x[idx], y[idx]))
     b = np.array(boot, float)
     b = b[np.isfinite(b)]
+    out["dropped"] = resamples - len(b)
     if len(b):
         out["low"], out["high"] = (float(v) for v in np.percentile(b, [2.5, 97.5]))
     perm = stream("policy-check", task, metric, "permutation")
@@ -291,6 +297,40 @@ def completeness(paths: Sequence[Path]) -> dict[str, dict[str, int]]:
     return out
 
 
+def costs(paths: Sequence[Path]) -> dict[str, dict]:
+    """{task: {"learners": {learner: {"cells", "median_s", "min_s", "max_s", "total_s"}}, "total_s", "cpus"}}
+    from the finished cells' ``wall_s`` (a cell in several logs counted from the first, as ``read_cells``
+    reads it); records without one are left out and counted in ``untimed``."""
+    from eval.results_log import done_records
+
+    seen: set[tuple[str, str, int]] = set()
+    walls: dict[str, dict[str, list[float]]] = {}
+    cpus: dict[str, set[str]] = {}
+    untimed: dict[str, int] = {}
+    for _, r in done_records(list(paths), None):
+        a = r["axes"]
+        if "learner" not in a:
+            continue
+        cell = (str(a["dataset"]), str(a["learner"]), int(a["seed"]))
+        if cell in seen:
+            continue
+        seen.add(cell)
+        wall = r.get("wall_s")
+        if not isinstance(wall, (int, float)) or not _finite(wall):
+            untimed[cell[0]] = untimed.get(cell[0], 0) + 1
+            continue
+        walls.setdefault(cell[0], {}).setdefault(cell[1], []).append(float(wall))
+        if r.get("cpu"):
+            cpus.setdefault(cell[0], set()).add(str(r["cpu"]))
+    out: dict[str, dict] = {}
+    for task in dict.fromkeys([*walls, *untimed]):  # the logs' order, as the rest of the report
+        rows = {learner: {"cells": len(w), "median_s": float(np.median(w)), "min_s": min(w), "max_s": max(w),
+                          "total_s": float(sum(w))} for learner, w in walls.get(task, {}).items()}
+        out[task] = {"learners": rows, "total_s": float(sum(r["total_s"] for r in rows.values())),
+                     "cpus": sorted(cpus.get(task, set())), "untimed": untimed.get(task, 0)}
+    return out
+
+
 def analyse(paths: Sequence[Path], resamples: int = 10_000, rescores: Sequence[Path] = ()) -> dict:
     from eval.stats import holm, stream
 
@@ -300,7 +340,8 @@ def analyse(paths: Sequence[Path], resamples: int = 10_000, rescores: Sequence[P
     rescored, episodes = read_rescores(rescores, keys) if rescores else ({}, 0)
     for (task, learner, seed), v in rescored.items():
         tasks[task][(learner, seed)][RESCORED] = v
-    report: dict = {"tasks": {}, "metrics": [], "rescored_episodes": episodes, "completeness": completeness(paths)}
+    report: dict = {"tasks": {}, "metrics": [], "rescored_episodes": episodes, "completeness": completeness(paths),
+                    "costs": costs(paths)}
     for task, cells in tasks.items():
         report["tasks"][task] = {"policy": policy[task],
                                  "resolution": resolution(cells, stream("policy-check", task, "resolution")),
@@ -350,7 +391,8 @@ def _resolution_row(task: str, r: dict, policy: str) -> str:
 def markdown(report: dict, sources: Sequence[str]) -> str:
     lines = ["# The policy check", "",
              "Written by `python -m bench.reports.policy_check " + " ".join(sources) + "`; the analysis is the one "
-             "registered in `datasets/grids/policy-check-notes.md` before the grid ran. Score: the policy's normalised "
+             "registered in `datasets/grids/policy-check-notes.md` (its metric list and test before the grid ran; each "
+             "later addition dated there against the grid's progress). Score: the policy's normalised "
              "score averaged over its last three evaluations (0 random, 100 the zoo's best); the policy learner "
              "of each task is named beside it.", ""]
     done = report.get("completeness", {})
@@ -411,7 +453,35 @@ def markdown(report: dict, sources: Sequence[str]) -> str:
     lines += ["", "`accuracy_labels` is accuracy against the cell's own teacher: on the oracle and oracle-1000 cells that "
               "teacher is the oracle, so there it is close to `accuracy_oracle` (datasets/grids/policy-check-notes.md, "
               "point 2)."]
+    dropped = [f"{r['task']} {r['metric']} ({r['dropped']})" for r in report["metrics"] if r.get("dropped")]
+    if dropped:
+        lines += ["", "Bootstrap resamples with no defined rho (every drawn cell tied), left out of the interval: "
+                  + ", ".join(dropped) + "."]
+    lines += _cost_lines(report.get("costs", {}))
     return "\n".join(lines) + "\n"
+
+
+def _cost_lines(costs: dict[str, dict]) -> list[str]:
+    if not costs:
+        return []
+    lines = ["", "## Cost", "",
+             "Wall time of each finished cell as its record gives it (`wall_s`): the attempt that finished the "
+             "cell, with the grid's other worker running beside it most of the time (two workers on the machine's "
+             "two logical cores) and any pause of the grid in it (while a test suite ran); a cell resumed after a "
+             "stop counts only that last attempt, and the first cell of a seed also built the seed's dataset. "
+             "Minutes.", "",
+             "| task | learner | cells | median | range | total |", "|---|---|---:|---:|---:|---:|"]
+    for task, c in costs.items():
+        for learner, r in c["learners"].items():
+            lines.append(f"| {task} | {learner} | {r['cells']} | {r['median_s'] / 60:.1f} | "
+                         f"{r['min_s'] / 60:.1f}-{r['max_s'] / 60:.1f} | {r['total_s'] / 60:.0f} |")
+    for task, c in costs.items():
+        lines += ["", f"{task}: {c['total_s'] / 3600:.1f} worker-hours of cells in all (the cells' wall times summed; "
+                  f"with two workers at once, about {c['total_s'] / 7200:.1f} hours of the machine), on "
+                  + (", ".join(c["cpus"]) if c["cpus"] else "a CPU the records do not name")
+                  + (f"; {c['untimed']} {'cell has' if c['untimed'] == 1 else 'cells have'} no wall time, left out"
+                     if c["untimed"] else "") + "."]
+    return lines
 
 
 def main(argv: Sequence[str] | None = None) -> int:
