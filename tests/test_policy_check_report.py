@@ -229,28 +229,52 @@ def test_a_report_of_a_grid_still_running_says_how_many_cells_have_finished(tmp_
 
 
 def test_the_cost_table_reads_each_cells_wall_time_and_names_the_cpus(tmp_path):
-    """Median, range and total per learner from the records' wall_s, the first log's record where two
-    hold a cell, a record without wall_s counted as untimed, and the CPUs named."""
-    def rec(learner, seed, wall, cpu="CPU A"):
-        r = {"status": "done", "axes": {"dataset": "walker", "learner": learner, "seed": seed}, "dataset": {},
-             "metrics": {"policy_score_last3": 50.0}, "cpu": cpu}
+    """Median, range and total per learner from the records' wall_s, over the cells the score tables
+    read (the first log's record where two hold a cell, none without a score); a cell without wall_s
+    counted as untimed, its CPU still named; tasks in the order the logs first name them."""
+    def rec(learner, seed, wall, cpu="CPU A", task="walker", score=50.0):
+        r = {"status": "done", "axes": {"dataset": task, "learner": learner, "seed": seed}, "dataset": {},
+             "metrics": {"policy_score_last3": score}, "cpu": cpu}
         if wall is not None:
             r["wall_s"] = wall
         return json.dumps(r) + "\n"
 
     first = tmp_path / "a" / "results.jsonl"
     first.parent.mkdir()
-    first.write_text(rec("pebble", 0, 600.0) + rec("pebble", 1, 1200.0) + rec("pebble", 2, 3000.0, "CPU B")
-                     + rec("true", 0, None))
+    first.write_text(rec("true", 0, None, "CPU C", task="hopper") + rec("pebble", 0, 600.0) + rec("pebble", 1, 1200.0)
+                     + rec("pebble", 2, 3000.0, "CPU B") + rec("true", 0, None) + rec("mcp", 0, 5000.0, score=None))
     second = tmp_path / "b" / "results.jsonl"
     second.parent.mkdir()
-    second.write_text(rec("pebble", 0, 99999.0) + rec("zero", 0, 60.0))
-    costs = policy_check.costs([first, second])["walker"]
-    assert costs["learners"]["pebble"] == {"cells": 3, "median_s": 1200.0, "min_s": 600.0, "max_s": 3000.0,
-                                           "total_s": 4800.0}
-    assert costs["learners"]["zero"]["total_s"] == 60.0 and "true" not in costs["learners"]
-    assert costs["untimed"] == 1 and costs["cpus"] == ["CPU A", "CPU B"] and costs["total_s"] == 4860.0
+    second.write_text(rec("pebble", 0, 99999.0) + rec("zero", 0, 90.0))
+    costs = policy_check.costs([first, second])
+    assert list(costs) == ["hopper", "walker"]  # the logs' order, an untimed task included
+    assert costs["hopper"] == {"cpus": ["CPU C"], "untimed": 1, "learners": {}, "total_s": 0.0}
+    walker = costs["walker"]
+    assert walker["learners"]["pebble"] == {"cells": 3, "median_s": 1200.0, "min_s": 600.0, "max_s": 3000.0,
+                                            "total_s": 4800.0}
+    assert walker["learners"]["zero"]["total_s"] == 90.0 and set(walker["learners"]) == {"pebble", "zero"}
+    assert walker["untimed"] == 1 and walker["cpus"] == ["CPU A", "CPU B"] and walker["total_s"] == 4890.0
     text = policy_check.markdown(policy_check.analyse([first, second], resamples=20), [str(first), str(second)])
     cost = text.split("## Cost", 1)[1]
-    assert "| walker | pebble | 3 | 20.0 | 10.0-50.0 | 80 |" in cost
-    assert "1.4 worker-hours" in cost and "CPU A, CPU B" in cost and "1 cell has no wall time" in cost
+    assert "| walker | pebble | 3 | 20.0 | 10.0-50.0 | 80 |" in cost and "| walker | zero | 1 | 1.5 | 1.5-1.5 | 2 |" in cost
+    assert "walker: 1.4 worker-hours" in cost and "CPU A, CPU B" in cost and "1 cell has no wall time" in cost
+    assert "hopper: 0.0 worker-hours of cells in all (the cells' wall times summed), on CPU C; 1 cell has" in cost
+
+
+def test_bootstrap_resamples_without_a_defined_rho_are_counted_and_reported(tmp_path):
+    """A metric tied on all but one seed's cells: a resample that draws only tied cells has no rho,
+    is left out of the interval, and the report says how many were."""
+    lines = []
+    for seed in range(3):
+        for i, learner in enumerate(LEARNED):
+            metric = 0.5 if seed < 2 else 0.1 * i  # seeds 0 and 1 tie on the metric
+            lines.append({"status": "done", "axes": {"dataset": "walker", "learner": learner, "seed": seed},
+                          "dataset": {}, "metrics": {"policy_score_last3": 30.0 + 10 * i + seed, "nll": metric}})
+    log = tmp_path / "log.jsonl"
+    log.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    report = policy_check.analyse([log], resamples=200)
+    row = next(r for r in report["metrics"] if r["metric"] == "nll")
+    assert 0 < row["dropped"] < 200  # P(only seeds 0 and 1 drawn) = (2/3)^3, about 59 of 200
+    text = policy_check.markdown(report, [str(log)])
+    assert f"walker nll ({row['dropped']})" in text
+    assert all(not r.get("dropped") for r in report["metrics"] if r["metric"] != "nll")

@@ -298,36 +298,37 @@ def completeness(paths: Sequence[Path]) -> dict[str, dict[str, int]]:
 
 
 def costs(paths: Sequence[Path]) -> dict[str, dict]:
-    """{task: {"learners": {learner: {"cells", "median_s", "min_s", "max_s", "total_s"}}, "total_s", "cpus"}}
-    from the finished cells' ``wall_s`` (a cell in several logs counted from the first, as ``read_cells``
-    reads it); records without one are left out and counted in ``untimed``."""
+    """{task: {"learners": {learner: {"cells", "median_s", "min_s", "max_s", "total_s"}}, "total_s", "cpus",
+    "untimed"}} from the finished cells' ``wall_s``, over the cells ``read_cells`` reads (a finite score;
+    a cell in several logs taken from the first); a cell without a wall time is counted in ``untimed``.
+    Tasks in the order the logs first name them."""
     from eval.results_log import done_records
 
     seen: set[tuple[str, str, int]] = set()
+    out: dict[str, dict] = {}
     walls: dict[str, dict[str, list[float]]] = {}
-    cpus: dict[str, set[str]] = {}
-    untimed: dict[str, int] = {}
     for _, r in done_records(list(paths), None):
         a = r["axes"]
-        if "learner" not in a:
+        score = r.get("metrics", {}).get(SCORE)
+        if "learner" not in a or not isinstance(score, (int, float)) or not math.isfinite(score):
             continue
         cell = (str(a["dataset"]), str(a["learner"]), int(a["seed"]))
         if cell in seen:
             continue
         seen.add(cell)
+        task = out.setdefault(cell[0], {"cpus": set(), "untimed": 0})
+        if r.get("cpu"):
+            task["cpus"].add(str(r["cpu"]))
         wall = r.get("wall_s")
-        if not isinstance(wall, (int, float)) or not _finite(wall):
-            untimed[cell[0]] = untimed.get(cell[0], 0) + 1
+        if not isinstance(wall, (int, float)) or not math.isfinite(wall):
+            task["untimed"] += 1
             continue
         walls.setdefault(cell[0], {}).setdefault(cell[1], []).append(float(wall))
-        if r.get("cpu"):
-            cpus.setdefault(cell[0], set()).add(str(r["cpu"]))
-    out: dict[str, dict] = {}
-    for task in dict.fromkeys([*walls, *untimed]):  # the logs' order, as the rest of the report
+    for name, task in out.items():
         rows = {learner: {"cells": len(w), "median_s": float(np.median(w)), "min_s": min(w), "max_s": max(w),
-                          "total_s": float(sum(w))} for learner, w in walls.get(task, {}).items()}
-        out[task] = {"learners": rows, "total_s": float(sum(r["total_s"] for r in rows.values())),
-                     "cpus": sorted(cpus.get(task, set())), "untimed": untimed.get(task, 0)}
+                          "total_s": float(sum(w))} for learner, w in walls.get(name, {}).items()}
+        task.update(learners=rows, total_s=float(sum(r["total_s"] for r in rows.values())),
+                    cpus=sorted(task["cpus"]))
     return out
 
 
@@ -466,21 +467,20 @@ def _cost_lines(costs: dict[str, dict]) -> list[str]:
         return []
     lines = ["", "## Cost", "",
              "Wall time of each finished cell as its record gives it (`wall_s`): the attempt that finished the "
-             "cell, with the grid's other worker running beside it most of the time (two workers on the machine's "
-             "two logical cores) and any pause of the grid in it (while a test suite ran); a cell resumed after a "
-             "stop counts only that last attempt, and the first cell of a seed also built the seed's dataset. "
-             "Minutes.", "",
+             "cell, with whatever else ran on the machine and any pause of the grid in it (the committed grids ran "
+             "two workers on a 2-core machine, paused while a test suite ran); a cell resumed after a stop counts "
+             "only that last attempt, and the first cell of a seed also built the seed's dataset. Minutes.", "",
              "| task | learner | cells | median | range | total |", "|---|---|---:|---:|---:|---:|"]
     for task, c in costs.items():
         for learner, r in c["learners"].items():
             lines.append(f"| {task} | {learner} | {r['cells']} | {r['median_s'] / 60:.1f} | "
                          f"{r['min_s'] / 60:.1f}-{r['max_s'] / 60:.1f} | {r['total_s'] / 60:.0f} |")
     for task, c in costs.items():
-        lines += ["", f"{task}: {c['total_s'] / 3600:.1f} worker-hours of cells in all (the cells' wall times summed; "
-                  f"with two workers at once, about {c['total_s'] / 7200:.1f} hours of the machine), on "
+        untimed = c["untimed"]
+        lines += ["", f"{task}: {c['total_s'] / 3600:.1f} worker-hours of cells in all (the cells' wall times summed), on "
                   + (", ".join(c["cpus"]) if c["cpus"] else "a CPU the records do not name")
-                  + (f"; {c['untimed']} {'cell has' if c['untimed'] == 1 else 'cells have'} no wall time, left out"
-                     if c["untimed"] else "") + "."]
+                  + (f"; {untimed} {'cell has' if untimed == 1 else 'cells have'} no wall time, left out"
+                     if untimed else "") + "."]
     return lines
 
 
