@@ -91,10 +91,11 @@ def policy_learner(policy: dict) -> str:
 
 
 def read_cells(paths: Sequence[Path], learners: dict[str, str] | None = None,
-               keys: dict[str, tuple[str, str, int]] | None = None) -> dict[str, dict[tuple[str, int], dict]]:
+               keys: dict[str, tuple[str, str, int]] | None = None,
+               records: dict[tuple[str, str, int], dict] | None = None) -> dict[str, dict[tuple[str, int], dict]]:
     """{task: {(learner, seed): metrics}} over the logs' finished cells; ``learners``, if given, gets
     each task's policy learner (``policy_learner``), ``keys`` each cell's folder key (the first 12
-    hex digits of its key) -> (task, learner, seed)."""
+    hex digits of its key) -> (task, learner, seed), ``records`` each cell's whole record."""
     from eval.results_log import done_records
     from prefdata.common.errors import PrefDataError
 
@@ -113,6 +114,8 @@ def read_cells(paths: Sequence[Path], learners: dict[str, str] | None = None,
             out[str(a["dataset"])][cell] = dict(r["metrics"])
             if keys is not None and r.get("key"):
                 keys[str(r["key"])[:12]] = (str(a["dataset"]), *cell)
+            if records is not None:
+                records[(str(a["dataset"]), cell[0], cell[1])] = r
     mixed = sorted(t for t, s in teachers.items() if len(s) > 1)
     if mixed:
         raise PrefDataError(f"the logs hold cells of several teachers on {mixed[0]}: give one policy grid's log a task")
@@ -299,36 +302,30 @@ def completeness(paths: Sequence[Path]) -> dict[str, dict[str, int]]:
 
 def costs(paths: Sequence[Path]) -> dict[str, dict]:
     """{task: {"learners": {learner: {"cells", "median_s", "min_s", "max_s", "total_s"}}, "total_s", "cpus",
-    "untimed"}} from the finished cells' ``wall_s``, over the cells ``read_cells`` reads (a finite score;
-    a cell in several logs taken from the first); a cell without a wall time is counted in ``untimed``.
-    Tasks in the order the logs first name them."""
-    from eval.results_log import done_records
+    "untimed"}} from the finished cells' ``wall_s``, over the cells ``read_cells`` reads; a cell
+    without a wall time is counted in ``untimed``. Tasks in the order the logs first name them."""
+    records: dict[tuple[str, str, int], dict] = {}
+    read_cells(paths, records=records)
+    return _costs(records)
 
-    seen: set[tuple[str, str, int]] = set()
+
+def _costs(records: dict[tuple[str, str, int], dict]) -> dict[str, dict]:
     out: dict[str, dict] = {}
     walls: dict[str, dict[str, list[float]]] = {}
-    for _, r in done_records(list(paths), None):
-        a = r["axes"]
-        score = r.get("metrics", {}).get(SCORE)
-        if "learner" not in a or not isinstance(score, (int, float)) or not math.isfinite(score):
-            continue
-        cell = (str(a["dataset"]), str(a["learner"]), int(a["seed"]))
-        if cell in seen:
-            continue
-        seen.add(cell)
-        task = out.setdefault(cell[0], {"cpus": set(), "untimed": 0})
+    for (task, learner, _), r in records.items():
+        row = out.setdefault(task, {"cpus": set(), "untimed": 0})
         if r.get("cpu"):
-            task["cpus"].add(str(r["cpu"]))
+            row["cpus"].add(str(r["cpu"]))
         wall = r.get("wall_s")
-        if not isinstance(wall, (int, float)) or not math.isfinite(wall):
-            task["untimed"] += 1
-            continue
-        walls.setdefault(cell[0], {}).setdefault(cell[1], []).append(float(wall))
-    for name, task in out.items():
-        rows = {learner: {"cells": len(w), "median_s": float(np.median(w)), "min_s": min(w), "max_s": max(w),
-                          "total_s": float(sum(w))} for learner, w in walls.get(name, {}).items()}
-        task.update(learners=rows, total_s=float(sum(r["total_s"] for r in rows.values())),
-                    cpus=sorted(task["cpus"]))
+        if isinstance(wall, (int, float)) and math.isfinite(wall):
+            walls.setdefault(task, {}).setdefault(learner, []).append(float(wall))
+        else:
+            row["untimed"] += 1
+    for task, row in out.items():
+        learners = {learner: {"cells": len(w), "median_s": float(np.median(w)), "min_s": min(w), "max_s": max(w),
+                              "total_s": float(sum(w))} for learner, w in walls.get(task, {}).items()}
+        row.update(learners=learners, total_s=float(sum(r["total_s"] for r in learners.values())),
+                   cpus=sorted(row["cpus"]))
     return out
 
 
@@ -337,12 +334,13 @@ def analyse(paths: Sequence[Path], resamples: int = 10_000, rescores: Sequence[P
 
     policy: dict[str, str] = {}
     keys: dict[str, tuple[str, str, int]] = {}
-    tasks = read_cells(paths, policy, keys)
+    records: dict[tuple[str, str, int], dict] = {}
+    tasks = read_cells(paths, policy, keys, records)
     rescored, episodes = read_rescores(rescores, keys) if rescores else ({}, 0)
     for (task, learner, seed), v in rescored.items():
         tasks[task][(learner, seed)][RESCORED] = v
     report: dict = {"tasks": {}, "metrics": [], "rescored_episodes": episodes, "completeness": completeness(paths),
-                    "costs": costs(paths)}
+                    "costs": _costs(records)}
     for task, cells in tasks.items():
         report["tasks"][task] = {"policy": policy[task],
                                  "resolution": resolution(cells, stream("policy-check", task, "resolution")),
