@@ -52,6 +52,7 @@ nav:
       - Robustness offline: results.md
       - Leaderboard: leaderboard.md
       - "Policy check: the verdict": results/policy-check.md
+      - "Policy check: walker's zero rerun": results/policy-check-walker/zero-rerun.md
       - "reward-bench quick: PEBBLE reproduced": results/reward-bench-quick-pebble/report.md
       - "Online: Figure 2, walker": results/online/figure2-walker.md
       - "Online: MCP": results/online/figure2-walker-mcp.md
